@@ -1,0 +1,45 @@
+"""CLI command groups. Each module exposes `register(app)` that adds its commands.
+
+Error handling is shared: `run_cli` turns a `CapbenchError` into a rich message and
+its exit code, with no traceback.
+"""
+
+from __future__ import annotations
+
+import importlib
+from collections.abc import Callable
+from types import ModuleType
+from typing import TypeVar
+
+import typer
+from rich.console import Console
+
+from capbench.errors import CapbenchError
+
+_MODULES = ("run", "report", "tasks", "render", "bench")
+
+err_console = Console(stderr=True)
+T = TypeVar("T")
+
+
+def run_cli(fn: Callable[[], T]) -> T:
+    """Call `fn`; show a `CapbenchError` as a one-line message and exit with its code."""
+    try:
+        return fn()
+    except CapbenchError as exc:
+        err_console.print(f"[bold red]error:[/] {exc}", highlight=False)
+        raise typer.Exit(exc.exit_code) from None
+
+
+def _load() -> list[ModuleType]:
+    modules = []
+    for name in _MODULES:
+        try:
+            modules.append(importlib.import_module(f"capbench.commands.{name}"))
+        except ModuleNotFoundError as exc:  # a group not written yet
+            if exc.name != f"capbench.commands.{name}":
+                raise
+    return modules
+
+
+COMMAND_GROUPS = _load()

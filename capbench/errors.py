@@ -1,0 +1,54 @@
+"""One root error and narrow subclasses, each raised for one kind of user-actionable problem.
+
+The CLI catches `CapbenchError`, prints its message through rich without a traceback and
+exits with `exit_code`.
+"""
+
+from __future__ import annotations
+
+
+class CapbenchError(Exception):
+    """Root of every error capbench raises on purpose."""
+
+    exit_code: int = 1
+
+
+class ConfigError(CapbenchError):
+    """Raised when an experiment config (or a --set override) is invalid."""
+
+    exit_code = 2
+
+
+class SceneError(CapbenchError):
+    """Raised when a scene cannot be built (e.g. objects cannot be placed apart)."""
+
+
+class UnknownObjectError(CapbenchError, KeyError):
+    """Raised when code names an object that is not in the scene; the message lists them."""
+
+    def __str__(self) -> str:  # KeyError would quote the message
+        return str(self.args[0]) if self.args else ""
+
+
+class WorkspaceError(CapbenchError, ValueError):
+    """Raised when an action targets a point outside the reachable workspace."""
+
+
+class ActionBudgetError(CapbenchError):
+    """Raised when generated code exceeds the per-episode robot action budget."""
+
+
+class LLMError(CapbenchError):
+    """Raised when a model call fails for good (after retries, or not retryable)."""
+
+
+class ReplayMissError(LLMError):
+    """Raised when a replay cassette holds no answer for a request."""
+
+
+class SandboxRejection(CapbenchError):
+    """Raised when model-written code is refused before it runs (forbidden construct)."""
+
+
+class RunError(CapbenchError):
+    """Raised when a run cannot start or continue (bad output dir, resume mismatch)."""

@@ -1,0 +1,168 @@
+"""The one interface between strategies and models: `LLMRequest` -> `LLMResponse`.
+
+Messages and tools use the OpenAI chat format (plain dicts), which litellm speaks for
+every provider. Requests and responses are pydantic models because cassettes persist
+them. A backend answers one request for one call of one episode (`CallKey`), so that
+record/replay can key exchanges by episode and ordinal (DESIGN.md §6).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal, Protocol, runtime_checkable
+
+from pydantic import BaseModel, Field
+
+
+class ToolCall(BaseModel):
+    """A function call the model asked for; `arguments` is the raw JSON string."""
+
+    id: str
+    name: str
+    arguments: str = "{}"
+
+
+class Usage(BaseModel):
+    prompt_tokens: int = 0
+    completion_tokens: int = 0
+
+    @property
+    def total_tokens(self) -> int:
+        return self.prompt_tokens + self.completion_tokens
+
+
+class LLMRequest(BaseModel):
+    """What a strategy asks of a model. Everything here is part of the cassette key."""
+
+    model: str
+    messages: list[dict[str, Any]]
+    tools: list[dict[str, Any]] | None = None
+    tool_choice: str | dict[str, Any] | None = None
+    temperature: float = 0.0
+    max_tokens: int | None = None
+    stop: list[str] | None = None
+    seed: int | None = None
+    api_base: str | None = Field(
+        default=None, description="Endpoint of an OpenAI-compatible server; not part of the key."
+    )
+
+
+class LLMResponse(BaseModel):
+    """What the model answered."""
+
+    content: str | None = None
+    tool_calls: list[ToolCall] = Field(default_factory=list)
+    finish_reason: str | None = None
+    model: str = Field(description="The model that answered, as the provider reports it.")
+    usage: Usage = Field(default_factory=Usage)
+    cost_usd: float | None = Field(default=None, description="None when the cost is unknown.")
+    latency_s: float = 0.0
+    replayed: bool = Field(default=False, description="True when answered from a cassette.")
+
+
+@dataclass(frozen=True)
+class CallKey:
+    """Which call this is: the episode and the call's 0-based ordinal within it."""
+
+    episode_id: str
+    ordinal: int
+
+
+@runtime_checkable
+class LLMBackend(Protocol):
+    """A model provider. `complete` raises `capbench.errors.LLMError` on failure."""
+
+    name: str
+
+    def complete(self, request: LLMRequest, key: CallKey) -> LLMResponse: ...
+
+
+@dataclass
+class CallLog:
+    """One finished call as the episode trace keeps it."""
+
+    caller: str
+    request: LLMRequest
+    response: LLMResponse
+
+
+@dataclass
+class EpisodeLLM:
+    """A backend bound to one episode: numbers the calls and keeps their log.
+
+    Strategies call `complete(request, caller=...)`; `caller` names the LMP or agent
+    ("tabletop_ui", "ObjectParser", ...) for the trace.
+    """
+
+    backend: LLMBackend
+    episode_id: str
+    calls: list[CallLog] = field(default_factory=list)
+
+    def complete(self, request: LLMRequest, *, caller: str) -> LLMResponse:
+        key = CallKey(episode_id=self.episode_id, ordinal=len(self.calls))
+        response = self.backend.complete(request, key)
+        self.calls.append(CallLog(caller=caller, request=request, response=response))
+        return response
+
+
+@dataclass(frozen=True)
+class ModelSettings:
+    """How a strategy asks for completions: the model and sampling parameters.
+
+    `agent_models` overrides the model per agent or LMP name (e.g. {"ObjectParser":
+    "openai/gpt-4o-mini"}); everything else is shared.
+    """
+
+    model: str
+    temperature: float = 0.0
+    max_tokens: int | None = None
+    api_base: str | None = None
+    seed: int | None = None
+    agent_models: dict[str, str] = field(default_factory=dict)
+
+    def model_for(self, agent: str) -> str:
+        return self.agent_models.get(agent, self.model)
+
+    def request(
+        self,
+        messages: list[dict[str, Any]],
+        *,
+        agent: str,
+        tools: list[dict[str, Any]] | None = None,
+        tool_choice: str | dict[str, Any] | None = None,
+        stop: list[str] | None = None,
+    ) -> LLMRequest:
+        return LLMRequest(
+            model=self.model_for(agent),
+            messages=messages,
+            tools=tools,
+            tool_choice=tool_choice,
+            temperature=self.temperature,
+            max_tokens=self.max_tokens,
+            stop=stop,
+            seed=self.seed,
+            api_base=self.api_base,
+        )
+
+
+@dataclass(frozen=True)
+class BackendSpec:
+    """Which backend to build (see `capbench.llm.build_backend`).
+
+    kind: "litellm" (a real provider), "scripted" (the deterministic stand-in) or
+      "replay" (answers only from `cassette`, strictly; no model behind it).
+    cassette_mode, for litellm/scripted: None (no cassette), "record" (append every
+      exchange to `cassette`) or "cache" (answer from `cassette` when it holds the key,
+      otherwise call the model and record), which makes repeated and resumed runs free.
+    prices: model -> (USD per million prompt tokens, USD per million completion tokens),
+      used when litellm does not know a model's price.
+    """
+
+    kind: Literal["litellm", "scripted", "replay"]
+    cassette: Path | None = None
+    cassette_mode: Literal["record", "cache"] | None = None
+    timeout_s: float = 60.0
+    max_retries: int = 5
+    max_concurrency: int = 4
+    prices: dict[str, tuple[float, float]] = field(default_factory=dict)

@@ -1,0 +1,129 @@
+"""What a run writes to disk: one `EpisodeRecord` per finished episode, a JSON line each.
+
+Pydantic models with a schema `version`, so reports can read old runs and refuse
+incompatible ones. Outcomes are a closed set (DESIGN.md §8): the first five are the
+policy's doing and count as not successful unless `success`; `llm_error` and
+`infra_error` are not the policy's fault, are reported apart and are retryable.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Literal
+
+from pydantic import BaseModel, Field
+
+from capbench.scene import ObjectPose, ObjectSpec, SceneSpec, SceneState
+
+RECORD_VERSION = 1
+
+Outcome = Literal[
+    "success", "failure", "code_error", "rejected", "timeout", "llm_error", "infra_error"
+]
+OUTCOMES: tuple[Outcome, ...] = (
+    "success", "failure", "code_error", "rejected", "timeout", "llm_error", "infra_error"
+)
+RETRYABLE_OUTCOMES: frozenset[str] = frozenset({"llm_error", "infra_error"})
+
+TraceKind = Literal["llm_call", "handoff", "code", "sandbox_error", "action", "say", "note"]
+
+
+class ObjectRecord(BaseModel):
+    """An object of the initial scene."""
+
+    name: str
+    kind: Literal["block", "bowl"]
+    color: str
+    x: float
+    y: float
+
+    @classmethod
+    def from_spec(cls, spec: ObjectSpec) -> ObjectRecord:
+        return cls(name=spec.name, kind=spec.kind, color=spec.color, x=spec.x, y=spec.y)
+
+    def to_spec(self) -> ObjectSpec:
+        return ObjectSpec(name=self.name, kind=self.kind, color=self.color, x=self.x, y=self.y)
+
+
+class PoseRecord(BaseModel):
+    """An object's pose in the final state."""
+
+    name: str
+    kind: Literal["block", "bowl"]
+    position: tuple[float, float, float]
+    orientation: tuple[float, float, float, float]
+
+    @classmethod
+    def from_pose(cls, pose: ObjectPose) -> PoseRecord:
+        return cls(name=pose.name, kind=pose.kind, position=pose.position,
+                   orientation=pose.orientation)
+
+    def to_pose(self) -> ObjectPose:
+        return ObjectPose(name=self.name, kind=self.kind, position=self.position,
+                          orientation=self.orientation)
+
+
+class TraceEvent(BaseModel):
+    """One step of a strategy's work: an LLM call, a handoff, code, an error, an action."""
+
+    kind: TraceKind
+    name: str = Field(description="Who acted: the LMP or agent name, or the API function.")
+    detail: dict[str, Any] = Field(default_factory=dict)
+
+
+class Usage(BaseModel):
+    """LLM usage summed over an episode's calls."""
+
+    calls: int = 0
+    prompt_tokens: int = 0
+    completion_tokens: int = 0
+    cost_usd: float | None = Field(
+        default=0.0, description="Sum of call costs; None when any call's cost is unknown."
+    )
+    replayed_calls: int = Field(default=0, description="Calls answered from a cassette.")
+    latency_s: float = 0.0
+
+
+class Timings(BaseModel):
+    """Wall seconds spent in the episode, split by where."""
+
+    total_s: float = 0.0
+    llm_s: float = 0.0
+    sim_s: float = 0.0
+
+
+class EpisodeRecord(BaseModel):
+    """One finished episode, as appended to `episodes.jsonl`."""
+
+    version: int = RECORD_VERSION
+    id: str = Field(description="'<split>/<template>/<index>', unique within a run.")
+    suite: str
+    split: str
+    template: str
+    index: int
+    seed: int = Field(description="The episode's own seed, derived from the suite seed.")
+    instruction: str
+    scene: list[ObjectRecord]
+    strategy: str
+    model: str = Field(description="The model string the strategy used ('scripted/...', 'oracle').")
+    outcome: Outcome
+    success: bool
+    reason: str = Field(description="Why the checker (or the sandbox, or the runner) decided.")
+    disturbed: list[str] = Field(
+        default_factory=list, description="Non-target objects that moved more than 3 cm."
+    )
+    final_state: list[PoseRecord] | None = None
+    code: str | None = Field(default=None, description="The final code the policy ran.")
+    trace: list[TraceEvent] = Field(default_factory=list)
+    usage: Usage = Field(default_factory=Usage)
+    timings: Timings = Field(default_factory=Timings)
+    sim_steps: int = 0
+    actions: int = Field(default=0, description="Robot actions (pick-and-place, goto) taken.")
+    worker: str | None = None
+
+    def scene_spec(self) -> SceneSpec:
+        return SceneSpec(objects=tuple(o.to_spec() for o in self.scene))
+
+    def scene_state(self) -> SceneState | None:
+        if self.final_state is None:
+            return None
+        return SceneState(objects=tuple(p.to_pose() for p in self.final_state))
