@@ -1,0 +1,146 @@
+"""`capbench report` (success tables of runs) and `capbench show` (one episode)."""
+
+from __future__ import annotations
+
+import json
+from enum import Enum
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.console import Console
+
+from capbench.commands import run_cli
+from capbench.errors import CapbenchError
+
+console = Console()
+
+
+class PaperChoice(str, Enum):
+    fig2 = "fig2"
+    table6 = "table6"
+
+
+class Format(str, Enum):
+    table = "table"
+    markdown = "markdown"
+    csv = "csv"
+    json = "json"
+    html = "html"
+
+
+def _write(text: str, output: Path | None) -> None:
+    if output is None:
+        typer.echo(text, nl=not text.endswith("\n"))
+        return
+    output.parent.mkdir(parents=True, exist_ok=True)
+    output.write_text(text, encoding="utf-8")
+    console.print(f"wrote {output}", highlight=False)
+
+
+def _report(runs: list[Path], paper: PaperChoice | None, fmt: Format, output: Path | None,
+            plot: Path | None, images: bool, gallery_max: int, image_size: int) -> None:
+    from capbench import report as rep
+
+    report = rep.build_report([rep.load_run(path) for path in runs],
+                              paper.value if paper else None)
+    if fmt is Format.table and output is None:
+        console.print(rep.to_rich(report))
+    elif fmt is Format.table:
+        _write(rep.to_text(report), output)
+    elif fmt is Format.markdown:
+        _write(rep.to_markdown(report), output)
+    elif fmt is Format.csv:
+        _write(rep.to_csv(report), output)
+    elif fmt is Format.json:
+        _write(json.dumps(rep.to_json(report), indent=2) + "\n", output)
+    else:
+        if output is None:
+            raise CapbenchError("--format html writes a file: add --output report.html")
+        imager = rep.SimImager(image_size=image_size) if images else None
+        try:
+            page = rep.render_html(report, imager=imager, gallery_max=gallery_max)
+        finally:
+            if imager is not None:
+                imager.close()
+        _write(page, output)
+    if plot is not None:
+        rep.write_plot(report, plot)
+        console.print(f"wrote {plot}", highlight=False)
+
+
+def _show(run_dir: Path, episode_id: str, images_dir: Path | None, image_size: int) -> None:
+    from rich.panel import Panel
+    from rich.syntax import Syntax
+
+    from capbench import report as rep
+    from capbench.report.describe import trace_summary
+
+    run = rep.load_run(run_dir)
+    record = run.record(episode_id)
+    usage = record.usage
+    cost = "unknown" if usage.cost_usd is None else f"${usage.cost_usd:.4f}"
+    console.print(Panel(
+        f"[bold]{record.instruction}[/]\n"
+        f"strategy {record.strategy} · model {record.model} · seed {record.seed}\n"
+        f"outcome [bold]{record.outcome}[/]: {record.reason}\n"
+        f"{usage.calls} LLM calls, {usage.prompt_tokens}+{usage.completion_tokens} tokens, "
+        f"cost {cost}{f', {usage.replayed_calls} replayed' if usage.replayed_calls else ''}; "
+        f"{record.actions} actions, {record.sim_steps} sim steps, {record.timings.total_s:.1f} s"
+        + (f"\ndisturbed: {', '.join(record.disturbed)}" if record.disturbed else ""),
+        title=record.id, highlight=False,
+    ))
+    if record.code:
+        console.print(Syntax(record.code, "python", line_numbers=True, word_wrap=True))
+    for number, line in enumerate(trace_summary(record), 1):
+        console.print(f"{number:3d}. {line}", highlight=False, markup=False)
+    if images_dir is None:
+        return
+    imager = rep.SimImager(image_size=image_size)
+    try:
+        pictures = imager.images(record)
+    finally:
+        imager.close()
+    images_dir.mkdir(parents=True, exist_ok=True)
+    stem = record.id.replace("/", "_")
+    written = [images_dir / f"{stem}_before.png"]
+    written[0].write_bytes(pictures.before)
+    if pictures.after is not None:
+        written.append(images_dir / f"{stem}_after.png")
+        written[1].write_bytes(pictures.after)
+    else:
+        console.print("no final state was recorded (the episode ended before the robot acted)")
+    for path in written:
+        console.print(f"wrote {path}", highlight=False)
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("report")
+    def report(
+        runs: Annotated[list[Path], typer.Argument(help="Run directories of `capbench run`.")],
+        paper: Annotated[PaperChoice | None, typer.Option(
+            help="Layout and published columns; default: fig2 when the runs fit in it, "
+            "else table6.")] = None,
+        fmt: Annotated[Format, typer.Option("--format", help="Output format.")] = Format.table,
+        output: Annotated[Path | None, typer.Option(
+            "--output", "-o", help="Write to this file instead of stdout.")] = None,
+        plot: Annotated[Path | None, typer.Option(help="Also write a bar chart PNG.")] = None,
+        images: Annotated[bool, typer.Option(
+            help="HTML: render before/after images in the simulator.")] = True,
+        gallery_max: Annotated[int, typer.Option(
+            min=0, help="HTML: at most this many episodes in the gallery.")] = 60,
+        image_size: Annotated[int, typer.Option(min=32, help="HTML image side, pixels.")] = 200,
+    ) -> None:
+        """Success per template, beside the paper's numbers, with 95 % intervals."""
+        run_cli(lambda: _report(runs, paper, fmt, output, plot, images, gallery_max, image_size))
+
+    @app.command("show")
+    def show(
+        run: Annotated[Path, typer.Argument(help="A run directory.")],
+        episode_id: Annotated[str, typer.Argument(help="'<split>/<template>/<index>'.")],
+        images: Annotated[Path | None, typer.Option(
+            help="Write before/after PNGs into this directory.")] = None,
+        image_size: Annotated[int, typer.Option(min=32, help="Image side, pixels.")] = 240,
+    ) -> None:
+        """One episode: instruction, code, trace and outcome."""
+        run_cli(lambda: _show(run, episode_id, images, image_size))

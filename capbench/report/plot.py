@@ -1,0 +1,72 @@
+"""The grouped bar chart: one group per template, one bar per run with its Wilson interval
+as an error bar, and the published values as markers.
+
+matplotlib is imported inside `plot_png` with the Agg backend, so reports that do not
+plot never pay for it and no display is ever needed.
+"""
+
+from __future__ import annotations
+
+import io
+from pathlib import Path
+
+from capbench.errors import CapbenchError
+from capbench.report.tables import Report
+
+_SPLIT_SHORT = {
+    "seen_attributes_seen_instructions": "SA/SI",
+    "unseen_attributes_seen_instructions": "UA/SI",
+    "unseen_attributes_unseen_instructions": "UA/UI",
+}
+_MARKERS = ("D", "^", "s", "v", "P", "X")
+
+
+def plot_png(report: Report, dpi: int = 110) -> bytes:
+    """The chart as PNG bytes."""
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError as exc:
+        raise CapbenchError(f"plotting needs matplotlib ({exc}): pip install matplotlib") from None
+
+    rows = [row for split in report.splits for row in report.rows_of(split)]
+    positions = list(range(len(rows)))
+    n_runs = max(len(report.runs), 1)
+    width = 0.8 / n_runs
+    fig, ax = plt.subplots(figsize=(max(6.0, 0.6 * len(rows) * max(1, n_runs / 2) + 2), 4.8))
+    for i, column in enumerate(report.runs):
+        stats = [column.cells[row.key] for row in rows]
+        xs = [x - 0.4 + width * (i + 0.5) for x in positions]
+        heights = [100 * s.rate if s.rate is not None else 0.0 for s in stats]
+        low = [h - 100 * s.ci_low if s.ci_low is not None else 0.0
+               for h, s in zip(heights, stats, strict=True)]
+        high = [100 * s.ci_high - h if s.ci_high is not None else 0.0
+                for h, s in zip(heights, stats, strict=True)]
+        run = column.run
+        label = column.label if run.complete else f"{column.label} ({run.state_label})"
+        ax.bar(xs, heights, width=width, yerr=[low, high], capsize=2, label=label)
+    for marker, paper in zip(_MARKERS, report.paper_columns, strict=False):
+        points = [(x, v) for x, row in zip(positions, rows, strict=True)
+                  if (v := paper.values[row.key]) is not None]
+        if points:
+            ax.scatter([p[0] for p in points], [p[1] for p in points], marker=marker, s=28,
+                       color="black", zorder=3, label=f"{paper.label} (published)")
+    ax.set_xticks(positions)
+    ax.set_xticklabels([f"{row.template}\n{_SPLIT_SHORT.get(row.split, row.split)}"
+                        for row in rows], rotation=60, ha="right", fontsize=7)
+    ax.set_ylim(0, 105)
+    ax.set_ylabel("success rate (%), 95 % Wilson interval")
+    ax.set_title(f"Success by template ({report.paper.name} layout)")
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.0, 1.0))
+    fig.tight_layout()
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=dpi)
+    plt.close(fig)
+    return buffer.getvalue()
+
+
+def write_plot(report: Report, path: Path) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_bytes(plot_png(report))

@@ -1,0 +1,178 @@
+"""Text renderers of a `Report`: a rich table for the terminal, markdown, CSV and JSON.
+
+Markdown and CSV are meant to be pasted (into a paper draft, a spreadsheet) as they are;
+JSON carries every number unrounded for scripts.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+from typing import Any
+
+from rich.console import Console, Group
+from rich.table import Table
+from rich.text import Text
+
+from capbench.report.grid import Grid, footnotes, main_grid, summary_grid
+from capbench.report.paper import SPLIT_TITLES
+from capbench.report.tables import CellStat, PairStat, Report, RunColumn
+
+_ROW_STYLES = {"split": "bold cyan", "row": "", "total": "bold", "overall": "bold magenta"}
+
+
+def _rich_grid(grid: Grid, title: str) -> Table:
+    table = Table(title=title, show_lines=False, header_style="bold")
+    for i, header in enumerate(grid.headers):
+        table.add_column(header, overflow="fold", justify="left" if i == 0 else "right")
+    for row in grid.rows:
+        table.add_row(*row.cells, style=_ROW_STYLES[row.kind],
+                      end_section=row.kind in ("total", "overall"))
+    return table
+
+
+def to_rich(report: Report) -> Group:
+    """The tables and footnotes as rich renderables, for `Console.print`."""
+    notes = Text("\n".join(f"{i}. {note}" for i, note in enumerate(footnotes(report), 1)),
+                 style="dim")
+    return Group(
+        _rich_grid(main_grid(report), f"Success by template, {report.paper.name} layout"),
+        _rich_grid(summary_grid(report), "Runs"),
+        notes,
+    )
+
+
+def to_text(report: Report, width: int = 200) -> str:
+    """The terminal table as plain text (what `--format table --output FILE` writes)."""
+    console = Console(file=io.StringIO(), width=width, color_system=None, record=True)
+    console.print(to_rich(report))
+    return console.export_text()
+
+
+def _md_escape(text: str) -> str:
+    return text.replace("|", "\\|").replace("<", "&lt;").replace(">", "&gt;")
+
+
+def _md_grid(grid: Grid) -> list[str]:
+    lines = ["| " + " | ".join(_md_escape(h) for h in grid.headers) + " |",
+             "|" + "|".join(":---" if i == 0 else "---:" for i in range(len(grid.headers))) + "|"]
+    for row in grid.rows:
+        cells = [_md_escape(c) for c in row.cells]
+        if row.kind == "split":
+            cells[0] = f"**{cells[0]}**"
+        elif row.kind in ("total", "overall"):
+            cells = [f"*{c}*" if c else c for c in cells]
+        lines.append("| " + " | ".join(cells) + " |")
+    return lines
+
+
+def to_markdown(report: Report) -> str:
+    """Both tables and the footnotes, as GitHub-flavoured markdown."""
+    lines = _md_grid(main_grid(report)) + [""] + _md_grid(summary_grid(report)) + [""]
+    lines += [f"{i}. {note}" for i, note in enumerate(footnotes(report), 1)]
+    return "\n".join(lines) + "\n"
+
+
+def _num(value: float | None, digits: int = 4) -> str:
+    return "" if value is None else f"{value:.{digits}f}"
+
+
+def _stat_fields(stat: CellStat) -> list[str]:
+    return [_num(None if stat.rate is None else 100 * stat.rate, 1), str(stat.successes),
+            str(stat.n), _num(stat.ci_low), _num(stat.ci_high), str(stat.excluded)]
+
+
+def _pair_fields(stat: PairStat) -> list[str]:
+    return [_num(None if stat.diff is None else 100 * stat.diff, 1), _num(stat.p_value),
+            str(stat.pairs)]
+
+
+def to_csv(report: Report) -> str:
+    """One line per template (and per split total), one group of columns per run."""
+    header = ["split", "template", "text"]
+    for c in report.runs:
+        header += [f"{c.label} {field}" for field in
+                   ("success %", "successes", "n", "ci95 low", "ci95 high", "excluded")]
+    header += [f"{p.label} (published) %" for p in report.paper_columns]
+    for c in report.comparisons:
+        header += [f"{c.other} vs {c.base} {field}" for field in ("diff pts", "p", "pairs")]
+    out = io.StringIO()
+    writer = csv.writer(out, lineterminator="\n")
+    writer.writerow(header)
+    for split in report.splits:
+        for row in report.rows_of(split):
+            line = [split, row.template, row.text]
+            for c in report.runs:
+                line += _stat_fields(c.cells[row.key])
+            line += [_num(p.values[row.key], 1) for p in report.paper_columns]
+            for comparison in report.comparisons:
+                line += _pair_fields(comparison.cells[row.key])
+            writer.writerow(line)
+        line = [split, "total", f"Total: {SPLIT_TITLES.get(split, split)}"]
+        for c in report.runs:
+            line += _stat_fields(c.split_totals[split])
+        line += [_num(report.paper_split_mean(p, split)[0], 1) for p in report.paper_columns]
+        for comparison in report.comparisons:
+            line += _pair_fields(comparison.split_totals[split])
+        writer.writerow(line)
+    return out.getvalue()
+
+
+def _cell_json(split: str, template: str, stat: CellStat) -> dict[str, Any]:
+    return {"split": split, "template": template, "n": stat.n, "successes": stat.successes,
+            "success_rate": stat.rate, "ci_low": stat.ci_low, "ci_high": stat.ci_high,
+            "excluded": stat.excluded}
+
+
+def _pair_json(stat: PairStat) -> dict[str, Any]:
+    return {"pairs": stat.pairs, "base_successes": stat.base_successes,
+            "other_successes": stat.other_successes, "only_base": stat.only_base,
+            "only_other": stat.only_other, "diff": stat.diff, "p_value": stat.p_value}
+
+
+def _run_json(report: Report, c: RunColumn) -> dict[str, Any]:
+    run, summary = c.run, c.summary
+    return {
+        "path": str(run.path), "name": run.name, "label": c.label, "strategy": run.strategy,
+        "model": run.model, "backend": run.backend, "status": run.status,
+        "complete": run.complete, "planned": run.planned, "episodes": len(run.records),
+        "cells": [_cell_json(row.split, row.template, c.cells[row.key]) for row in report.rows],
+        "totals": [_cell_json(split, "total", c.split_totals[split]) for split in report.splits],
+        "overall": _cell_json("all", "total", c.overall),
+        "outcomes": dict(summary.outcomes),
+        "llm_calls": summary.llm_calls,
+        "tokens": summary.tokens,
+        "prompt_tokens": summary.prompt_tokens,
+        "completion_tokens": summary.completion_tokens,
+        "cost_usd": summary.cost_usd,
+        "cost_complete": summary.cost_unknown_episodes == 0,
+        "replayed_calls": summary.replayed_calls,
+        "wall_s": summary.wall_s,
+        "episode_s": summary.episode_s,
+        "outside_layout": [{"split": s, "template": t, "episodes": k}
+                           for (s, t), k in c.outside_layout.items()],
+    }
+
+
+def to_json(report: Report) -> dict[str, Any]:
+    """The report as plain data (`runs`, `paper`, `comparisons`, `footnotes`)."""
+    return {
+        "layout": report.paper.name,
+        "runs": [_run_json(report, c) for c in report.runs],
+        "paper": [
+            {"column": p.column, "label": p.label, "published": True,
+             "cells": [{"split": row.split, "template": row.template, "text": row.text,
+                        "success_rate": None if (v := p.values[row.key]) is None else v / 100}
+                       for row in report.rows]}
+            for p in report.paper_columns
+        ],
+        "comparisons": [
+            {"base": c.base, "other": c.other,
+             "cells": [{"split": row.split, "template": row.template,
+                        **_pair_json(c.cells[row.key])} for row in report.rows],
+             "totals": [{"split": s, **_pair_json(c.split_totals[s])} for s in report.splits],
+             "overall": _pair_json(c.overall)}
+            for c in report.comparisons
+        ],
+        "footnotes": list(footnotes(report)),
+    }

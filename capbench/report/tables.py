@@ -1,0 +1,251 @@
+"""The report's model: which rows and columns a table has and every number in it.
+
+`build_report` does all the counting once; every renderer (terminal, markdown, CSV,
+JSON, HTML, plot) only formats this model, so the formats cannot disagree.
+
+Counting rule: `llm_error` and `infra_error` episodes are not the policy's fault, so
+they are left out of a cell's n and shown apart (`excluded`); every other outcome is an
+attempt, successful only when the outcome is `success`.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import dataclass
+
+from capbench.record import OUTCOMES, RETRYABLE_OUTCOMES, EpisodeRecord, Outcome
+from capbench.report.load import Run
+from capbench.report.paper import (
+    PAPERS,
+    CellKey,
+    LayoutRow,
+    Paper,
+    PaperColumn,
+    PaperName,
+    load_paper,
+)
+from capbench.report.stats import mcnemar_exact, wilson_interval
+
+
+@dataclass(frozen=True)
+class CellStat:
+    """Successes out of n attempts, with the 95 % Wilson interval (None when n is 0)."""
+
+    n: int
+    successes: int
+    excluded: int
+    ci_low: float | None
+    ci_high: float | None
+
+    @property
+    def rate(self) -> float | None:
+        return self.successes / self.n if self.n else None
+
+    @classmethod
+    def count(cls, records: list[EpisodeRecord]) -> CellStat:
+        attempts = [r for r in records if r.outcome not in RETRYABLE_OUTCOMES]
+        successes = sum(r.outcome == "success" for r in attempts)
+        interval = wilson_interval(successes, len(attempts))
+        return cls(
+            n=len(attempts),
+            successes=successes,
+            excluded=len(records) - len(attempts),
+            ci_low=interval.low if interval else None,
+            ci_high=interval.high if interval else None,
+        )
+
+
+@dataclass(frozen=True)
+class PairStat:
+    """Two runs on the same episodes: `only_base`/`only_other` are the discordant pairs."""
+
+    pairs: int
+    base_successes: int
+    other_successes: int
+    only_base: int
+    only_other: int
+    p_value: float
+
+    @property
+    def diff(self) -> float | None:
+        """Other minus base success rate over the paired episodes."""
+        return (self.other_successes - self.base_successes) / self.pairs if self.pairs else None
+
+    @classmethod
+    def count(cls, base: list[EpisodeRecord], other: dict[str, EpisodeRecord]) -> PairStat:
+        pairs = [(b, other[b.id]) for b in base if b.id in other
+                 and b.outcome not in RETRYABLE_OUTCOMES
+                 and other[b.id].outcome not in RETRYABLE_OUTCOMES]
+        base_ok = [b.outcome == "success" for b, _ in pairs]
+        other_ok = [o.outcome == "success" for _, o in pairs]
+        only_base = sum(b and not o for b, o in zip(base_ok, other_ok, strict=True))
+        only_other = sum(o and not b for b, o in zip(base_ok, other_ok, strict=True))
+        return cls(
+            pairs=len(pairs),
+            base_successes=sum(base_ok),
+            other_successes=sum(other_ok),
+            only_base=only_base,
+            only_other=only_other,
+            p_value=mcnemar_exact(only_base, only_other),
+        )
+
+
+@dataclass(frozen=True)
+class RunSummary:
+    """Per-run totals: outcome counts, LLM usage, cost and time."""
+
+    outcomes: dict[Outcome, int]
+    llm_calls: int
+    prompt_tokens: int
+    completion_tokens: int
+    cost_usd: float
+    cost_unknown_episodes: int
+    replayed_calls: int
+    wall_s: float | None
+    episode_s: float
+
+    @property
+    def tokens(self) -> int:
+        return self.prompt_tokens + self.completion_tokens
+
+    @classmethod
+    def count(cls, run: Run) -> RunSummary:
+        outcomes = Counter(r.outcome for r in run.records)
+        usages = [r.usage for r in run.records]
+        return cls(
+            outcomes={o: outcomes.get(o, 0) for o in OUTCOMES},
+            llm_calls=sum(u.calls for u in usages),
+            prompt_tokens=sum(u.prompt_tokens for u in usages),
+            completion_tokens=sum(u.completion_tokens for u in usages),
+            cost_usd=sum(u.cost_usd or 0.0 for u in usages),
+            cost_unknown_episodes=sum(u.cost_usd is None for u in usages),
+            replayed_calls=sum(u.replayed_calls for u in usages),
+            wall_s=run.wall_s,
+            episode_s=sum(r.timings.total_s for r in run.records),
+        )
+
+
+@dataclass(frozen=True)
+class RunColumn:
+    """One measured run: its label, a stat per layout row, totals per split and overall."""
+
+    run: Run
+    label: str
+    cells: dict[CellKey, CellStat]
+    split_totals: dict[str, CellStat]
+    overall: CellStat
+    summary: RunSummary
+    outside_layout: dict[CellKey, int]
+
+
+@dataclass(frozen=True)
+class Comparison:
+    """`other` against `base` on their shared episodes, per row, per split and overall."""
+
+    base: str
+    other: str
+    cells: dict[CellKey, PairStat]
+    split_totals: dict[str, PairStat]
+    overall: PairStat
+
+
+@dataclass(frozen=True)
+class Report:
+    """Everything a rendered report shows."""
+
+    paper: Paper
+    rows: tuple[LayoutRow, ...]
+    splits: tuple[str, ...]
+    runs: tuple[RunColumn, ...]
+    comparisons: tuple[Comparison, ...]
+
+    @property
+    def paper_columns(self) -> tuple[PaperColumn, ...]:
+        return self.paper.columns
+
+    def rows_of(self, split: str) -> tuple[LayoutRow, ...]:
+        return tuple(row for row in self.rows if row.split == split)
+
+    def paper_split_mean(self, column: PaperColumn, split: str) -> tuple[float | None, int]:
+        """The mean of a published column over a split's rows, and how many rows had a value.
+
+        The papers print no totals; with equal n per cell the mean is the pooled rate.
+        """
+        values = [v for row in self.rows_of(split) if (v := column.values[row.key]) is not None]
+        return (sum(values) / len(values) if values else None, len(values))
+
+
+def _group(records: tuple[EpisodeRecord, ...]) -> dict[CellKey, list[EpisodeRecord]]:
+    groups: dict[CellKey, list[EpisodeRecord]] = {}
+    for record in records:
+        groups.setdefault((record.split, record.template), []).append(record)
+    return groups
+
+
+def choose_paper(runs: list[Run]) -> PaperName:
+    """Fig. 2 when every run's cells fit inside it, else Table VI."""
+    fig2 = {row.key for row in load_paper("fig2").rows}
+    cells = {(r.split, r.template) for run in runs for r in run.records}
+    return "fig2" if cells <= fig2 else "table6"
+
+
+def _labels(runs: list[Run]) -> list[str]:
+    """"strategy · model", with the run name added where two runs would share a label."""
+    base = [f"{run.strategy} · {run.model}" for run in runs]
+    counts = Counter(base)
+    return [label if counts[label] == 1 else f"{label} ({run.name})"
+            for label, run in zip(base, runs, strict=True)]
+
+
+def _run_column(run: Run, label: str, rows: tuple[LayoutRow, ...]) -> RunColumn:
+    groups = _group(run.records)
+    keys = {row.key for row in rows}
+    in_layout = [r for r in run.records if (r.split, r.template) in keys]
+    return RunColumn(
+        run=run,
+        label=label,
+        cells={row.key: CellStat.count(groups.get(row.key, [])) for row in rows},
+        split_totals={
+            split: CellStat.count([r for r in in_layout if r.split == split])
+            for split in dict.fromkeys(row.split for row in rows)
+        },
+        overall=CellStat.count(in_layout),
+        summary=RunSummary.count(run),
+        outside_layout={key: len(recs) for key, recs in groups.items() if key not in keys},
+    )
+
+
+def _comparison(base: RunColumn, other: RunColumn, rows: tuple[LayoutRow, ...]) -> Comparison:
+    keys = {row.key for row in rows}
+    base_records = [r for r in base.run.records if (r.split, r.template) in keys]
+    others = {r.id: r for r in other.run.records}
+    groups = _group(tuple(base_records))
+    return Comparison(
+        base=base.label,
+        other=other.label,
+        cells={row.key: PairStat.count(groups.get(row.key, []), others) for row in rows},
+        split_totals={
+            split: PairStat.count([r for r in base_records if r.split == split], others)
+            for split in dict.fromkeys(row.split for row in rows)
+        },
+        overall=PairStat.count(base_records, others),
+    )
+
+
+def build_report(runs: list[Run], paper: PaperName | None = None) -> Report:
+    """Count every cell of every run in the layout of `paper` (chosen from the runs if None).
+
+    Each run after the first is compared with the first on the episodes they share.
+    """
+    if paper is not None and paper not in PAPERS:
+        raise ValueError(f"unknown paper {paper!r}; expected one of {', '.join(PAPERS)}")
+    layout = load_paper(paper or choose_paper(runs))
+    rows = layout.rows
+    columns = tuple(_run_column(run, label, rows)
+                    for run, label in zip(runs, _labels(runs), strict=True))
+    comparisons = tuple(
+        comparison for other in columns[1:]
+        if (comparison := _comparison(columns[0], other, rows)).overall.pairs
+    )
+    return Report(paper=layout, rows=rows, splits=layout.splits, runs=columns,
+                  comparisons=comparisons)

@@ -1,0 +1,93 @@
+"""Synthetic run directories for report tests, written the way the runner writes them."""
+
+from __future__ import annotations
+
+import json
+import zlib
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from capbench.record import (
+    OUTCOMES,
+    EpisodeRecord,
+    ObjectRecord,
+    PoseRecord,
+    TraceEvent,
+    Usage,
+)
+from capbench.report.paper import load_paper
+
+FIG2_CELLS = [row.key for row in load_paper("fig2").rows]
+TABLE6_CELLS = [row.key for row in load_paper("table6").rows]
+
+CODE = '''# put the block on the corner
+block = "red block"  # a string
+pos = get_obj_pos(block)
+if pos[0] < 0.1 and True:
+    put_first_on_second(block, [0.25, -0.25])
+'''
+
+
+def make_record(split: str, template: str, index: int, outcome: str, *, strategy: str,
+                model: str, cost: float | None = 0.001, replayed: int = 0) -> EpisodeRecord:
+    """One plausible record: two blocks and a bowl, code, a short trace, a final state."""
+    rng = np.random.default_rng(zlib.crc32(f"{split}/{template}/{index}".encode()))
+    scene = [
+        ObjectRecord(name="red block", kind="block", color="red",
+                     x=float(rng.uniform(-0.2, 0.0)), y=-0.4),
+        ObjectRecord(name="blue block", kind="block", color="blue", x=0.1, y=-0.6),
+        ObjectRecord(name="green bowl", kind="bowl", color="green", x=0.15, y=-0.35),
+    ]
+    final = [PoseRecord(name=o.name, kind=o.kind, position=(o.x, o.y, 0.02),
+                        orientation=(0.0, 0.0, 0.0, 1.0)) for o in scene]
+    trace = [
+        TraceEvent(kind="llm_call", name="tabletop_ui",
+                   detail={"model": model, "prompt_tokens": 500, "completion_tokens": 40,
+                           "cost_usd": cost, "content": CODE, "replayed": bool(replayed)}),
+        TraceEvent(kind="code", name="tabletop_ui", detail={"code": CODE}),
+        TraceEvent(kind="action", name="put_first_on_second", detail={"ok": True}),
+    ]
+    return EpisodeRecord(
+        id=f"{split}/{template}/{index}", suite="fig2", split=split, template=template,
+        index=index, seed=1000 + index, instruction=f"Do {template} number {index} <now>",
+        scene=scene, strategy=strategy, model=model, outcome=outcome,  # type: ignore[arg-type]
+        success=outcome == "success", reason=f"checker said {outcome}",
+        final_state=None if outcome in ("llm_error", "infra_error") else final,
+        code=CODE, trace=trace,
+        usage=Usage(calls=1, prompt_tokens=500, completion_tokens=40, cost_usd=cost,
+                    replayed_calls=replayed, latency_s=0.2),
+    )
+
+
+def outcomes_for(cells: Sequence[tuple[str, str]], per_cell: int, seed: int,
+                 p_success: float) -> dict[tuple[str, str, int], str]:
+    """Deterministic outcomes: successes with probability p, the rest spread over the others."""
+    rng = np.random.default_rng(seed)
+    others = [o for o in OUTCOMES if o != "success"]
+    result = {}
+    for split, template in cells:
+        for index in range(per_cell):
+            ok = rng.random() < p_success
+            result[(split, template, index)] = "success" if ok else others[rng.integers(6)]
+    return result
+
+
+def write_run(directory: Path, records: Sequence[EpisodeRecord], *, name: str, strategy: str,
+              model: str, status: str | None = "complete", planned: int | None = None,
+              extra_lines: Sequence[str] = ()) -> Path:
+    directory.mkdir(parents=True, exist_ok=True)
+    lines = [r.model_dump_json() for r in records] + list(extra_lines)
+    (directory / "episodes.jsonl").write_text("\n".join(lines) + "\n", encoding="utf-8")
+    config = {"name": name, "strategy": {"name": strategy, "options": {}},
+              "llm": {"model": model, "backend": "scripted"}}
+    (directory / "config.resolved.yaml").write_text(yaml.safe_dump(config), encoding="utf-8")
+    if status is not None:
+        manifest = {"status": status, "start": "2026-12-14T10:00:00+00:00",
+                    "end": "2026-12-14T10:02:05+00:00" if status != "running" else None,
+                    "planned": planned if planned is not None else len(records),
+                    "counts": {"done": len(records)}}
+        (directory / "manifest.json").write_text(json.dumps(manifest), encoding="utf-8")
+    return directory
