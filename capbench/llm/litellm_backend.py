@@ -1,0 +1,201 @@
+"""The `litellm` backend: any provider litellm can reach, with our retries and concurrency cap.
+
+litellm is imported on first use only (it is slow to import, and `capbench --help` must not
+pay for it), with its cost map pinned to the bundled copy: offline, litellm otherwise tries
+to fetch it and can abort the interpreter at exit. litellm's own retries are switched off so
+that one loop (`capbench.llm.retry`) decides, and honours Retry-After.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import time
+from pathlib import Path
+from types import ModuleType
+from typing import Any
+
+from capbench.errors import LLMError
+from capbench.llm.base import CallKey, LLMRequest, LLMResponse, ToolCall, Usage
+from capbench.llm.retry import Failure, RetryPolicy, call_with_retries, parse_retry_after
+from capbench.llm.slots import ModelSlots
+
+# Local OpenAI-compatible servers (llama.cpp, vLLM, Ollama) ignore the key, but the client
+# insists on one.
+LOCAL_SERVER_KEY = "no-key-required"
+_RETRYABLE_STATUS = frozenset({408, 409, 429})
+_QUIET_LOGGERS = ("LiteLLM", "LiteLLM Router", "LiteLLM Proxy", "litellm", "httpx", "openai")
+
+_litellm: ModuleType | None = None
+
+
+def import_litellm() -> ModuleType:
+    """litellm, imported once, offline-safe and quiet."""
+    global _litellm
+    if _litellm is None:
+        os.environ.setdefault("LITELLM_LOCAL_MODEL_COST_MAP", "True")
+        try:
+            import litellm
+        except ImportError as exc:
+            raise LLMError(
+                "the 'litellm' backend needs the litellm package: pip install 'litellm>=1.40' "
+                "(or use the 'scripted' or 'replay' backend)"
+            ) from exc
+        litellm.suppress_debug_info = True
+        litellm.set_verbose = False
+        for name in _QUIET_LOGGERS:
+            logging.getLogger(name).setLevel(logging.ERROR)
+        _litellm = litellm
+    return _litellm
+
+
+def classify(exc: Exception) -> Failure:
+    """What a litellm exception means for retrying (see `capbench.llm.retry`)."""
+    litellm = import_litellm()
+    status = getattr(exc, "status_code", None)
+    message = str(exc)
+    if isinstance(exc, litellm.ContextWindowExceededError):
+        return Failure(f"the prompt exceeds the model's context window ({message})", False)
+    if isinstance(exc, litellm.Timeout):
+        return Failure(f"the request timed out ({message})", True)
+    if isinstance(exc, (litellm.AuthenticationError, litellm.PermissionDeniedError)):
+        return Failure(
+            f"authentication failed (HTTP {status}); check the provider's API key ({message})",
+            False,
+        )
+    if isinstance(exc, litellm.RateLimitError):
+        return Failure(f"rate limited (HTTP 429: {message})", True, _retry_after(exc))
+    if isinstance(exc, litellm.APIConnectionError):
+        return Failure(f"could not reach the provider ({message})", True)
+    if isinstance(status, int):
+        retryable = status in _RETRYABLE_STATUS or status >= 500
+        return Failure(f"HTTP {status}: {message}", retryable, _retry_after(exc))
+    return Failure(f"{type(exc).__name__}: {message}", False)
+
+
+def _missing_keys(litellm: ModuleType, model: str) -> list[str]:
+    """The API-key variables `model` needs but the environment lacks (not base URLs, which
+    providers such as Ollama default to localhost)."""
+    try:
+        missing = litellm.validate_environment(model).get("missing_keys") or []
+    except Exception:  # noqa: BLE001 (an unknown provider: let the call itself report)
+        return []
+    return [name for name in missing if "KEY" in name or "TOKEN" in name]
+
+
+def _retry_after(exc: Exception) -> float | None:
+    response = getattr(exc, "response", None)
+    headers = getattr(response, "headers", None) or getattr(exc, "litellm_response_headers", None)
+    return parse_retry_after(headers)
+
+
+class LiteLLMBackend:
+    """Calls `litellm.completion`, retrying transient failures, under a per-model cap.
+
+    `prices` maps a model string to (USD per million prompt tokens, USD per million
+    completion tokens), for models litellm cannot price; a model priced by neither has a
+    cost of None. `latency_s` is the call's whole wall time, retries included.
+    """
+
+    name = "litellm"
+
+    def __init__(
+        self,
+        timeout_s: float = 60.0,
+        max_retries: int = 5,
+        max_concurrency: int = 4,
+        prices: dict[str, tuple[float, float]] | None = None,
+        *,
+        base_delay_s: float = 1.0,
+        max_delay_s: float = 60.0,
+        slot_dir: Path | None = None,
+    ) -> None:
+        self.timeout_s = timeout_s
+        self.policy = RetryPolicy(
+            max_retries=max_retries, base_delay_s=base_delay_s, max_delay_s=max_delay_s
+        )
+        self.max_concurrency = max_concurrency
+        self.prices = dict(prices or {})
+        self.slot_dir = slot_dir
+
+    def complete(self, request: LLMRequest, key: CallKey) -> LLMResponse:
+        litellm = import_litellm()
+        kwargs = self._kwargs(litellm, request)
+        slots = ModelSlots(request.model, self.max_concurrency, self.slot_dir)
+
+        def attempt() -> Any:
+            with slots.hold():
+                return litellm.completion(**kwargs)
+
+        what = f"model {request.model!r}" + (f" at {request.api_base}" if request.api_base else "")
+        started = time.monotonic()
+        raw = call_with_retries(attempt, policy=self.policy, classify=classify, what=what)
+        return self._translate(litellm, request, raw, time.monotonic() - started, what)
+
+    def _kwargs(self, litellm: ModuleType, request: LLMRequest) -> dict[str, Any]:
+        kwargs: dict[str, Any] = {
+            "model": request.model,
+            "messages": request.messages,
+            "tools": request.tools,
+            "tool_choice": request.tool_choice,
+            "temperature": request.temperature,
+            "max_tokens": request.max_tokens,
+            "stop": request.stop,
+            "seed": request.seed,
+            "api_base": request.api_base,
+            "timeout": self.timeout_s,
+            "num_retries": 0,
+            "max_retries": 0,
+            "drop_params": True,  # e.g. `seed` for providers that do not take one
+        }
+        missing = _missing_keys(litellm, request.model)
+        if missing and request.api_base:
+            kwargs["api_key"] = LOCAL_SERVER_KEY
+        elif missing:
+            raise LLMError(
+                f"model {request.model!r} needs the environment variable(s) "
+                f"{', '.join(missing)} (or an api_base for a local server)"
+            )
+        return kwargs
+
+    def _translate(
+        self, litellm: ModuleType, request: LLMRequest, raw: Any, latency_s: float, what: str
+    ) -> LLMResponse:
+        if not raw.choices:
+            raise LLMError(f"{what} returned no choices")
+        choice = raw.choices[0]
+        message = choice.message
+        tool_calls = [
+            ToolCall(id=tc.id or f"call_{i}", name=tc.function.name or "",
+                     arguments=tc.function.arguments or "{}")
+            for i, tc in enumerate(message.tool_calls or [])
+        ]
+        raw_usage = getattr(raw, "usage", None)
+        usage = Usage(
+            prompt_tokens=getattr(raw_usage, "prompt_tokens", None) or 0,
+            completion_tokens=getattr(raw_usage, "completion_tokens", None) or 0,
+        )
+        return LLMResponse(
+            content=message.content,
+            tool_calls=tool_calls,
+            finish_reason=choice.finish_reason,
+            model=raw.model or request.model,
+            usage=usage,
+            cost_usd=self._cost(litellm, request, raw, usage),
+            latency_s=latency_s,
+        )
+
+    def _cost(
+        self, litellm: ModuleType, request: LLMRequest, raw: Any, usage: Usage
+    ) -> float | None:
+        """litellm's price when it knows the model, else the config's table, else None."""
+        try:
+            return float(litellm.completion_cost(completion_response=raw, model=request.model))
+        except Exception:  # noqa: BLE001 (litellm raises several kinds for unpriced models)
+            pass
+        price = self.prices.get(request.model) or self.prices.get(raw.model or "")
+        if price is None:
+            return None
+        prompt_per_m, completion_per_m = price
+        cost = usage.prompt_tokens * prompt_per_m + usage.completion_tokens * completion_per_m
+        return cost / 1e6

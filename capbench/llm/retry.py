@@ -1,0 +1,113 @@
+"""Our one retry loop for model calls: exponential backoff with jitter, honouring Retry-After.
+
+Providers signal transient trouble (429, 5xx, timeouts, dropped connections) and permanent
+trouble (bad key, bad request, prompt too long). A `classify` function supplied by the
+backend maps an exception to a `Failure`; only retryable failures are retried, and the last
+failure surfaces as `LLMError` with a redacted message naming the model and the cause.
+"""
+
+from __future__ import annotations
+
+import email.utils
+import logging
+import random
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from datetime import datetime, timezone
+from typing import TypeVar
+
+from capbench.errors import LLMError
+from capbench.llm.secrets import redact
+
+log = logging.getLogger("capbench.llm")
+T = TypeVar("T")
+
+
+@dataclass(frozen=True)
+class Failure:
+    """What went wrong in one attempt, and whether trying again can help."""
+
+    cause: str
+    retryable: bool
+    retry_after_s: float | None = None
+
+
+@dataclass(frozen=True)
+class RetryPolicy:
+    """How often and how patiently to retry.
+
+    The n-th retry waits `base_delay_s * 2**n` (capped at `max_delay_s`) scaled by a random
+    factor in [1 - jitter, 1], so workers that failed together do not retry together. A
+    server's Retry-After replaces the backoff (capped at `max_delay_s`).
+    """
+
+    max_retries: int = 5
+    base_delay_s: float = 1.0
+    max_delay_s: float = 60.0
+    jitter: float = 0.5
+
+    def delay(self, retry: int, retry_after_s: float | None, rng: random.Random) -> float:
+        if retry_after_s is not None:
+            return min(max(retry_after_s, 0.0), self.max_delay_s)
+        backoff = min(self.base_delay_s * 2**retry, self.max_delay_s)
+        return backoff * (1.0 - self.jitter * rng.random())
+
+
+def parse_retry_after(
+    headers: Mapping[str, str] | None, now: datetime | None = None
+) -> float | None:
+    """Seconds to wait from `retry-after-ms` or `Retry-After` (seconds or an HTTP date)."""
+    if not headers:
+        return None
+    lowered = {name.lower(): value for name, value in headers.items()}
+    if (ms := lowered.get("retry-after-ms")) is not None:
+        try:
+            return float(ms) / 1000.0
+        except ValueError:
+            pass
+    value = lowered.get("retry-after")
+    if value is None:
+        return None
+    try:
+        return float(value)
+    except ValueError:
+        pass
+    try:
+        when = email.utils.parsedate_to_datetime(value)
+    except (TypeError, ValueError):
+        return None
+    if when.tzinfo is None:
+        when = when.replace(tzinfo=timezone.utc)
+    return max((when - (now or datetime.now(timezone.utc))).total_seconds(), 0.0)
+
+
+def call_with_retries(
+    attempt: Callable[[], T],
+    *,
+    policy: RetryPolicy,
+    classify: Callable[[Exception], Failure],
+    what: str,
+    sleep: Callable[[float], None] = time.sleep,
+    rng: random.Random | None = None,
+) -> T:
+    """Run `attempt` until it succeeds, fails permanently, or retries run out.
+
+    `what` names the call in messages (e.g. "model 'openai/gpt-4o'"). The provider's
+    exception is not chained onto the `LLMError`: its text may carry secrets.
+    """
+    rng = rng or random.Random()
+    for retry in range(policy.max_retries + 1):
+        try:
+            return attempt()
+        except Exception as exc:  # noqa: BLE001 (classify decides what each failure means)
+            failure = classify(exc)
+        if not failure.retryable:
+            raise LLMError(redact(f"{what} failed (not retried): {failure.cause}"))
+        if retry == policy.max_retries:
+            tries = policy.max_retries + 1
+            raise LLMError(redact(f"{what} failed after {tries} attempts: {failure.cause}"))
+        delay = policy.delay(retry, failure.retry_after_s, rng)
+        log.info(redact(f"{what}: {failure.cause}; retrying in {delay:.2f} s"))
+        sleep(delay)
+    raise AssertionError("unreachable: the loop returns or raises")

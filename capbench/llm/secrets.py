@@ -1,0 +1,43 @@
+"""Keep API keys out of everything capbench writes: errors, logs, cassettes, records.
+
+Provider errors often echo the request, headers or key back; every message that leaves the
+LLM layer passes through `redact`, which masks the values of secret-looking environment
+variables and strings shaped like well-known provider keys.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+
+MASK = "***"
+
+# Environment variable names whose values are treated as secrets.
+_SECRET_NAME = re.compile(r"KEY|TOKEN|SECRET|PASSWORD|CREDENTIAL", re.IGNORECASE)
+# Values this short are too common to mask safely ("true", "1", ...).
+_MIN_SECRET_LEN = 8
+# Key shapes of common providers (OpenAI, Anthropic, Google, Hugging Face, Groq, xAI, AWS).
+_KEY_SHAPES = re.compile(
+    r"\b(?:sk-[A-Za-z0-9_\-]{8,}|AIza[A-Za-z0-9_\-]{20,}|hf_[A-Za-z0-9]{20,}"
+    r"|gsk_[A-Za-z0-9]{20,}|xai-[A-Za-z0-9]{20,}|AKIA[A-Z0-9]{16})"
+)
+_BEARER = re.compile(r"(Bearer\s+)[^\s'\",]+", re.IGNORECASE)
+
+
+def secret_values() -> list[str]:
+    """Values of secret-looking environment variables, longest first (so masks nest)."""
+    values = {
+        value
+        for name, value in os.environ.items()
+        if _SECRET_NAME.search(name) and len(value) >= _MIN_SECRET_LEN
+    }
+    return sorted(values, key=len, reverse=True)
+
+
+def redact(text: str, extra: tuple[str, ...] = ()) -> str:
+    """`text` with every known secret, key-shaped string and bearer token masked."""
+    for value in (*extra, *secret_values()):
+        if value:
+            text = text.replace(value, MASK)
+    text = _BEARER.sub(rf"\g<1>{MASK}", text)
+    return _KEY_SHAPES.sub(MASK, text)
