@@ -1,0 +1,55 @@
+"""`all_in_bowl`: "Put the blocks in the {bowl}"."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+
+from capbench.scene import SceneState
+from capbench.tasks import checks
+from capbench.tasks.base import Sample, TemplateBase
+from capbench.tasks.scenes import pick_colors, spawn
+from capbench.tasks.snippets import BLOCK_NAMES, lines
+from capbench.tasks.vocab import Vocabulary
+
+
+@dataclass(frozen=True)
+class AllInBowlGoal:
+    blocks: tuple[str, ...]
+    bowl: str
+
+
+class AllInBowl(TemplateBase):
+    id = "all_in_bowl"
+    text = "Put the blocks in the {bowl}"
+    seen_instruction = True
+    slots = {"bowl": "bowl"}
+
+    def draw(self, rng: np.random.Generator, vocab: Vocabulary) -> Sample | None:
+        scene = spawn(
+            rng,
+            pick_colors(rng, vocab, int(rng.integers(2, 4))),
+            pick_colors(rng, vocab, int(rng.integers(1, 3))),
+        )
+        if scene is None:
+            return None
+        bowls = scene.names("bowl")
+        bowl = bowls[int(rng.integers(len(bowls)))]
+        attributes = {"bowl": bowl}
+        goal = AllInBowlGoal(tuple(scene.names("block")), bowl)
+        return Sample(self.instruction(attributes), attributes, scene, goal)
+
+    def judge(self, goal: AllInBowlGoal, final: SceneState) -> tuple[bool, str]:
+        return checks.every(checks.in_bowl(final, block, goal.bowl) for block in goal.blocks)
+
+    def movers(self, goal: AllInBowlGoal) -> tuple[str, ...]:
+        return goal.blocks
+
+    def program(self, attributes: Mapping[str, str]) -> str:
+        return lines(
+            BLOCK_NAMES,
+            "for block_name in block_names:",
+            f"    put_first_on_second(block_name, '{attributes['bowl']}')",
+        )

@@ -1,0 +1,184 @@
+"""The task contract: episodes, check results and the `Template` protocol.
+
+A template is one instruction pattern (CaP Table VI row). It samples a scene, an
+instruction and the ground-truth goal from an episode's own `np.random.Generator`,
+judges a final state against that goal, recovers attributes from instruction text, and
+writes the oracle program that solves it through the robot API. `TemplateBase` holds
+what every template shares, so each template file only says what is particular to it.
+"""
+
+from __future__ import annotations
+
+import re
+from abc import ABC, abstractmethod
+from collections.abc import Mapping
+from dataclasses import dataclass
+from functools import cached_property
+from typing import Any, Literal, Protocol
+
+import numpy as np
+
+from capbench.errors import SceneError
+from capbench.scene import SceneSpec, SceneState
+from capbench.tasks import tolerances as tol
+from capbench.tasks.vocab import (
+    ALL_COLORS,
+    DIRECTION_VECTORS,
+    DISTANCES,
+    LINES,
+    MAGNITUDES,
+    NTH_INDEX,
+    PLACE_POSITIONS,
+    Vocabulary,
+)
+
+SlotKind = Literal[
+    "block", "bowl", "target", "place", "direction", "distance", "magnitude", "nth", "line"
+]
+
+_BLOCKS = tuple(f"{c} block" for c in ALL_COLORS)
+_BOWLS = tuple(f"{c} bowl" for c in ALL_COLORS)
+# Every value a slot may hold in any split: what `parse` accepts.
+SLOT_VALUES: dict[SlotKind, tuple[str, ...]] = {
+    "block": _BLOCKS,
+    "bowl": _BOWLS,
+    "target": _BLOCKS + _BOWLS,
+    "place": tuple(PLACE_POSITIONS),
+    "direction": tuple(DIRECTION_VECTORS),
+    "distance": DISTANCES,
+    "magnitude": MAGNITUDES,
+    "nth": tuple(NTH_INDEX),
+    "line": LINES,
+}
+
+
+@dataclass(frozen=True)
+class Episode:
+    """One benchmark item: the same (suite seed, split, template, index) always gives this."""
+
+    id: str
+    suite: str
+    split: str
+    template: str
+    index: int
+    seed: int
+    instruction: str
+    attributes: Mapping[str, str]
+    scene: SceneSpec
+    goal: Any
+
+
+@dataclass(frozen=True)
+class CheckResult:
+    """The checker's verdict; `disturbed` lists non-target objects that moved (diagnostic)."""
+
+    success: bool
+    reason: str
+    disturbed: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
+class Sample:
+    """What a template samples for one episode."""
+
+    instruction: str
+    attributes: Mapping[str, str]
+    scene: SceneSpec
+    goal: Any
+
+
+class Template(Protocol):
+    """One instruction pattern with its sampler, checker and oracle."""
+
+    id: str
+    text: str
+    seen_instruction: bool
+
+    def sample(self, rng: np.random.Generator, vocab: Vocabulary) -> Sample: ...
+
+    def check(self, episode: Episode, final: SceneState) -> CheckResult: ...
+
+    def parse(self, instruction: str) -> dict[str, str] | None: ...
+
+    def program(self, attributes: Mapping[str, str]) -> str: ...
+
+
+class TemplateBase(ABC):
+    """Shared machinery: bounded resampling, text parsing, the disturbed-object diagnostic."""
+
+    id: str
+    text: str
+    seen_instruction: bool
+    slots: Mapping[str, SlotKind]
+
+    @abstractmethod
+    def draw(self, rng: np.random.Generator, vocab: Vocabulary) -> Sample | None:
+        """One sampling attempt; None when the draw is ambiguous or cannot be placed."""
+
+    @abstractmethod
+    def judge(self, goal: Any, final: SceneState) -> tuple[bool, str]:
+        """Whether `final` achieves `goal`, and a short human-readable reason."""
+
+    @abstractmethod
+    def movers(self, goal: Any) -> tuple[str, ...]:
+        """The objects the instruction asks to move (all others should stay put)."""
+
+    @abstractmethod
+    def program(self, attributes: Mapping[str, str]) -> str:
+        """The oracle: CaP-style code through the robot API that carries out the instruction."""
+
+    def sample(self, rng: np.random.Generator, vocab: Vocabulary) -> Sample:
+        """Draw until a valid episode comes out; the cap turns a bad template into an error."""
+        for _ in range(tol.MAX_SAMPLE_ATTEMPTS):
+            sample = self.draw(rng, vocab)
+            if sample is not None:
+                return sample
+        raise SceneError(
+            f"template {self.id!r} found no unambiguous, placeable episode in "
+            f"{tol.MAX_SAMPLE_ATTEMPTS} attempts; its sampling constraints are too tight"
+        )
+
+    def instruction(self, attributes: Mapping[str, str]) -> str:
+        return self.text.format(**attributes)
+
+    @cached_property
+    def _pattern(self) -> re.Pattern[str]:
+        parts = re.split(r"\{(\w+)\}", self.text)
+        regex = "".join(
+            re.escape(part) if i % 2 == 0 else f"(?P<{part}>.+?)" for i, part in enumerate(parts)
+        )
+        return re.compile(rf"\s*{regex}\s*\.?\s*", re.IGNORECASE)
+
+    def parse(self, instruction: str) -> dict[str, str] | None:
+        """The attributes of an instruction in this template's words, or None if it is not one."""
+        match = self._pattern.fullmatch(instruction)
+        if match is None:
+            return None
+        attributes = {slot: value.strip().lower() for slot, value in match.groupdict().items()}
+        for slot, value in attributes.items():
+            if value not in SLOT_VALUES[self.slots[slot]]:
+                return None
+        return attributes
+
+    def check(self, episode: Episode, final: SceneState) -> CheckResult:
+        names = set(final.names())
+        missing = [o.name for o in episode.scene.objects if o.name not in names]
+        if missing:
+            return CheckResult(False, f"final state lacks {', '.join(missing)}")
+        success, reason = self.judge(episode.goal, final)
+        disturbed = disturbed_objects(episode, final, self.movers(episode.goal))
+        return CheckResult(success, reason, disturbed)
+
+
+def disturbed_objects(
+    episode: Episode, final: SceneState, movers: tuple[str, ...]
+) -> tuple[str, ...]:
+    """Objects not asked to move whose xy changed by more than `DISTURBED_XY`."""
+    moved = []
+    for spec in episode.scene.objects:
+        if spec.name in movers:
+            continue
+        x, y, _ = final.pose(spec.name).position
+        if np.hypot(x - spec.x, y - spec.y) > tol.DISTURBED_XY:
+            moved.append(spec.name)
+    return tuple(moved)

@@ -1,0 +1,66 @@
+"""`block_distance_to_bowl`: "Pick up the block {distance} to the {bowl} and place it on the
+{place}".
+
+The closest (farthest) block beats the runner-up by at least `RELATION_MARGIN`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+import numpy as np
+
+from capbench.scene import SceneState
+from capbench.tasks.base import Sample, TemplateBase
+from capbench.tasks.block_direction_of_bowl import MoveToPlaceGoal, judge_move_to_place
+from capbench.tasks.scenes import pick_colors, positions, spawn, unique_extreme
+from capbench.tasks.snippets import BLOCK_NAMES, lines, place_pos
+from capbench.tasks.vocab import PLACE_POSITIONS, Vocabulary
+
+ARG_EXTREME = {"closest": "np.argmin", "farthest": "np.argmax"}
+
+
+class BlockDistanceToBowl(TemplateBase):
+    id = "block_distance_to_bowl"
+    text = "Pick up the block {distance} to the {bowl} and place it on the {place}"
+    seen_instruction = True
+    slots = {"distance": "distance", "bowl": "bowl", "place": "place"}
+
+    def draw(self, rng: np.random.Generator, vocab: Vocabulary) -> Sample | None:
+        place = vocab.places[int(rng.integers(len(vocab.places)))]
+        distance = vocab.distances[int(rng.integers(len(vocab.distances)))]
+        scene = spawn(
+            rng,
+            pick_colors(rng, vocab, int(rng.integers(2, 5))),
+            pick_colors(rng, vocab, int(rng.integers(1, 3))),
+            keep_clear=[PLACE_POSITIONS[place]],
+        )
+        if scene is None:
+            return None
+        bowls = scene.names("bowl")
+        bowl = bowls[int(rng.integers(len(bowls)))]
+        bowl_xy = positions(scene)[bowl]
+        blocks = positions(scene, "block")
+        gaps = [float(np.linalg.norm(xy - bowl_xy)) for xy in blocks.values()]
+        pick = unique_extreme(gaps, largest=distance == "farthest")
+        if pick is None:
+            return None
+        attributes = {"distance": distance, "bowl": bowl, "place": place}
+        goal = MoveToPlaceGoal(list(blocks)[pick], place)
+        return Sample(self.instruction(attributes), attributes, scene, goal)
+
+    def judge(self, goal: MoveToPlaceGoal, final: SceneState) -> tuple[bool, str]:
+        return judge_move_to_place(goal, final)
+
+    def movers(self, goal: MoveToPlaceGoal) -> tuple[str, ...]:
+        return (goal.block,)
+
+    def program(self, attributes: Mapping[str, str]) -> str:
+        return lines(
+            f"bowl_pos = get_obj_pos('{attributes['bowl']}')",
+            BLOCK_NAMES,
+            "distances = [np.linalg.norm(get_obj_pos(name) - bowl_pos) for name in block_names]",
+            f"block_name = block_names[int({ARG_EXTREME[attributes['distance']]}(distances))]",
+            place_pos(attributes["place"]),
+            "put_first_on_second(block_name, place_pos)",
+        )

@@ -1,0 +1,75 @@
+"""`corner_distance_to_bowl`: "Pick up the {block} and place it in the corner {distance} to
+the {bowl}".
+
+The closest (farthest) corner beats the runner-up by at least `RELATION_MARGIN`, and
+nothing but the block itself lies near it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+
+from capbench.scene import CORNERS, SceneState
+from capbench.tasks import checks
+from capbench.tasks.base import Sample, TemplateBase
+from capbench.tasks.block_distance_to_bowl import ARG_EXTREME
+from capbench.tasks.scenes import is_clear, pick_colors, positions, spawn, unique_extreme
+from capbench.tasks.snippets import lines
+from capbench.tasks.vocab import Vocabulary
+
+
+@dataclass(frozen=True)
+class CornerGoal:
+    """Move `block` to `corner` (the one resolved from the bowl at sampling time)."""
+
+    block: str
+    corner: str
+
+
+class CornerDistanceToBowl(TemplateBase):
+    id = "corner_distance_to_bowl"
+    text = "Pick up the {block} and place it in the corner {distance} to the {bowl}"
+    seen_instruction = False
+    slots = {"block": "block", "distance": "distance", "bowl": "bowl"}
+
+    def draw(self, rng: np.random.Generator, vocab: Vocabulary) -> Sample | None:
+        scene = spawn(
+            rng,
+            pick_colors(rng, vocab, int(rng.integers(1, 4))),
+            pick_colors(rng, vocab, int(rng.integers(1, 3))),
+        )
+        if scene is None:
+            return None
+        blocks, bowls = scene.names("block"), scene.names("bowl")
+        block = blocks[int(rng.integers(len(blocks)))]
+        bowl = bowls[int(rng.integers(len(bowls)))]
+        distance = vocab.distances[int(rng.integers(len(vocab.distances)))]
+        bowl_xy = positions(scene)[bowl]
+        gaps = [float(np.linalg.norm(np.asarray(p) - bowl_xy)) for p in CORNERS.values()]
+        pick = unique_extreme(gaps, largest=distance == "farthest")
+        if pick is None:
+            return None
+        corner = list(CORNERS)[pick]
+        if not is_clear(scene, CORNERS[corner], exclude=[block]):
+            return None
+        attributes = {"block": block, "distance": distance, "bowl": bowl}
+        return Sample(self.instruction(attributes), attributes, scene, CornerGoal(block, corner))
+
+    def judge(self, goal: CornerGoal, final: SceneState) -> tuple[bool, str]:
+        return checks.at_place(final, goal.block, goal.corner, CORNERS[goal.corner])
+
+    def movers(self, goal: CornerGoal) -> tuple[str, ...]:
+        return (goal.block,)
+
+    def program(self, attributes: Mapping[str, str]) -> str:
+        return lines(
+            f"bowl_pos = get_obj_pos('{attributes['bowl']}')",
+            "corner_positions = get_corner_positions()",
+            "distances = [np.linalg.norm(corner_pos - bowl_pos)"
+            " for corner_pos in corner_positions]",
+            f"corner_pos = corner_positions[int({ARG_EXTREME[attributes['distance']]}(distances))]",
+            f"put_first_on_second('{attributes['block']}', corner_pos)",
+        )

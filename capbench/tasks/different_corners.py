@@ -1,0 +1,64 @@
+"""`different_corners`: "Put all the blocks in different corners" (two to four blocks)."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+
+from capbench.scene import CORNERS, SceneState
+from capbench.tasks import checks
+from capbench.tasks.base import Sample, TemplateBase
+from capbench.tasks.scenes import pick_colors, spawn
+from capbench.tasks.snippets import BLOCK_NAMES, lines
+from capbench.tasks.vocab import Vocabulary
+
+
+@dataclass(frozen=True)
+class DifferentCornersGoal:
+    blocks: tuple[str, ...]
+
+
+class DifferentCorners(TemplateBase):
+    id = "different_corners"
+    text = "Put all the blocks in different corners"
+    seen_instruction = False
+    slots = {}
+
+    def draw(self, rng: np.random.Generator, vocab: Vocabulary) -> Sample | None:
+        scene = spawn(
+            rng,
+            pick_colors(rng, vocab, int(rng.integers(2, 5))),
+            pick_colors(rng, vocab, int(rng.integers(0, 3))),
+            keep_clear=CORNERS.values(),
+        )
+        if scene is None:
+            return None
+        return Sample(self.text, {}, scene, DifferentCornersGoal(tuple(scene.names("block"))))
+
+    def judge(self, goal: DifferentCornersGoal, final: SceneState) -> tuple[bool, str]:
+        taken: dict[str, str] = {}
+        reasons = []
+        for block in goal.blocks:
+            corner = min(CORNERS, key=lambda c: np.linalg.norm(checks.xy(final, block)
+                                                               - np.asarray(CORNERS[c])))
+            ok, reason = checks.at_place(final, block, corner, CORNERS[corner])
+            if not ok:
+                return False, f"{block} is at no corner ({reason})"
+            if corner in taken:
+                return False, f"{block} and {taken[corner]} share the {corner}"
+            taken[corner] = block
+            reasons.append(reason)
+        return True, "; ".join(reasons)
+
+    def movers(self, goal: DifferentCornersGoal) -> tuple[str, ...]:
+        return goal.blocks
+
+    def program(self, attributes: Mapping[str, str]) -> str:
+        return lines(
+            BLOCK_NAMES,
+            "corner_positions = get_corner_positions()",
+            "for block_name, corner_pos in zip(block_names, corner_positions):",
+            "    put_first_on_second(block_name, corner_pos)",
+        )

@@ -1,0 +1,56 @@
+"""`matching_bowls`: "Put all the blocks in the bowls with matching colors".
+
+Every block has a bowl of its colour; there may be one bowl more, matching no block.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+
+from capbench.scene import SceneState
+from capbench.tasks import checks
+from capbench.tasks.base import Sample, TemplateBase
+from capbench.tasks.scenes import pick_colors, spawn
+from capbench.tasks.snippets import BLOCK_NAMES, lines
+from capbench.tasks.vocab import Vocabulary
+
+
+@dataclass(frozen=True)
+class BowlAssignmentGoal:
+    """Which bowl each block must end in (`pairs` of block, bowl)."""
+
+    pairs: tuple[tuple[str, str], ...]
+
+
+class MatchingBowls(TemplateBase):
+    id = "matching_bowls"
+    text = "Put all the blocks in the bowls with matching colors"
+    seen_instruction = True
+    slots = {}
+
+    def draw(self, rng: np.random.Generator, vocab: Vocabulary) -> Sample | None:
+        n_pairs = int(rng.integers(2, 4))
+        colors = pick_colors(rng, vocab, n_pairs + int(rng.integers(0, 2)))
+        bowls = [colors[int(i)] for i in rng.permutation(len(colors))]
+        scene = spawn(rng, colors[:n_pairs], bowls)
+        if scene is None:
+            return None
+        pairs = tuple((f"{c} block", f"{c} bowl") for c in colors[:n_pairs])
+        return Sample(self.text, {}, scene, BowlAssignmentGoal(pairs))
+
+    def judge(self, goal: BowlAssignmentGoal, final: SceneState) -> tuple[bool, str]:
+        return checks.every(checks.in_bowl(final, block, bowl) for block, bowl in goal.pairs)
+
+    def movers(self, goal: BowlAssignmentGoal) -> tuple[str, ...]:
+        return tuple(block for block, _ in goal.pairs)
+
+    def program(self, attributes: Mapping[str, str]) -> str:
+        return lines(
+            BLOCK_NAMES,
+            "for block_name in block_names:",
+            "    bowl_name = block_name.replace('block', 'bowl')",
+            "    put_first_on_second(block_name, bowl_name)",
+        )

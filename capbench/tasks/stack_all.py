@@ -1,0 +1,49 @@
+"""`stack_all`: "Stack all the blocks" into one tower standing on the table."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+
+from capbench.scene import SceneState
+from capbench.tasks import checks
+from capbench.tasks.base import Sample, TemplateBase
+from capbench.tasks.scenes import pick_colors, spawn
+from capbench.tasks.snippets import BLOCK_NAMES, lines
+from capbench.tasks.vocab import Vocabulary
+
+STACK_ON_PREVIOUS = """for i in range(1, len(block_names)):
+    put_first_on_second(block_names[i], block_names[i - 1])"""
+
+
+@dataclass(frozen=True)
+class StackGoal:
+    blocks: tuple[str, ...]
+
+
+class StackAll(TemplateBase):
+    id = "stack_all"
+    text = "Stack all the blocks"
+    seen_instruction = True
+    slots = {}
+
+    def draw(self, rng: np.random.Generator, vocab: Vocabulary) -> Sample | None:
+        scene = spawn(
+            rng,
+            pick_colors(rng, vocab, int(rng.integers(2, 5))),
+            pick_colors(rng, vocab, int(rng.integers(0, 3))),
+        )
+        if scene is None:
+            return None
+        return Sample(self.text, {}, scene, StackGoal(tuple(scene.names("block"))))
+
+    def judge(self, goal: StackGoal, final: SceneState) -> tuple[bool, str]:
+        return checks.tower(final, goal.blocks)
+
+    def movers(self, goal: StackGoal) -> tuple[str, ...]:
+        return goal.blocks
+
+    def program(self, attributes: Mapping[str, str]) -> str:
+        return lines(BLOCK_NAMES, STACK_ON_PREVIOUS)

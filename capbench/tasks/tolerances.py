@@ -1,0 +1,50 @@
+"""Every tolerance and sampling margin of the task suite, in one place (docs/tasks.md says why).
+
+Success tolerances are DESIGN.md §2's starting values; tune them only by running the
+oracle, never against LLM outputs. Distances are metres in the table plane (xy) unless
+named `_Z`; angles are degrees.
+"""
+
+from __future__ import annotations
+
+from capbench.scene import BLOCK_SIZE
+
+# --- success ---------------------------------------------------------------------------
+# On a block: centres within this in xy, and one block height higher (within ON_BLOCK_Z).
+ON_BLOCK_XY = 0.03
+ON_BLOCK_Z = 0.01
+# Resting on the table: a block's centre within this of half a block height.
+ON_TABLE_Z = 0.01
+BLOCK_REST_Z = BLOCK_SIZE / 2
+# In a bowl: within this of the bowl's centre (the bowl is 0.14 m across).
+IN_BOWL_XY = 0.06
+# At a named corner/side: within this of the named point.
+AT_PLACE_XY = 0.08
+# A line: this many blocks at least, pairwise this far apart, all this close to the
+# fitted line, and its angle to the x axis within these bounds.
+LINE_MIN_BLOCKS = 3
+LINE_MIN_SPACING = 0.045
+LINE_MAX_RESIDUAL = 0.025
+LINE_AXIS_ANGLE = 15.0
+LINE_DIAGONAL_ANGLE = (30.0, 60.0)
+# "A little" / "a lot" from a bowl's centre, within DIRECTION_CONE of the direction.
+A_LITTLE_RANGE = (0.05, 0.15)
+A_LOT_MIN = 0.20
+DIRECTION_CONE = 30.0
+# A non-target object that moved more than this is reported as disturbed (diagnostic only).
+DISTURBED_XY = 0.03
+
+# --- sampling (what makes an instruction unambiguous and doable) -----------------------
+# Closest vs next closest, nth vs its neighbours, side-of-bowl offsets: at least this apart.
+RELATION_MARGIN = 0.05
+# Nothing spawns this close to a point the task sends a block to (bowl radius + a block).
+TARGET_CLEARANCE = 0.10
+# Where "a little" / "a lot" targets are checked to be reachable and clear when sampling.
+A_LITTLE_PROBE = 0.10
+A_LOT_PROBE = 0.25
+# Targets must fall inside this square (the `denormalize_xy` square, well within reach).
+REACHABLE_X = (-0.25, 0.25)
+REACHABLE_Y = (-0.75, -0.25)
+# Attempts before a template gives up on a seed, and per-object spawn attempts.
+MAX_SAMPLE_ATTEMPTS = 200
+MAX_SPAWN_TRIES = 100
