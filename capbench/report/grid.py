@@ -57,6 +57,13 @@ def published_text(value: float | None) -> str:
     return "—" if value is None else f"{value:g}%"
 
 
+def mean_text(mean: float | None, count: int, rows: int) -> str:
+    """A published column's split mean; says so when some rows had no published number."""
+    if mean is None:
+        return "—"
+    return f"{mean:.1f}%" + ("" if count == rows else f" (mean of {count})")
+
+
 def run_header(column: RunColumn) -> str:
     state = "" if column.run.complete else f" [{column.run.state_label}]"
     return f"{column.label}{state}"
@@ -103,9 +110,7 @@ def main_grid(report: Report) -> Grid:
         rows.append(GridRow("total", (
             "Total",
             *(cell_text(c.split_totals[split]) for c in report.runs),
-            *(published_text(mean) + ("" if count == len(report.rows_of(split))
-                                      else f" (mean of {count})")
-              for mean, count in paper_means),
+            *(mean_text(mean, count, len(report.rows_of(split))) for mean, count in paper_means),
             *(pair_text(c.split_totals[split]) for c in report.comparisons),
         )))
     rows.append(GridRow("overall", (

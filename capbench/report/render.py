@@ -24,9 +24,9 @@ _ROW_STYLES = {"split": "bold cyan", "row": "", "total": "bold", "overall": "bol
 def _rich_grid(grid: Grid, title: str) -> Table:
     table = Table(title=title, show_lines=False, header_style="bold")
     for i, header in enumerate(grid.headers):
-        table.add_column(header, overflow="fold", justify="left" if i == 0 else "right")
-    for row in grid.rows:
-        table.add_row(*row.cells, style=_ROW_STYLES[row.kind],
+        table.add_column(Text(header), overflow="fold", justify="left" if i == 0 else "right")
+    for row in grid.rows:  # Text, not markup: cells hold brackets such as "[41.7–84.8]"
+        table.add_row(*(Text(cell) for cell in row.cells), style=_ROW_STYLES[row.kind],
                       end_section=row.kind in ("total", "overall"))
     return table
 
@@ -42,8 +42,8 @@ def to_rich(report: Report) -> Group:
     )
 
 
-def to_text(report: Report, width: int = 200) -> str:
-    """The terminal table as plain text (what `--format table --output FILE` writes)."""
+def to_text(report: Report, width: int = 1000) -> str:
+    """The terminal table as plain text, unwrapped (what `--format table --output` writes)."""
     console = Console(file=io.StringIO(), width=width, color_system=None, record=True)
     console.print(to_rich(report))
     return console.export_text()

@@ -1,0 +1,175 @@
+"""Every format shows the same numbers, and they are the numbers in episodes.jsonl."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import re
+from collections import Counter
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from capbench.cli import app
+from capbench.report import build_report, load_run, mcnemar_exact, to_text, wilson_interval
+from capbench.report.paper import SPLIT_TITLES, load_paper
+from report.conftest import RunFactory
+
+NOT_POLICY = {"llm_error", "infra_error"}
+CELL = re.compile(r"(\d+\.\d)% \((\d+)/(\d+)\)")
+
+
+def direct_counts(run_dir: Path) -> dict[str, dict]:
+    """Count straight from the JSON lines: last line per id, errors out of n."""
+    by_id = {}
+    for line in (run_dir / "episodes.jsonl").read_text().splitlines():
+        try:
+            data = json.loads(line)
+        except json.JSONDecodeError:
+            continue
+        by_id[data["id"]] = data
+    cells: dict[tuple[str, str], list[int]] = {}
+    for data in by_id.values():
+        n_k = cells.setdefault((data["split"], data["template"]), [0, 0])
+        if data["outcome"] not in NOT_POLICY:
+            n_k[0] += 1
+            n_k[1] += data["outcome"] == "success"
+    return {"cells": cells, "by_id": by_id,
+            "outcomes": Counter(d["outcome"] for d in by_id.values()),
+            "tokens": sum(d["usage"]["prompt_tokens"] + d["usage"]["completion_tokens"]
+                          for d in by_id.values()),
+            "cost": sum(d["usage"]["cost_usd"] or 0.0 for d in by_id.values())}
+
+
+def markdown_rows(markdown: str) -> dict[tuple[str, str], str]:
+    """Template rows of the markdown table by (split, template), following the split rows."""
+    splits = {f"**{title}**": split for split, title in SPLIT_TITLES.items()}
+    templates = {row.text.replace("<", "&lt;").replace(">", "&gt;"): row.template
+                 for row in load_paper("fig2").rows}
+    found, split = {}, None
+    for line in markdown.splitlines():
+        first = line.split(" | ")[0].removeprefix("| ")
+        split = splits.get(first, split)
+        if first in templates:
+            found[(split, templates[first])] = line
+    return found
+
+
+def cli(*args: str) -> str:
+    result = CliRunner().invoke(app, ["report", *args])
+    assert result.exit_code == 0, result.output
+    return result.output
+
+
+@pytest.fixture
+def two_runs(make_run: RunFactory) -> tuple[Path, Path]:
+    first = make_run("base", "cap", "scripted/cap", seed=1, p=0.55, replayed=1)
+    second = make_run("other", "multi_agent", "scripted/multi", seed=2, p=0.8, cost=None,
+                      status="running", planned=120)
+    with (second / "episodes.jsonl").open("a") as handle:  # a torn line, as after a kill
+        handle.write('{"version": 1, "id": "seen_attr')
+    return first, second
+
+
+def test_json_matches_direct_count(two_runs: tuple[Path, Path]) -> None:
+    data = json.loads(cli(*map(str, two_runs), "--format", "json"))
+    assert set(data) >= {"runs", "paper"}
+    for run_dir, run in zip(two_runs, data["runs"], strict=True):
+        truth = direct_counts(run_dir)
+        assert set(run) >= {"path", "name", "strategy", "model", "complete", "cells",
+                            "outcomes", "cost_usd", "tokens"}
+        assert len(run["cells"]) == 6
+        for cell in run["cells"]:
+            n, k = truth["cells"][(cell["split"], cell["template"])]
+            interval = wilson_interval(k, n)
+            assert (cell["n"], cell["successes"]) == (n, k)
+            assert cell["success_rate"] == pytest.approx(k / n)
+            assert (cell["ci_low"], cell["ci_high"]) == (interval.low, interval.high)
+        assert run["outcomes"] == {o: truth["outcomes"].get(o, 0) for o in run["outcomes"]}
+        assert sum(run["outcomes"].values()) == len(truth["by_id"])
+        assert run["tokens"] == truth["tokens"]
+        assert run["cost_usd"] == pytest.approx(truth["cost"])
+    assert data["runs"][0]["complete"] is True and data["runs"][1]["complete"] is False
+    assert data["runs"][1]["cost_complete"] is False and data["runs"][0]["replayed_calls"] == 90
+    paper = {p["column"]: p for p in data["paper"]}
+    assert paper["original_cap"]["published"] is True
+    assert paper["original_cap"]["cells"][0]["success_rate"] == pytest.approx(0.72)
+
+
+def test_paired_comparison_matches_direct_count(two_runs: tuple[Path, Path]) -> None:
+    data = json.loads(cli(*map(str, two_runs), "--format", "json"))
+    base, other = (direct_counts(d)["by_id"] for d in two_runs)
+    pairs = [(base[i]["outcome"], other[i]["outcome"]) for i in base
+             if i in other and base[i]["outcome"] not in NOT_POLICY
+             and other[i]["outcome"] not in NOT_POLICY]
+    only_base = sum(a == "success" != b for a, b in pairs)
+    only_other = sum(b == "success" != a for a, b in pairs)
+    overall = data["comparisons"][0]["overall"]
+    assert (overall["pairs"], overall["only_base"], overall["only_other"]) == (
+        len(pairs), only_base, only_other)
+    assert overall["p_value"] == mcnemar_exact(only_base, only_other)
+    assert overall["diff"] == pytest.approx((only_other - only_base) / len(pairs))
+    per_cell = sum(c["pairs"] for c in data["comparisons"][0]["cells"])
+    assert per_cell == len(pairs)
+
+
+def test_csv_markdown_and_table_match_json(two_runs: tuple[Path, Path]) -> None:
+    runs = [str(p) for p in two_runs]
+    data = json.loads(cli(*runs, "--format", "json"))
+    labels = [r["label"] for r in data["runs"]]
+    rows = list(csv.DictReader(io.StringIO(cli(*runs, "--format", "csv"))))
+    markdown = cli(*runs, "--format", "markdown")
+    text = to_text(build_report([load_run(p) for p in two_runs]))
+    md_rows = markdown_rows(markdown)
+    for i, (run, label) in enumerate(zip(data["runs"], labels, strict=True)):
+        for cell in run["cells"]:
+            key = (cell["split"], cell["template"])
+            line = next(r for r in rows if (r["split"], r["template"]) == key)
+            assert int(line[f"{label} successes"]) == cell["successes"]
+            assert int(line[f"{label} n"]) == cell["n"]
+            assert float(line[f"{label} success %"]) == round(100 * cell["success_rate"], 1)
+            assert float(line[f"{label} ci95 low"]) == round(cell["ci_low"], 4)
+            found = CELL.findall(md_rows[key])[i]
+            assert found == (f"{100 * cell['success_rate']:.1f}", str(cell["successes"]),
+                             str(cell["n"]))
+            expected = f"({cell['successes']}/{cell['n']}) [{100 * cell['ci_low']:.1f}–"
+            assert expected in md_rows[key] and expected in text
+        for total in run["totals"]:
+            line = next(r for r in rows if (r["split"], r["template"]) == (total["split"],
+                                                                          "total"))
+            assert int(line[f"{label} successes"]) == total["successes"]
+            assert total["n"] == sum(c["n"] for c in run["cells"]
+                                     if c["split"] == total["split"])
+    assert "in progress, 90/120 episodes" in markdown and "in progress, 90/120" in text
+    assert "torn and skipped" in markdown
+
+
+def test_table6_layout_and_cells_outside_it(make_run: RunFactory) -> None:
+    cells = [r.key for r in load_paper("table6").rows]
+    run_dir = make_run("t6", "cap", "scripted/cap", cells=cells, per_cell=4)
+    data = json.loads(cli(str(run_dir), "--format", "json"))
+    assert data["layout"] == "table6" and len(data["runs"][0]["cells"]) == 22
+    fig2 = json.loads(cli(str(run_dir), "--format", "json", "--paper", "fig2"))
+    assert len(fig2["runs"][0]["cells"]) == 6
+    assert sum(c["episodes"] for c in fig2["runs"][0]["outside_layout"]) == 16 * 4
+    assert any("outside this layout" in note for note in fig2["footnotes"])
+    markdown = cli(str(run_dir), "--format", "markdown", "--paper", "table6")
+    assert "NL Planner (published)" in markdown and "(mean of 5)" in markdown
+
+
+def test_output_file_and_plot(two_runs: tuple[Path, Path], tmp_path: Path) -> None:
+    out, plot = tmp_path / "out" / "table.txt", tmp_path / "chart.png"
+    cli(*map(str, two_runs), "--output", str(out), "--plot", str(plot))
+    assert "Success by template" in out.read_text()
+    assert plot.read_bytes().startswith(b"\x89PNG")
+
+
+def test_missing_run_is_a_clean_error(tmp_path: Path) -> None:
+    result = CliRunner().invoke(app, ["report", str(tmp_path / "missing")])
+    message = " ".join(result.output.split())  # rich wraps long messages
+    assert result.exit_code == 1
+    assert "does not exist; pass the output directory" in message and "Traceback" not in message
+    result = CliRunner().invoke(app, ["report", str(tmp_path), "--format", "html"])
+    assert result.exit_code == 1 and "no episodes.jsonl" in " ".join(result.output.split())
