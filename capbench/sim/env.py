@@ -1,0 +1,306 @@
+"""`TabletopEnv`: CaP's simulated tabletop (UR5e, gripper, blocks, bowls) in PyBullet DIRECT.
+
+One env owns one PyBullet client and never shares it. Everything is capped in simulation
+steps and the physics parameters are pinned, so the same scene and the same actions give
+bit-identical poses in any process (and after any number of earlier resets).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+import pybullet as pb
+
+from capbench.errors import SceneError, UnknownObjectError, WorkspaceError
+from capbench.scene import (
+    BLOCK_SIZE,
+    BOWL_DIAMETER,
+    COLORS,
+    WORKSPACE_X,
+    WORKSPACE_Y,
+    ObjectPose,
+    SceneSpec,
+    SceneState,
+)
+from capbench.sim import kinematics as kin
+from capbench.sim.camera import Camera, render
+from capbench.sim.robot import ASSETS, Motion, MotionParams, Robot, Stepper
+
+TIMESTEP = 1.0 / 240.0
+SOLVER_ITERATIONS = 50
+SETTLE_STEPS = 100  # after reset: 0.42 s of simulated time
+TOOL_Z = (0.0, 0.4)  # reachable TCP heights everywhere in the workspace
+HOVER_Z = 0.2  # CaP's hover height, above a four-block tower with a block in hand
+MIN_GRASP_Z = 0.022  # keeps the finger tips 3 mm above the table
+APPROACH_GAP = 0.015  # the last, slow and contact-checked stretch of lowering
+PLACE_OVERSHOOT = 0.02  # how far below the requested height lowering may go before contact
+BOWL_HEIGHT = 0.045
+BOWL_FLOOR = 0.006
+
+
+@dataclass(frozen=True)
+class ActionResult:
+    """What one robot action did. `ok=False` is a physical failure, not an exception."""
+
+    ok: bool
+    reason: str
+    steps: int
+
+
+class TabletopEnv:
+    """The tabletop scene with a UR5e; see DESIGN.md §3 and docs/sim.md."""
+
+    def __init__(self, *, image_size: int = 240, params: MotionParams | None = None) -> None:
+        self.image_size = image_size
+        self.params = params or MotionParams()
+        self.client = pb.connect(pb.DIRECT)
+        self._stepper = Stepper(self.client)
+        self._robot: Robot | None = None
+        self._bodies: dict[str, int] = {}
+        self._scene = SceneSpec(objects=())
+
+    # --- lifecycle ---------------------------------------------------------------------
+    def reset(self, scene: SceneSpec) -> SceneState:
+        """Build `scene` from scratch, put the arm at home and let everything settle."""
+        _validate(scene)
+        client = self.client
+        pb.resetSimulation(physicsClientId=client)
+        pb.setPhysicsEngineParameter(
+            fixedTimeStep=TIMESTEP, numSolverIterations=SOLVER_ITERATIONS, numSubSteps=0,
+            deterministicOverlappingPairs=1, enableConeFriction=1, physicsClientId=client,
+        )
+        pb.setGravity(0, 0, -9.81, physicsClientId=client)
+        pb.loadURDF(str(ASSETS / "table.urdf"), useFixedBase=True, physicsClientId=client)
+        self._stepper = Stepper(self.client)
+        self._robot = Robot(client, self._stepper, self.params, TIMESTEP)
+        self._bodies = {}
+        for obj in scene.objects:
+            if obj.kind == "block":
+                body = pb.loadURDF(str(ASSETS / "block.urdf"), [obj.x, obj.y, BLOCK_SIZE / 2],
+                                   physicsClientId=client)
+            else:
+                body = pb.loadURDF(str(ASSETS / "bowl.urdf"), [obj.x, obj.y, 0.0],
+                                   useFixedBase=True, physicsClientId=client)
+            rgba = [c / 255 for c in COLORS[obj.color]] + [1.0]
+            pb.changeVisualShape(body, -1, rgbaColor=rgba, physicsClientId=client)
+            self._bodies[obj.name] = body
+        self._scene = scene
+        self._stepper.step(SETTLE_STEPS)
+        return self.state()
+
+    def close(self) -> None:
+        if self.client >= 0:
+            pb.disconnect(physicsClientId=self.client)
+            self.client = -1
+
+    def __enter__(self) -> TabletopEnv:
+        return self
+
+    def __exit__(self, *_: object) -> None:
+        self.close()
+
+    # --- counters ----------------------------------------------------------------------
+    @property
+    def sim_steps(self) -> int:
+        return self._stepper.steps
+
+    @property
+    def physics_seconds(self) -> float:
+        return self._stepper.seconds
+
+    # --- state -------------------------------------------------------------------------
+    @property
+    def scene(self) -> SceneSpec:
+        return self._scene
+
+    def state(self) -> SceneState:
+        poses = []
+        for obj in self._scene.objects:
+            pos, orn = pb.getBasePositionAndOrientation(self._bodies[obj.name],
+                                                        physicsClientId=self.client)
+            poses.append(ObjectPose(name=obj.name, kind=obj.kind, position=tuple(pos),
+                                    orientation=tuple(orn)))
+        return SceneState(objects=tuple(poses))
+
+    def set_state(self, state: SceneState) -> None:
+        """Teleport objects to recorded poses (for pictures; physics is not stepped)."""
+        for pose in state.objects:
+            body = self._body(pose.name)
+            pb.resetBasePositionAndOrientation(body, pose.position, pose.orientation,
+                                               physicsClientId=self.client)
+            pb.resetBaseVelocity(body, [0, 0, 0], [0, 0, 0], physicsClientId=self.client)
+
+    def object_aabb(self, name: str) -> tuple[np.ndarray, np.ndarray]:
+        """Axis-aligned bounds of an object's true geometry (no collision margin)."""
+        pos, orn = pb.getBasePositionAndOrientation(self._body(name), physicsClientId=self.client)
+        kind = next(o.kind for o in self._scene.objects if o.name == name)
+        if kind == "block":
+            half = np.full(3, BLOCK_SIZE / 2)
+            local = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1)
+                              for sz in (-1, 1)]) * half
+        else:
+            r = BOWL_DIAMETER / 2
+            local = np.array([[sx * r, sy * r, z] for sx in (-1, 1) for sy in (-1, 1)
+                              for z in (0.0, BOWL_HEIGHT)])
+        rot = np.array(pb.getMatrixFromQuaternion(orn)).reshape(3, 3)
+        corners = local @ rot.T + np.array(pos)
+        return corners.min(axis=0), corners.max(axis=0)
+
+    def tool_position(self) -> np.ndarray:
+        return self._arm().tcp_position()
+
+    def gripper_gap(self) -> float:
+        return self._arm().finger_gap()
+
+    # --- actions -----------------------------------------------------------------------
+    def move_to(self, xyz: np.ndarray | tuple[float, float, float]) -> ActionResult:
+        """Move the tool to `xyz`, pointing down, keeping the gripper as it is."""
+        target = check_workspace(xyz)
+        start = self.sim_steps
+        reason = self._move(target, fine=True)
+        return ActionResult(ok=reason is None, reason=reason or "ok", steps=self.sim_steps - start)
+
+    def pick_place(self, pick_xyz: np.ndarray | tuple[float, float, float],
+                   place_xyz: np.ndarray | tuple[float, float, float]) -> ActionResult:
+        """CaP's sequence: hover, descend, close, lift, move, lower until contact, open, retreat.
+
+        `pick_xyz` is the point to grasp (an object's centre); `place_xyz` is where the
+        grasped point should end up. Lowering stops at first contact of the held object.
+        """
+        pick, place = check_workspace(pick_xyz), check_workspace(place_xyz)
+        start = self.sim_steps
+        reason = self._pick_place(pick, place)
+        return ActionResult(ok=reason is None, reason=reason or "ok", steps=self.sim_steps - start)
+
+    def _pick_place(self, pick: np.ndarray, place: np.ndarray) -> str | None:
+        robot = self._arm()
+        pick_z = max(float(pick[2]), MIN_GRASP_Z)
+        above, grasp = (pick[0], pick[1], HOVER_Z), (pick[0], pick[1], pick_z)
+        for target, fine in ((above, False), (grasp, True)):
+            if (reason := self._move(np.array(target), fine=fine)) is not None:
+                return reason
+        robot.set_gripper(closed=True)
+        held = robot.held_body()
+        if robot.finger_gap() < self.params.empty_gap or held is None:
+            robot.set_gripper(closed=False)
+            self._move(np.array([pick[0], pick[1], HOVER_Z]), fine=False)
+            return "grasp closed on nothing"
+        for target in ((pick[0], pick[1], HOVER_Z), (place[0], place[1], HOVER_Z)):
+            if (reason := self._move(np.array(target), fine=False)) is not None:
+                return reason
+        if robot.held_body() != held:
+            robot.set_gripper(closed=False)
+            return "object slipped from the gripper while moving"
+        # Joint-space moves bow a few mm off the vertical: come down fast to just above the
+        # requested height, so the final, contact-stopped lowering is short and straight.
+        place_z = float(place[2])
+        approach = np.array([place[0], place[1], min(place_z + APPROACH_GAP, HOVER_Z)])
+        touching = lambda: self._touches_other(held)  # noqa: E731
+        if self._move(approach, fine=True, stop_when=touching) is None and not touching():
+            low = np.array([place[0], place[1], max(place_z - PLACE_OVERSHOOT, MIN_GRASP_Z)])
+            self._move(low, fine=True, stop_when=touching)
+        robot.set_gripper(closed=False)
+        return self._move(np.array([place[0], place[1], HOVER_Z]), fine=False)
+
+    def _move(self, target: np.ndarray, *, fine: bool,
+              stop_when: Callable[[], bool] | None = None) -> str | None:
+        """Move the TCP to `target`; None on success, else why not."""
+        robot = self._arm()
+        solution = kin.solve_ik(target, robot.q_command)
+        if not solution.ok():
+            solution = kin.solve_ik(target, kin.HOME_Q)
+        if not solution.ok():
+            return (f"no arm pose reaches {_fmt(target)} "
+                    f"(IK residual {solution.position_error * 1000:.1f} mm)")
+        distance = float(np.linalg.norm(target - kin.tcp_position(robot.q_command)))
+        slow = fine and target[2] < HOVER_Z - 1e-6
+        motion: Motion = robot.move_joints(
+            solution.q, tool_distance=distance,
+            tool_speed=self.params.slow_tool_speed if slow else self.params.tool_speed,
+            tolerance=1e-3 if fine else 1e-2,
+            stop_when=stop_when,
+        )
+        if motion.reached or motion.stopped:
+            return None
+        return f"arm did not reach {_fmt(target)} within {motion.steps} steps"
+
+    def _touches_other(self, held: int) -> bool:
+        robot = self._arm().body
+        contacts = pb.getContactPoints(bodyA=held, physicsClientId=self.client)
+        return any(c[2] != robot for c in contacts)
+
+    # --- pictures ----------------------------------------------------------------------
+    def render(self, camera: Camera = "top") -> np.ndarray:
+        return render(self.client, camera, self.image_size)
+
+    def start_recording(self, every_n_steps: int = 24, camera: Camera = "front") -> None:
+        """Grab a frame from `camera` every `every_n_steps` steps (rendering never steps)."""
+        if every_n_steps < 1:
+            raise ValueError("every_n_steps must be at least 1")
+        self._stepper.frame_every = every_n_steps
+        self._stepper.frames = []
+        self._stepper.grab = lambda: self.render(camera)
+
+    def stop_recording(self) -> list[np.ndarray]:
+        frames = self._stepper.frames
+        self._stepper.frame_every = 0
+        self._stepper.frames = []
+        self._stepper.grab = None
+        return frames
+
+    # --- helpers -----------------------------------------------------------------------
+    def _arm(self) -> Robot:
+        if self._robot is None:
+            raise SceneError("the env has no scene yet: call reset(scene) first")
+        return self._robot
+
+    def _body(self, name: str) -> int:
+        if name not in self._bodies:
+            raise UnknownObjectError(
+                f"no object named {name!r}; the scene has: {', '.join(self._bodies) or 'nothing'}"
+            )
+        return self._bodies[name]
+
+
+def check_workspace(xyz: np.ndarray | tuple[float, ...]) -> np.ndarray:
+    """`xyz` as a float array, or WorkspaceError naming the bounds it breaks."""
+    point = np.asarray(xyz, dtype=float).reshape(-1)
+    if point.shape != (3,) or not np.all(np.isfinite(point)):
+        raise WorkspaceError(f"a target must be three finite numbers (x, y, z), got {xyz!r}")
+    for value, (low, high), axis in zip(point, (WORKSPACE_X, WORKSPACE_Y, TOOL_Z), "xyz",
+                                        strict=True):
+        if not low <= value <= high:
+            raise WorkspaceError(
+                f"target {_fmt(point)} is outside the workspace: {axis} must be in "
+                f"[{low}, {high}] (x in {list(WORKSPACE_X)}, y in {list(WORKSPACE_Y)}, "
+                f"z in {list(TOOL_Z)} m)"
+            )
+    return point
+
+
+def _validate(scene: SceneSpec) -> None:
+    names = [o.name for o in scene.objects]
+    if len(set(names)) != len(names):
+        raise SceneError(f"object names must be unique, got {names}")
+    radius = {"block": BLOCK_SIZE * 0.75, "bowl": BOWL_DIAMETER / 2}
+    for i, obj in enumerate(scene.objects):
+        if obj.kind not in radius:
+            raise SceneError(f"{obj.name!r}: kind must be 'block' or 'bowl', got {obj.kind!r}")
+        if obj.color not in COLORS:
+            raise SceneError(f"{obj.name!r}: unknown colour {obj.color!r}; known: "
+                             f"{', '.join(COLORS)}")
+        if not (WORKSPACE_X[0] <= obj.x <= WORKSPACE_X[1]
+                and WORKSPACE_Y[0] <= obj.y <= WORKSPACE_Y[1]):
+            raise SceneError(f"{obj.name!r} at ({obj.x:.3f}, {obj.y:.3f}) is off the workspace "
+                             f"x in {list(WORKSPACE_X)}, y in {list(WORKSPACE_Y)}")
+        for other in scene.objects[:i]:
+            gap = float(np.hypot(obj.x - other.x, obj.y - other.y))
+            if gap < radius[obj.kind] + radius[other.kind]:
+                raise SceneError(f"{obj.name!r} and {other.name!r} overlap "
+                                 f"({gap:.3f} m apart)")
+
+
+def _fmt(point: np.ndarray) -> str:
+    return "(" + ", ".join(f"{v:.3f}" for v in point) + ")"

@@ -1,0 +1,206 @@
+"""The UR5e and its gripper inside one PyBullet client: joint motion, grasping, contacts.
+
+Motion is cheap in Python on purpose: a move is one IK solve and one motor command per
+joint (synchronised maximum velocities, so the joints arrive together along a straight
+line in joint space), then plain `stepSimulation` calls with a convergence check every
+few steps. Every loop is capped in simulation steps, never in wall time.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pybullet as pb
+
+from capbench.sim import kinematics as kin
+
+ASSETS = Path(__file__).parent / "assets"
+ARM_JOINTS = tuple(f"joint{i}" for i in range(1, 7))
+FINGER_JOINTS = ("left_finger_joint", "right_finger_joint")
+FINGER_TRAVEL = 0.0425  # each finger; the stroke is twice this (85 mm)
+
+
+@dataclass(frozen=True)
+class MotionParams:
+    """Speeds, gains and caps of the controller (pinned: they shape the trajectory)."""
+
+    tool_speed: float = 0.6  # m/s, straight-line estimate used to time a move
+    slow_tool_speed: float = 0.25  # m/s, for descending onto a grasp or a placement
+    joint_speed: float = kin.JOINT_MAX_VELOCITY  # rad/s cap for the fastest joint
+    min_joint_speed: float = 0.05  # rad/s, so a joint that barely moves still catches up
+    position_gain: float = 0.3
+    check_every: int = 4  # steps between convergence / contact checks
+    extra_steps: int = 240  # cap on steps beyond a move's nominal duration
+    grip_force: float = 60.0  # N per finger
+    finger_speed: float = 0.2  # m/s
+    gripper_steps: int = 120  # cap on closing or opening
+    empty_gap: float = 0.01  # m: fingers closer than this hold nothing
+    squeeze: float = 0.004  # m: how far past the mean closing each finger is aimed
+
+
+@dataclass(frozen=True)
+class Motion:
+    reached: bool  # converged within tolerance
+    stopped: bool  # ended early because `stop_when` fired
+    steps: int
+
+
+class Stepper:
+    """Advances the world; counts steps, times only `stepSimulation`, grabs GIF frames."""
+
+    def __init__(self, client: int) -> None:
+        self.client = client
+        self.steps = 0
+        self.seconds = 0.0
+        self.frame_every = 0
+        self.frames: list[np.ndarray] = []
+        self.grab: Callable[[], np.ndarray] | None = None
+
+    def step(self, n: int) -> None:
+        client = self.client
+        if self.frame_every and self.grab is not None:
+            for _ in range(n):
+                start = time.perf_counter()
+                pb.stepSimulation(physicsClientId=client)
+                self.seconds += time.perf_counter() - start
+                self.steps += 1
+                if self.steps % self.frame_every == 0:
+                    self.frames.append(self.grab())
+            return
+        start = time.perf_counter()
+        for _ in range(n):
+            pb.stepSimulation(physicsClientId=client)
+        self.seconds += time.perf_counter() - start
+        self.steps += n
+
+
+class Robot:
+    """Arm and gripper of one loaded `ur5e_gripper.urdf`."""
+
+    def __init__(self, client: int, stepper: Stepper, params: MotionParams, dt: float) -> None:
+        self.client = client
+        self.stepper = stepper
+        self.params = params
+        self.dt = dt
+        self.body = pb.loadURDF(str(ASSETS / "ur5e_gripper.urdf"), [0, 0, 0], useFixedBase=True,
+                                physicsClientId=client)
+        index = {pb.getJointInfo(self.body, j, physicsClientId=client)[1].decode(): j
+                 for j in range(pb.getNumJoints(self.body, physicsClientId=client))}
+        self.arm = [index[name] for name in ARM_JOINTS]
+        self.fingers = [index[name] for name in FINGER_JOINTS]
+        self.tcp_link = index["tcp_joint"]
+        self.q_command = kin.HOME_Q.copy()
+        for joint, q in zip(self.arm, kin.HOME_Q, strict=True):
+            pb.resetJointState(self.body, joint, q, 0.0, physicsClientId=client)
+        self.gripping = False
+        self._command_arm(kin.HOME_Q, np.full(6, params.joint_speed))
+        self._command_fingers(0.0, 0.0)
+
+    # --- state -------------------------------------------------------------------------
+    def joint_positions(self) -> np.ndarray:
+        states = pb.getJointStates(self.body, self.arm, physicsClientId=self.client)
+        return np.array([s[0] for s in states])
+
+    def tcp_position(self) -> np.ndarray:
+        link = pb.getLinkState(self.body, self.tcp_link, computeForwardKinematics=True,
+                               physicsClientId=self.client)
+        return np.array(link[4])
+
+    def finger_gap(self) -> float:
+        states = pb.getJointStates(self.body, self.fingers, physicsClientId=self.client)
+        return 2 * FINGER_TRAVEL - (states[0][0] + states[1][0])
+
+    def held_body(self) -> int | None:
+        """The body touched by both fingers, if any."""
+        touching = [
+            {c[2] for c in pb.getContactPoints(bodyA=self.body, linkIndexA=f,
+                                               physicsClientId=self.client) if c[2] != self.body}
+            for f in self.fingers
+        ]
+        both = sorted(touching[0] & touching[1])
+        return both[0] if both else None
+
+    # --- motor commands --------------------------------------------------------------
+    def _command_arm(self, q: np.ndarray, max_velocity: np.ndarray) -> None:
+        for joint, target, force, vmax in zip(self.arm, q, kin.JOINT_EFFORT, max_velocity,
+                                              strict=True):
+            pb.setJointMotorControl2(self.body, joint, pb.POSITION_CONTROL, targetPosition=target,
+                                     force=force, maxVelocity=vmax,
+                                     positionGain=self.params.position_gain,
+                                     physicsClientId=self.client)
+        self.q_command = np.asarray(q, dtype=float).copy()
+
+    def _command_fingers(self, left: float, right: float) -> None:
+        for joint, closing in zip(self.fingers, (left, right), strict=True):
+            pb.setJointMotorControl2(self.body, joint, pb.POSITION_CONTROL, targetPosition=closing,
+                                     force=self.params.grip_force,
+                                     maxVelocity=self.params.finger_speed,
+                                     physicsClientId=self.client)
+
+    def _squeeze(self) -> None:
+        """Aim both fingers just past their mean closing.
+
+        URDF mimic joints are ignored by PyBullet, and two force-saturated fingers leave a
+        grasped block free to slide along the closing axis; re-aiming both at the mean
+        every few steps keeps the grip symmetric, so the block stays centred on the tool.
+        """
+        states = pb.getJointStates(self.body, self.fingers, physicsClientId=self.client)
+        target = min(0.5 * (states[0][0] + states[1][0]) + self.params.squeeze, FINGER_TRAVEL)
+        self._command_fingers(target, target)
+
+    def _advance(self) -> None:
+        self.stepper.step(self.params.check_every)
+        if self.gripping:
+            self._squeeze()
+
+    # --- motions -----------------------------------------------------------------------
+    def move_joints(self, q: np.ndarray, *, tool_distance: float, tool_speed: float,
+                    tolerance: float, stop_when: Callable[[], bool] | None = None) -> Motion:
+        """Drive the arm to `q`; return when the TCP is within `tolerance` metres of where
+        `q` puts it (a wrist joint may sit a little off without moving the tool), when
+        `stop_when` fires, or at the step cap."""
+        p = self.params
+        delta = np.abs(q - self.joint_positions())
+        duration = max(float(delta.max()) / p.joint_speed, tool_distance / tool_speed, 4 * self.dt)
+        self._command_arm(q, np.maximum(delta / duration, p.min_joint_speed))
+        goal = kin.tcp_position(q)
+        cap = int(np.ceil(duration / self.dt)) + p.extra_steps
+        steps = 0
+        while steps < cap:
+            self._advance()
+            steps += p.check_every
+            if stop_when is not None and stop_when():
+                self.hold()
+                return Motion(reached=False, stopped=True, steps=steps)
+            if np.linalg.norm(kin.tcp_position(self.joint_positions()) - goal) < tolerance:
+                return Motion(reached=True, stopped=False, steps=steps)
+        return Motion(reached=False, stopped=False, steps=steps)
+
+    def hold(self) -> None:
+        """Stop where the arm is now."""
+        self._command_arm(self.joint_positions(), np.full(6, self.params.joint_speed))
+
+    def set_gripper(self, closed: bool) -> int:
+        """Close (squeezing with `grip_force`) or open; return the steps taken."""
+        p = self.params
+        self.gripping = closed
+        if closed:
+            self._squeeze()
+        else:
+            self._command_fingers(0.0, 0.0)
+        steps = 0
+        previous = self.finger_gap()
+        while steps < p.gripper_steps:
+            self._advance()
+            steps += p.check_every
+            gap = self.finger_gap()
+            if not closed and gap > 2 * FINGER_TRAVEL - 1e-3:
+                break
+            if closed and abs(gap - previous) < 1e-5:
+                break
+            previous = gap
+        return steps
