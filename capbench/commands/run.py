@@ -1,0 +1,112 @@
+"""`capbench run` (run an experiment config) and `capbench validate` (check one, run nothing)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import TYPE_CHECKING, Annotated
+
+import typer
+import yaml
+from rich.console import Console
+from rich.table import Table
+
+from capbench.commands import err_console, run_cli
+
+if TYPE_CHECKING:
+    from capbench.runner import RunSummary
+
+console = Console()
+
+ConfigArg = Annotated[Path, typer.Argument(help="Experiment YAML, e.g. configs/demo.yaml.")]
+SetOption = Annotated[
+    list[str] | None,
+    typer.Option("--set", help="Override a field, YAML-typed: --set tasks.episodes_per_cell=5."),
+]
+
+
+def register(app: typer.Typer) -> None:
+    app.command("run")(run_command)
+    app.command("validate")(validate_command)
+
+
+def run_command(
+    config: ConfigArg,
+    workers: Annotated[int | None, typer.Option(min=1, help="Worker processes.")] = None,
+    limit: Annotated[
+        int | None, typer.Option(min=1, help="Run only the first K episodes of the plan.")
+    ] = None,
+    resume: Annotated[bool, typer.Option(help="Continue the run in the output dir.")] = False,
+    retry_errors: Annotated[
+        bool, typer.Option(help="With --resume, also rerun llm_error and infra_error episodes.")
+    ] = False,
+    output: Annotated[Path | None, typer.Option(help="Run directory (output.dir).")] = None,
+    set_: SetOption = None,
+    progress: Annotated[bool, typer.Option(help="Show the progress bar.")] = True,
+) -> None:
+    """Run an experiment: every episode of the config, streamed to DIR/episodes.jsonl."""
+    from capbench import runner
+    from capbench.config import check_runnable, load_config
+
+    overrides = list(set_ or [])
+    if workers is not None:
+        overrides.append(f"execution.workers={workers}")
+    if output is not None:
+        overrides.append(f"output.dir={output}")
+
+    def go() -> runner.RunSummary:
+        cfg = load_config(config, overrides)
+        check_runnable(cfg)
+        return runner.run(cfg, limit=limit, resume=resume, retry_errors=retry_errors,
+                          progress=progress)
+
+    try:
+        summary = run_cli(go)
+    except KeyboardInterrupt:
+        err_console.print(
+            "[yellow]interrupted:[/] finished episodes are kept; continue with "
+            f"`capbench run {config} --resume` (same --set/--output)", highlight=False,
+        )
+        raise typer.Exit(130) from None
+    _print_summary(summary)
+
+
+def _print_summary(summary: RunSummary) -> None:
+    manifest = summary.manifest
+    table = Table(title=f"{manifest.name}: {manifest.done}/{manifest.planned} episodes")
+    table.add_column("outcome")
+    table.add_column("episodes", justify="right")
+    for outcome, count in manifest.counts.items():
+        if count:
+            table.add_row(outcome, str(count))
+    console.print(table)
+    cost = "unknown" if manifest.cost_usd is None else f"${manifest.cost_usd:.4f}"
+    console.print(
+        f"cost {cost}, wall {summary.stats.wall_s:.1f} s -> {summary.directory}\n"
+        f"tables: capbench report {summary.directory}", highlight=False,
+    )
+
+
+def validate_command(
+    config: ConfigArg,
+    set_: SetOption = None,
+    show: Annotated[bool, typer.Option(help="Print the resolved config.")] = False,
+) -> None:
+    """Check a config (schema, strategy options, cassette) without running anything."""
+    from capbench.config import check_runnable, load_config
+    from capbench.episode import plan_episodes
+
+    def go() -> None:
+        cfg = load_config(config, list(set_ or []))
+        check_runnable(cfg)
+        episodes = plan_episodes(cfg)
+        cells = len({(ep.split, ep.template) for ep in episodes})
+        console.print(
+            f"{config}: valid; {len(episodes)} episodes ({cells} cells x "
+            f"{cfg.tasks.episodes_per_cell}, suite {cfg.tasks.suite}), strategy "
+            f"{cfg.strategy.name}, model {cfg.model_name}, output {cfg.output_dir}",
+            highlight=False,
+        )
+        if show:
+            console.print(yaml.safe_dump(cfg.resolved(), sort_keys=False), highlight=False)
+
+    run_cli(go)

@@ -1,0 +1,179 @@
+"""Run one episode inside a worker and turn whatever happened into an `EpisodeRecord`.
+
+A worker builds one `EpisodeRunner` (one PyBullet client, one strategy, one backend) and
+reuses it for every episode it is given; the env is reset fully each episode, so an
+outcome never depends on which worker ran it or what ran before. Nothing an episode does
+escapes as an exception: the checker decides success/failure, the policy's own failures
+map to code_error/rejected/timeout, a failed model call to llm_error and anything else to
+infra_error with the exception's last line (DESIGN.md §8).
+"""
+
+from __future__ import annotations
+
+import time
+import traceback
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+from capbench.errors import LLMError
+from capbench.llm.base import EpisodeLLM
+from capbench.policy.base import llm_call_event
+from capbench.record import EpisodeRecord, ObjectRecord, Outcome, PoseRecord, Timings, Usage
+
+if TYPE_CHECKING:
+    from capbench.config import RunConfig
+    from capbench.tasks import Episode
+
+ACTION_BUDGET = 20
+
+
+@dataclass(frozen=True, order=True)
+class EpisodeKey:
+    """What a worker needs to rebuild an episode deterministically (cheap to send)."""
+
+    split: str
+    template: str
+    index: int
+
+    @property
+    def id(self) -> str:
+        return f"{self.split}/{self.template}/{self.index}"
+
+
+def build_episode_for(config: RunConfig, key: EpisodeKey) -> Episode:
+    from capbench.tasks import Cell, build_episode
+
+    tasks = config.tasks
+    return build_episode(tasks.suite, tasks.seed, Cell(key.split, key.template), key.index)
+
+
+def plan_episodes(config: RunConfig) -> list[Episode]:
+    """The run's episodes, index-major (every cell's episode 0, then 1, ...).
+
+    Index-major order makes `--limit K` and the running success rate cover every cell.
+    """
+    from capbench.tasks import Cell, build_episodes
+
+    tasks = config.tasks
+    cells = None if tasks.cells is None else [Cell(c.split, c.template) for c in tasks.cells]
+    episodes = build_episodes(tasks.suite, tasks.seed, tasks.episodes_per_cell, cells)
+    return sorted(episodes, key=lambda ep: ep.index)  # stable: cells keep the suite's order
+
+
+def key_of(episode: Episode) -> EpisodeKey:
+    return EpisodeKey(episode.split, episode.template, episode.index)
+
+
+class EpisodeRunner:
+    """One worker's reusable machinery; call it with an `EpisodeKey` to run that episode."""
+
+    def __init__(self, config: RunConfig, worker: str) -> None:
+        from capbench.llm import build_backend
+        from capbench.policy import build_strategy
+        from capbench.sim import TabletopEnv
+
+        self._config = config
+        self._worker = worker
+        settings = None if config.llm is None else config.llm.model_settings()
+        self._strategy = build_strategy(config.strategy.name, config.strategy.options, settings)
+        self._backend = None if config.llm is None else build_backend(config.llm.backend_spec())
+        self._env = TabletopEnv()
+
+    def __call__(self, key: EpisodeKey) -> EpisodeRecord:
+        return self.run(build_episode_for(self._config, key))
+
+    def run(self, episode: Episode) -> EpisodeRecord:
+        from capbench.policy.api import RobotAPI
+        from capbench.tasks import get_template
+
+        start = time.perf_counter()
+        llm = None if self._backend is None else EpisodeLLM(self._backend, episode.id)
+        fields: dict[str, Any] = {}
+        api = None
+        try:
+            self._env.reset(episode.scene)
+            api = RobotAPI(self._env, action_budget=ACTION_BUDGET)
+            result = self._strategy.run(episode, api, llm)
+            final = self._env.state()
+            fields.update(
+                code=result.code,
+                trace=result.trace,
+                final_state=[PoseRecord.from_pose(p) for p in final.objects],
+            )
+            if result.status == "completed":
+                check = get_template(episode.template).check(episode, final)
+                outcome: Outcome = "success" if check.success else "failure"
+                fields.update(reason=check.reason, disturbed=list(check.disturbed))
+            else:
+                outcome = result.status
+                fields["reason"] = result.error or result.status
+        except LLMError as exc:
+            outcome, fields["reason"] = "llm_error", str(exc)
+            fields["trace"] = [llm_call_event(call) for call in llm.calls] if llm else []
+        except Exception as exc:
+            outcome, fields["reason"] = "infra_error", describe_exception(exc)
+        usage = episode_usage(llm)
+        timings = Timings(
+            total_s=time.perf_counter() - start, llm_s=usage.latency_s,
+            sim_s=self._env.physics_seconds,
+        )
+        return EpisodeRecord(
+            **record_identity(episode, self._config),
+            outcome=outcome,
+            success=outcome == "success",
+            usage=usage,
+            timings=timings,
+            sim_steps=self._env.sim_steps,
+            actions=0 if api is None else api.actions,
+            worker=self._worker,
+            **fields,
+        )
+
+    def close(self) -> None:
+        self._env.close()
+
+
+def failed_record(
+    episode: Episode, config: RunConfig, outcome: Outcome, reason: str, worker: str | None
+) -> EpisodeRecord:
+    """The record of an episode its worker could not finish (killed at the time limit, died)."""
+    return EpisodeRecord(
+        **record_identity(episode, config), outcome=outcome, success=False, reason=reason,
+        worker=worker,
+    )
+
+
+def record_identity(episode: Episode, config: RunConfig) -> dict[str, Any]:
+    return {
+        "id": episode.id,
+        "suite": episode.suite,
+        "split": episode.split,
+        "template": episode.template,
+        "index": episode.index,
+        "seed": episode.seed,
+        "instruction": episode.instruction,
+        "scene": [ObjectRecord.from_spec(o) for o in episode.scene.objects],
+        "strategy": config.strategy.name,
+        "model": config.model_name,
+    }
+
+
+def episode_usage(llm: EpisodeLLM | None) -> Usage:
+    if llm is None:
+        return Usage()
+    costs = [call.response.cost_usd for call in llm.calls]
+    return Usage(
+        calls=len(llm.calls),
+        prompt_tokens=sum(c.response.usage.prompt_tokens for c in llm.calls),
+        completion_tokens=sum(c.response.usage.completion_tokens for c in llm.calls),
+        cost_usd=None if None in costs else float(sum(c for c in costs if c is not None)),
+        replayed_calls=sum(c.response.replayed for c in llm.calls),
+        latency_s=sum(c.response.latency_s for c in llm.calls),
+    )
+
+
+def describe_exception(exc: BaseException) -> str:
+    """The traceback's last line plus where it was raised: enough to find the bug."""
+    last = traceback.format_exception_only(type(exc), exc)[-1].strip()
+    frames = traceback.extract_tb(exc.__traceback__)
+    return f"{last} (at {frames[-1].filename}:{frames[-1].lineno})" if frames else last

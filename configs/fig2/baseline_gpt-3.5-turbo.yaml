@@ -1,0 +1,21 @@
+# The paper's Baseline column: CaP's hierarchical LMPs on gpt-3.5-turbo.
+# Needs OPENAI_API_KEY. See docs/config.md for every field.
+name: fig2_baseline_gpt-3.5-turbo
+strategy:
+  name: cap
+llm:
+  backend: litellm
+  model: openai/gpt-3.5-turbo
+  temperature: 0.0
+  max_tokens: 1024
+  # Every call is cached here (git-ignored), so a repeated or resumed run pays nothing twice.
+  cassette: ../../results/cassettes/fig2_baseline_gpt-3.5-turbo.jsonl
+  cassette_mode: cache
+tasks:
+  suite: fig2
+  episodes_per_cell: 15
+  seed: 0
+execution:
+  # The model is the bottleneck, not the CPU: more workers than cores is fine.
+  workers: 4
+  episode_time_limit_s: 600

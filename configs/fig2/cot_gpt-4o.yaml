@@ -1,0 +1,21 @@
+# Not in the paper: one chain-of-thought call, then code, on gpt-4o.
+# Needs OPENAI_API_KEY. See docs/config.md for every field.
+name: fig2_cot_gpt-4o
+strategy:
+  name: cot
+llm:
+  backend: litellm
+  model: openai/gpt-4o
+  temperature: 0.0
+  max_tokens: 1024
+  # Every call is cached here (git-ignored), so a repeated or resumed run pays nothing twice.
+  cassette: ../../results/cassettes/fig2_cot_gpt-4o.jsonl
+  cassette_mode: cache
+tasks:
+  suite: fig2
+  episodes_per_cell: 15
+  seed: 0
+execution:
+  # The model is the bottleneck, not the CPU: more workers than cores is fine.
+  workers: 4
+  episode_time_limit_s: 600

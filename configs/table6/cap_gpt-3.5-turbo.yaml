@@ -1,0 +1,21 @@
+# CaP's Table VI on all 22 cells, gpt-3.5-turbo in place of the retired code-davinci-002.
+# Needs OPENAI_API_KEY. See docs/config.md for every field.
+name: table6_cap_gpt-3.5-turbo
+strategy:
+  name: cap
+llm:
+  backend: litellm
+  model: openai/gpt-3.5-turbo
+  temperature: 0.0
+  max_tokens: 1024
+  # Every call is cached here (git-ignored), so a repeated or resumed run pays nothing twice.
+  cassette: ../../results/cassettes/table6_cap_gpt-3.5-turbo.jsonl
+  cassette_mode: cache
+tasks:
+  suite: table6
+  episodes_per_cell: 50
+  seed: 0
+execution:
+  # The model is the bottleneck, not the CPU: more workers than cores is fine.
+  workers: 4
+  episode_time_limit_s: 600

@@ -1,0 +1,84 @@
+"""Test helpers for the runner: configs on disk, and a fake episode runner.
+
+`FakeRunner` runs in real worker processes (it is imported there by name, so it lives in
+this module, not in a test file) and misbehaves on request: the episode ids listed in the
+`CAPBENCH_FAKE_BEHAVIOUR` environment variable (JSON, inherited by spawned workers, and not
+part of the config so a resumed run sees the same config) hang, crash their worker or
+raise, so timeouts and deaths can be provoked on purpose. Every other episode gets a
+deterministic outcome from its index.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from capbench.config import RunConfig, parse_config
+from capbench.episode import EpisodeKey, build_episode_for, record_identity
+from capbench.record import EpisodeRecord
+
+
+def base_config(tmp_path: Path, **sections: Any) -> dict[str, Any]:
+    """A small oracle config on the fig2 suite, writing into tmp_path/run."""
+    raw: dict[str, Any] = {
+        "name": "test",
+        "strategy": {"name": "oracle"},
+        "tasks": {"suite": "fig2", "episodes_per_cell": 1, "seed": 0},
+        "execution": {"workers": 2, "episode_time_limit_s": 60, "memory_limit_mb": None},
+        "output": {"dir": str(tmp_path / "run")},
+    }
+    for section, values in sections.items():
+        raw[section] = {**raw.get(section, {}), **values} if isinstance(values, dict) else values
+    return raw
+
+
+def write_config(path: Path, raw: dict[str, Any]) -> Path:
+    path.write_text(yaml.safe_dump(raw, sort_keys=False), encoding="utf-8")
+    return path
+
+
+BEHAVIOUR_VAR = "CAPBENCH_FAKE_BEHAVIOUR"
+
+
+def fake_config(tmp_path: Path, **execution: Any) -> RunConfig:
+    return parse_config(base_config(tmp_path, execution=execution))
+
+
+def behaviour_env(behaviour: dict[str, str]) -> str:
+    """The env var value making `FakeRunner` misbehave: episode id (or "init") -> action."""
+    return json.dumps(behaviour)
+
+
+def fake_outcome(index: int) -> str:
+    return "success" if index % 2 == 0 else "failure"
+
+
+class FakeRunner:
+    """Stands in for `EpisodeRunner` inside a worker."""
+
+    def __init__(self, config: RunConfig, worker: str) -> None:
+        self._behaviour: dict[str, str] = json.loads(os.environ.get(BEHAVIOUR_VAR, "{}"))
+        if self._behaviour.get("init") == "raise":
+            raise RuntimeError("fake start-up failure")
+        self._config = config
+        self._worker = worker
+
+    def __call__(self, key: EpisodeKey) -> EpisodeRecord:
+        episode = build_episode_for(self._config, key)
+        action = self._behaviour.get(key.id)
+        if action == "hang":
+            time.sleep(600)
+        elif action == "crash":
+            os._exit(3)
+        elif action == "raise":
+            raise RuntimeError("fake runner bug")
+        outcome = fake_outcome(key.index)
+        return EpisodeRecord(
+            **record_identity(episode, self._config), outcome=outcome,
+            success=outcome == "success", reason="fake", worker=self._worker,
+        )
