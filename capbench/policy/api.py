@@ -1,0 +1,208 @@
+"""The robot API that model-written code sees: CaP's names and conventions (DESIGN.md §4).
+
+Keeping CaP's names (`get_obj_pos` returns xy, `put_first_on_second` takes names or
+points, corners ordered TL, TR, BL, BR) lets CaP-style prompts transfer unchanged.
+Mistakes the code can act on raise narrow `CapbenchError`s (unknown name, target off
+the table, action budget); a grasp that fails physically does not raise: it is logged
+in `action_log`, and the task checker judges the final state.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from capbench.errors import ActionBudgetError, UnknownObjectError, WorkspaceError
+from capbench.record import TraceEvent
+from capbench.scene import (
+    BLOCK_SIZE,
+    COLORS,
+    CORNERS,
+    NORMALIZED_X,
+    NORMALIZED_Y,
+    SIDES,
+    WORKSPACE_X,
+    WORKSPACE_Y,
+)
+from capbench.sim import ActionResult, TabletopEnv
+from capbench.sim.env import BOWL_FLOOR, check_workspace
+
+DEFAULT_ACTION_BUDGET = 20
+# Corners and sides in CaP's order, from normalized coordinates.
+_CORNER_ORDER = (("top left corner", (0, 1)), ("top right corner", (1, 1)),
+                 ("bottom left corner", (0, 0)), ("bottom right corner", (1, 0)))
+_SIDE_ORDER = (("top side", (0.5, 1)), ("right side", (1, 0.5)),
+               ("bottom side", (0.5, 0)), ("left side", (0, 0.5)))
+
+Point = Sequence[float] | np.ndarray
+
+
+class RobotAPI:
+    """CaP's perception and action primitives over one `TabletopEnv` episode."""
+
+    def __init__(self, env: TabletopEnv, *, action_budget: int = DEFAULT_ACTION_BUDGET) -> None:
+        self.env = env
+        self.action_budget = action_budget
+        self.actions = 0
+        self.said: list[str] = []
+        self.action_log: list[ActionResult] = []
+        self.trace: list[TraceEvent] = []
+        self._colors = {o.name: o.color for o in env.scene.objects}
+        self._kinds = {o.name: o.kind for o in env.scene.objects}
+
+    def namespace(self) -> dict[str, Any]:
+        """The names generated code may use."""
+        functions = (
+            self.get_obj_names, self.get_obj_pos, self.is_obj_visible, self.get_bbox,
+            self.get_color, self.denormalize_xy, self.get_corner_positions,
+            self.get_side_positions, self.get_corner_name, self.get_side_name,
+            self.put_first_on_second, self.get_robot_pos, self.goto_pos, self.say,
+        )
+        names: dict[str, Any] = {f.__name__: f for f in functions}
+        names["np"] = np
+        return names
+
+    # --- perception --------------------------------------------------------------------
+    def get_obj_names(self) -> list[str]:
+        return list(self._kinds)
+
+    def get_obj_pos(self, name: str) -> np.ndarray:
+        """The object's current (x, y) in metres."""
+        return np.array(self.env.state().pose(self._resolve(name)).position[:2])
+
+    def is_obj_visible(self, name: str) -> bool:
+        """True if the object is in the scene and still on the table."""
+        key = _normalize(name) if isinstance(name, str) else None
+        if key not in self._kinds:
+            return False
+        x, y, z = self.env.state().pose(key).position
+        on_table = WORKSPACE_X[0] <= x <= WORKSPACE_X[1] and WORKSPACE_Y[0] <= y <= WORKSPACE_Y[1]
+        return on_table and z > -BLOCK_SIZE
+
+    def get_bbox(self, name: str) -> np.ndarray:
+        """[xmin, ymin, zmin, xmax, ymax, zmax] of the object now."""
+        low, high = self.env.object_aabb(self._resolve(name))
+        return np.concatenate([low, high])
+
+    def get_color(self, name: str) -> tuple[int, int, int]:
+        return COLORS[self._colors[self._resolve(name)]]
+
+    # --- named places --------------------------------------------------------------------
+    def denormalize_xy(self, pt: Point) -> np.ndarray:
+        """Map [0, 1]^2 onto the square x in [-0.25, 0.25], y in [-0.75, -0.25]."""
+        u, v = np.asarray(pt, dtype=float).reshape(-1)[:2]
+        return np.array([NORMALIZED_X[0] + u * (NORMALIZED_X[1] - NORMALIZED_X[0]),
+                         NORMALIZED_Y[0] + v * (NORMALIZED_Y[1] - NORMALIZED_Y[0])])
+
+    def get_corner_positions(self) -> np.ndarray:
+        """(4, 2): top left, top right, bottom left, bottom right."""
+        return np.array([self.denormalize_xy(uv) for _, uv in _CORNER_ORDER])
+
+    def get_side_positions(self) -> np.ndarray:
+        """(4, 2): top, right, bottom, left."""
+        return np.array([self.denormalize_xy(uv) for _, uv in _SIDE_ORDER])
+
+    def get_corner_name(self, pos: Point) -> str:
+        return _nearest(pos, CORNERS)
+
+    def get_side_name(self, pos: Point) -> str:
+        return _nearest(pos, SIDES)
+
+    # --- actions -----------------------------------------------------------------------
+    def put_first_on_second(self, obj: str | Point, target: str | Point) -> None:
+        """Pick `obj` (a name or an xy) and put it on `target`.
+
+        A block target: on top of it; a bowl: into it; an xy: on the table (or whatever
+        is there) at that point; an xyz: with the grasped point at that height, lowering
+        until contact.
+        """
+        self._spend("put_first_on_second")
+        pick = self._pick_point(obj)
+        place = self._place_point(target)
+        result = self.env.pick_place(pick, place)
+        self._log("put_first_on_second", {"pick": pick.tolist(), "place": place.tolist()}, result)
+
+    def get_robot_pos(self) -> np.ndarray:
+        return self.env.tool_position()
+
+    def goto_pos(self, xyz: Point) -> None:
+        self._spend("goto_pos")
+        target = check_workspace(xyz)
+        self._log("goto_pos", {"target": target.tolist()}, self.env.move_to(target))
+
+    def say(self, msg: str) -> None:
+        self.said.append(str(msg))
+        self.trace.append(TraceEvent(kind="say", name="say", detail={"message": str(msg)}))
+
+    # --- helpers -----------------------------------------------------------------------
+    def _resolve(self, name: str) -> str:
+        key = _normalize(name) if isinstance(name, str) else None
+        if key not in self._kinds:
+            raise UnknownObjectError(
+                f"no object named {name!r}; the scene has: {', '.join(self._kinds)}"
+            )
+        return key
+
+    def _spend(self, action: str) -> None:
+        if self.actions >= self.action_budget:
+            raise ActionBudgetError(
+                f"{action}: the episode's budget of {self.action_budget} robot actions is spent"
+            )
+        self.actions += 1
+
+    def _log(self, action: str, args: dict[str, Any], result: ActionResult) -> None:
+        self.action_log.append(result)
+        self.trace.append(TraceEvent(kind="action", name=action, detail={
+            **args, "ok": result.ok, "reason": result.reason, "steps": result.steps,
+        }))
+
+    def _pick_point(self, obj: str | Point) -> np.ndarray:
+        if isinstance(obj, str):
+            return np.array(self.env.state().pose(self._resolve(obj)).position)
+        x, y = _xy(obj)
+        top = self._top_block_z(x, y)
+        return check_workspace((x, y, top - BLOCK_SIZE / 2 if top is not None else BLOCK_SIZE / 2))
+
+    def _place_point(self, target: str | Point) -> np.ndarray:
+        if isinstance(target, str):
+            name = self._resolve(target)
+            x, y, z = self.env.state().pose(name).position
+            if self._kinds[name] == "bowl":
+                return check_workspace((x, y, z + BOWL_FLOOR + BLOCK_SIZE / 2))
+            return check_workspace((x, y, self.env.object_aabb(name)[1][2] + BLOCK_SIZE / 2))
+        point = np.asarray(target, dtype=float).reshape(-1)
+        if point.shape == (3,):
+            return check_workspace(point)
+        x, y = _xy(point)
+        return check_workspace((x, y, BLOCK_SIZE / 2))
+
+    def _top_block_z(self, x: float, y: float) -> float | None:
+        """Top face of the highest block whose footprint covers (x, y)."""
+        tops = []
+        for name, kind in self._kinds.items():
+            if kind != "block":
+                continue
+            low, high = self.env.object_aabb(name)
+            if low[0] <= x <= high[0] and low[1] <= y <= high[1]:
+                tops.append(float(high[2]))
+        return max(tops) if tops else None
+
+
+def _normalize(name: str) -> str:
+    """CaP's lenient names: 'the red_block ' -> 'red block'."""
+    key = " ".join(name.replace("_", " ").strip().lower().split())
+    return key[4:] if key.startswith("the ") else key
+
+
+def _xy(point: Point) -> tuple[float, float]:
+    values = np.asarray(point, dtype=float).reshape(-1)
+    if values.shape[0] not in (2, 3):
+        raise WorkspaceError(f"a position must be (x, y) or (x, y, z) in metres, got {point!r}")
+    return float(values[0]), float(values[1])
+
+
+def _nearest(pos: Point, places: dict[str, tuple[float, float]]) -> str:
+    x, y = np.asarray(pos, dtype=float).reshape(-1)[:2]
+    return min(places, key=lambda n: (places[n][0] - x) ** 2 + (places[n][1] - y) ** 2)
