@@ -1,0 +1,142 @@
+"""`cap`: Code as Policies' hierarchy of language-model programs on the tabletop.
+
+`tabletop_ui` turns the instruction into code that may call, at run time, the LMPs
+`parse_obj_name`, `parse_position`, `parse_question` and `transform_shape_pts` (each
+writes and runs its own code and returns its `ret_val`), and fgen writes any function
+the code calls that nobody defined. Functions fgen writes are shared by every later LMP
+of the episode, as CaP's `variable_vars`. One instruction per episode, so CaP's
+`maintain_session` (appending past exchanges to the prompt) has nothing to keep.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from capbench.llm.base import EpisodeLLM, ModelSettings
+from capbench.policy.base import PolicyResult
+from capbench.policy.lmp import (
+    FunctionGenerator,
+    LMPFailure,
+    LMPSpec,
+    Session,
+    load_prompt,
+    open_session,
+    role_header,
+    scene_context,
+)
+from capbench.policy.sandbox import ExecResult
+
+if TYPE_CHECKING:
+    from capbench.policy.api import RobotAPI
+    from capbench.tasks.base import Episode
+
+TOP_LMP = "tabletop_ui"
+# name -> (include_context, has_return, return_val_name), as in CaP's tabletop configs.
+NESTED_LMPS: dict[str, tuple[bool, bool, str]] = {
+    "parse_obj_name": (True, True, "ret_val"),
+    "parse_position": (False, True, "ret_val"),
+    "parse_question": (True, True, "ret_val"),
+    "transform_shape_pts": (False, True, "new_shape_pts"),
+}
+FGEN = "fgen"
+PROMPT_FILES = (TOP_LMP, *NESTED_LMPS, FGEN)
+
+
+@dataclass(frozen=True)
+class CapPrompts:
+    """The LMP specs and system messages read from `prompts/cap/`."""
+
+    specs: dict[str, LMPSpec]
+    systems: dict[str, str]
+
+    @classmethod
+    def load(cls, prompt_dir: Path) -> CapPrompts:
+        template = load_prompt(prompt_dir, "cap/system.txt")
+        text = {name: load_prompt(prompt_dir, f"cap/{name}.txt") for name in PROMPT_FILES}
+        specs = {TOP_LMP: LMPSpec(TOP_LMP, text[TOP_LMP], include_context=True,
+                                  has_return=False)}
+        for name, (context, returns, ret_name) in NESTED_LMPS.items():
+            specs[name] = LMPSpec(name, text[name], include_context=context,
+                                  has_return=returns, return_val_name=ret_name)
+        specs[FGEN] = LMPSpec(FGEN, text[FGEN], include_context=False, has_return=False,
+                              query_prefix="# define function: ",
+                              stops=("# define function:", "objects = ["))
+        systems = {name: role_header(f"cap/{name}") + template.replace("{name}", name)
+                   for name in PROMPT_FILES}
+        return cls(specs=specs, systems=systems)
+
+
+@dataclass
+class _Hierarchy:
+    """One episode's LMPs: the robot API, the nested LMP callables and fgen's functions."""
+
+    prompts: CapPrompts
+    session: Session
+    api_names: dict[str, Any]
+    fgen: FunctionGenerator
+    functions: dict[str, Any] = field(default_factory=dict)
+
+    def scope(self) -> dict[str, Any]:
+        lmps = {name: _NestedLMP(self, name) for name in NESTED_LMPS}
+        return {**self.api_names, **lmps, **self.functions}
+
+    def write(self, name: str, query: str, context: str) -> str:
+        """Ask LMP `name` for code, then let fgen define what that code lacks."""
+        spec = self.prompts.specs[name]
+        messages = spec.messages(self.prompts.systems[name], query, context)
+        answer = self.session.ask(name, messages).content or ""
+        code = spec.code_from(answer, query, context)
+        self.functions.update(self.fgen.new_functions(code, self.scope()))
+        return f"{context}\n{code}" if spec.include_context and context else code
+
+
+@dataclass(frozen=True)
+class _NestedLMP:
+    """An LMP as generated code sees it: `parse_obj_name('the blocks', context)` etc."""
+
+    hierarchy: _Hierarchy
+    name: str
+
+    def __call__(self, query: Any, context: Any = "", **kwargs: Any) -> Any:
+        spec = self.hierarchy.prompts.specs[self.name]
+        session = self.hierarchy.session
+        code = self.hierarchy.write(self.name, str(query), str(context))
+        namespace = {**self.hierarchy.scope(), **kwargs}
+        result = session.run_code(self.name, code, namespace)
+        if result.status != "completed":
+            raise session.fail_nested(self.name, result)
+        if spec.has_return:
+            if spec.return_val_name not in namespace:
+                missing = ExecResult(status="code_error",
+                                     error=f"its code did not set {spec.return_val_name}")
+                raise session.fail_nested(self.name, missing)
+            return namespace[spec.return_val_name]
+        return None
+
+
+@dataclass(frozen=True)
+class CapStrategy:
+    """CaP's few-shot LMP hierarchy, adapted to chat models."""
+
+    settings: ModelSettings
+    prompts: CapPrompts
+    fgen_depth: int
+    time_limit_s: float | None
+    name: str = "cap"
+
+    def run(self, episode: Episode, api: RobotAPI, llm: EpisodeLLM | None) -> PolicyResult:
+        session = open_session(self.name, llm, self.settings, self.time_limit_s)
+        fgen = FunctionGenerator(self.prompts.specs[FGEN], self.prompts.systems[FGEN],
+                                 session, self.fgen_depth)
+        hierarchy = _Hierarchy(self.prompts, session, api.namespace(), fgen)
+        context = scene_context(hierarchy.api_names)
+        try:
+            code = hierarchy.write(TOP_LMP, episode.instruction, context)
+        except LMPFailure as failure:
+            session.note("note", TOP_LMP, outcome="fgen failed before the program ran")
+            return PolicyResult(status=failure.status, code=None, error=str(failure),
+                                trace=session.trace)
+        result = session.run_code(TOP_LMP, code, hierarchy.scope(), top_level=True)
+        return session.policy_result(code, result)

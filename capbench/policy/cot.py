@@ -1,0 +1,80 @@
+"""`cot`: one call that reasons first (objects, spatial relations, plan), then writes code.
+
+The answer's last fenced code block is the program; everything before it is the
+reasoning, kept in the trace. There is no repair and no nested LMP: the point of the
+strategy is what a single deliberate answer achieves.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from capbench.llm.base import EpisodeLLM, ModelSettings
+from capbench.policy.base import PolicyResult
+from capbench.policy.lmp import (
+    load_prompt,
+    open_session,
+    role_header,
+    scene_context,
+    split_last_fenced_block,
+)
+from capbench.policy.sandbox import clean_code
+
+if TYPE_CHECKING:
+    from capbench.policy.api import RobotAPI
+    from capbench.tasks.base import Episode
+
+CALLER = "cot"
+_CODE_MARKER = "Code:"
+
+
+def split_reasoning(answer: str) -> tuple[str, str]:
+    """(reasoning, code) of a CoT answer: the last fenced block, else what follows `Code:`."""
+    split = split_last_fenced_block(answer)
+    if split is None and _CODE_MARKER in answer:
+        before, _, after = answer.rpartition(_CODE_MARKER)
+        split = before, after
+    reasoning, code = split if split is not None else ("", answer)
+    return reasoning.strip(), clean_code(code)
+
+
+def user_message(objects_line: str, instruction: str) -> str:
+    """The query in CaP's format: the scene's objects, then the instruction as a comment."""
+    return f"{objects_line}\n# {instruction}."
+
+
+@dataclass(frozen=True)
+class CotStrategy:
+    """A single chain-of-thought answer: reasoning, then the whole program."""
+
+    settings: ModelSettings
+    system: str
+    time_limit_s: float | None
+    name: str = "cot"
+
+    @classmethod
+    def from_prompts(cls, settings: ModelSettings, prompt_dir: Path,
+                     time_limit_s: float | None) -> CotStrategy:
+        system = role_header(f"cot/{CALLER}") + load_prompt(prompt_dir, "cot/system.txt")
+        return cls(settings=settings, system=system, time_limit_s=time_limit_s)
+
+    def run(self, episode: Episode, api: RobotAPI, llm: EpisodeLLM | None) -> PolicyResult:
+        session = open_session(self.name, llm, self.settings, self.time_limit_s)
+        namespace = api.namespace()
+        messages = [
+            {"role": "system", "content": self.system},
+            {"role": "user", "content": user_message(scene_context(namespace),
+                                                     episode.instruction)},
+        ]
+        answer = session.ask(CALLER, messages).content or ""
+        reasoning, code = split_reasoning(answer)
+        session.note("note", CALLER, reasoning=reasoning)
+        if not code.strip():
+            error = "the answer held no code block"
+            session.note("sandbox_error", CALLER, status="code_error", error=error)
+            return PolicyResult(status="code_error", code=None, error=error,
+                                trace=session.trace)
+        result = session.run_code(CALLER, code, namespace, top_level=True)
+        return session.policy_result(code, result)

@@ -1,0 +1,272 @@
+"""`multi_agent`: the seed paper's chain UI -> ObjectParser -> PositionParser ->
+FunctionGenerator -> Executor, Swarm-style (see `swarm.py`).
+
+Shared context variables carry the command, the scene's objects, the UI's task summary,
+the parsed object names, the positions (name -> Python expression), helper functions,
+the code and the errors. The Executor runs `parsed_objects = [...]`, `positions = {...}`,
+the helpers and the code as one program; if it fails and repairs are left, the error
+goes back to the FunctionGenerator. With `tool_calling` off, the agents run in that
+fixed order, each answering with its function's arguments as JSON, and the Executor
+step needs no model: the same functions, the same flow.
+"""
+
+from __future__ import annotations
+
+import ast
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from capbench.errors import SandboxRejection
+from capbench.llm.base import EpisodeLLM, ModelSettings
+from capbench.policy import swarm
+from capbench.policy.base import PolicyResult
+from capbench.policy.lmp import Session, load_prompt, open_session, role_header
+from capbench.policy.sandbox import ExecResult, check_code, clean_code
+from capbench.policy.swarm import Agent, ContextVariables, Function, Result
+
+if TYPE_CHECKING:
+    from capbench.policy.api import RobotAPI
+    from capbench.tasks.base import Episode
+
+AGENT_FILES = {"UI": "ui", "ObjectParser": "object_parser",
+               "PositionParser": "position_parser", "FunctionGenerator": "function_generator",
+               "Executor": "executor"}
+CHAIN = tuple(AGENT_FILES)
+_NONE = "(none yet)"
+
+_STR = {"type": "string"}
+_NO_ARGS: dict[str, Any] = {"type": "object", "properties": {}}
+
+
+def _params(**props: dict[str, Any]) -> dict[str, Any]:
+    return {"type": "object", "properties": props, "required": list(props)}
+
+
+# Every tool the agents see: name -> (description, JSON schema of the arguments).
+TOOLS: dict[str, tuple[str, dict[str, Any]]] = {
+    "transfer_to_object_parser": (
+        "Hand the command to the ObjectParser, with your summary of the task.",
+        _params(task=_STR)),
+    "parse_objects": (
+        "Record the names of the scene objects the command involves, exactly as listed.",
+        _params(objects={"type": "array", "items": _STR})),
+    "transfer_to_position_parser": ("Hand off to the PositionParser.", _NO_ARGS),
+    "parse_positions": (
+        "Record the places the command involves: description -> Python expression giving "
+        "an [x, y] position through the robot API, e.g. denormalize_xy([0, 1]).",
+        _params(positions={"type": "object", "additionalProperties": _STR})),
+    "transfer_to_function_generator": ("Hand off to the FunctionGenerator.", _NO_ARGS),
+    "define_helper": (
+        "Record one helper function: its name and its full `def` source.",
+        _params(name=_STR, code=_STR)),
+    "write_code": ("Record the Python code that carries out the command.", _params(code=_STR)),
+    "transfer_to_executor": ("Hand the code to the Executor.", _NO_ARGS),
+    "execute_code": ("Run the recorded helpers and code on the robot.", _NO_ARGS),
+}
+AGENT_TOOLS: dict[str, tuple[str, ...]] = {
+    "UI": ("transfer_to_object_parser",),
+    "ObjectParser": ("parse_objects", "transfer_to_position_parser"),
+    "PositionParser": ("parse_positions", "transfer_to_function_generator"),
+    "FunctionGenerator": ("define_helper", "write_code", "transfer_to_executor"),
+    "Executor": ("execute_code",),
+}
+# Without tool calling, the function each agent answers for, in chain order.
+FIXED_FUNCTIONS = {"UI": "transfer_to_object_parser", "ObjectParser": "parse_objects",
+                   "PositionParser": "parse_positions", "FunctionGenerator": "write_code"}
+
+
+@dataclass(frozen=True)
+class ChainPrompts:
+    instructions: dict[str, str]
+    context: str
+    no_tools: str
+
+    @classmethod
+    def load(cls, prompt_dir: Path) -> ChainPrompts:
+        return cls(
+            instructions={name: role_header(f"multi_agent/{name}")
+                          + load_prompt(prompt_dir, f"multi_agent/{stem}.txt")
+                          for name, stem in AGENT_FILES.items()},
+            context=load_prompt(prompt_dir, "multi_agent/context.txt"),
+            no_tools=load_prompt(prompt_dir, "multi_agent/no_tools.txt"),
+        )
+
+
+def program(context: ContextVariables) -> str:
+    """What the Executor runs: parsed objects, positions, helpers, then the code."""
+    parts = [f"parsed_objects = {list(context.get('parsed_objects', []))!r}"]
+    positions = context.get("positions", {})
+    if positions:
+        items = ", ".join(f"{name!r}: {expr}" for name, expr in positions.items())
+        parts.append(f"positions = {{{items}}}")
+    parts.extend(context.get("helper_functions", {}).values())
+    parts.append(context.get("code", ""))
+    return "\n".join(p.rstrip() for p in parts) + "\n"
+
+
+def _shown(value: Any) -> str:
+    if not value:
+        return _NONE
+    if isinstance(value, dict):
+        return "\n".join(f"{k}: {v}" for k, v in value.items())
+    if isinstance(value, list) and all(isinstance(v, str) and "\n" in v for v in value):
+        return "\n".join(value)
+    return str(value)
+
+
+class _Chain:
+    """One episode's agents and the functions they call, over shared context variables."""
+
+    def __init__(self, prompts: ChainPrompts, settings: ModelSettings, session: Session,
+                 namespace: dict[str, Any], max_repairs: int) -> None:
+        self.prompts = prompts
+        self.session = session
+        self.namespace = namespace
+        self.max_repairs = max_repairs
+        self.last: ExecResult | None = None
+        calls = {
+            "transfer_to_object_parser": self.transfer_to_object_parser,
+            "parse_objects": self.parse_objects,
+            "transfer_to_position_parser": lambda ctx: self.handoff("PositionParser"),
+            "parse_positions": self.parse_positions,
+            "transfer_to_function_generator": lambda ctx: self.handoff("FunctionGenerator"),
+            "define_helper": self.define_helper,
+            "write_code": self.write_code,
+            "transfer_to_executor": lambda ctx: self.handoff("Executor"),
+            "execute_code": self.execute_code,
+        }
+        self.agents = {
+            name: Agent(name=name, instructions=self._instructions(name),
+                        model=settings.model_for(name),
+                        functions=tuple(Function(f, *TOOLS[f], calls[f])
+                                        for f in AGENT_TOOLS[name]))
+            for name in CHAIN}
+
+    def _instructions(self, name: str) -> Any:
+        def render(ctx: ContextVariables) -> str:
+            shown = {key: _shown(ctx.get(key)) for key in (
+                "command", "objects", "task", "parsed_objects", "positions",
+                "helper_functions", "code", "errors")}
+            return f"{self.prompts.instructions[name]}\n\n{self.prompts.context.format(**shown)}"
+        return render
+
+    def handoff(self, name: str, value: str | None = None, **updates: Any) -> Result:
+        return Result(value or f"{name} takes over.", self.agents[name], updates)
+
+    def transfer_to_object_parser(self, ctx: ContextVariables, task: str) -> Result:
+        return self.handoff("ObjectParser", task=str(task))
+
+    def parse_objects(self, ctx: ContextVariables, objects: list[str]) -> Result:
+        names = [str(o) for o in objects]
+        unknown = [n for n in names if n not in ctx["objects"]]
+        if unknown:
+            return Result(f"error: not in the scene: {unknown}; it holds {ctx['objects']}")
+        return Result(f"Recorded {len(names)} objects.", None, {"parsed_objects": names})
+
+    def parse_positions(self, ctx: ContextVariables, positions: dict[str, str]) -> Result:
+        if not isinstance(positions, dict):
+            return Result("error: positions must map each description to an expression")
+        for name, expr in positions.items():
+            try:
+                ast.parse(str(expr), mode="eval")
+                check_code(f"_ = {expr}")
+            except (SyntaxError, SandboxRejection) as exc:
+                return Result(f"error: the position {name!r} is not a valid expression: {exc}")
+        found = {str(k): str(v) for k, v in positions.items()}
+        return Result(f"Recorded {len(found)} positions.", None, {"positions": found})
+
+    def define_helper(self, ctx: ContextVariables, name: str, code: str) -> Result:
+        source = clean_code(str(code))
+        try:
+            tree = ast.parse(source)
+            check_code(source)
+        except (SyntaxError, SandboxRejection) as exc:
+            return Result(f"error: helper {name!r} is not valid code: {exc}")
+        if not any(isinstance(n, ast.FunctionDef) and n.name == name for n in tree.body):
+            return Result(f"error: the code does not define a function named {name!r}")
+        helpers = {**ctx.get("helper_functions", {}), str(name): source}
+        return Result(f"Recorded helper {name}.", None, {"helper_functions": helpers})
+
+    def write_code(self, ctx: ContextVariables, code: str) -> Result:
+        return Result("Recorded the code.", None, {"code": clean_code(str(code))})
+
+    def execute_code(self, ctx: ContextVariables) -> Result:
+        if ctx.get("code", "").strip():
+            self.last = self.session.run_code("Executor", program(ctx), dict(self.namespace),
+                                              top_level=True)
+            if self.last.status == "completed":
+                return Result("The code ran to its end.", None, {"finished": True})
+            error = f"{self.last.status}: {self.last.error}"
+        else:
+            error = "there is no code to run yet"
+        errors = [*ctx.get("errors", []), error]
+        if ctx.get("repairs", 0) >= self.max_repairs:
+            return Result(f"error: {error}; no repairs left.", None,
+                          {"finished": True, "errors": errors})
+        return self.handoff("FunctionGenerator", f"error: {error}. Fix the code.",
+                            errors=errors, repairs=ctx.get("repairs", 0) + 1)
+
+
+def _finished(ctx: ContextVariables) -> bool:
+    return bool(ctx.get("finished"))
+
+
+@dataclass(frozen=True)
+class MultiAgentStrategy:
+    """The seed paper's five-agent chain with Swarm-style handoffs."""
+
+    settings: ModelSettings
+    prompts: ChainPrompts
+    tool_calling: bool
+    max_repairs: int
+    max_turns: int
+    time_limit_s: float | None
+    name: str = "multi_agent"
+
+    def run(self, episode: Episode, api: RobotAPI, llm: EpisodeLLM | None) -> PolicyResult:
+        session = open_session(self.name, llm, self.settings, self.time_limit_s)
+        namespace = api.namespace()
+        chain = _Chain(self.prompts, self.settings, session, namespace, self.max_repairs)
+        ctx: ContextVariables = {"command": episode.instruction,
+                                 "objects": list(namespace["get_obj_names"]()), "repairs": 0}
+        messages: list[dict[str, Any]] = [{"role": "user", "content": episode.instruction}]
+        if self.tool_calling:
+            swarm.run(session, chain.agents["UI"], messages, ctx, until=_finished,
+                      max_turns=self.max_turns)
+        else:
+            self._fixed_chain(chain, messages, ctx)
+        if chain.last is None and ctx.get("code", "").strip():
+            session.note("note", "Executor", outcome="the agents stopped before running "
+                         "their code; the Executor runs it")
+            chain.execute_code({**ctx, "repairs": self.max_repairs})
+        if chain.last is None:
+            session.note("note", "Executor", outcome="the agents wrote no code")
+            return PolicyResult(status="completed", code=None,
+                                error="the agents wrote no code", trace=session.trace)
+        return session.policy_result(program(ctx), chain.last)
+
+    def _fixed_chain(self, chain: _Chain, messages: list[dict[str, Any]],
+                     ctx: ContextVariables) -> None:
+        """Each agent once, in order; then execute, and repair while errors and budget last."""
+        for name, following in zip(CHAIN[:-1], CHAIN[1:], strict=True):
+            if self._answer(chain, name, messages, ctx).agent is None:
+                chain.session.note("handoff", name, to=following, via="fixed order")
+        while not ctx.get("finished"):
+            result = chain.execute_code(ctx)
+            ctx.update(result.context_variables)
+            if result.agent is not None:
+                chain.session.note("handoff", "Executor", to=result.agent.name,
+                                   via="execute_code")
+                messages.append({"role": "user", "content": result.value})
+                self._answer(chain, "FunctionGenerator", messages, ctx)
+                chain.session.note("handoff", "FunctionGenerator", to="Executor",
+                                   via="fixed order")
+
+    def _answer(self, chain: _Chain, name: str, messages: list[dict[str, Any]],
+                ctx: ContextVariables) -> Result:
+        agent = chain.agents[name]
+        function = agent.function(FIXED_FUNCTIONS[name])
+        assert function is not None  # FIXED_FUNCTIONS names one of the agent's tools
+        return swarm.answer_with_arguments(chain.session, agent, function, messages, ctx,
+                                           no_tools=self.prompts.no_tools)

@@ -1,0 +1,38 @@
+"""`oracle`: the task suite's own program for each template, run through the same API.
+
+It validates the simulator, the robot API, the sandbox and the checkers together, and
+it is the upper bound of every other strategy. Unlike them it may read the episode's
+template and attributes (never its goal state) to pick its program.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+from capbench.llm.base import EpisodeLLM
+from capbench.policy.base import PolicyResult
+from capbench.policy.sandbox import execute
+from capbench.record import TraceEvent
+from capbench.tasks import TEMPLATES
+
+if TYPE_CHECKING:
+    from capbench.policy.api import RobotAPI
+    from capbench.tasks.base import Episode
+
+
+@dataclass(frozen=True)
+class OracleStrategy:
+    """Scripted code per template; needs no model."""
+
+    time_limit_s: float | None = None
+    name: str = "oracle"
+
+    def run(self, episode: Episode, api: RobotAPI, llm: EpisodeLLM | None) -> PolicyResult:
+        code = TEMPLATES[episode.template].program(episode.attributes)
+        trace = [TraceEvent(kind="code", name=self.name, detail={"code": code})]
+        result = execute(code, api.namespace(), time_limit_s=self.time_limit_s)
+        if result.status != "completed":
+            trace.append(TraceEvent(kind="sandbox_error", name=self.name,
+                                    detail={"status": result.status, "error": result.error}))
+        return PolicyResult(status=result.status, code=code, error=result.error, trace=trace)

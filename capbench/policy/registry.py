@@ -1,0 +1,145 @@
+"""Strategy names, their validated options, and how each is built.
+
+Options come from a config's `strategy.options` mapping; each strategy has a pydantic
+model for them, so a typo or a bad value is a `ConfigError` naming the field and the
+fix before any episode runs. Strategy modules are imported only when built, so that
+importing `capbench.policy` (e.g. for the robot API) stays light.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from pathlib import Path
+from typing import Any
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from capbench.errors import ConfigError
+from capbench.llm.base import ModelSettings
+from capbench.policy.base import Strategy
+
+STRATEGY_NAMES = ("oracle", "cap", "cot", "multi_agent")
+
+
+class OracleOptions(BaseModel):
+    """The oracle's options."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    time_limit_s: float | None = Field(
+        default=None, gt=0,
+        description="Wall seconds the sandbox allows the program (None: the worker's limit).")
+
+
+class ModelOptions(OracleOptions):
+    """Options shared by the strategies that ask a model."""
+
+    prompt_dir: Path | None = Field(
+        default=None, description="Folder of prompt files (default: the repository's prompts/).")
+
+
+class CapOptions(ModelOptions):
+    fgen_depth: int = Field(
+        default=2, ge=0, le=6,
+        description="How deep fgen may recurse writing undefined functions (0 turns it off).")
+
+
+class CotOptions(ModelOptions):
+    pass
+
+
+class MultiAgentOptions(ModelOptions):
+    tool_calling: bool = Field(
+        default=True,
+        description="Hand off through tool calls; false runs the agents in a fixed order.")
+    max_repairs: int = Field(
+        default=2, ge=0, le=10,
+        description="Times the Executor may send an error back to the FunctionGenerator.")
+    max_turns: int = Field(
+        default=20, ge=5, le=100, description="Model calls the agent loop may make.")
+
+
+OPTIONS: dict[str, type[OracleOptions]] = {
+    "oracle": OracleOptions, "cap": CapOptions, "cot": CotOptions,
+    "multi_agent": MultiAgentOptions,
+}
+
+
+def strategy_option_fields(name: str) -> dict[str, str]:
+    """Each option of strategy `name` with its description, for docs and `validate`."""
+    model = OPTIONS[_known(name)]
+    return {field: info.description or "" for field, info in model.model_fields.items()}
+
+
+def validate_options(name: str, options: Mapping[str, Any]) -> OracleOptions:
+    """`options` as strategy `name`'s pydantic model; problems become a `ConfigError`."""
+    model = OPTIONS[_known(name)]
+    try:
+        return model.model_validate(dict(options))
+    except ValidationError as exc:
+        problems = []
+        for err in exc.errors():
+            field = ".".join(str(p) for p in err["loc"]) or "(all)"
+            if err["type"] == "extra_forbidden":
+                valid = ", ".join(model.model_fields) or "none"
+                problems.append(f"strategy.options.{field}: not an option of {name!r} "
+                                f"(valid: {valid})")
+            else:
+                problems.append(f"strategy.options.{field}: {err['msg']} "
+                                f"(got {err.get('input')!r})")
+        raise ConfigError("; ".join(problems)) from None
+
+
+def build_strategy(name: str, options: Mapping[str, Any],
+                   settings: ModelSettings | None) -> Strategy:
+    """The strategy `name` with validated `options`; model strategies need `settings`."""
+    opts = validate_options(name, options)
+    if name == "oracle":
+        from capbench.policy.oracle import OracleStrategy
+
+        return OracleStrategy(time_limit_s=opts.time_limit_s)
+    if settings is None:
+        raise ConfigError(f"strategy {name!r} needs a model: set `model:` in the config")
+    assert isinstance(opts, ModelOptions)
+    return _BUILDERS[name](opts, settings)
+
+
+def _known(name: str) -> str:
+    if name not in OPTIONS:
+        raise ConfigError(f"strategy.name: unknown strategy {name!r}; "
+                          f"choose one of {', '.join(STRATEGY_NAMES)}")
+    return name
+
+
+def _prompt_dir(opts: ModelOptions) -> Path:
+    from capbench.policy.lmp import prompt_dir_or_default
+
+    return prompt_dir_or_default(opts.prompt_dir)
+
+
+def _cap(opts: ModelOptions, settings: ModelSettings) -> Strategy:
+    from capbench.policy.cap import CapPrompts, CapStrategy
+
+    assert isinstance(opts, CapOptions)
+    return CapStrategy(settings=settings, prompts=CapPrompts.load(_prompt_dir(opts)),
+                       fgen_depth=opts.fgen_depth, time_limit_s=opts.time_limit_s)
+
+
+def _cot(opts: ModelOptions, settings: ModelSettings) -> Strategy:
+    from capbench.policy.cot import CotStrategy
+
+    return CotStrategy.from_prompts(settings, _prompt_dir(opts), opts.time_limit_s)
+
+
+def _multi_agent(opts: ModelOptions, settings: ModelSettings) -> Strategy:
+    from capbench.policy.multi_agent import ChainPrompts, MultiAgentStrategy
+
+    assert isinstance(opts, MultiAgentOptions)
+    return MultiAgentStrategy(settings=settings, prompts=ChainPrompts.load(_prompt_dir(opts)),
+                              tool_calling=opts.tool_calling, max_repairs=opts.max_repairs,
+                              max_turns=opts.max_turns, time_limit_s=opts.time_limit_s)
+
+
+_BUILDERS: dict[str, Callable[[ModelOptions, ModelSettings], Strategy]] = {
+    "cap": _cap, "cot": _cot, "multi_agent": _multi_agent,
+}
