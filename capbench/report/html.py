@@ -36,7 +36,7 @@ def select_gallery(report: Report, limit: int) -> list[tuple[int, EpisodeRecord]
     ordered = sorted(groups.items(), key=lambda item: item[0])
     chosen: list[tuple[int, EpisodeRecord]] = []
     for layer in zip_longest(*(records for _, records in ordered)):
-        for (run_index, *_), record in zip(ordered, layer, strict=True):
+        for ((run_index, *_), _), record in zip(ordered, layer, strict=True):
             if record is not None and len(chosen) < limit:
                 chosen.append((run_index, record))
     return sorted(chosen, key=lambda pair: (pair[0], pair[1].split, pair[1].template,
@@ -55,6 +55,10 @@ def _table(grid: Grid, filter_columns: range | None = None) -> str:
     head = "".join(f"<th>{_e(h)}</th>" for h in grid.headers)
     body: list[str] = []
     for row in grid.rows:
+        if row.kind == "split":
+            body.append(f'<tr class="split"><td colspan="{len(grid.headers)}">'
+                        f"{_e(row.cells[0])}</td></tr>")
+            continue
         cells: list[str] = []
         for j, text in enumerate(row.cells):
             if row.cell and filter_columns is not None and j in filter_columns:

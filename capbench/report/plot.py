@@ -13,7 +13,7 @@ from pathlib import Path
 from capbench.errors import CapbenchError
 from capbench.report.tables import Report
 
-_SPLIT_SHORT = {
+_SPLIT_SHORT = {  # SA/SI: seen attributes, seen instructions; and so on
     "seen_attributes_seen_instructions": "SA/SI",
     "unseen_attributes_seen_instructions": "UA/SI",
     "unseen_attributes_unseen_instructions": "UA/UI",
@@ -35,7 +35,7 @@ def plot_png(report: Report, dpi: int = 110) -> bytes:
     positions = list(range(len(rows)))
     n_runs = max(len(report.runs), 1)
     width = 0.8 / n_runs
-    fig, ax = plt.subplots(figsize=(max(6.0, 0.6 * len(rows) * max(1, n_runs / 2) + 2), 4.8))
+    fig, ax = plt.subplots(figsize=(min(22.0, 1.5 + len(rows) * (0.3 + 0.22 * n_runs)), 4.0))
     for i, column in enumerate(report.runs):
         stats = [column.cells[row.key] for row in rows]
         xs = [x - 0.4 + width * (i + 0.5) for x in positions]
@@ -52,17 +52,18 @@ def plot_png(report: Report, dpi: int = 110) -> bytes:
                   if (v := paper.values[row.key]) is not None]
         if points:
             ax.scatter([p[0] for p in points], [p[1] for p in points], marker=marker, s=28,
-                       color="black", zorder=3, label=f"{paper.label} (published)")
+                       color="black", edgecolor="white", linewidths=0.5, zorder=3,
+                       label=f"{paper.label} (published)")
     ax.set_xticks(positions)
-    ax.set_xticklabels([f"{row.template}\n{_SPLIT_SHORT.get(row.split, row.split)}"
-                        for row in rows], rotation=60, ha="right", fontsize=7)
+    ax.set_xticklabels([f"{row.template} ({_SPLIT_SHORT.get(row.split, row.split)})"
+                        for row in rows], rotation=45, ha="right", rotation_mode="anchor",
+                       fontsize=7)
     ax.set_ylim(0, 105)
     ax.set_ylabel("success rate (%), 95 % Wilson interval")
     ax.set_title(f"Success by template ({report.paper.name} layout)")
-    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.0, 1.0))
-    fig.tight_layout()
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
     buffer = io.BytesIO()
-    fig.savefig(buffer, format="png", dpi=dpi)
+    fig.savefig(buffer, format="png", dpi=dpi, bbox_inches="tight")
     plt.close(fig)
     return buffer.getvalue()
 
