@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import logging
 import os
+import re
 import time
 from pathlib import Path
 from types import ModuleType
@@ -24,7 +25,12 @@ from capbench.llm.slots import ModelSlots
 # insists on one.
 LOCAL_SERVER_KEY = "no-key-required"
 _RETRYABLE_STATUS = frozenset({408, 409, 429})
-_QUIET_LOGGERS = ("LiteLLM", "LiteLLM Router", "LiteLLM Proxy", "litellm", "httpx", "openai")
+_QUIET_LOGGERS = (
+    "LiteLLM", "LiteLLM Router", "LiteLLM Proxy", "litellm", "httpx", "httpcore", "openai"
+)
+# litellm prefixes provider messages with its class names: "litellm.RateLimitError:
+# RateLimitError: OpenAIException - <the provider's words>".
+_LITELLM_PREFIX = re.compile(r"^litellm\.\w+:\s*(?:\w+:\s*)?(?:\w+Exception\s*-\s*)?")
 
 _litellm: ModuleType | None = None
 
@@ -53,20 +59,20 @@ def classify(exc: Exception) -> Failure:
     """What a litellm exception means for retrying (see `capbench.llm.retry`)."""
     litellm = import_litellm()
     status = getattr(exc, "status_code", None)
-    message = str(exc)
+    message = _LITELLM_PREFIX.sub("", str(exc)).strip() or type(exc).__name__
     if isinstance(exc, litellm.ContextWindowExceededError):
-        return Failure(f"the prompt exceeds the model's context window ({message})", False)
+        return Failure(f"the prompt exceeds the model's context window: {message}", False)
     if isinstance(exc, litellm.Timeout):
-        return Failure(f"the request timed out ({message})", True)
+        return Failure(f"the request timed out: {message}", True)
     if isinstance(exc, (litellm.AuthenticationError, litellm.PermissionDeniedError)):
         return Failure(
-            f"authentication failed (HTTP {status}); check the provider's API key ({message})",
+            f"authentication failed (HTTP {status}); check the provider's API key: {message}",
             False,
         )
     if isinstance(exc, litellm.RateLimitError):
-        return Failure(f"rate limited (HTTP 429: {message})", True, _retry_after(exc))
+        return Failure(f"rate limited (HTTP 429): {message}", True, _retry_after(exc))
     if isinstance(exc, litellm.APIConnectionError):
-        return Failure(f"could not reach the provider ({message})", True)
+        return Failure(f"could not reach the provider: {message}", True)
     if isinstance(status, int):
         retryable = status in _RETRYABLE_STATUS or status >= 500
         return Failure(f"HTTP {status}: {message}", retryable, _retry_after(exc))

@@ -84,7 +84,7 @@ def test_rate_limit_is_retried_after_the_servers_delay(
 
 
 def test_server_error_is_retried(server: FakeOpenAI, make_backend: Factory) -> None:
-    server.script = [Reply(500, error_body("internal error", "server_error")), Reply(body=chat_body())]
+    server.script = [Reply(500, error_body("internal error", "server_error")), Reply()]
     assert make_backend().complete(ask(server), KEY).content == "hello"
     assert len(server.received) == 2
 
