@@ -298,13 +298,14 @@ def _apply_override(raw: dict[str, Any], item: str) -> str:
 def _describe(err: Any, overridden: set[str]) -> str:
     loc = tuple(str(part) for part in err["loc"])
     field = ".".join(loc) or "config"
-    origin = " (from --set)" if field in overridden else ""
+    from_set = any(field == key or field.startswith(key + ".") for key in overridden)
+    origin = " (from --set)" if from_set else ""
     if err["type"] == "extra_forbidden":
         valid = _field_names(loc[:-1])
         close = difflib.get_close_matches(loc[-1], valid, n=1)
         hint = f" (did you mean '{close[0]}'?)" if close else ""
         where = ".".join(loc[:-1]) or "the top level"
-        return f"{field}: unknown field{hint}{origin}; {where} accepts: {', '.join(valid)}"
+        return f"{field}{origin}: unknown field{hint}; {where} accepts: {', '.join(valid)}"
     if err["type"] == "missing":
         return f"{field}: required field missing"
     message = err["msg"].removeprefix("Value error, ")

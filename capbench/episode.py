@@ -22,6 +22,7 @@ from capbench.record import EpisodeRecord, ObjectRecord, Outcome, PoseRecord, Ti
 
 if TYPE_CHECKING:
     from capbench.config import RunConfig
+    from capbench.policy.base import Strategy
     from capbench.tasks import Episode
 
 ACTION_BUDGET = 20
@@ -67,7 +68,8 @@ def key_of(episode: Episode) -> EpisodeKey:
 class EpisodeRunner:
     """One worker's reusable machinery; call it with an `EpisodeKey` to run that episode."""
 
-    def __init__(self, config: RunConfig, worker: str) -> None:
+    def __init__(self, config: RunConfig, worker: str, *, strategy: Strategy | None = None) -> None:
+        """Build the env, backend and strategy; `strategy` replaces the configured one (tests)."""
         from capbench.llm import build_backend
         from capbench.policy import build_strategy
         from capbench.sim import TabletopEnv
@@ -75,7 +77,9 @@ class EpisodeRunner:
         self._config = config
         self._worker = worker
         settings = None if config.llm is None else config.llm.model_settings()
-        self._strategy = build_strategy(config.strategy.name, config.strategy.options, settings)
+        self._strategy = strategy or build_strategy(
+            config.strategy.name, config.strategy.options, settings
+        )
         self._backend = None if config.llm is None else build_backend(config.llm.backend_spec())
         self._env = TabletopEnv()
 

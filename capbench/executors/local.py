@@ -11,8 +11,11 @@ group, and the parent alone decides to stop (it kills the workers on its way out
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import multiprocessing
+import os
 import signal
+import sys
 import time
 from collections import deque
 from collections.abc import Sequence
@@ -32,6 +35,7 @@ if TYPE_CHECKING:
 # Workers that die before becoming ready this many times in a row abort the run.
 MAX_STARTUP_DEATHS = 3
 _POLL_S = 0.5
+_PR_SET_PDEATHSIG = 1  # from <sys/prctl.h>
 _CONTEXT = multiprocessing.get_context("spawn")  # no fork: the parent has threads (rich)
 
 
@@ -41,6 +45,7 @@ def _worker_main(
 ) -> None:
     """A worker's whole life: start up, say ready, run keys until told to stop."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _die_with_parent()
     try:
         from capbench.limits import apply_worker_limits
 
@@ -62,6 +67,20 @@ def _worker_main(
         except Exception as exc:  # the runner itself failed: report it, then die
             conn.send(("crash", describe_exception(exc)))
             return
+
+
+def _die_with_parent() -> None:
+    """Ask Linux to SIGKILL this worker when the runner dies (even by SIGKILL).
+
+    Otherwise an orphan would finish its episode (or hang in it) with nobody to report to.
+    """
+    if not sys.platform.startswith("linux"):
+        return
+    libc = ctypes.CDLL(None, use_errno=True)
+    libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL)
+    parent = multiprocessing.parent_process()
+    if parent is not None and os.getppid() != parent.pid:  # it died before prctl took effect
+        os._exit(1)
 
 
 @dataclass

@@ -1,0 +1,17 @@
+# The default demo: no API key, no network. The multi-agent chain answered from a cassette
+# recorded from the `scripted` stand-in model (clearly not a real model) on the seed paper's
+# six Fig. 2 cells. Then: capbench report results/demo
+name: demo
+strategy:
+  name: multi_agent
+llm:
+  backend: replay
+  model: scripted
+  cassette: ../fixtures/demo_cassette.jsonl
+tasks:
+  suite: fig2
+  episodes_per_cell: 3
+  seed: 0
+execution:
+  workers: 2
+  episode_time_limit_s: 120

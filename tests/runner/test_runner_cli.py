@@ -1,0 +1,124 @@
+"""`capbench run` as a user runs it: subprocesses killed with SIGKILL and SIGINT, resumed."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from runner_fakes import base_config, write_config
+
+from capbench import runner
+from capbench.config import load_config
+from capbench.record import EpisodeRecord
+
+REPO = Path(__file__).resolve().parents[2]
+CLI = [sys.executable, "-c", "from capbench.cli import app; app()"]
+
+
+def capbench(*args: str, **kwargs) -> subprocess.Popen:
+    """Start `capbench ARGS` in its own session (so a signal can reach its whole group)."""
+    env = {k: v for k, v in os.environ.items() if not k.endswith("_API_KEY")}
+    return subprocess.Popen([*CLI, *args], cwd=REPO, env=env, start_new_session=True,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kwargs)
+
+
+def lines_in(path: Path) -> int:
+    return path.read_bytes().count(b"\n") if path.exists() else 0
+
+
+def wait_for_lines(path: Path, n: int, process: subprocess.Popen, timeout_s: float = 120) -> None:
+    deadline = time.monotonic() + timeout_s
+    while lines_in(path) < n:
+        assert process.poll() is None, process.communicate()
+        assert time.monotonic() < deadline, f"fewer than {n} episodes after {timeout_s} s"
+        time.sleep(0.05)
+
+
+def wait_group_gone(pgid: int, timeout_s: float = 30) -> None:
+    """Every process of the run (workers included) has exited."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        try:
+            os.killpg(pgid, 0)
+        except ProcessLookupError:
+            return
+        assert time.monotonic() < deadline, "worker processes outlived the run"
+        time.sleep(0.1)
+
+
+def outcomes(directory: Path) -> dict[str, str]:
+    records = runner.read_records(directory / runner.EPISODES_FILE)
+    ids = [r.id for r in records]
+    assert len(ids) == len(set(ids)), "an episode was recorded twice"
+    return {r.id: r.outcome for r in records}
+
+
+@pytest.mark.slow
+def test_sigkill_midway_then_resume_matches_an_uninterrupted_run(tmp_path: Path) -> None:
+    raw = base_config(tmp_path, tasks={"episodes_per_cell": 2})
+    config_path = write_config(tmp_path / "oracle.yaml", raw)
+    reference = load_config(config_path, ["execution.workers=1", f"output.dir={tmp_path / 'ref'}"])
+    runner.run(reference, progress=False)
+    expected = outcomes(reference.output_dir)
+    assert len(expected) == 12
+
+    killed = tmp_path / "killed"
+    process = capbench("run", str(config_path), "--output", str(killed), "--no-progress")
+    wait_for_lines(killed / runner.EPISODES_FILE, 3, process)
+    process.send_signal(signal.SIGKILL)  # the runner only: its workers must die with it
+    process.wait()
+    wait_group_gone(process.pid)
+    assert json.loads((killed / runner.MANIFEST_FILE).read_text())["status"] == "running"
+    assert 3 <= len(outcomes(killed)) < 12
+
+    resumed = capbench("run", str(config_path), "--output", str(killed), "--resume",
+                       "--no-progress")
+    out, err = resumed.communicate(timeout=300)
+    assert resumed.returncode == 0, err
+    assert outcomes(killed) == expected
+    manifest = json.loads((killed / runner.MANIFEST_FILE).read_text())
+    assert manifest["status"] == "complete" and manifest["done"] == 12
+
+
+@pytest.mark.slow
+def test_ctrl_c_exits_130_and_keeps_finished_episodes(tmp_path: Path) -> None:
+    raw = base_config(tmp_path, tasks={"episodes_per_cell": 3})
+    config_path = write_config(tmp_path / "oracle.yaml", raw)
+    out_dir = tmp_path / "run"
+    process = capbench("run", str(config_path), "--no-progress")
+    wait_for_lines(out_dir / runner.EPISODES_FILE, 2, process)
+    os.killpg(process.pid, signal.SIGINT)  # what a terminal's Ctrl-C does
+    _, err = process.communicate(timeout=60)
+    assert process.returncode == 130, err
+    assert "interrupted" in err and "--resume" in err
+    wait_group_gone(process.pid)
+    kept = outcomes(out_dir)
+    assert 2 <= len(kept) < 18
+    text = (out_dir / runner.EPISODES_FILE).read_text()
+    assert text.endswith("\n")
+    assert all(EpisodeRecord.model_validate_json(line) for line in text.splitlines())
+    manifest = json.loads((out_dir / runner.MANIFEST_FILE).read_text())
+    assert manifest["status"] == "interrupted" and manifest["done"] == len(kept)
+    assert manifest["ended"] is not None
+
+
+@pytest.mark.slow
+def test_demo_config_runs_offline(tmp_path: Path) -> None:
+    out_dir = tmp_path / "demo"
+    process = capbench("run", "configs/demo.yaml", "--limit", "6", "--output", str(out_dir),
+                       "--no-progress")
+    out, err = process.communicate(timeout=300)
+    assert process.returncode == 0, err
+    assert "6/6 episodes" in out
+    records = runner.read_records(out_dir / runner.EPISODES_FILE)
+    assert len({r.template for r in records}) == 6  # --limit 6 covers every fig2 cell
+    assert all(r.outcome not in {"llm_error", "infra_error"} for r in records), [
+        r.reason for r in records]
+    assert all(r.usage.replayed_calls == r.usage.calls > 0 for r in records)
+    assert all(r.model == "scripted" for r in records)
