@@ -21,7 +21,7 @@ from capbench.tasks.scenes import is_clear, pick_colors, spawn
 from capbench.tasks.snippets import BLOCK_NAMES, lines
 from capbench.tasks.vocab import Vocabulary
 
-_D = float(np.sqrt(0.5))
+_D = round(float(np.sqrt(0.5)), 4)
 # Unit directions a line of each kind may run along.
 LINE_DIRECTIONS: dict[str, tuple[tuple[float, float], ...]] = {
     "horizontal": ((1.0, 0.0),),

@@ -1,0 +1,145 @@
+"""`capbench tasks`: the suites, their cells and sampled instructions; `tasks show` one episode."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, is_dataclass
+from enum import Enum
+from typing import Annotated, Any
+
+import typer
+from rich.console import Console
+from rich.table import Table
+
+from capbench.commands import run_cli
+from capbench.errors import ConfigError
+
+console = Console()
+
+
+class Format(str, Enum):
+    table = "table"
+    json = "json"
+
+
+SuiteOption = Annotated[str, typer.Option(help="Suite: table6 (CaP Table VI) or fig2.")]
+SeedOption = Annotated[int, typer.Option(help="Suite seed: the same seed, the same episodes.")]
+FormatOption = Annotated[Format, typer.Option("--format", help="Output format.")]
+
+
+def _episode_json(episode: Any) -> dict[str, Any]:
+    goal = asdict(episode.goal) if is_dataclass(episode.goal) else repr(episode.goal)
+    return {
+        "id": episode.id,
+        "seed": episode.seed,
+        "instruction": episode.instruction,
+        "attributes": dict(episode.attributes),
+        "objects": [
+            {"name": o.name, "kind": o.kind, "x": o.x, "y": o.y} for o in episode.scene.objects
+        ],
+        "goal": goal,
+    }
+
+
+def overview(suite: str, seed: int, examples: int) -> dict[str, Any]:
+    """The suite's cells, each with its template and `examples` sampled episodes."""
+    from capbench.tasks import SPLIT_VOCAB, SUITES, build_episode, get_template, suite_cells
+
+    cells = []
+    for cell in suite_cells(suite):
+        template = get_template(cell.template)
+        episodes = [build_episode(suite, seed, cell, i) for i in range(examples)]
+        cells.append({
+            "split": cell.split,
+            "template": cell.template,
+            "text": template.text,
+            "seen_instruction": template.seen_instruction,
+            "examples": [_episode_json(e) for e in episodes],
+        })
+    return {
+        "suites": {name: len(suite_cells) for name, suite_cells in SUITES.items()},
+        "suite": suite,
+        "seed": seed,
+        "vocabulary": {split: asdict(vocab) for split, vocab in SPLIT_VOCAB.items()},
+        "cells": cells,
+    }
+
+
+def _print_overview(data: dict[str, Any]) -> None:
+    suites = ", ".join(f"{name} ({n} cells)" for name, n in data["suites"].items())
+    table = Table(title=f"suite {data['suite']}, seed {data['seed']}", caption=f"suites: {suites}")
+    for column in ("split", "template", "wording", "sampled instructions"):
+        table.add_column(column, overflow="fold")
+    previous = None
+    for cell in data["cells"]:
+        if previous is not None and cell["split"] != previous:
+            table.add_section()
+        table.add_row(
+            cell["split"] if cell["split"] != previous else "",
+            cell["template"],
+            cell["text"],
+            "\n".join(e["instruction"] for e in cell["examples"]),
+        )
+        previous = cell["split"]
+    console.print(table)
+
+
+def _show(episode_id: str, suite: str, seed: int, fmt: Format) -> None:
+    from rich.syntax import Syntax
+
+    from capbench.tasks import Cell, build_episode, get_template
+
+    parts = episode_id.split("/")
+    if len(parts) != 3 or not parts[2].isdigit():
+        raise ConfigError(f"episode id {episode_id!r} is not '<split>/<template>/<index>'")
+    episode = build_episode(suite, seed, Cell(parts[0], parts[1]), int(parts[2]))
+    program = get_template(episode.template).program(episode.attributes)
+    if fmt is Format.json:
+        typer.echo(json.dumps({**_episode_json(episode), "oracle_program": program}, indent=2))
+        return
+    console.print(f"[bold]{episode.instruction}[/]  ({episode.id}, seed {episode.seed})")
+    for o in episode.scene.objects:
+        console.print(f"  {o.name:14} x {o.x:+.4f}  y {o.y:+.4f}", highlight=False)
+    console.print(f"goal: {episode.goal}", highlight=False)
+    console.print("oracle program:")
+    console.print(Syntax(program, "python", word_wrap=True))
+
+
+def register(app: typer.Typer) -> None:
+    tasks_app = typer.Typer(
+        help="The task suite: suites, cells, sampled instructions, single episodes.",
+        invoke_without_command=True,
+    )
+
+    @tasks_app.callback()
+    def tasks(
+        ctx: typer.Context,
+        suite: SuiteOption = "table6",
+        seed: SeedOption = 0,
+        examples: Annotated[int, typer.Option(min=0, help="Sampled episodes per cell.")] = 2,
+        fmt: FormatOption = Format.table,
+    ) -> None:
+        """Show a suite's cells with a few sampled instructions each."""
+        if ctx.invoked_subcommand is not None:
+            return
+
+        def show_overview() -> None:
+            data = overview(suite, seed, examples)
+            if fmt is Format.json:
+                typer.echo(json.dumps(data, indent=2))
+            else:
+                _print_overview(data)
+
+        run_cli(show_overview)
+
+    @tasks_app.command("show")
+    def show(
+        episode_id: Annotated[str, typer.Argument(help="'<split>/<template>/<index>'.")],
+        suite: SuiteOption = "table6",
+        seed: SeedOption = 0,
+        fmt: FormatOption = Format.table,
+    ) -> None:
+        """One episode: instruction, scene, ground truth and the oracle's program."""
+        run_cli(lambda: _show(episode_id, suite, seed, fmt))
+
+    app.add_typer(tasks_app, name="tasks")

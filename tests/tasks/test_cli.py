@@ -1,0 +1,48 @@
+"""`capbench tasks`: the overview table, its JSON form and single episodes."""
+
+from __future__ import annotations
+
+import json
+
+from typer.testing import CliRunner
+
+from capbench.cli import app
+
+runner = CliRunner()
+
+
+def test_overview_json_lists_cells_and_sampled_instructions():
+    result = runner.invoke(app, ["tasks", "--suite", "fig2", "--examples", "2", "--format", "json"])
+    assert result.exit_code == 0, result.output
+    data = json.loads(result.output)
+    assert data["suites"] == {"table6": 22, "fig2": 6}
+    assert len(data["cells"]) == 6
+    cell = data["cells"][0]
+    assert cell["template"] == "block_direction_of_bowl" and len(cell["examples"]) == 2
+    assert cell["examples"][0]["instruction"].startswith("Pick up the block to the ")
+    assert data["vocabulary"]["unseen_attributes_seen_instructions"]["directions"] == [
+        "bottom", "right"]
+
+
+def test_overview_table_shows_every_template():
+    result = runner.invoke(app, ["tasks", "--examples", "1"], env={"COLUMNS": "200"})
+    assert result.exit_code == 0, result.output
+    for template in ("pick_place", "nth_block_from_direction", "line", "different_corners"):
+        assert template in result.output
+
+
+def test_show_prints_episode_and_oracle_program():
+    episode_id = "unseen_attributes_unseen_instructions/corner_distance_to_bowl/0"
+    result = runner.invoke(app, ["tasks", "show", episode_id, "--format", "json"])
+    assert result.exit_code == 0, result.output
+    data = json.loads(result.output)
+    assert data["id"] == episode_id and "farthest" in data["instruction"]
+    assert "put_first_on_second" in data["oracle_program"]
+
+
+def test_user_errors_exit_2_without_traceback():
+    result = runner.invoke(app, ["tasks", "--suite", "table7"])
+    assert result.exit_code == 2 and "valid suites: table6, fig2" in result.output
+    result = runner.invoke(app, ["tasks", "show", "pick_place/3"])
+    assert result.exit_code == 2 and "<split>/<template>/<index>" in result.output
+    assert "Traceback" not in result.output
