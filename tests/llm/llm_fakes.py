@@ -25,7 +25,7 @@ class Reply:
     """One scripted reply: an HTTP status with a JSON body, optionally after a delay."""
 
     status: int = 200
-    body: dict[str, Any] | None = None
+    body: dict[str, Any] = field(default_factory=lambda: chat_body())
     headers: dict[str, str] = field(default_factory=dict)
     delay_s: float = 0.0
 
@@ -92,7 +92,7 @@ class FakeOpenAI:
 
     def _next_reply(self) -> Reply:
         with self._lock:
-            return self.script.pop(0) if self.script else Reply(body=chat_body())
+            return self.script.pop(0) if self.script else Reply()
 
     def _handler_class(self) -> type[BaseHTTPRequestHandler]:
         fake = self
@@ -108,7 +108,7 @@ class FakeOpenAI:
                 reply = fake._next_reply()
                 if reply.delay_s:
                     time.sleep(reply.delay_s)
-                payload = json.dumps(reply.body or {}).encode()
+                payload = json.dumps(reply.body).encode()
                 try:
                     self.send_response(reply.status)
                     self.send_header("Content-Type", "application/json")
