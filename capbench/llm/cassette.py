@@ -171,7 +171,7 @@ class ReplayBackend:
         started = time.monotonic()
         entry = self.cassette.get(cassette_key(request, key))
         if entry is None:
-            raise ReplayMissError(explain_miss(self.cassette, keyed_request(request), key))
+            raise ReplayMissError(redact(explain_miss(self.cassette, keyed_request(request), key)))
         return replayed(entry, time.monotonic() - started)
 
 
