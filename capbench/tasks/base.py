@@ -19,7 +19,7 @@ from typing import Any, Literal, Protocol
 import numpy as np
 
 from capbench.errors import SceneError
-from capbench.scene import SceneSpec, SceneState
+from capbench.scene import ObjectPose, SceneSpec, SceneState
 from capbench.tasks import tolerances as tol
 from capbench.tasks.vocab import (
     ALL_COLORS,
@@ -128,10 +128,14 @@ class TemplateBase(ABC):
         """The oracle: CaP-style code through the robot API that carries out the instruction."""
 
     def sample(self, rng: np.random.Generator, vocab: Vocabulary) -> Sample:
-        """Draw until a valid episode comes out; the cap turns a bad template into an error."""
+        """Draw until a valid episode comes out; the cap turns a bad template into an error.
+
+        A draw whose goal already holds in the spawned scene is rejected too: the robot
+        must have something to do.
+        """
         for _ in range(tol.MAX_SAMPLE_ATTEMPTS):
             sample = self.draw(rng, vocab)
-            if sample is not None:
+            if sample is not None and not self.judge(sample.goal, resting_state(sample.scene))[0]:
                 return sample
         raise SceneError(
             f"template {self.id!r} found no unambiguous, placeable episode in "
@@ -168,6 +172,19 @@ class TemplateBase(ABC):
         success, reason = self.judge(episode.goal, final)
         disturbed = disturbed_objects(episode, final, self.movers(episode.goal))
         return CheckResult(success, reason, disturbed)
+
+
+def resting_state(scene: SceneSpec) -> SceneState:
+    """The scene as spawned and settled: blocks on the table, bowls on it, all upright."""
+    return SceneState(
+        objects=tuple(
+            ObjectPose(
+                o.name, o.kind, (o.x, o.y, tol.BLOCK_REST_Z if o.kind == "block" else 0.0),
+                (0.0, 0.0, 0.0, 1.0),
+            )
+            for o in scene.objects
+        )
+    )
 
 
 def disturbed_objects(
