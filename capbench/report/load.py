@@ -69,7 +69,7 @@ class Run:
 
     @property
     def wall_s(self) -> float | None:
-        """Seconds from the manifest's start to its end; None while unknown."""
+        """Seconds from the run's first start to its end (pauses between resumes included)."""
         if self.start is None or self.end is None:
             return None
         return (self.end - self.start).total_seconds()
@@ -186,8 +186,8 @@ def load_run(path: Path | str) -> Run:
         status=status if isinstance(status, str) else "unknown",
         planned=_planned(manifest),
         records=tuple(by_id.values()),
-        start=_time(manifest.get("start")),
-        end=_time(manifest.get("end")),
+        start=_time(manifest.get("started", manifest.get("start"))),
+        end=_time(manifest.get("ended", manifest.get("end"))),
         torn_last_line=torn,
         superseded_lines=len(lines) - len(by_id),
     )

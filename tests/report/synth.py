@@ -85,8 +85,8 @@ def write_run(directory: Path, records: Sequence[EpisodeRecord], *, name: str, s
               "llm": {"model": model, "backend": "scripted"}}
     (directory / "config.resolved.yaml").write_text(yaml.safe_dump(config), encoding="utf-8")
     if status is not None:
-        manifest = {"status": status, "start": "2026-12-14T10:00:00+00:00",
-                    "end": "2026-12-14T10:02:05+00:00" if status != "running" else None,
+        manifest = {"status": status, "started": "2026-12-14T10:00:00+00:00",
+                    "ended": "2026-12-14T10:02:05+00:00" if status != "running" else None,
                     "planned": planned if planned is not None else len(records),
                     "counts": {"done": len(records)}}
         (directory / "manifest.json").write_text(json.dumps(manifest), encoding="utf-8")

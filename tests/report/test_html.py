@@ -26,7 +26,7 @@ CHROMIUM = shutil.which("chromium")
 
 
 class FakeImager:
-    """Two flat-colour squares, so tests need no simulator."""
+    """Flat-colour squares (no after image without a final state); tests need no simulator."""
 
     def __init__(self) -> None:
         self.calls = 0
@@ -34,7 +34,8 @@ class FakeImager:
     def images(self, record: EpisodeRecord) -> EpisodeImages:
         self.calls += 1
         pixels = np.full((32, 32, 3), (200, 120, 40), dtype=np.uint8)
-        return EpisodeImages(before=png_bytes(pixels), after=png_bytes(255 - pixels))
+        after = None if record.final_state is None else png_bytes(255 - pixels)
+        return EpisodeImages(before=png_bytes(pixels), after=after)
 
 
 @pytest.fixture
@@ -68,7 +69,9 @@ def test_page_is_self_contained_and_agrees_with_json(runs: list[Path]) -> None:
     page = render_html(report, imager=imager, gallery_max=25)
     assert not re.search(r"(src|href)=[\"']?(https?:)?//", page)
     assert page.count('<article class="episode"') == 25 and imager.calls == 25
-    assert page.count("data:image/png;base64,") == 2 * 25 + 1  # before/after, and the chart
+    shown = select_gallery(report, 25)
+    afters = sum(r.final_state is not None for _, r in shown)
+    assert page.count("data:image/png;base64,") == 25 + afters + 1  # before, after, the chart
     cells = re.findall(r'<td class="filterable" data-run="(\d)" data-cell="([^"]+)"[^>]*>'
                        r"[\d.]+% \((\d+)/(\d+)\)", page)
     data = to_json(report)
