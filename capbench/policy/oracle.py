@@ -14,7 +14,7 @@ from capbench.llm.base import EpisodeLLM
 from capbench.policy.base import PolicyResult
 from capbench.policy.sandbox import execute
 from capbench.record import TraceEvent
-from capbench.tasks import TEMPLATES
+from capbench.tasks import get_template
 
 if TYPE_CHECKING:
     from capbench.policy.api import RobotAPI
@@ -29,7 +29,7 @@ class OracleStrategy:
     name: str = "oracle"
 
     def run(self, episode: Episode, api: RobotAPI, llm: EpisodeLLM | None) -> PolicyResult:
-        code = TEMPLATES[episode.template].program(episode.attributes)
+        code = get_template(episode.template).program(episode.attributes)
         trace = [TraceEvent(kind="code", name=self.name, detail={"code": code})]
         result = execute(code, api.namespace(), time_limit_s=self.time_limit_s)
         if result.status != "completed":

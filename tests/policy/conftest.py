@@ -1,0 +1,111 @@
+"""Shared helpers for the policy tests: a small robot API, episodes and a role-keyed model.
+
+`FakeAPI` stands in for the PyBullet-backed `RobotAPI` so that the strategies' logic
+is tested in milliseconds; the end-to-end tests use the real simulator. Test modules get
+these helpers through fixtures (`make_episode`, `role_backend`, `episode_llm`), never by
+importing this module.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import pytest
+
+from capbench.errors import UnknownObjectError
+from capbench.llm.base import CallKey, EpisodeLLM, LLMRequest, LLMResponse, ModelSettings
+from capbench.llm.scripted import ScriptedBackend
+from capbench.scene import ObjectSpec, SceneSpec
+from capbench.tasks import Episode
+
+SCENE = SceneSpec(objects=(
+    ObjectSpec("red block", "block", "red", -0.1, -0.4),
+    ObjectSpec("blue block", "block", "blue", 0.1, -0.6),
+    ObjectSpec("green bowl", "bowl", "green", 0.0, -0.5),
+))
+
+
+@dataclass
+class FakeAPI:
+    """CaP's API names over a dict of positions; moves are recorded, not simulated."""
+
+    positions: dict[str, np.ndarray] = field(default_factory=lambda: {
+        o.name: np.array([o.x, o.y]) for o in SCENE.objects})
+    moves: list[tuple[Any, Any]] = field(default_factory=list)
+    said: list[str] = field(default_factory=list)
+
+    def namespace(self) -> dict[str, Any]:
+        return {
+            "get_obj_names": lambda: list(self.positions),
+            "get_obj_pos": lambda name: self.positions[name].copy(),
+            "is_obj_visible": lambda name: name in self.positions,
+            "denormalize_xy": lambda uv: np.array([-0.25 + 0.5 * uv[0], -0.75 + 0.5 * uv[1]]),
+            "put_first_on_second": self._put,
+            "say": self.said.append,
+            "np": np,
+        }
+
+    def _put(self, obj: Any, target: Any) -> None:
+        for name in (obj, target):
+            if isinstance(name, str) and name not in self.positions:
+                raise UnknownObjectError(f"no object named {name!r}")
+        self.moves.append((obj, target if isinstance(target, str) else tuple(target)))
+
+
+def _make_episode(instruction: str, template: str = "pick_place",
+                 attributes: dict[str, str] | None = None) -> Episode:
+    return Episode(id="test/episode/0", suite="table6", split="seen_attributes_seen_instructions",
+                   template=template, index=0, seed=0, instruction=instruction,
+                   attributes=attributes or {}, scene=SCENE, goal=None)
+
+
+Responder = Callable[[LLMRequest], LLMResponse | str]
+
+
+@dataclass
+class RoleBackend:
+    """Answers by the system message's `Role:` part via `answers[part]` (text or a function);
+    parts it has no answer for go to the scripted backend."""
+
+    answers: dict[str, Responder | str]
+    requests: list[LLMRequest] = field(default_factory=list)
+    name: str = "role-fake"
+
+    def complete(self, request: LLMRequest, key: CallKey) -> LLMResponse:
+        self.requests.append(request)
+        system = request.messages[0]["content"]
+        part = system.split("\n", 1)[0].split("/")[-1]
+        answer = self.answers.get(part)
+        if answer is None:
+            return ScriptedBackend().complete(request, key)
+        value = answer(request) if callable(answer) else answer
+        return value if isinstance(value, LLMResponse) else LLMResponse(content=value,
+                                                                         model="fake")
+
+
+@pytest.fixture
+def settings() -> ModelSettings:
+    return ModelSettings(model="scripted")
+
+
+@pytest.fixture
+def api() -> FakeAPI:
+    return FakeAPI()
+
+
+@pytest.fixture
+def make_episode() -> Callable[..., Episode]:
+    return _make_episode
+
+
+@pytest.fixture
+def role_backend() -> type[RoleBackend]:
+    return RoleBackend
+
+
+@pytest.fixture
+def episode_llm() -> Callable[[Any], EpisodeLLM]:
+    return lambda backend: EpisodeLLM(backend=backend, episode_id="test/episode/0")
