@@ -118,9 +118,9 @@ class RobotAPI:
         is there) at that point; an xyz: with the grasped point at that height, lowering
         until contact.
         """
-        self._spend("put_first_on_second")
         pick = self._pick_point(obj)
         place = self._place_point(target)
+        self._spend("put_first_on_second")
         result = self.env.pick_place(pick, place)
         self._log("put_first_on_second", {"pick": pick.tolist(), "place": place.tolist()}, result)
 
@@ -128,8 +128,8 @@ class RobotAPI:
         return self.env.tool_position()
 
     def goto_pos(self, xyz: Point) -> None:
-        self._spend("goto_pos")
         target = check_workspace(xyz)
+        self._spend("goto_pos")
         self._log("goto_pos", {"target": target.tolist()}, self.env.move_to(target))
 
     def say(self, msg: str) -> None:

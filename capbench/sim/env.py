@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 import pybullet as pb
@@ -31,10 +32,13 @@ from capbench.sim.robot import ASSETS, Motion, MotionParams, Robot, Stepper
 TIMESTEP = 1.0 / 240.0
 SOLVER_ITERATIONS = 50
 SETTLE_STEPS = 100  # after reset: 0.42 s of simulated time
-TOOL_Z = (0.0, 0.4)  # reachable TCP heights everywhere in the workspace
+TOOL_Z = (0.0, 0.25)  # TCP heights reachable top-down over the whole workspace
 HOVER_Z = 0.2  # CaP's hover height, above a four-block tower with a block in hand
 MIN_GRASP_Z = 0.022  # keeps the finger tips 3 mm above the table
-APPROACH_GAP = 0.015  # the last, slow and contact-checked stretch of lowering
+APPROACH_GAP = 0.015  # the last, slow and contact-checked stretch of a descent
+# Arrival tolerances of the TCP (m): waypoints in the air, the end of the fast part of a
+# descent, and grasp / place / move_to targets.
+COARSE, APPROACH, FINE = 0.01, 0.004, 0.0005
 PLACE_OVERSHOOT = 0.02  # how far below the requested height lowering may go before contact
 BOWL_HEIGHT = 0.045
 BOWL_FLOOR = 0.006
@@ -159,7 +163,7 @@ class TabletopEnv:
         """Move the tool to `xyz`, pointing down, keeping the gripper as it is."""
         target = check_workspace(xyz)
         start = self.sim_steps
-        reason = self._move(target, fine=True)
+        reason = self._move(target, "fast", FINE)
         return ActionResult(ok=reason is None, reason=reason or "ok", steps=self.sim_steps - start)
 
     def pick_place(self, pick_xyz: np.ndarray | tuple[float, float, float],
@@ -176,37 +180,44 @@ class TabletopEnv:
 
     def _pick_place(self, pick: np.ndarray, place: np.ndarray) -> str | None:
         robot = self._arm()
-        pick_z = max(float(pick[2]), MIN_GRASP_Z)
-        above, grasp = (pick[0], pick[1], HOVER_Z), (pick[0], pick[1], pick_z)
-        for target, fine in ((above, False), (grasp, True)):
-            if (reason := self._move(np.array(target), fine=fine)) is not None:
-                return reason
+        if (reason := self._move(_at(pick, HOVER_Z), "fast", COARSE)) is not None:
+            return reason
+        if (reason := self._descend(_at(pick, max(float(pick[2]), MIN_GRASP_Z)))) is not None:
+            return reason
         robot.set_gripper(closed=True)
         held = robot.held_body()
         if robot.finger_gap() < self.params.empty_gap or held is None:
             robot.set_gripper(closed=False)
-            self._move(np.array([pick[0], pick[1], HOVER_Z]), fine=False)
+            self._move(_at(pick, HOVER_Z), "fast", COARSE)
             return "grasp closed on nothing"
-        for target in ((pick[0], pick[1], HOVER_Z), (place[0], place[1], HOVER_Z)):
-            if (reason := self._move(np.array(target), fine=False)) is not None:
+        for target in (_at(pick, HOVER_Z), _at(place, HOVER_Z)):
+            if (reason := self._move(target, "fast", COARSE)) is not None:
                 return reason
         if robot.held_body() != held:
             robot.set_gripper(closed=False)
             return "object slipped from the gripper while moving"
-        # Joint-space moves bow a few mm off the vertical: come down fast to just above the
-        # requested height, so the final, contact-stopped lowering is short and straight.
-        place_z = float(place[2])
-        approach = np.array([place[0], place[1], min(place_z + APPROACH_GAP, HOVER_Z)])
-        touching = lambda: self._touches_other(held)  # noqa: E731
-        if self._move(approach, fine=True, stop_when=touching) is None and not touching():
-            low = np.array([place[0], place[1], max(place_z - PLACE_OVERSHOOT, MIN_GRASP_Z)])
-            self._move(low, fine=True, stop_when=touching)
+        low = _at(place, max(float(place[2]) - PLACE_OVERSHOOT, MIN_GRASP_Z))
+        self._descend(low, stop_when=lambda: self._touches_other(held), approach_z=place[2])
         robot.set_gripper(closed=False)
-        return self._move(np.array([place[0], place[1], HOVER_Z]), fine=False)
+        return self._move(_at(place, HOVER_Z), "fast", COARSE)
 
-    def _move(self, target: np.ndarray, *, fine: bool,
+    def _descend(self, target: np.ndarray, *, stop_when: Callable[[], bool] | None = None,
+                 approach_z: float | None = None) -> str | None:
+        """Come down fast to just above `approach_z` (default: the target), then slowly.
+
+        Joint-space moves bow a few mm off the vertical; keeping the slow, contact-checked
+        last stretch short keeps it straight above the target.
+        """
+        z = float(target[2] if approach_z is None else approach_z) + APPROACH_GAP
+        if z < HOVER_Z:
+            reason = self._move(_at(target, z), "fast", APPROACH, stop_when)
+            if reason is not None or (stop_when is not None and stop_when()):
+                return reason
+        return self._move(target, "slow", FINE, stop_when)
+
+    def _move(self, target: np.ndarray, speed: Literal["fast", "slow"], tolerance: float,
               stop_when: Callable[[], bool] | None = None) -> str | None:
-        """Move the TCP to `target`; None on success, else why not."""
+        """Move the TCP to `target` (within `tolerance` m); None on success, else why not."""
         robot = self._arm()
         solution = kin.solve_ik(target, robot.q_command)
         if not solution.ok():
@@ -214,13 +225,10 @@ class TabletopEnv:
         if not solution.ok():
             return (f"no arm pose reaches {_fmt(target)} "
                     f"(IK residual {solution.position_error * 1000:.1f} mm)")
-        distance = float(np.linalg.norm(target - kin.tcp_position(robot.q_command)))
-        slow = fine and target[2] < HOVER_Z - 1e-6
         motion: Motion = robot.move_joints(
-            solution.q, tool_distance=distance,
-            tool_speed=self.params.slow_tool_speed if slow else self.params.tool_speed,
-            tolerance=1e-3 if fine else 1e-2,
-            stop_when=stop_when,
+            solution.q, tool_distance=float(np.linalg.norm(target - robot.tcp_position())),
+            tool_speed=self.params.tool_speed if speed == "fast" else self.params.slow_tool_speed,
+            tolerance=tolerance, stop_when=stop_when,
         )
         if motion.reached or motion.stopped:
             return None
@@ -300,6 +308,10 @@ def _validate(scene: SceneSpec) -> None:
             if gap < radius[obj.kind] + radius[other.kind]:
                 raise SceneError(f"{obj.name!r} and {other.name!r} overlap "
                                  f"({gap:.3f} m apart)")
+
+
+def _at(point: np.ndarray, z: float) -> np.ndarray:
+    return np.array([point[0], point[1], z])
 
 
 def _fmt(point: np.ndarray) -> str:

@@ -27,6 +27,7 @@ TCP_OFFSET = 0.15
 # Top-down tool orientation: tool z down, tool x along world -x (fingers close along x).
 TOOL_DOWN = np.diag([-1.0, 1.0, -1.0])
 
+_Y, _Z = [1, 2, 0], [2, 0, 1]  # index shifts for a row-wise cross product
 _COS_ALPHA = np.cos(DH_ALPHA)
 _SIN_ALPHA = np.sin(DH_ALPHA)
 
@@ -98,11 +99,12 @@ def solve_ik(
         rot_err = _rotation_error(TOOL_DOWN, end[:3, :3])
         if np.linalg.norm(pos_err) < 1e-5 and np.linalg.norm(rot_err) < 1e-4:
             break
+        axes = np.array([f[:3, 2] for f in frames[:6]])
+        arms = tcp - np.array([f[:3, 3] for f in frames[:6]])
         jac = np.empty((6, 6))
-        for j in range(6):
-            axis = frames[j][:3, 2]
-            jac[:3, j] = np.cross(axis, tcp - frames[j][:3, 3])
-            jac[3:, j] = axis
+        # Linear rows: axis x (tcp - joint origin), written out (np.cross is slow here).
+        jac[:3] = (axes[:, _Y] * arms[:, _Z] - axes[:, _Z] * arms[:, _Y]).T
+        jac[3:] = axes.T
         err = np.concatenate([pos_err, rot_err])
         q = q + jac.T @ np.linalg.solve(jac @ jac.T + damping * np.eye(6), err)
         q = np.clip(q, -JOINT_LIMITS, JOINT_LIMITS)

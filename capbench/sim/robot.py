@@ -176,7 +176,7 @@ class Robot:
             if stop_when is not None and stop_when():
                 self.hold()
                 return Motion(reached=False, stopped=True, steps=steps)
-            if np.linalg.norm(kin.tcp_position(self.joint_positions()) - goal) < tolerance:
+            if np.linalg.norm(self.tcp_position() - goal) < tolerance:
                 return Motion(reached=True, stopped=False, steps=steps)
         return Motion(reached=False, stopped=False, steps=steps)
 
