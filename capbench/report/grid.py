@@ -156,6 +156,9 @@ def footnotes(report: Report) -> tuple[str, ...]:
     if report.comparisons:
         notes.append("Δ: paired difference in success rate (percentage points) on the episodes "
                      "both runs attempted, with the exact two-sided McNemar p-value.")
+    if report.unpaired:
+        notes.append(f"No paired test for {', '.join(report.unpaired)}: it shares no attempted "
+                     f"episode with {report.runs[0].label} (different suite, seed or cells?).")
     for c in report.runs:
         run = c.run
         if not run.complete:

@@ -15,7 +15,7 @@ from rich.table import Table
 from rich.text import Text
 
 from capbench.report.grid import Grid, footnotes, main_grid, summary_grid
-from capbench.report.paper import SPLIT_TITLES
+from capbench.report.paper import PAPER_TITLES, SPLIT_TITLES
 from capbench.report.tables import CellStat, PairStat, Report, RunColumn
 
 _ROW_STYLES = {"split": "bold cyan", "row": "", "total": "bold", "overall": "bold magenta"}
@@ -36,7 +36,8 @@ def to_rich(report: Report) -> Group:
     notes = Text("\n".join(f"{i}. {note}" for i, note in enumerate(footnotes(report), 1)),
                  style="dim")
     return Group(
-        _rich_grid(main_grid(report), f"Success by template, {report.paper.name} layout"),
+        _rich_grid(main_grid(report),
+                   f"Success by template, in the layout of {PAPER_TITLES[report.paper.name]}"),
         _rich_grid(summary_grid(report), "Runs"),
         notes,
     )
@@ -174,5 +175,6 @@ def to_json(report: Report) -> dict[str, Any]:
              "overall": _pair_json(c.overall)}
             for c in report.comparisons
         ],
+        "unpaired": list(report.unpaired),
         "footnotes": list(footnotes(report)),
     }

@@ -158,6 +158,7 @@ class Report:
     splits: tuple[str, ...]
     runs: tuple[RunColumn, ...]
     comparisons: tuple[Comparison, ...]
+    unpaired: tuple[str, ...] = ()  # runs sharing no attempted episode with the first
 
     @property
     def paper_columns(self) -> tuple[PaperColumn, ...]:
@@ -243,9 +244,7 @@ def build_report(runs: list[Run], paper: PaperName | None = None) -> Report:
     rows = layout.rows
     columns = tuple(_run_column(run, label, rows)
                     for run, label in zip(runs, _labels(runs), strict=True))
-    comparisons = tuple(
-        comparison for other in columns[1:]
-        if (comparison := _comparison(columns[0], other, rows)).overall.pairs
-    )
+    compared = [_comparison(columns[0], other, rows) for other in columns[1:]]
     return Report(paper=layout, rows=rows, splits=layout.splits, runs=columns,
-                  comparisons=comparisons)
+                  comparisons=tuple(c for c in compared if c.overall.pairs),
+                  unpaired=tuple(c.other for c in compared if not c.overall.pairs))

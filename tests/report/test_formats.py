@@ -173,3 +173,13 @@ def test_missing_run_is_a_clean_error(tmp_path: Path) -> None:
     assert "does not exist; pass the output directory" in message and "Traceback" not in message
     result = CliRunner().invoke(app, ["report", str(tmp_path), "--format", "html"])
     assert result.exit_code == 1 and "no episodes.jsonl" in " ".join(result.output.split())
+
+
+def test_runs_without_shared_episodes_get_no_paired_test(make_run: RunFactory) -> None:
+    cells = [r.key for r in load_paper("fig2").rows]
+    first = make_run("first", "cap", "m1", cells=cells[:3], per_cell=3)
+    second = make_run("second", "cot", "m2", cells=cells[3:], per_cell=3)
+    data = json.loads(cli(str(first), str(second), "--format", "json"))
+    assert data["layout"] == "fig2" and data["comparisons"] == []
+    assert data["unpaired"] == ["cot · m2"]
+    assert any("No paired test for cot · m2" in note for note in data["footnotes"])
