@@ -21,7 +21,12 @@ _KEY_SHAPES = re.compile(
     r"\b(?:sk-[A-Za-z0-9_\-]{8,}|AIza[A-Za-z0-9_\-]{20,}|hf_[A-Za-z0-9]{20,}"
     r"|gsk_[A-Za-z0-9]{20,}|xai-[A-Za-z0-9]{20,}|AKIA[A-Z0-9]{16})"
 )
-_BEARER = re.compile(r"(Bearer\s+)[^\s'\",]+", re.IGNORECASE)
+# Credentials in headers and URLs: "Bearer <token>", "https://user:pass@host", "?key=...".
+_CREDENTIAL_SPOTS = (
+    re.compile(r"(Bearer\s+)[^\s'\",]+", re.IGNORECASE),
+    re.compile(r"(://)[^/@\s]+(?=@)"),
+    re.compile(r"([?&](?:api[_-]?)?key=)[^&\s'\"]+", re.IGNORECASE),
+)
 
 
 def secret_values() -> list[str]:
@@ -34,10 +39,10 @@ def secret_values() -> list[str]:
     return sorted(values, key=len, reverse=True)
 
 
-def redact(text: str, extra: tuple[str, ...] = ()) -> str:
-    """`text` with every known secret, key-shaped string and bearer token masked."""
-    for value in (*extra, *secret_values()):
-        if value:
-            text = text.replace(value, MASK)
-    text = _BEARER.sub(rf"\g<1>{MASK}", text)
+def redact(text: str) -> str:
+    """`text` with every known secret, key-shaped string and credential in a URL masked."""
+    for value in secret_values():
+        text = text.replace(value, MASK)
+    for spot in _CREDENTIAL_SPOTS:
+        text = spot.sub(rf"\g<1>{MASK}", text)
     return _KEY_SHAPES.sub(MASK, text)

@@ -27,6 +27,8 @@ def test_redact_masks_env_secrets_key_shapes_and_bearer_tokens(
         "header 'Authorization: Bearer xyz.123', flag false"
     )
     assert text == f"env {MASK}, shaped {MASK}, header 'Authorization: Bearer {MASK}', flag false"
+    url = redact("at https://me:pa55@proxy.example/v1?alt=json&key=AbC123 failed")
+    assert url == f"at https://{MASK}@proxy.example/v1?alt=json&key={MASK} failed"
 
 
 def test_planted_key_is_never_written(
