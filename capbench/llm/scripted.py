@@ -94,6 +94,16 @@ def mentioned(command: str, objects: list[str]) -> list[str]:
     return names
 
 
+def object_expressions(command: str, objects: list[str]) -> dict[str, str]:
+    """The ObjectParser's record: each named object, and "the blocks"/"the bowls" groups."""
+    text = command.lower()
+    found = {name: repr(name) for name in objects if name in text}
+    for kind in ("block", "bowl"):
+        if f"{kind}s" in text:
+            found[f"the {kind}s"] = f"[name for name in get_obj_names() if {kind!r} in name]"
+    return found
+
+
 def named_places(command: str) -> dict[str, str]:
     """Each named place a command mentions, as a `denormalize_xy` expression."""
     text = command.lower()
@@ -178,7 +188,7 @@ def _chain_arguments(agent: str, command: str, objects: list[str]) -> list[tuple
     """The calls each agent makes, in order: its record, then its handoff."""
     calls: dict[str, list[tuple[str, dict[str, Any]]]] = {
         "UI": [("transfer_to_object_parser", {"task": command})],
-        "ObjectParser": [("parse_objects", {"objects": mentioned(command, objects)}),
+        "ObjectParser": [("parse_objects", {"objects": object_expressions(command, objects)}),
                          ("transfer_to_position_parser", {})],
         "PositionParser": [("parse_positions", {"positions": named_places(command)}),
                            ("transfer_to_function_generator", {})],

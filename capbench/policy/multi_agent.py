@@ -2,20 +2,25 @@
 FunctionGenerator -> Executor, Swarm-style (see `swarm.py`).
 
 Shared context variables carry the command, the scene's objects, the UI's task summary,
-the parsed object names, the positions (name -> Python expression), helper functions,
-the code and the errors. The Executor runs `parsed_objects = [...]`, `positions = {...}`,
-the helpers and the code as one program; if it fails and repairs are left, the error
-goes back to the FunctionGenerator. With `tool_calling` off, the agents run in that
-fixed order, each answering with its function's arguments as JSON, and the Executor
-step needs no model: the same functions, the same flow.
+the parsed objects and the positions (each: description -> Python expression, checked
+by evaluating it against the scene with perception functions only, its value shown to
+the agent), helper functions, the code and the errors. The Executor runs
+`parsed_objects = {...}`, `positions = {...}`, the helpers and the code as one program;
+if it fails and repairs are left, the error goes back to the FunctionGenerator. With
+`tool_calling` off, the agents run in that fixed order, each answering with its
+function's arguments as JSON, and the Executor step needs no model: the same functions,
+the same flow.
 """
 
 from __future__ import annotations
 
 import ast
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
+
+import numpy as np
 
 from capbench.errors import SandboxRejection
 from capbench.llm.base import EpisodeLLM, ModelSettings
@@ -49,8 +54,10 @@ TOOLS: dict[str, tuple[str, dict[str, Any]]] = {
         "Hand the command to the ObjectParser, with your summary of the task.",
         _params(task=_STR)),
     "parse_objects": (
-        "Record the names of the scene objects the command involves, exactly as listed.",
-        _params(objects={"type": "array", "items": _STR})),
+        "Record the objects the command involves: description -> Python expression giving "
+        "an object name or a list of names through the robot API, e.g. \"'red block'\" or "
+        "\"[name for name in get_obj_names() if 'block' in name]\".",
+        _params(objects={"type": "object", "additionalProperties": _STR})),
     "transfer_to_position_parser": ("Hand off to the PositionParser.", _NO_ARGS),
     "parse_positions": (
         "Record the places the command involves: description -> Python expression giving "
@@ -71,6 +78,8 @@ AGENT_TOOLS: dict[str, tuple[str, ...]] = {
     "FunctionGenerator": ("define_helper", "write_code", "transfer_to_executor"),
     "Executor": ("execute_code",),
 }
+# What parsing may evaluate: perception, never actions.
+_ACTIONS = frozenset({"put_first_on_second", "goto_pos", "say"})
 # Without tool calling, the function each agent answers for, in chain order.
 FIXED_FUNCTIONS = {"UI": "transfer_to_object_parser", "ObjectParser": "parse_objects",
                    "PositionParser": "parse_positions", "FunctionGenerator": "write_code"}
@@ -95,11 +104,8 @@ class ChainPrompts:
 
 def program(context: ContextVariables) -> str:
     """What the Executor runs: parsed objects, positions, helpers, then the code."""
-    parts = [f"parsed_objects = {list(context.get('parsed_objects', []))!r}"]
-    positions = context.get("positions", {})
-    if positions:
-        items = ", ".join(f"{name!r}: {expr}" for name, expr in positions.items())
-        parts.append(f"positions = {{{items}}}")
+    parts = [f"{var} = {{{', '.join(f'{k!r}: {v}' for k, v in context.get(var, {}).items())}}}"
+             for var in ("parsed_objects", "positions")]
     parts.extend(context.get("helper_functions", {}).values())
     parts.append(context.get("code", ""))
     return "\n".join(p.rstrip() for p in parts) + "\n"
@@ -157,24 +163,37 @@ class _Chain:
     def transfer_to_object_parser(self, ctx: ContextVariables, task: str) -> Result:
         return self.handoff("ObjectParser", task=str(task))
 
-    def parse_objects(self, ctx: ContextVariables, objects: list[str]) -> Result:
-        names = [str(o) for o in objects]
-        unknown = [n for n in names if n not in ctx["objects"]]
-        if unknown:
-            return Result(f"error: not in the scene: {unknown}; it holds {ctx['objects']}")
-        return Result(f"Recorded {len(names)} objects.", None, {"parsed_objects": names})
+    def parse_objects(self, ctx: ContextVariables, objects: dict[str, str]) -> Result:
+        return self._parse("ObjectParser", "parsed_objects", objects, self._object_problem)
 
     def parse_positions(self, ctx: ContextVariables, positions: dict[str, str]) -> Result:
-        if not isinstance(positions, dict):
-            return Result("error: positions must map each description to an expression")
-        for name, expr in positions.items():
+        return self._parse("PositionParser", "positions", positions, _position_problem)
+
+    def _parse(self, agent: str, var: str, entries: Any,
+               problem: Callable[[Any], str | None]) -> Result:
+        """Record description -> expression entries once each evaluates to a fitting value."""
+        if not isinstance(entries, dict):
+            return Result(f"error: {var} must map each description to a Python expression")
+        shown = []
+        for name, expr in entries.items():
             try:
                 ast.parse(str(expr), mode="eval")
-                check_code(f"_ = {expr}")
-            except (SyntaxError, SandboxRejection) as exc:
-                return Result(f"error: the position {name!r} is not a valid expression: {exc}")
-        found = {str(k): str(v) for k, v in positions.items()}
-        return Result(f"Recorded {len(found)} positions.", None, {"positions": found})
+            except SyntaxError as exc:
+                return Result(f"error: {name!r}: {expr!r} is not a Python expression ({exc})")
+            namespace = {k: v for k, v in self.namespace.items() if k not in _ACTIONS}
+            result = self.session.run_code(agent, f"ret_val = {expr}\n", namespace)
+            trouble = (f"{result.status}: {result.error}" if result.status != "completed"
+                       else problem(namespace.get("ret_val")))
+            if trouble:
+                return Result(f"error: {name!r} = {expr}: {trouble}")
+            shown.append(f"{name}: {expr} -> {_value(namespace['ret_val'])}")
+        found = {str(k): str(v) for k, v in entries.items()}
+        return Result("Recorded:\n" + "\n".join(shown), None, {var: found})
+
+    def _object_problem(self, value: Any) -> str | None:
+        names = value if isinstance(value, list | tuple) else [value]
+        unknown = [n for n in names if n not in self.namespace["get_obj_names"]()]
+        return f"not objects of the scene: {unknown}" if unknown else None
 
     def define_helper(self, ctx: ContextVariables, name: str, code: str) -> Result:
         source = clean_code(str(code))
@@ -206,6 +225,24 @@ class _Chain:
                           {"finished": True, "errors": errors})
         return self.handoff("FunctionGenerator", f"error: {error}. Fix the code.",
                             errors=errors, repairs=ctx.get("repairs", 0) + 1)
+
+
+def _position_problem(value: Any) -> str | None:
+    try:
+        points = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        return f"{value!r} is not a position"
+    if points.shape == (2,) or (points.ndim == 2 and points.shape[1] == 2):
+        return None
+    return f"a position is [x, y] (or a list of them), not an array of shape {points.shape}"
+
+
+def _value(value: Any) -> str:
+    """An evaluated object or position, short, for the agent to read."""
+    if isinstance(value, str) or (isinstance(value, list | tuple)
+                                  and all(isinstance(v, str) for v in value)):
+        return repr(value)
+    return repr(np.round(np.asarray(value, dtype=float), 3).tolist())
 
 
 def _finished(ctx: ContextVariables) -> bool:

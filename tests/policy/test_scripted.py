@@ -100,7 +100,8 @@ def test_each_agent_calls_its_functions_then_hands_off():
                for agent in ("UI", "ObjectParser", "PositionParser", "Executor")}
     assert answers == {
         "UI": [("transfer_to_object_parser", {"task": "Put all the blocks on the top side"})],
-        "ObjectParser": [("parse_objects", {"objects": ["red block", "pink block"]}),
+        "ObjectParser": [("parse_objects", {"objects": {
+            "the blocks": "[name for name in get_obj_names() if 'block' in name]"}}),
                          ("transfer_to_position_parser", {})],
         "PositionParser": [("parse_positions",
                             {"positions": {"top side": "denormalize_xy([0.5, 1.0])"}}),
@@ -115,7 +116,8 @@ def test_each_agent_calls_its_functions_then_hands_off():
 def test_without_tools_an_agent_answers_its_functions_json_arguments():
     response = ScriptedBackend().complete(agent_request("ObjectParser", False), KEY)
     assert response.tool_calls == []
-    assert json.loads(response.content or "") == {"objects": ["red block", "pink block"]}
+    assert json.loads(response.content or "") == {"objects": {
+        "the blocks": "[name for name in get_obj_names() if 'block' in name]"}}
 
 
 def test_a_prompt_that_is_not_capbenchs_gets_a_harmless_answer():
