@@ -89,11 +89,12 @@ def cost_text(summary: RunSummary) -> str:
 
 def main_grid(report: Report) -> Grid:
     """Rows grouped by split in the paper's order, a total per split, then all splits."""
+    number = {c.label: i for i, c in enumerate(report.runs, 1)}
     headers = (
         "Template",
-        *(run_header(c) for c in report.runs),
+        *(f"({i}) {run_header(c)}" for i, c in enumerate(report.runs, 1)),
         *(f"{c.label} (published)" for c in report.paper_columns),
-        *(f"Δ {c.other} − {c.base}" for c in report.comparisons),
+        *(f"Δ ({number[c.other]}) − ({number[c.base]})" for c in report.comparisons),
     )
     rows: list[GridRow] = []
     for split in report.splits:
@@ -154,8 +155,9 @@ def footnotes(report: Report) -> tuple[str, ...]:
         f"({PAPER_EPISODES_PER_CELL[paper]} episodes per cell); their totals are row means.",
     ]
     if report.comparisons:
-        notes.append("Δ: paired difference in success rate (percentage points) on the episodes "
-                     "both runs attempted, with the exact two-sided McNemar p-value.")
+        notes.append("Δ (j) − (i): paired difference in success rate of run j over run i "
+                     "(percentage points) on the episodes both attempted, with the exact "
+                     "two-sided McNemar p-value.")
     if report.unpaired:
         notes.append(f"No paired test for {', '.join(report.unpaired)}: it shares no attempted "
                      f"episode with {report.runs[0].label} (different suite, seed or cells?).")

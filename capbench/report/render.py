@@ -21,24 +21,38 @@ from capbench.report.tables import CellStat, PairStat, Report, RunColumn
 _ROW_STYLES = {"split": "bold cyan", "row": "", "total": "bold", "overall": "bold magenta"}
 
 
-def _rich_grid(grid: Grid, title: str) -> Table:
+def _rich_cell(text: str, split_interval: bool) -> Text:
+    """Plain text, not markup (cells hold brackets); the interval on its own line, dimmed."""
+    rate, bracket, rest = text.partition(" [")
+    if not bracket or not split_interval:
+        return Text(text)
+    return Text.assemble(rate, "\n", (f"[{rest}", "dim"))
+
+
+def _rich_grid(grid: Grid, title: str, split_interval: bool) -> Table:
     table = Table(title=title, show_lines=False, header_style="bold")
     for i, header in enumerate(grid.headers):
         table.add_column(Text(header), overflow="fold", justify="left" if i == 0 else "right")
-    for row in grid.rows:  # Text, not markup: cells hold brackets such as "[41.7–84.8]"
-        table.add_row(*(Text(cell) for cell in row.cells), style=_ROW_STYLES[row.kind],
+    for row in grid.rows:
+        table.add_row(*(_rich_cell(cell, split_interval) for cell in row.cells),
+                      style=_ROW_STYLES[row.kind],
                       end_section=row.kind in ("total", "overall"))
     return table
 
 
-def to_rich(report: Report) -> Group:
-    """The tables and footnotes as rich renderables, for `Console.print`."""
+def to_rich(report: Report, *, split_interval: bool = True) -> Group:
+    """The tables and footnotes as rich renderables, for `Console.print`.
+
+    `split_interval` puts each interval under its rate, which keeps columns narrow enough
+    for a terminal.
+    """
     notes = Text("\n".join(f"{i}. {note}" for i, note in enumerate(footnotes(report), 1)),
                  style="dim")
     return Group(
         _rich_grid(main_grid(report),
-                   f"Success by template, in the layout of {PAPER_TITLES[report.paper.name]}"),
-        _rich_grid(summary_grid(report), "Runs"),
+                   f"Success by template, in the layout of {PAPER_TITLES[report.paper.name]}",
+                   split_interval),
+        _rich_grid(summary_grid(report), "Runs", split_interval),
         notes,
     )
 
@@ -46,7 +60,7 @@ def to_rich(report: Report) -> Group:
 def to_text(report: Report, width: int = 1000) -> str:
     """The terminal table as plain text, unwrapped (what `--format table --output` writes)."""
     console = Console(file=io.StringIO(), width=width, color_system=None, record=True)
-    console.print(to_rich(report))
+    console.print(to_rich(report, split_interval=False))
     return console.export_text()
 
 
