@@ -28,6 +28,13 @@ SCENE = SceneSpec(objects=(
 ))
 
 
+_CORNERS = ((0, 1), (1, 1), (0, 0), (1, 0))
+
+
+def _denormalize(uv: Any) -> np.ndarray:
+    return np.array([-0.25 + 0.5 * uv[0], -0.75 + 0.5 * uv[1]])
+
+
 @dataclass
 class FakeAPI:
     """CaP's API names over a dict of positions; moves are recorded, not simulated."""
@@ -42,7 +49,8 @@ class FakeAPI:
             "get_obj_names": lambda: list(self.positions),
             "get_obj_pos": lambda name: self.positions[name].copy(),
             "is_obj_visible": lambda name: name in self.positions,
-            "denormalize_xy": lambda uv: np.array([-0.25 + 0.5 * uv[0], -0.75 + 0.5 * uv[1]]),
+            "denormalize_xy": _denormalize,
+            "get_corner_positions": lambda: np.array([_denormalize(uv) for uv in _CORNERS]),
             "put_first_on_second": self._put,
             "say": self.said.append,
             "np": np,
@@ -94,6 +102,17 @@ def settings() -> ModelSettings:
 @pytest.fixture
 def api() -> FakeAPI:
     return FakeAPI()
+
+
+@pytest.fixture
+def api_with_every_seen_object() -> FakeAPI:
+    """Blocks of the five seen colours on a diagonal, bowls on the other diagonal."""
+    colors = ("blue", "red", "green", "orange", "yellow")
+    positions = {f"{c} block": np.array([-0.2 + 0.1 * i, -0.3 - 0.1 * i])
+                 for i, c in enumerate(colors)}
+    positions |= {f"{c} bowl": np.array([0.2 - 0.1 * i, -0.35 - 0.1 * i])
+                  for i, c in enumerate(colors)}
+    return FakeAPI(positions=positions)
 
 
 @pytest.fixture

@@ -8,6 +8,7 @@ import json
 import re
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from capbench.policy.cap import PROMPT_FILES, CapPrompts
@@ -92,3 +93,33 @@ def test_cap_prompts_are_python_in_caps_format(name: str):
                 assert lines[i - 1].startswith("objects = ["), line
     if name == "fgen":
         assert all(q.startswith("# define function: ") for q in queries)
+
+
+def few_shot_examples(text: str) -> list[tuple[str, str]]:
+    """(query line, code) of each example: a `# query.` line and the code after it, with
+    the example's `objects = [...]` line (if any) first, as the LMP would run it."""
+    examples: list[tuple[str, list[str]]] = []
+    objects = ""
+    for line in text.splitlines():
+        if line.startswith("objects = ["):
+            objects = line
+        elif line.startswith("# "):
+            examples.append((line, [objects] if objects else []))
+        elif examples and line.strip() and not line.startswith(("import ", "from ")):
+            examples[-1][1].append(line)
+    return [(query, "\n".join(code) + "\n") for query, code in examples]
+
+
+@pytest.mark.parametrize("name", ["parse_obj_name", "parse_position", "parse_question",
+                                  "transform_shape_pts"])
+def test_cap_few_shot_examples_run_and_return(name: str, api_with_every_seen_object):
+    from capbench.policy.sandbox import execute
+
+    examples = few_shot_examples(load_prompt(DEFAULT_PROMPT_DIR, f"cap/{name}.txt"))
+    returned = "new_shape_pts" if name == "transform_shape_pts" else "ret_val"
+    for query, code in examples:
+        namespace = api_with_every_seen_object.namespace()
+        namespace["shape_pts"] = np.array([[0.0, -0.4], [0.1, -0.4], [0.1, -0.5]])
+        result = execute(code, namespace)
+        assert result.status == "completed", (query, result.error)
+        assert namespace.get(returned) is not None, query

@@ -212,6 +212,32 @@ def test_repairs_are_bounded(api, make_episode, role_backend, episode_llm, tool_
     assert callers(llm).count("FunctionGenerator") == 2
 
 
+def test_parsers_see_their_errors_and_cannot_act(api, make_episode, role_backend,
+                                                 episode_llm):
+    attempts = iter([{"target": "'purple block'"},
+                     {"target": "put_first_on_second('red block', 'green bowl')"},
+                     {"the red block": "'red block'"}])
+
+    def parser(request: LLMRequest) -> LLMResponse:
+        args = next(attempts)
+        calls = [ToolCall(id="p", name="parse_objects", arguments=json.dumps({"objects": args}))]
+        if "the red block" in args:
+            calls.append(ToolCall(id="t", name="transfer_to_position_parser"))
+        return LLMResponse(content=None, tool_calls=calls, model="fake")
+
+    llm = episode_llm(role_backend({"ObjectParser": parser}))
+    strategy = build_strategy("multi_agent", {}, ModelSettings(model="scripted"))
+    result = strategy.run(make_episode("Pick up the red block and place it on the green bowl"),
+                          api, llm)
+    assert result.status == "completed", result.error
+    assert api.moves == [("red block", "green bowl")]  # parsing moved nothing
+    replies = [m["content"] for m in llm.calls[3].request.messages if m["role"] == "tool"]
+    assert "not objects of the scene: ['purple block']" in replies[1]
+    assert "put_first_on_second" in replies[2] and replies[2].startswith("error:")
+    assert callers(llm).count("ObjectParser") == 3
+    assert (result.code or "").startswith("parsed_objects = {'the red block': 'red block'}")
+
+
 def test_registry_builds_every_strategy_and_explains_bad_options():
     settings = ModelSettings(model="scripted")
     for name in STRATEGY_NAMES:
