@@ -30,7 +30,7 @@ _QUIET_LOGGERS = (
 )
 # litellm prefixes provider messages with its class names: "litellm.RateLimitError:
 # RateLimitError: OpenAIException - <the provider's words>".
-_LITELLM_PREFIX = re.compile(r"^litellm\.\w+:\s*(?:\w+:\s*)?(?:\w+Exception\s*-\s*)?")
+_LITELLM_PREFIX = re.compile(r"^litellm\.\w+:\s*(?:\w+:\s*)?(?:\w+(?:Exception|Error)\s*-\s*)?")
 
 _litellm: ModuleType | None = None
 
@@ -62,7 +62,8 @@ def classify(exc: Exception) -> Failure:
     message = _LITELLM_PREFIX.sub("", str(exc)).strip() or type(exc).__name__
     if isinstance(exc, litellm.ContextWindowExceededError):
         return Failure(f"the prompt exceeds the model's context window: {message}", False)
-    if isinstance(exc, litellm.Timeout):
+    transport = _transport_failure(exc)
+    if isinstance(exc, litellm.Timeout) or transport == "timeout":
         return Failure(f"the request timed out: {message}", True)
     if isinstance(exc, (litellm.AuthenticationError, litellm.PermissionDeniedError)):
         return Failure(
@@ -71,12 +72,32 @@ def classify(exc: Exception) -> Failure:
         )
     if isinstance(exc, litellm.RateLimitError):
         return Failure(f"rate limited (HTTP 429): {message}", True, _retry_after(exc))
-    if isinstance(exc, litellm.APIConnectionError):
+    if isinstance(exc, litellm.APIConnectionError) or transport == "connection":
         return Failure(f"could not reach the provider: {message}", True)
     if isinstance(status, int):
         retryable = status in _RETRYABLE_STATUS or status >= 500
         return Failure(f"HTTP {status}: {message}", retryable, _retry_after(exc))
     return Failure(f"{type(exc).__name__}: {message}", False)
+
+
+def _transport_failure(exc: BaseException) -> str | None:
+    """"timeout" or "connection" when the HTTP client failed underneath `exc`.
+
+    litellm reports some of these as HTTP 500 (e.g. a refused connection), so the chain of
+    causes tells what really happened.
+    """
+    import openai  # a dependency of litellm, already imported by it
+
+    link: BaseException | None = exc
+    for _ in range(10):  # chains are short; the bound guards against cycles
+        if link is None:
+            return None
+        if isinstance(link, openai.APITimeoutError):
+            return "timeout"
+        if isinstance(link, openai.APIConnectionError):
+            return "connection"
+        link = link.__cause__ or link.__context__
+    return None
 
 
 def _missing_keys(litellm: ModuleType, model: str) -> list[str]:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import socket
 import threading
 import time
 from collections.abc import Callable
@@ -126,10 +127,19 @@ def test_bad_requests_are_not_retried(
 def test_a_hanging_server_times_out(server: FakeOpenAI, make_backend: Factory) -> None:
     server.script = [Reply(body=chat_body(), delay_s=3.0)] * 2
     started = time.monotonic()
-    with pytest.raises(LLMError, match="timed out"):
+    with pytest.raises(LLMError, match="after 2 attempts: the request timed out: Request timed"):
         make_backend(timeout_s=0.3, max_retries=1).complete(ask(server), KEY)
     assert time.monotonic() - started < 2.5
     assert len(server.received) == 2
+
+
+def test_an_unreachable_server_fails_after_the_retries(make_backend: Factory) -> None:
+    with socket.socket() as probe:  # a port that nothing listens on once closed
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    request = user_request("hi", model="openai/fake-model", api_base=f"http://127.0.0.1:{port}/v1")
+    with pytest.raises(LLMError, match="after 2 attempts: could not reach the provider"):
+        make_backend(max_retries=1).complete(request, KEY)
 
 
 def test_missing_key_is_reported_without_calling(
