@@ -199,7 +199,8 @@ class TabletopEnv:
         low = _at(place, max(float(place[2]) - PLACE_OVERSHOOT, MIN_GRASP_Z))
         self._descend(low, stop_when=lambda: self._touches_other(held), approach_z=place[2])
         robot.set_gripper(closed=False)
-        return self._move(_at(place, HOVER_Z), "fast", COARSE)
+        # Retreat to within 4 mm of hover height: the top camera's near plane clips the arm.
+        return self._move(_at(place, HOVER_Z), "fast", APPROACH)
 
     def _descend(self, target: np.ndarray, *, stop_when: Callable[[], bool] | None = None,
                  approach_z: float | None = None) -> str | None:

@@ -1,0 +1,127 @@
+"""`capbench render scene`: top and front PNGs of a scene, and optionally a pick-and-place GIF."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated
+
+import numpy as np
+import typer
+from rich.console import Console
+
+from capbench.commands import run_cli
+from capbench.errors import SceneError
+from capbench.scene import COLORS, SceneSpec
+
+console = Console()
+
+
+def random_scene(seed: int, blocks: int, bowls: int) -> SceneSpec:
+    """A scene like the task suite's: distinct colours, spawned apart, from `seed`."""
+    from capbench.tasks.scenes import spawn
+
+    if blocks + bowls > len(COLORS) or blocks < 0 or bowls < 0:
+        raise SceneError(f"ask for 0 to {len(COLORS)} objects of each kind in all")
+    rng = np.random.default_rng(seed)
+    colors = list(COLORS)
+    block_colors = [colors[i] for i in rng.choice(len(colors), size=blocks, replace=False)]
+    bowl_colors = [colors[i] for i in rng.choice(len(colors), size=bowls, replace=False)]
+    scene = spawn(rng, block_colors, bowl_colors)
+    if scene is None:
+        raise SceneError(f"{blocks} blocks and {bowls} bowls do not fit apart on the table")
+    return scene
+
+
+def load_scene(path: Path) -> SceneSpec:
+    """A scene from JSON: a list of objects, or {"objects": [...]} / an episode record
+    with a "scene" list; each object has name, kind, color, x, y."""
+    from pydantic import ValidationError
+
+    from capbench.record import ObjectRecord
+
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise SceneError(f"cannot read scene file {path}: {exc}") from None
+    if isinstance(data, dict):
+        data = data.get("objects", data.get("scene"))
+    if not isinstance(data, list):
+        raise SceneError(f"{path}: expected a list of objects, or an object with 'objects'")
+    try:
+        return SceneSpec(objects=tuple(ObjectRecord.model_validate(o).to_spec() for o in data))
+    except ValidationError as exc:
+        raise SceneError(f"{path}: bad object: {exc.errors()[0]['msg']}") from None
+
+
+def demo_actions(scene: SceneSpec) -> list[tuple[str, str]]:
+    """What the GIF shows: the first block into the first bowl (or onto the second block),
+    then the next block onto the first."""
+    blocks, bowls = scene.names("block"), scene.names("bowl")
+    if not blocks or len(blocks) + len(bowls) < 2:
+        raise SceneError("a demo needs a block and a bowl or a second block")
+    actions = [(blocks[0], bowls[0] if bowls else blocks[1])]
+    rest = blocks[1:] if bowls else blocks[2:]
+    if rest:
+        actions.append((rest[0], blocks[0]))
+    return actions
+
+
+def render_scene(scene: SceneSpec, out: Path, size: int, gif: bool, every: int) -> list[Path]:
+    from PIL import Image
+
+    from capbench.policy.api import RobotAPI
+    from capbench.sim import TabletopEnv
+    from capbench.sim.env import TIMESTEP
+
+    out.mkdir(parents=True, exist_ok=True)
+    written = []
+    with TabletopEnv(image_size=size) as env:
+        env.reset(scene)
+        for camera in ("top", "front"):
+            path = out / f"scene_{camera}.png"
+            Image.fromarray(env.render(camera)).save(path)
+            written.append(path)
+        if gif:
+            api = RobotAPI(env)
+            env.start_recording(every_n_steps=every)
+            for obj, target in demo_actions(scene):
+                api.put_first_on_second(obj, target)
+            frames = [Image.fromarray(f) for f in env.stop_recording()]
+            path = out / "demo.gif"
+            frames[0].save(path, save_all=True, append_images=frames[1:], loop=0,
+                           duration=max(20, round(every * TIMESTEP * 1000)))
+            written.append(path)
+            for camera in ("top", "front"):
+                path = out / f"after_{camera}.png"
+                Image.fromarray(env.render(camera)).save(path)
+                written.append(path)
+    return written
+
+
+def register(app: typer.Typer) -> None:
+    render_app = typer.Typer(help="Pictures of the simulated tabletop.", no_args_is_help=True)
+
+    @render_app.command("scene")
+    def scene(
+        out: Annotated[Path, typer.Option(help="Folder for the images.")] = Path("renders"),
+        scene_file: Annotated[Path | None, typer.Option(
+            "--scene", help="JSON scene (objects with name, kind, color, x, y) or episode record."
+        )] = None,
+        seed: Annotated[int, typer.Option(help="Seed of the random scene.")] = 0,
+        blocks: Annotated[int, typer.Option(help="Blocks in the random scene.")] = 3,
+        bowls: Annotated[int, typer.Option(help="Bowls in the random scene.")] = 2,
+        size: Annotated[int, typer.Option(min=32, max=2048, help="Image side, pixels.")] = 480,
+        gif: Annotated[bool, typer.Option(help="Also record a pick-and-place demo GIF.")] = False,
+        every: Annotated[int, typer.Option(min=1, help="Sim steps between GIF frames.")] = 12,
+    ) -> None:
+        """Write top and front PNGs of a scene (random from --seed, or --scene FILE)."""
+
+        def go() -> None:
+            spec = load_scene(scene_file) if scene_file else random_scene(seed, blocks, bowls)
+            for path in render_scene(spec, out, size, gif, every):
+                console.print(f"wrote {path}", highlight=False)
+
+        run_cli(go)
+
+    app.add_typer(render_app, name="render")
