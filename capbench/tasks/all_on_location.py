@@ -11,7 +11,7 @@ from capbench.scene import SceneState
 from capbench.tasks import checks
 from capbench.tasks.base import Sample, TemplateBase
 from capbench.tasks.scenes import pick_colors, spawn
-from capbench.tasks.snippets import BLOCK_NAMES, lines, place_pos
+from capbench.tasks.snippets import BLOCK_NAMES, STACK_ON_PREVIOUS, lines, place_pos
 from capbench.tasks.vocab import PLACE_POSITIONS, Vocabulary
 
 
@@ -49,9 +49,11 @@ class AllOnLocation(TemplateBase):
         return goal.blocks
 
     def program(self, attributes: Mapping[str, str]) -> str:
+        # One tower at the place: lowering a block onto a point where another already
+        # stands knocks it over more often than stacking by name.
         return lines(
             place_pos(attributes["place"]),
             BLOCK_NAMES,
-            "for block_name in block_names:",
-            "    put_first_on_second(block_name, place_pos)",
+            "put_first_on_second(block_names[0], place_pos)",
+            STACK_ON_PREVIOUS,
         )

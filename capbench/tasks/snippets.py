@@ -5,7 +5,10 @@ from __future__ import annotations
 from capbench.tasks.vocab import PLACE_NORMALIZED
 
 BLOCK_NAMES = "block_names = [name for name in get_obj_names() if 'block' in name]"
-BOWL_NAMES = "bowl_names = [name for name in get_obj_names() if 'bowl' in name]"
+# Stack each block on the previous one, by name: the API then places it on that block's
+# top face, which is gentler and more precise than lowering onto a point.
+STACK_ON_PREVIOUS = """for i in range(1, len(block_names)):
+    put_first_on_second(block_names[i], block_names[i - 1])"""
 
 
 def place_pos(place: str, var: str = "place_pos") -> str:

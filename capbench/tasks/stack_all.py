@@ -11,11 +11,8 @@ from capbench.scene import SceneState
 from capbench.tasks import checks
 from capbench.tasks.base import Sample, TemplateBase
 from capbench.tasks.scenes import pick_colors, spawn
-from capbench.tasks.snippets import BLOCK_NAMES, lines
+from capbench.tasks.snippets import BLOCK_NAMES, STACK_ON_PREVIOUS, lines
 from capbench.tasks.vocab import Vocabulary
-
-STACK_ON_PREVIOUS = """for i in range(1, len(block_names)):
-    put_first_on_second(block_names[i], block_names[i - 1])"""
 
 
 @dataclass(frozen=True)

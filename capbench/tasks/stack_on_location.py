@@ -11,8 +11,7 @@ from capbench.scene import SceneState
 from capbench.tasks import checks
 from capbench.tasks.base import Sample, TemplateBase
 from capbench.tasks.scenes import pick_colors, spawn
-from capbench.tasks.snippets import BLOCK_NAMES, lines, place_pos
-from capbench.tasks.stack_all import STACK_ON_PREVIOUS
+from capbench.tasks.snippets import BLOCK_NAMES, STACK_ON_PREVIOUS, lines, place_pos
 from capbench.tasks.vocab import PLACE_POSITIONS, Vocabulary
 
 
