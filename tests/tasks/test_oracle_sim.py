@@ -1,0 +1,42 @@
+"""The oracle in the PyBullet simulator: a few episodes of every table6 cell must succeed.
+
+The full proof (50 episodes per cell, >= 49/50 each) is a sweep recorded in the report;
+this keeps CI honest about the same path at a cost of about a minute.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+
+import pytest
+
+from capbench.tasks import SUITES, build_episodes, get_template
+
+pybullet = pytest.importorskip("pybullet")
+
+EPISODES_PER_CELL = 2
+
+
+@pytest.fixture(scope="module")
+def env() -> Iterator[object]:
+    from capbench.sim import TabletopEnv
+
+    environment = TabletopEnv()
+    yield environment
+    environment.close()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("cell", SUITES["table6"], ids=lambda c: f"{c.split}/{c.template}")
+def test_oracle_succeeds_in_sim(env, cell):
+    from capbench.policy.api import RobotAPI
+
+    for episode in build_episodes("table6", 0, EPISODES_PER_CELL, [cell]):
+        env.reset(episode.scene)
+        api = RobotAPI(env)
+        template = get_template(episode.template)
+        exec(template.program(episode.attributes), api.namespace())
+        result = template.check(episode, env.state())
+        failed_actions = [a.reason for a in api.action_log if not a.ok]
+        assert result.success, f"{episode.id}: {result.reason}; failed actions: {failed_actions}"
+        assert result.disturbed == (), f"{episode.id} disturbed {result.disturbed}"
