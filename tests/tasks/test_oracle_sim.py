@@ -10,17 +10,15 @@ from collections.abc import Iterator
 
 import pytest
 
+from capbench.policy.api import RobotAPI
+from capbench.sim import TabletopEnv
 from capbench.tasks import SUITES, build_episodes, get_template
-
-pybullet = pytest.importorskip("pybullet")
 
 EPISODES_PER_CELL = 2
 
 
 @pytest.fixture(scope="module")
-def env() -> Iterator[object]:
-    from capbench.sim import TabletopEnv
-
+def env() -> Iterator[TabletopEnv]:
     environment = TabletopEnv()
     yield environment
     environment.close()
@@ -29,8 +27,6 @@ def env() -> Iterator[object]:
 @pytest.mark.slow
 @pytest.mark.parametrize("cell", SUITES["table6"], ids=lambda c: f"{c.split}/{c.template}")
 def test_oracle_succeeds_in_sim(env, cell):
-    from capbench.policy.api import RobotAPI
-
     for episode in build_episodes("table6", 0, EPISODES_PER_CELL, [cell]):
         env.reset(episode.scene)
         api = RobotAPI(env)
