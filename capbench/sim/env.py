@@ -40,6 +40,7 @@ APPROACH_GAP = 0.015  # the last, slow and contact-checked stretch of a descent
 # descent, and grasp / place / move_to targets.
 COARSE, APPROACH, FINE = 0.01, 0.004, 0.0005
 PLACE_OVERSHOOT = 0.02  # how far below the requested height lowering may go before contact
+EMPTY_GRASP = "grasp closed on nothing"
 BOWL_HEIGHT = 0.045
 BOWL_FLOOR = 0.006
 
@@ -176,6 +177,10 @@ class TabletopEnv:
         pick, place = check_workspace(pick_xyz), check_workspace(place_xyz)
         start = self.sim_steps
         reason = self._pick_place(pick, place)
+        if reason is not None and reason != EMPTY_GRASP:
+            # Leave a clean state for the next action: let go and rise where the tool is.
+            self._arm().set_gripper(closed=False)
+            self._move(_at(self.tool_position(), HOVER_Z), "fast", COARSE)
         return ActionResult(ok=reason is None, reason=reason or "ok", steps=self.sim_steps - start)
 
     def _pick_place(self, pick: np.ndarray, place: np.ndarray) -> str | None:
@@ -189,7 +194,7 @@ class TabletopEnv:
         if robot.finger_gap() < self.params.empty_gap or held is None:
             robot.set_gripper(closed=False)
             self._move(_at(pick, HOVER_Z), "fast", COARSE)
-            return "grasp closed on nothing"
+            return EMPTY_GRASP
         for target in (_at(pick, HOVER_Z), _at(place, HOVER_Z)):
             if (reason := self._move(target, "fast", COARSE)) is not None:
                 return reason
