@@ -106,7 +106,7 @@ def open_session(strategy: str, llm: EpisodeLLM | None, settings: ModelSettings,
     if llm is None:
         raise ConfigError(f"strategy {strategy!r} needs a model: set `model:` (and a backend) "
                           "in the config, or use strategy `oracle`")
-    return Session(llm=llm, settings=settings, strategy=strategy, time_limit_s=time_limit_s)
+    return Session(llm=llm, settings=settings, time_limit_s=time_limit_s)
 
 
 class LMPFailure(Exception):
@@ -125,7 +125,6 @@ class Session:
 
     llm: EpisodeLLM
     settings: ModelSettings
-    strategy: str
     time_limit_s: float | None = None
     trace: list[TraceEvent] = field(default_factory=list)
     llm_error: LLMError | None = None

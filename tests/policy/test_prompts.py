@@ -42,7 +42,8 @@ def unseen_mentions(text: str) -> list[str]:
 
 
 def prompt_files() -> list[Path]:
-    return sorted(p for p in DEFAULT_PROMPT_DIR.rglob("*") if p.is_file())
+    """Every prompt text a model may see (the folder's README is for people)."""
+    return sorted(DEFAULT_PROMPT_DIR.rglob("*.txt"))
 
 
 @pytest.mark.parametrize(("text", "expected"), [
