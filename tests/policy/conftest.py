@@ -116,6 +116,21 @@ def api_with_every_seen_object() -> FakeAPI:
 
 
 @pytest.fixture
+def oracle_moves() -> Callable[[str], list[tuple[Any, Any]]]:
+    """What the task suite's own program for an instruction does on a fresh `FakeAPI`."""
+    from capbench.policy.sandbox import execute
+    from capbench.tasks import match_instruction
+
+    def moves(instruction: str) -> list[tuple[Any, Any]]:
+        match = match_instruction(instruction)
+        assert match is not None, instruction
+        api = FakeAPI()
+        assert execute(match[0].program(match[1]), api.namespace()).status == "completed"
+        return api.moves
+    return moves
+
+
+@pytest.fixture
 def make_episode() -> Callable[..., Episode]:
     return _make_episode
 

@@ -139,7 +139,7 @@ CHAIN = [("UI", "ObjectParser"), ("ObjectParser", "PositionParser"),
 
 @pytest.mark.parametrize("tool_calling", [True, False])
 def test_multi_agent_chain_hands_off_in_order_with_per_agent_models(
-        api, make_episode, episode_llm, tool_calling):
+        api, make_episode, episode_llm, oracle_moves, tool_calling):
     from capbench.llm.scripted import ScriptedBackend
 
     settings = ModelSettings(model="scripted", agent_models={"ObjectParser": "scripted-small"})
@@ -147,7 +147,7 @@ def test_multi_agent_chain_hands_off_in_order_with_per_agent_models(
     llm = episode_llm(ScriptedBackend())
     result = strategy.run(make_episode("Put all the blocks on the top side"), api, llm)
     assert result.status == "completed", result.error
-    assert sorted(api.moves) == [("blue block", (0.0, -0.25)), ("red block", (0.0, -0.25))]
+    assert api.moves == oracle_moves("Put all the blocks on the top side")
     assert handoffs(result) == CHAIN
     expected = ["UI", "ObjectParser", "PositionParser", "FunctionGenerator"]
     assert callers(llm) == (expected + ["Executor"] if tool_calling else expected)
