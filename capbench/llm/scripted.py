@@ -136,11 +136,12 @@ def _fgen(prompt: str, signature: str) -> str:
 
 
 def _parse_obj_name(query: str, objects: list[str]) -> str:
-    names = mentioned(query, objects)
-    if len(names) == 1 and not query.lower().rstrip().endswith("s"):
-        return f"ret_val = {names[0]!r}\n"
-    if names:
-        return f"ret_val = {names!r}\n"
+    """A plain name or group; relations ("the block left of ...") it leaves unresolved."""
+    text = re.sub(r"^(all )?the ", "", query.lower().strip())
+    if text in objects:
+        return f"ret_val = {text!r}\n"
+    if text in ("blocks", "bowls"):
+        return f"ret_val = [name for name in objects if {text[:-1]!r} in name]\n"
     return "ret_val = None\n"
 
 

@@ -50,6 +50,7 @@ def test_an_instruction_no_template_knows_gets_code_that_says_so():
     ("parse_obj_name", "the blocks", "ret_val = [name for name in objects if 'block' in name]\n"),
     ("parse_obj_name", "the pink block", "ret_val = 'pink block'\n"),
     ("parse_obj_name", "the bowls", "ret_val = [name for name in objects if 'bowl' in name]\n"),
+    ("parse_obj_name", "the block to the left of the pink block", "ret_val = None\n"),
     ("parse_position", "the top left corner", "ret_val = denormalize_xy([0, 1])\n"),
     ("parse_position", "the bottom side", "ret_val = denormalize_xy([0.5, 0.0])\n"),
     ("transform_shape_pts", "make it wider", "new_shape_pts = shape_pts\n"),
