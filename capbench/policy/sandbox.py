@@ -1,0 +1,438 @@
+"""Runs model-written code: refuse what could escape, contain what could run away (DESIGN §7).
+
+Three layers, each covering what the one before cannot:
+
+1. `check_code` parses the code and refuses imports, dunder and private names and
+   attributes, reflection builtins (`eval`, `getattr`, `type`, ...), frame and code-object
+   attributes, numpy's file and raw-memory names, string formats that reach attributes,
+   attribute assignment, classes, async code and `finally` blocks that swallow errors.
+2. `execute` runs what passed with a builtins whitelist and the numpy facade
+   (`capbench.policy.safe_numpy`), under an in-process time limit (`capbench.limits`).
+3. The worker process (`capbench.limits`) holds a memory limit and a hard wall-time kill
+   for what nothing in-process can stop: one long C call, or code built to outlast the
+   in-process limit. docs/sandbox.md explains the choices.
+"""
+
+from __future__ import annotations
+
+import ast
+import builtins
+import re
+import string
+import textwrap
+import threading
+from dataclasses import dataclass
+from types import CodeType, ModuleType
+from typing import Any, Literal
+
+import numpy
+
+from capbench.errors import SandboxRejection
+from capbench.limits import TimeLimit, TimeLimitExceeded
+from capbench.policy.safe_numpy import IO_AND_MEMORY_NAMES, SAFE_NP
+
+ExecStatus = Literal["completed", "code_error", "rejected", "timeout"]
+
+# Frames of generated code are recognised by this filename (line numbers, time limit).
+SANDBOX_FILENAME = "<generated code>"
+MAX_CODE_CHARS = 100_000
+MAX_OUTPUT_CHARS = 20_000
+MAX_ERROR_CHARS = 500
+MAX_REPORTED_PROBLEMS = 5
+
+SAFE_BUILTIN_FUNCTIONS: tuple[str, ...] = (
+    "abs", "all", "any", "bool", "dict", "divmod", "enumerate", "filter", "float",
+    "frozenset", "int", "isinstance", "iter", "len", "list", "map", "max", "min", "next",
+    "range", "repr", "reversed", "round", "set", "sorted", "str", "sum", "tuple", "zip",
+)
+SAFE_EXCEPTIONS: tuple[str, ...] = (
+    "ArithmeticError", "AssertionError", "AttributeError", "Exception", "IndexError",
+    "KeyError", "LookupError", "NameError", "NotImplementedError", "OverflowError",
+    "RuntimeError", "StopIteration", "TypeError", "ValueError", "ZeroDivisionError",
+)
+# What a bare `except:` is rewritten to catch; a dunder, so code can neither name nor rebind it.
+BARE_EXCEPT_NAME = "__sandbox_exception__"
+_FORMATTER = string.Formatter()
+
+# Builtins that would hand the code the interpreter itself; most are absent from the
+# whitelist anyway, refusing the name says why. The BaseException family is refused so
+# that code cannot catch the sandbox's timeout (a BaseException) and loop on.
+FORBIDDEN_NAMES: frozenset[str] = frozenset({
+    "exec", "eval", "compile", "open", "getattr", "setattr", "delattr", "hasattr", "globals",
+    "locals", "vars", "dir", "input", "breakpoint", "help", "memoryview", "type", "super",
+    "object", "exit", "quit", "copyright", "credits", "license", "classmethod",
+    "staticmethod", "property", "BaseException", "SystemExit", "KeyboardInterrupt",
+    "GeneratorExit",
+})
+# Frames (`gi_frame`, `f_back`, `tb_frame`, ...) and code objects lead back to real globals;
+# `mro` leads to `object` and `BaseException`. "_" covers dunders and private API state.
+FORBIDDEN_ATTRIBUTE_PREFIXES: tuple[str, ...] = ("_", "gi_", "cr_", "ag_", "tb_", "f_", "co_")
+FORBIDDEN_ATTRIBUTES: frozenset[str] = IO_AND_MEMORY_NAMES | {"mro"}
+_FORMAT_METHODS = frozenset({"format", "format_map"})
+_NUMPY_IMPORT = re.compile(r"\s*import\s+numpy\s+as\s+np\s*(#.*)?")
+
+
+@dataclass(frozen=True)
+class ExecResult:
+    """What running generated code came to; `output` is its captured, capped `print` text."""
+
+    status: ExecStatus
+    error: str | None = None
+    output: str = ""
+
+
+class SandboxSyntaxError(SandboxRejection):
+    """Raised by `check_code` when the code does not compile; `execute` calls it a code error."""
+
+
+def clean_code(text: str) -> str:
+    """The code in a chat answer: fenced blocks' contents, minus a leading `import numpy as np`."""
+    lines = _unfenced(text.splitlines())
+    kept: list[str] = []
+    leading = True
+    for line in lines:
+        if leading and _NUMPY_IMPORT.fullmatch(line):
+            continue
+        if line.strip() and not line.lstrip().startswith("#"):
+            leading = False
+        kept.append(line)
+    return textwrap.dedent("\n".join(kept)).strip("\n")
+
+
+def _unfenced(lines: list[str]) -> list[str]:
+    """Lines inside ``` fences (all blocks, in order), or every line when there are none."""
+    inside, found, code = False, False, []
+    for line in lines:
+        if line.strip().startswith("```"):
+            found, inside = True, not inside
+        elif inside:
+            code.append(line)
+    if not found:
+        return lines
+    return code or [line for line in lines if not line.strip().startswith("```")]
+
+
+def check_code(code: str) -> None:
+    """Refuse code that could reach outside the sandbox.
+
+    Raises `SandboxRejection` listing each refused construct with its line number, or
+    `SandboxSyntaxError` (a subclass) when the code does not compile.
+    """
+    _compile(code)
+
+
+def _compile(code: str) -> CodeType:
+    if len(code) > MAX_CODE_CHARS:
+        raise SandboxRejection(f"the code is {len(code)} characters long; at most "
+                               f"{MAX_CODE_CHARS} are accepted")
+    try:
+        tree = ast.parse(code, filename=SANDBOX_FILENAME)
+        problems = _problems(tree)
+        if problems:
+            raise SandboxRejection(_summary(problems))
+        return compile(_BareExceptRewriter().visit(tree), SANDBOX_FILENAME, "exec")
+    except SyntaxError as exc:
+        line = f" (line {exc.lineno})" if exc.lineno else ""
+        raise SandboxSyntaxError(f"SyntaxError: {exc.msg}{line}") from None
+    except ValueError as exc:  # e.g. null bytes in the source
+        raise SandboxSyntaxError(f"SyntaxError: {exc}") from None
+    except (RecursionError, MemoryError):
+        raise SandboxRejection("the code is nested too deeply to check") from None
+
+
+Problem = tuple[int, str]
+
+
+def _problems(tree: ast.Module) -> list[Problem]:
+    found: list[Problem] = []
+    for node in ast.walk(tree):
+        line = getattr(node, "lineno", 0)
+        found.extend((line, message) for message in _node_problems(node))
+        if isinstance(node, (ast.Try, ast.TryStar)):
+            found.extend(
+                (stmt.lineno, f"`{type(stmt).__name__.lower()}` inside `finally` is not "
+                 "allowed (it would swallow errors)")
+                for stmt in _finally_escapes(node.finalbody, in_loop=False)
+            )
+    return sorted(set(found))
+
+
+def _node_problems(node: ast.AST) -> list[str]:
+    """Why one node is refused (usually nothing)."""
+    if isinstance(node, (ast.Import, ast.ImportFrom)):
+        return ["imports are not allowed (numpy is already available as `np`)"]
+    if isinstance(node, ast.ClassDef):
+        return ["class definitions are not allowed"]
+    if isinstance(node, (ast.AsyncFunctionDef, ast.Await, ast.AsyncFor, ast.AsyncWith)):
+        return ["async code is not allowed"]
+    if isinstance(node, ast.Name):
+        return _name_problems(node.id, binds=not isinstance(node.ctx, ast.Load))
+    if isinstance(node, ast.Attribute):
+        return _attribute_problems(node)
+    if isinstance(node, ast.MatchClass):
+        return [p for attr in node.kwd_attrs for p in _attr_name_problems(attr)]
+    names = _bound_names(node)
+    return [p for name in names for p in _name_problems(name, binds=True)]
+
+
+def _bound_names(node: ast.AST) -> list[str]:
+    """Identifiers a statement or pattern binds, other than plain `ast.Name` targets."""
+    if isinstance(node, ast.FunctionDef):
+        return [node.name]
+    if isinstance(node, ast.arg):
+        return [node.arg]
+    if isinstance(node, (ast.Global, ast.Nonlocal)):
+        return list(node.names)
+    if isinstance(node, (ast.ExceptHandler, ast.MatchAs, ast.MatchStar)):
+        return [node.name] if node.name else []
+    if isinstance(node, ast.MatchMapping):
+        return [node.rest] if node.rest else []
+    return []
+
+
+def _name_problems(name: str, *, binds: bool) -> list[str]:
+    if name.startswith("__"):
+        return [f"the name `{name}` is not allowed (dunder names are refused)"]
+    if name in FORBIDDEN_NAMES:
+        return [f"`{name}` is not available in the sandbox"]
+    if binds and name in SAFE_EXCEPTIONS:
+        return [f"rebinding the exception class `{name}` is not allowed"]
+    return []
+
+
+def _attr_name_problems(attr: str) -> list[str]:
+    if attr.startswith(FORBIDDEN_ATTRIBUTE_PREFIXES):
+        return [f"the attribute `.{attr}` is not allowed (private, dunder, frame and code "
+                "attributes are refused)"]
+    if attr in FORBIDDEN_ATTRIBUTES:
+        return [f"the attribute `.{attr}` is not allowed (it reaches files, raw memory or "
+                "the interpreter)"]
+    return []
+
+
+def _attribute_problems(node: ast.Attribute) -> list[str]:
+    problems = _attr_name_problems(node.attr)
+    if not isinstance(node.ctx, ast.Load):
+        problems.append(f"assigning or deleting attributes (`.{node.attr}`) is not allowed")
+    if node.attr in _FORMAT_METHODS:
+        problems.extend(_format_problems(node))
+    if node.attr == "resize" and not (isinstance(node.value, ast.Name) and node.value.id == "np"):
+        # ndarray.resize(..., refcheck=False) frees memory other views still point at.
+        problems.append("`.resize` is only allowed as `np.resize(a, shape)`")
+    return problems
+
+
+def _format_problems(node: ast.Attribute) -> list[str]:
+    """`str.format` resolves `{0.attr}` and `{0[key]}` itself, out of the AST's sight."""
+    value = node.value
+    if not (isinstance(value, ast.Constant) and isinstance(value.value, str)):
+        return [f"`.{node.attr}` is only allowed on a string literal (or use an f-string)"]
+    try:
+        unsafe = _unsafe_format_field(value.value)
+    except ValueError as exc:
+        return [f"malformed format string: {exc}"]
+    if unsafe is not None:
+        return [f"the format field `{{{unsafe}}}` reaches into its argument; use an f-string"]
+    return []
+
+
+def _unsafe_format_field(template: str) -> str | None:
+    for _text, field, spec, _conversion in _FORMATTER.parse(template):
+        if field is not None and ("." in field or "[" in field):
+            return field
+        nested = _unsafe_format_field(spec) if spec else None
+        if nested is not None:
+            return nested
+    return None
+
+
+def _finally_escapes(body: list[ast.stmt], *, in_loop: bool) -> list[ast.stmt]:
+    """`return`, and `break`/`continue` leaving the `finally`, which discard a pending error."""
+    escapes: list[ast.stmt] = []
+    for stmt in body:
+        if isinstance(stmt, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
+            continue
+        if isinstance(stmt, ast.Return) or (
+            isinstance(stmt, (ast.Break, ast.Continue)) and not in_loop
+        ):
+            escapes.append(stmt)
+        elif isinstance(stmt, (ast.For, ast.AsyncFor, ast.While)):
+            escapes += _finally_escapes(stmt.body, in_loop=True)
+            escapes += _finally_escapes(stmt.orelse, in_loop=in_loop)
+        else:
+            for field in ("body", "orelse", "finalbody", "handlers", "cases"):
+                for child in getattr(stmt, field, []):
+                    inner = child.body if isinstance(child, (ast.excepthandler, ast.match_case)) \
+                        else [child]
+                    escapes += _finally_escapes(inner, in_loop=in_loop)
+    return escapes
+
+
+def _summary(problems: list[Problem]) -> str:
+    shown = "; ".join(f"line {line}: {message}" for line, message in
+                      problems[:MAX_REPORTED_PROBLEMS])
+    more = len(problems) - MAX_REPORTED_PROBLEMS
+    return shown + (f"; and {more} more" if more > 0 else "")
+
+
+class _BareExceptRewriter(ast.NodeTransformer):
+    """`except:` would catch the sandbox's timeout; make it `except Exception:`.
+
+    The name used is a dunder only the builtins table defines, so code cannot rebind it.
+    """
+
+    def visit_ExceptHandler(self, node: ast.ExceptHandler) -> ast.ExceptHandler:
+        self.generic_visit(node)
+        if node.type is None:
+            node.type = ast.copy_location(ast.Name(id=BARE_EXCEPT_NAME, ctx=ast.Load()), node)
+        return node
+
+
+class _Output:
+    """`print` text of one `execute` call, capped so a flood cannot fill memory."""
+
+    def __init__(self) -> None:
+        self._parts: list[str] = []
+        self._room = MAX_OUTPUT_CHARS
+        self.truncated = False
+
+    @property
+    def full(self) -> bool:
+        return self._room <= 0
+
+    def write(self, text: str) -> None:
+        piece = text[:self._room]
+        self._parts.append(piece)
+        self._room -= len(piece)
+        self.truncated = self.truncated or len(piece) < len(text)
+
+    def text(self) -> str:
+        return "".join(self._parts) + ("\n[output truncated]" if self.truncated else "")
+
+
+class _ThreadState(threading.local):
+    """The `execute` calls running on this thread, outermost first."""
+
+    def __init__(self) -> None:
+        self.limit: TimeLimit | None = None  # the outermost call's
+        self.outputs: list[_Output] = []
+
+
+_STATE = _ThreadState()
+
+
+def _print(*values: object, sep: str | None = " ", end: str | None = "\n") -> None:
+    """`print` for generated code: into the running `execute`'s capped output, never a file."""
+    if not _STATE.outputs or _STATE.outputs[-1].full:
+        return
+    sep = " " if sep is None else sep
+    end = "\n" if end is None else end
+    if not isinstance(sep, str) or not isinstance(end, str):
+        raise TypeError("print: sep and end must be strings")
+    _STATE.outputs[-1].write(sep.join(str(value) for value in values) + end)
+
+
+def safe_builtins() -> dict[str, object]:
+    """A fresh builtins table for one run: the whitelist, the exceptions and a capturing print."""
+    table: dict[str, object] = {
+        name: getattr(builtins, name) for name in SAFE_BUILTIN_FUNCTIONS + SAFE_EXCEPTIONS
+    }
+    table.update({"True": True, "False": False, "None": None, "print": _print,
+                  BARE_EXCEPT_NAME: Exception})
+    return table
+
+
+def execute(code: str, namespace: dict[str, Any], *,
+            time_limit_s: float | None = None) -> ExecResult:
+    """Clean, check and run `code` with `namespace` as its globals.
+
+    Definitions and variables land in `namespace` (CaP's LMPs read `ret_val`). Calls nest:
+    code may call an API function that itself calls `execute`; only the outermost call
+    owns the time limit (an inner `time_limit_s` is ignored) and its timeout propagates
+    through inner calls, so API code between them must let BaseException pass.
+    Exceptions from the code become "code_error"; a real Ctrl-C (SIGINT) is re-raised,
+    a KeyboardInterrupt raised any other way is a code error.
+    """
+    if time_limit_s is not None and not time_limit_s > 0:
+        raise ValueError(f"time_limit_s must be positive, got {time_limit_s}")
+    try:
+        compiled = _compile(clean_code(code))
+    except SandboxSyntaxError as exc:
+        return ExecResult("code_error", str(exc))
+    except SandboxRejection as exc:
+        return ExecResult("rejected", str(exc))
+    _prepare(namespace)
+    outermost = _STATE.limit is None
+    if outermost:
+        _STATE.limit = TimeLimit(time_limit_s, SANDBOX_FILENAME)
+    output = _Output()
+    _STATE.outputs.append(output)
+    try:
+        return _run(compiled, namespace, _STATE.limit if outermost else None, output)
+    finally:
+        _STATE.outputs.pop()
+        if outermost:
+            _STATE.limit = None
+
+
+def _run(compiled: CodeType, namespace: dict[str, Any], limit: TimeLimit | None,
+         output: _Output) -> ExecResult:
+    """Exec under `limit` (None in nested calls, whose outermost call holds it)."""
+    try:
+        try:
+            if limit is not None:
+                limit.start()
+            exec(compiled, namespace)
+        finally:
+            if limit is not None:
+                limit.stop()
+    except TimeLimitExceeded as exc:
+        if limit is None:
+            raise
+        limit.stop()  # again: the first stop may have been interrupted by the timer
+        return ExecResult("timeout", f"timed out after {limit.seconds:g} s{_at_line(exc)}",
+                          output.text())
+    except BaseException as exc:
+        if limit is not None:
+            limit.stop()
+        owner = _STATE.limit
+        if owner is not None and owner.user_interrupted:
+            raise
+        return ExecResult("code_error", _describe(exc), output.text())
+    if limit is not None and limit.expired:
+        return ExecResult("timeout", f"timed out after {limit.seconds:g} s (the code caught "
+                          "the timeout and went on)", output.text())
+    return ExecResult("completed", None, output.text())
+
+
+def _prepare(namespace: dict[str, Any]) -> None:
+    """Install the builtins whitelist and the numpy facade; refuse any other module."""
+    for key, value in list(namespace.items()):
+        if value is numpy:
+            namespace[key] = SAFE_NP
+        elif isinstance(value, ModuleType):
+            raise ValueError(f"namespace[{key!r}] is the module {value.__name__}; generated "
+                             "code may only see the robot API and `np`")
+    namespace["__builtins__"] = safe_builtins()
+
+
+def _describe(exc: BaseException) -> str:
+    try:
+        text = " ".join(str(exc).split())
+    except Exception:  # a broken __str__ must not break the report
+        text = ""
+    if len(text) > MAX_ERROR_CHARS:
+        text = text[:MAX_ERROR_CHARS] + "..."
+    head = f"{type(exc).__name__}: {text}" if text else type(exc).__name__
+    return head + _at_line(exc)
+
+
+def _at_line(exc: BaseException) -> str:
+    """' (line N)' for the innermost line of generated code in the traceback."""
+    line = None
+    tb = exc.__traceback__
+    while tb is not None:
+        if tb.tb_frame.f_code.co_filename == SANDBOX_FILENAME:
+            line = tb.tb_lineno
+        tb = tb.tb_next
+    return f" (line {line})" if line is not None else ""
