@@ -170,6 +170,11 @@ def footnotes(report: Report) -> tuple[str, ...]:
         if run.superseded_lines:
             notes.append(f"{c.label}: {run.superseded_lines} re-run episodes; the last record of "
                          "each counts.")
+        errors = c.summary.outcomes["llm_error"] + c.summary.outcomes["infra_error"]
+        if errors:
+            notes.append(f"{c.label}: {errors} of {len(run.records)} episodes ended in llm_error "
+                         "or infra_error and are excluded; re-run them with `capbench run "
+                         "CONFIG --resume --retry-errors`.")
         if c.outside_layout:
             other = "table6" if paper == "fig2" else "fig2"
             notes.append(

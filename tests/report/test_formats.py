@@ -144,6 +144,8 @@ def test_csv_markdown_and_table_match_json(two_runs: tuple[Path, Path]) -> None:
                                      if c["split"] == total["split"])
     assert "in progress, 90/120 episodes" in markdown and "in progress, 90/120" in text
     assert "torn and skipped" in markdown
+    retry = "are excluded; re-run them with `capbench run CONFIG --resume --retry-errors`"
+    assert retry in markdown
 
 
 def test_table6_layout_and_cells_outside_it(make_run: RunFactory) -> None:
