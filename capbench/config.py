@@ -269,7 +269,7 @@ def _resolve_paths(raw: dict[str, Any], base: Path) -> None:
         section, _, key = dotted.partition(".")
         values = raw.get(section)
         if isinstance(values, dict) and isinstance(values.get(key), str):
-            values[key] = str(base / Path(values[key]).expanduser())
+            values[key] = str((base / Path(values[key]).expanduser()).resolve())
 
 
 def _apply_override(raw: dict[str, Any], item: str) -> str:

@@ -37,7 +37,7 @@ from rich.progress import (
     TimeRemainingColumn,
 )
 
-from capbench.config import RunConfig, config_diff
+from capbench.config import RunConfig, config_diff, parse_config
 from capbench.episode import EpisodeKey, EpisodeRunner, failed_record, key_of, plan_episodes
 from capbench.errors import RunError
 from capbench.executors import ExecutionStats, RunnerFactory, build_executor
@@ -117,6 +117,36 @@ def run(
             raise
     recorder.finish("complete")
     return RunSummary(directory=directory, manifest=recorder.manifest, stats=stats)
+
+
+@dataclass(frozen=True)
+class Throughput:
+    """One timed run: episodes per second once every worker was up (start-up excluded)."""
+
+    workers: int
+    episodes: int
+    wall_s: float
+    startup_s: float
+    successes: int
+
+    @property
+    def episodes_per_s(self) -> float:
+        return self.episodes / max(self.wall_s - self.startup_s, 1e-9)
+
+
+def measure_throughput(config: RunConfig, workers: int, directory: Path) -> Throughput:
+    """Run `config` with `workers` workers into `directory` (which must be new) and time it."""
+    raw = config.model_dump(mode="json")
+    raw["execution"]["workers"] = workers
+    raw["output"]["dir"] = str(directory)
+    summary = run(parse_config(raw), progress=False)
+    return Throughput(
+        workers=workers,
+        episodes=summary.manifest.done,
+        wall_s=summary.stats.wall_s,
+        startup_s=summary.stats.ready_s,
+        successes=summary.manifest.counts["success"],
+    )
 
 
 def read_records(path: Path) -> list[EpisodeRecord]:

@@ -10,7 +10,7 @@ llm:
   cassette: ../fixtures/demo_cassette.jsonl
 tasks:
   suite: fig2
-  episodes_per_cell: 3
+  episodes_per_cell: 5
   seed: 0
 execution:
   workers: 2

@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import json
+import tempfile
 from dataclasses import asdict
+from pathlib import Path
 from typing import Annotated
 
 import typer
@@ -43,6 +45,38 @@ def sim(
         table.add_row("share of wall time in stepSimulation", f"{result.physics_share:.1%}")
         table.add_row("pick-and-places not ok", str(result.failed))
         console.print(table)
+
+    run_cli(go)
+
+
+@bench_app.command("run")
+def run(
+    episodes_per_cell: Annotated[
+        int, typer.Option(min=1, help="Oracle episodes per table6 cell, per measurement.")
+    ] = 2,
+) -> None:
+    """Runner throughput: episodes/s on oracle episodes with 1 and 2 workers."""
+
+    def go() -> None:
+        from capbench.config import parse_config
+        from capbench.runner import measure_throughput
+
+        config = parse_config({
+            "name": "bench_run",
+            "strategy": {"name": "oracle"},
+            "tasks": {"suite": "table6", "episodes_per_cell": episodes_per_cell},
+        })
+        with tempfile.TemporaryDirectory(prefix="capbench-bench-") as tmp:
+            results = [measure_throughput(config, n, Path(tmp) / f"w{n}") for n in (1, 2)]
+        table = Table(title="runner throughput, oracle on table6 (worker start-up excluded)")
+        for column in ("workers", "episodes", "successes", "wall s", "start-up s", "episodes/s"):
+            table.add_column(column, justify="right")
+        for r in results:
+            table.add_row(str(r.workers), str(r.episodes), str(r.successes), f"{r.wall_s:.1f}",
+                          f"{r.startup_s:.1f}", f"{r.episodes_per_s:.2f}")
+        console.print(table)
+        speedup = results[1].episodes_per_s / results[0].episodes_per_s
+        console.print(f"2 workers / 1 worker: {speedup:.2f}x", highlight=False)
 
     run_cli(go)
 

@@ -82,7 +82,7 @@ def _print_summary(summary: RunSummary) -> None:
     cost = "unknown" if manifest.cost_usd is None else f"${manifest.cost_usd:.4f}"
     console.print(
         f"cost {cost}, wall {summary.stats.wall_s:.1f} s -> {summary.directory}\n"
-        f"tables: capbench report {summary.directory}", highlight=False,
+        f"tables: capbench report {summary.directory}", highlight=False, soft_wrap=True,
     )
 
 
@@ -104,9 +104,10 @@ def validate_command(
             f"{config}: valid; {len(episodes)} episodes ({cells} cells x "
             f"{cfg.tasks.episodes_per_cell}, suite {cfg.tasks.suite}), strategy "
             f"{cfg.strategy.name}, model {cfg.model_name}, output {cfg.output_dir}",
-            highlight=False,
+            highlight=False, soft_wrap=True,
         )
         if show:
-            console.print(yaml.safe_dump(cfg.resolved(), sort_keys=False), highlight=False)
+            console.print(yaml.safe_dump(cfg.resolved(), sort_keys=False), highlight=False,
+                          soft_wrap=True)
 
     run_cli(go)

@@ -15,6 +15,11 @@ from capbench.errors import ConfigError
 REPO = Path(__file__).resolve().parents[2]
 
 
+def flat(text: str) -> str:
+    """CLI output without rich's line wrapping."""
+    return " ".join(text.split())
+
+
 def test_every_shipped_config_validates() -> None:
     configs = sorted((REPO / "configs").rglob("*.yaml"))
     assert len(configs) >= 11
@@ -117,7 +122,7 @@ def test_validate_command_exits_2_on_a_bad_config(tmp_path: Path) -> None:
     path = write_config(tmp_path / "bad.yaml", raw)
     result = CliRunner().invoke(app, ["validate", str(path)])
     assert result.exit_code == 2
-    assert "tasks.episodes_per_cel: unknown field" in result.output
+    assert "tasks.episodes_per_cel: unknown field" in flat(result.output)
 
     good = write_config(tmp_path / "good.yaml", base_config(tmp_path))
     result = CliRunner().invoke(app, ["validate", str(good), "--set", "tasks.episodes_per_cell=2"])
@@ -131,14 +136,14 @@ def test_validate_checks_strategy_options_and_cassette(tmp_path: Path) -> None:
     path = write_config(tmp_path / "c.yaml", raw)
     result = CliRunner().invoke(app, ["validate", str(path)])
     assert result.exit_code == 2
-    assert "strategy.options" in result.output
+    assert "strategy.options" in flat(result.output)
 
     raw = base_config(tmp_path)
     raw["llm"] = {"backend": "replay", "model": "m", "cassette": "missing.jsonl"}
     path = write_config(tmp_path / "r.yaml", raw)
     result = CliRunner().invoke(app, ["validate", str(path)])
     assert result.exit_code == 2
-    assert "missing.jsonl" in result.output and "no such file" in result.output
+    assert "missing.jsonl" in flat(result.output) and "no such file" in flat(result.output)
 
 
 def test_config_diff_ignores_execution_only_fields(tmp_path: Path) -> None:

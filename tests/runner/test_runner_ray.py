@@ -1,0 +1,50 @@
+"""The Ray executor against a local Ray instance (skipped when ray is not installed)."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+from runner_fakes import BEHAVIOUR_VAR, FakeRunner, behaviour_env, fake_config
+
+from capbench import runner
+from capbench.episode import plan_episodes
+
+pytest.importorskip("ray", reason="ray is not installed (optional extra: pip install -e '.[ray]')")
+
+HERE = Path(__file__).resolve().parent
+
+
+@pytest.mark.slow
+def test_ray_streams_records_cancels_a_hung_task_and_survives_a_dead_worker(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # Ray's workers inherit the environment of the local instance: let them import the fake.
+    monkeypatch.setenv("PYTHONPATH", os.pathsep.join(filter(None, [
+        str(HERE), os.environ.get("PYTHONPATH")])))
+    config = fake_config(tmp_path, executor="ray", workers=2, episode_time_limit_s=5.0)
+    plan = plan_episodes(config)
+    hung, crashed = plan[0].id, plan[1].id
+    monkeypatch.setenv(BEHAVIOUR_VAR, behaviour_env({hung: "hang", crashed: "crash"}))
+    summary = runner.run(config, progress=False, factory=FakeRunner)
+    by_id = {r.id: r for r in runner.read_records(config.output_dir / runner.EPISODES_FILE)}
+    assert len(by_id) == len(plan)
+    assert by_id[hung].outcome == "timeout"
+    assert by_id[crashed].outcome == "infra_error" and "ray task failed" in by_id[crashed].reason
+    assert all(r.outcome == "success" for i, r in by_id.items() if i not in {hung, crashed})
+    assert all(r.worker.startswith("ray-") for r in by_id.values() if r.outcome == "success")
+    assert summary.manifest.status == "complete"
+    assert summary.manifest.versions["ray"]
+
+
+@pytest.mark.slow
+def test_ray_runs_real_oracle_episodes_like_the_local_pool(tmp_path: Path) -> None:
+    on_ray = fake_config(tmp_path / "ray", executor="ray", workers=2)
+    local = fake_config(tmp_path / "local", workers=2)
+    outcomes = []
+    for config in (on_ray, local):
+        runner.run(config, limit=4, progress=False)
+        records = runner.read_records(config.output_dir / runner.EPISODES_FILE)
+        outcomes.append({r.id: (r.outcome, r.sim_steps) for r in records})
+    assert outcomes[0] == outcomes[1] and len(outcomes[0]) == 4
