@@ -225,9 +225,7 @@ class TabletopEnv:
               stop_when: Callable[[], bool] | None = None) -> str | None:
         """Move the TCP to `target` (within `tolerance` m); None on success, else why not."""
         robot = self._arm()
-        solution = kin.solve_ik(target, robot.q_command)
-        if not solution.ok():
-            solution = kin.solve_ik(target, kin.HOME_Q)
+        solution = kin.solve_ik(target)
         if not solution.ok():
             return (f"no arm pose reaches {_fmt(target)} "
                     f"(IK residual {solution.position_error * 1000:.1f} mm)")

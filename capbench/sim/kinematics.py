@@ -1,9 +1,9 @@
 """UR5e forward and inverse kinematics from Universal Robots' published DH parameters.
 
-Our own IK (not PyBullet's) so that a solve is exact to a fraction of a millimetre,
-cheap (analytic Jacobian, a handful of damped least-squares steps) and independent of
-the simulator's state. `assets/ur5e_gripper.urdf` is built from the same table; a test
-checks that PyBullet's link frames agree with `flange_pose`.
+Our own closed-form IK (not PyBullet's iterative one) so that a solve is exact, cheap,
+always on the same arm branch and independent of the simulator's state.
+`assets/ur5e_gripper.urdf` is built from the same table; a test checks that PyBullet's
+link frames agree with `flange_pose`.
 """
 
 from __future__ import annotations
@@ -27,7 +27,6 @@ TCP_OFFSET = 0.15
 # Top-down tool orientation: tool z down, tool x along world -x (fingers close along x).
 TOOL_DOWN = np.diag([-1.0, 1.0, -1.0])
 
-_Y, _Z = [1, 2, 0], [2, 0, 1]  # index shifts for a row-wise cross product
 _COS_ALPHA = np.cos(DH_ALPHA)
 _SIN_ALPHA = np.sin(DH_ALPHA)
 
@@ -75,38 +74,42 @@ def _rotation_error(target: np.ndarray, current: np.ndarray) -> np.ndarray:
     return 0.5 * np.array([r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]])
 
 
-def solve_ik(
-    target: np.ndarray,
-    seed: np.ndarray = HOME_Q,
-    *,
-    max_iterations: int = 100,
-    damping: float = 1e-4,
-) -> IKSolution:
+def _near_home(q: np.ndarray) -> np.ndarray:
+    """Each angle's 2-pi equivalent closest to the home pose (no needless full turns)."""
+    return HOME_Q + (q - HOME_Q + np.pi) % (2 * np.pi) - np.pi
+
+
+def solve_ik(target: np.ndarray) -> IKSolution:
     """Joint angles putting the TCP at `target` with the tool pointing down.
 
-    Damped least squares with the geometric Jacobian; stops when the residual is below
-    0.01 mm and 0.1 mrad, or after `max_iterations` (the caller checks `ok()`).
+    Closed form for the top-down tool, always on the branch of CaP's home pose
+    (shoulder left of the arm plane, elbow up, wrist down), so consecutive targets
+    never flip the arm and straight joint-space moves stay above the table. The
+    residual is checked with forward kinematics; the caller checks `ok()`.
     """
-    target = np.asarray(target, dtype=float)
-    q = np.array(seed, dtype=float)
-    pos_err = np.zeros(3)
-    rot_err = np.zeros(3)
-    for _ in range(max_iterations):
-        frames = _frames(q)
-        end = frames[-1]
-        tcp = end[:3, 3] + TCP_OFFSET * end[:3, 2]
-        pos_err = target - tcp
-        rot_err = _rotation_error(TOOL_DOWN, end[:3, :3])
-        if np.linalg.norm(pos_err) < 1e-5 and np.linalg.norm(rot_err) < 1e-4:
-            break
-        axes = np.array([f[:3, 2] for f in frames[:6]])
-        arms = tcp - np.array([f[:3, 3] for f in frames[:6]])
-        jac = np.empty((6, 6))
-        # Linear rows: axis x (tcp - joint origin), written out (np.cross is slow here).
-        jac[:3] = (axes[:, _Y] * arms[:, _Z] - axes[:, _Z] * arms[:, _Y]).T
-        jac[3:] = axes.T
-        err = np.concatenate([pos_err, rot_err])
-        q = q + jac.T @ np.linalg.solve(jac @ jac.T + damping * np.eye(6), err)
-        q = np.clip(q, -JOINT_LIMITS, JOINT_LIMITS)
-    return IKSolution(q=q, position_error=float(np.linalg.norm(pos_err)),
-                      orientation_error=float(np.linalg.norm(rot_err)))
+    x, y, z = np.asarray(target, dtype=float)
+    a2, a3 = DH_A[1], DH_A[2]
+    d1, d4, d5 = DH_D[0], DH_D[3], DH_D[4]
+    p5 = np.array([x, y, z + TCP_OFFSET + DH_D[5]])  # wrist-2 centre, above the flange
+    radius = float(np.hypot(p5[0], p5[1]))
+    if radius <= d4:
+        return IKSolution(q=HOME_Q.copy(), position_error=float("inf"),
+                          orientation_error=float("inf"))
+    q1 = np.arctan2(p5[1], p5[0]) + np.arccos(d4 / radius) + np.pi / 2
+    normal = np.array([np.sin(q1), -np.cos(q1), 0.0])  # joints 2-4 axis
+    along = np.array([np.cos(q1), np.sin(q1), 0.0])  # frame 1's x axis
+    p3 = p5 + d5 * along - d4 * normal  # the elbow-to-wrist chain ends here
+    vx, vy = float((p3 - [0.0, 0.0, d1]) @ along), float(p3[2] - d1)
+    c3 = (vx * vx + vy * vy - a2 * a2 - a3 * a3) / (2 * a2 * a3)
+    q3 = np.arccos(np.clip(c3, -1.0, 1.0))
+    q2 = np.arctan2(vy, vx) - np.arctan2(a3 * np.sin(q3), a2 + a3 * np.cos(q3))
+    q = np.array([q1, q2, q3, -np.pi / 2 - q2 - q3, -np.pi / 2, 0.0])
+    wrist = _frames(q)[5][:3, :3]  # frame 5 does not depend on q6
+    turn = wrist.T @ TOOL_DOWN
+    q[5] = np.arctan2(turn[1, 0], turn[0, 0])
+    q = np.clip(_near_home(q), -JOINT_LIMITS, JOINT_LIMITS)
+    pose = flange_pose(q)
+    tcp = pose[:3, 3] + TCP_OFFSET * pose[:3, 2]
+    return IKSolution(q=q, position_error=float(np.linalg.norm(np.asarray(target) - tcp)),
+                      orientation_error=float(np.linalg.norm(_rotation_error(TOOL_DOWN,
+                                                                             pose[:3, :3]))))

@@ -57,3 +57,16 @@ def test_ik_reports_an_unreachable_point() -> None:
 def test_named_square_lies_inside_the_workspace() -> None:
     assert WORKSPACE_X[0] < NORMALIZED_X[0] and NORMALIZED_X[1] < WORKSPACE_X[1]
     assert WORKSPACE_Y[0] < NORMALIZED_Y[0] and NORMALIZED_Y[1] < WORKSPACE_Y[1]
+
+
+def test_ik_stays_on_the_home_branch_everywhere() -> None:
+    # A flipped shoulder or elbow between two targets would sweep the arm through the table.
+    grid = [(x, y, z) for x in np.linspace(*WORKSPACE_X, 7) for y in np.linspace(*WORKSPACE_Y, 7)
+            for z in (0.0, 0.1, TOOL_Z[1])]
+    solutions = np.array([kin.solve_ik(np.array(p)).q for p in grid])
+    np.testing.assert_allclose(kin.solve_ik(kin.tcp_position(kin.HOME_Q)).q, kin.HOME_Q,
+                               atol=1e-9)
+    assert np.all((solutions[:, 0] > 0) & (solutions[:, 0] < np.pi))  # base faces the table
+    assert np.all((solutions[:, 1] > -np.pi) & (solutions[:, 1] < 0))  # shoulder up
+    assert np.all(solutions[:, 2] > 0)  # elbow up
+    np.testing.assert_allclose(solutions[:, 4], kin.HOME_Q[4])  # wrist down
