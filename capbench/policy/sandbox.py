@@ -332,13 +332,23 @@ def _print(*values: object, sep: str | None = " ", end: str | None = "\n") -> No
     _STATE.outputs[-1].write(sep.join(str(value) for value in values) + end)
 
 
+def _numpy_internal_import(name: str, globals: Any = None, locals: Any = None,
+                           fromlist: Any = (), level: int = 0) -> ModuleType:
+    """`__import__` for numpy's C code, which imports helpers lazily (`a.mean()` loads
+    `numpy._core._methods`) through the builtins of the calling frame: the sandbox's.
+    Generated code cannot name it (dunder), and it imports nothing outside numpy."""
+    if level != 0 or not (name == "numpy" or name.startswith("numpy.")):
+        raise ImportError(f"importing {name!r} is not allowed in the sandbox")
+    return builtins.__import__(name, globals, locals, fromlist, level)
+
+
 def safe_builtins() -> dict[str, object]:
     """A fresh builtins table for one run: the whitelist, the exceptions and a capturing print."""
     table: dict[str, object] = {
         name: getattr(builtins, name) for name in SAFE_BUILTIN_FUNCTIONS + SAFE_EXCEPTIONS
     }
     table.update({"True": True, "False": False, "None": None, "print": _print,
-                  BARE_EXCEPT_NAME: Exception})
+                  BARE_EXCEPT_NAME: Exception, "__import__": _numpy_internal_import})
     return table
 
 
