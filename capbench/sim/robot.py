@@ -39,7 +39,7 @@ class MotionParams:
     finger_speed: float = 0.2  # m/s
     gripper_steps: int = 120  # cap on closing or opening
     empty_gap: float = 0.01  # m: fingers closer than this hold nothing
-    squeeze: float = 0.004  # m: how far past the mean closing each finger is aimed
+    mirror_force: float = 200.0  # N: the right finger's cap while mirroring the left
 
 
 @dataclass(frozen=True)
@@ -142,15 +142,21 @@ class Robot:
                                      physicsClientId=self.client)
 
     def _squeeze(self) -> None:
-        """Aim both fingers just past their mean closing.
+        """Push with the left finger; make the right one mirror it.
 
-        URDF mimic joints are ignored by PyBullet, and two force-saturated fingers leave a
-        grasped block free to slide along the closing axis; re-aiming both at the mean
-        every few steps keeps the grip symmetric, so the block stays centred on the tool.
+        URDF mimic joints are ignored by PyBullet, and two force-limited fingers leave a
+        grasped block free to slide along the closing axis. The left finger squeezes
+        with `grip_force`; the right one is stiffly aimed at the left one's closing, so the
+        grip stays symmetric and the block centred on the tool.
         """
-        states = pb.getJointStates(self.body, self.fingers, physicsClientId=self.client)
-        target = min(0.5 * (states[0][0] + states[1][0]) + self.params.squeeze, FINGER_TRAVEL)
-        self._command_fingers(target, target)
+        left = pb.getJointState(self.body, self.fingers[0], physicsClientId=self.client)[0]
+        p = self.params
+        pb.setJointMotorControl2(self.body, self.fingers[0], pb.POSITION_CONTROL,
+                                 targetPosition=FINGER_TRAVEL, force=p.grip_force,
+                                 maxVelocity=p.finger_speed, physicsClientId=self.client)
+        pb.setJointMotorControl2(self.body, self.fingers[1], pb.POSITION_CONTROL,
+                                 targetPosition=left, force=p.mirror_force,
+                                 maxVelocity=2 * p.finger_speed, physicsClientId=self.client)
 
     def _advance(self) -> None:
         self.stepper.step(self.params.check_every)
