@@ -93,12 +93,11 @@ class Robot:
         self.arm = [index[name] for name in ARM_JOINTS]
         self.fingers = [index[name] for name in FINGER_JOINTS]
         self.tcp_link = index["tcp_joint"]
-        self.q_command = kin.HOME_Q.copy()
         for joint, q in zip(self.arm, kin.HOME_Q, strict=True):
             pb.resetJointState(self.body, joint, q, 0.0, physicsClientId=client)
         self.gripping = False
         self._command_arm(kin.HOME_Q, np.full(6, params.joint_speed))
-        self._command_fingers(0.0, 0.0)
+        self._open_fingers()
 
     # --- state -------------------------------------------------------------------------
     def joint_positions(self) -> np.ndarray:
@@ -132,11 +131,10 @@ class Robot:
                                      force=force, maxVelocity=vmax,
                                      positionGain=self.params.position_gain,
                                      physicsClientId=self.client)
-        self.q_command = np.asarray(q, dtype=float).copy()
 
-    def _command_fingers(self, left: float, right: float) -> None:
-        for joint, closing in zip(self.fingers, (left, right), strict=True):
-            pb.setJointMotorControl2(self.body, joint, pb.POSITION_CONTROL, targetPosition=closing,
+    def _open_fingers(self) -> None:
+        for joint in self.fingers:
+            pb.setJointMotorControl2(self.body, joint, pb.POSITION_CONTROL, targetPosition=0.0,
                                      force=self.params.grip_force,
                                      maxVelocity=self.params.finger_speed,
                                      physicsClientId=self.client)
@@ -197,7 +195,7 @@ class Robot:
         if closed:
             self._squeeze()
         else:
-            self._command_fingers(0.0, 0.0)
+            self._open_fingers()
         steps = 0
         previous = self.finger_gap()
         while steps < p.gripper_steps:
