@@ -69,14 +69,19 @@ def run(
         with tempfile.TemporaryDirectory(prefix="capbench-bench-") as tmp:
             results = [measure_throughput(config, n, Path(tmp) / f"w{n}") for n in (1, 2)]
         table = Table(title="runner throughput, oracle on table6 (worker start-up excluded)")
-        for column in ("workers", "episodes", "successes", "wall s", "start-up s", "episodes/s"):
+        for column in ("workers", "episodes", "ok", "wall s", "start s", "ep/s", "cores",
+                       "load"):
             table.add_column(column, justify="right")
         for r in results:
             table.add_row(str(r.workers), str(r.episodes), str(r.successes), f"{r.wall_s:.1f}",
-                          f"{r.startup_s:.1f}", f"{r.episodes_per_s:.2f}")
+                          f"{r.startup_s:.1f}", f"{r.episodes_per_s:.2f}",
+                          f"{r.cores_used:.2f}", f"{r.load_avg:.1f}")
         console.print(table)
         speedup = results[1].episodes_per_s / results[0].episodes_per_s
-        console.print(f"2 workers / 1 worker: {speedup:.2f}x", highlight=False)
+        console.print(f"2 workers / 1 worker: {speedup:.2f}x. ok: successes; start s: until "
+                      "every worker was up (excluded from ep/s); cores: the workers' CPU s / "
+                      "wall s (below the worker count, other load took the CPU); load: 1-min "
+                      "load average at the start.", highlight=False)
 
     run_cli(go)
 

@@ -72,7 +72,9 @@ def run_command(
 
 def _print_summary(summary: RunSummary) -> None:
     manifest = summary.manifest
-    table = Table(title=f"{manifest.name}: {manifest.done}/{manifest.planned} episodes")
+    console.print(f"{manifest.name}: {manifest.done}/{manifest.planned} episodes",
+                  highlight=False)
+    table = Table()
     table.add_column("outcome")
     table.add_column("episodes", justify="right")
     for outcome, count in manifest.counts.items():

@@ -117,7 +117,7 @@ def test_demo_config_runs_offline(tmp_path: Path) -> None:
     assert process.returncode == 0, err
     assert "6/6 episodes" in out
     records = runner.read_records(out_dir / runner.EPISODES_FILE)
-    assert len({r.template for r in records}) == 6  # --limit 6 covers every fig2 cell
+    assert len({(r.split, r.template) for r in records}) == 6  # every fig2 cell
     assert all(r.outcome not in {"llm_error", "infra_error"} for r in records), [
         r.reason for r in records]
     assert all(r.usage.replayed_calls == r.usage.calls > 0 for r in records)
