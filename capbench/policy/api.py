@@ -119,7 +119,7 @@ class RobotAPI:
         until contact.
         """
         pick = self._pick_point(obj)
-        place = self._place_point(target)
+        place = self._place_point(target, obj)
         self._spend("put_first_on_second")
         result = self.env.pick_place(pick, place)
         self._log("put_first_on_second", {"pick": pick.tolist(), "place": place.tolist()}, result)
@@ -162,10 +162,11 @@ class RobotAPI:
         if isinstance(obj, str):
             return np.array(self.env.state().pose(self._resolve(obj)).position)
         x, y = _xy(obj)
-        top = self._top_block_z(x, y)
-        return check_workspace((x, y, top - BLOCK_SIZE / 2 if top is not None else BLOCK_SIZE / 2))
+        found = self._top_block(x, y, margin=0.0)
+        z = found[1] - BLOCK_SIZE / 2 if found else BLOCK_SIZE / 2
+        return check_workspace((x, y, z))
 
-    def _place_point(self, target: str | Point) -> np.ndarray:
+    def _place_point(self, target: str | Point, moving: str | Point) -> np.ndarray:
         if isinstance(target, str):
             name = self._resolve(target)
             x, y, z = self.env.state().pose(name).position
@@ -175,19 +176,30 @@ class RobotAPI:
         point = np.asarray(target, dtype=float).reshape(-1)
         if point.shape == (3,):
             return check_workspace(point)
+        # On the table, or on a block already there: aim just above it, so that the slow,
+        # straight last stretch of the descent is the one that meets it.
         x, y = _xy(point)
-        return check_workspace((x, y, BLOCK_SIZE / 2))
+        if isinstance(moving, str):
+            held = self._resolve(moving)
+        else:
+            below = self._top_block(*_xy(moving), margin=0.0)
+            held = below[0] if below else None
+        found = self._top_block(x, y, margin=BLOCK_SIZE / 2, exclude=held)
+        return check_workspace((x, y, (found[1] if found else 0.0) + BLOCK_SIZE / 2))
 
-    def _top_block_z(self, x: float, y: float) -> float | None:
-        """Top face of the highest block whose footprint covers (x, y)."""
-        tops = []
+    def _top_block(self, x: float, y: float, *, margin: float,
+                   exclude: str | None = None) -> tuple[str, float] | None:
+        """The highest block whose footprint, grown by `margin`, covers (x, y): name, top z."""
+        best: tuple[str, float] | None = None
         for name, kind in self._kinds.items():
-            if kind != "block":
+            if kind != "block" or name == exclude:
                 continue
             low, high = self.env.object_aabb(name)
-            if low[0] <= x <= high[0] and low[1] <= y <= high[1]:
-                tops.append(float(high[2]))
-        return max(tops) if tops else None
+            inside = (low[0] - margin <= x <= high[0] + margin
+                      and low[1] - margin <= y <= high[1] + margin)
+            if inside and (best is None or high[2] > best[1]):
+                best = (name, float(high[2]))
+        return best
 
 
 def _normalize(name: str) -> str:

@@ -86,6 +86,17 @@ def test_put_first_on_second_block_bowl_and_point(api: RobotAPI) -> None:
     assert [e.name for e in api.trace] == ["put_first_on_second"] * 3
 
 
+def test_blocks_put_at_one_point_stack_there(api: RobotAPI) -> None:
+    corner = api.get_corner_positions()[1]
+    for name in ("red block", "blue block"):
+        api.put_first_on_second(name, corner)
+    assert np.linalg.norm(api.get_obj_pos("blue block") - corner) < 3e-3
+    assert abs(api.get_bbox("blue block")[2] - BLOCK_SIZE) < 3e-3  # on the red block
+    api.put_first_on_second(corner, (0.0, -0.5))  # by point: the top block moves
+    assert np.linalg.norm(api.get_obj_pos("blue block") - (0.0, -0.5)) < 3e-3
+    assert np.linalg.norm(api.get_obj_pos("red block") - corner) < 3e-3
+
+
 def test_a_failed_grasp_is_logged_not_raised(api: RobotAPI) -> None:
     api.put_first_on_second((0.0, -0.7), "green bowl")
     assert api.actions == 1

@@ -6,8 +6,6 @@ import subprocess
 import sys
 from pathlib import Path
 
-import pytest
-
 from capbench.scene import ObjectSpec, SceneSpec
 from capbench.sim import TabletopEnv
 
@@ -38,7 +36,6 @@ def episode(env: TabletopEnv | None = None) -> str:
     return repr((poses, sim.sim_steps))
 
 
-@pytest.mark.slow
 def test_two_processes_end_bit_identical() -> None:
     outputs = [
         subprocess.run([sys.executable, "-c", SCRIPT], capture_output=True, text=True,

@@ -35,7 +35,6 @@ def test_random_pick_and_place_lands_within_tolerance(env: TabletopEnv, make_sce
     assert landed >= 0.99, f"only {landed:.0%} within {TOLERANCE} m; worst {max(errors):.4f} m"
 
 
-@pytest.mark.slow
 def test_a_tower_of_four_blocks_stands(env: TabletopEnv, make_scene) -> None:
     colors = ["red", "blue", "green", "yellow"]
     xs = [-0.15, -0.05, 0.05, 0.15]
@@ -53,7 +52,6 @@ def test_a_tower_of_four_blocks_stands(env: TabletopEnv, make_scene) -> None:
         assert np.linalg.norm(np.array([x, y]) - base) < 0.01, color
 
 
-@pytest.mark.slow
 def test_a_block_placed_in_a_bowl_ends_inside_it(env: TabletopEnv, make_scene) -> None:
     env.reset(make_scene(("red", "block", 0.15, -0.35), ("green", "bowl", 0.0, -0.6)))
     pick = env.state().pose("red block").position
