@@ -12,7 +12,7 @@ from rich.console import Console
 
 from capbench.commands import run_cli
 from capbench.errors import SceneError
-from capbench.scene import COLORS, SceneSpec
+from capbench.scene import COLORS, SceneSpec, SceneState
 
 console = Console()
 
@@ -33,25 +33,29 @@ def random_scene(seed: int, blocks: int, bowls: int) -> SceneSpec:
     return scene
 
 
-def load_scene(path: Path) -> SceneSpec:
-    """A scene from JSON: a list of objects, or {"objects": [...]} / an episode record
-    with a "scene" list; each object has name, kind, color, x, y."""
+def load_scene(path: Path) -> tuple[SceneSpec, SceneState | None]:
+    """A scene from JSON: a list of objects, {"objects": [...]}, or an episode record
+    (its "scene", and its "final_state" when there is one); each object has name, kind,
+    color, x, y."""
     from pydantic import ValidationError
 
-    from capbench.record import ObjectRecord
+    from capbench.record import ObjectRecord, PoseRecord
 
     try:
         data = json.loads(path.read_text())
     except (OSError, json.JSONDecodeError) as exc:
         raise SceneError(f"cannot read scene file {path}: {exc}") from None
-    if isinstance(data, dict):
-        data = data.get("objects", data.get("scene"))
-    if not isinstance(data, list):
+    final = data.get("final_state") if isinstance(data, dict) else None
+    objects = data.get("objects", data.get("scene")) if isinstance(data, dict) else data
+    if not isinstance(objects, list):
         raise SceneError(f"{path}: expected a list of objects, or an object with 'objects'")
     try:
-        return SceneSpec(objects=tuple(ObjectRecord.model_validate(o).to_spec() for o in data))
+        scene = SceneSpec(objects=tuple(ObjectRecord.model_validate(o).to_spec() for o in objects))
+        state = None if final is None else SceneState(
+            objects=tuple(PoseRecord.model_validate(p).to_pose() for p in final))
     except ValidationError as exc:
         raise SceneError(f"{path}: bad object: {exc.errors()[0]['msg']}") from None
+    return scene, state
 
 
 def demo_actions(scene: SceneSpec) -> list[tuple[str, str]]:
@@ -67,7 +71,9 @@ def demo_actions(scene: SceneSpec) -> list[tuple[str, str]]:
     return actions
 
 
-def render_scene(scene: SceneSpec, out: Path, size: int, gif: bool, every: int) -> list[Path]:
+def render_scene(scene: SceneSpec, out: Path, size: int, *, final: SceneState | None = None,
+                 gif: bool = False, every: int = 12) -> list[Path]:
+    """Write the scene's pictures into `out` (and a recorded final state's, and a demo)."""
     from PIL import Image
 
     from capbench.policy.api import RobotAPI
@@ -75,13 +81,17 @@ def render_scene(scene: SceneSpec, out: Path, size: int, gif: bool, every: int) 
     from capbench.sim.env import TIMESTEP
 
     out.mkdir(parents=True, exist_ok=True)
-    written = []
-    with TabletopEnv(image_size=size) as env:
-        env.reset(scene)
+    written: list[Path] = []
+
+    def snap(env: TabletopEnv, prefix: str) -> None:
         for camera in ("top", "front"):
-            path = out / f"scene_{camera}.png"
+            path = out / f"{prefix}_{camera}.png"
             Image.fromarray(env.render(camera)).save(path)
             written.append(path)
+
+    with TabletopEnv(image_size=size) as env:
+        env.reset(scene)
+        snap(env, "scene")
         if gif:
             api = RobotAPI(env)
             env.start_recording(every_n_steps=every)
@@ -92,10 +102,11 @@ def render_scene(scene: SceneSpec, out: Path, size: int, gif: bool, every: int) 
             frames[0].save(path, save_all=True, append_images=frames[1:], loop=0,
                            duration=max(20, round(every * TIMESTEP * 1000)))
             written.append(path)
-            for camera in ("top", "front"):
-                path = out / f"after_{camera}.png"
-                Image.fromarray(env.render(camera)).save(path)
-                written.append(path)
+            snap(env, "after")
+        if final is not None:
+            env.reset(scene)
+            env.set_state(final)
+            snap(env, "final")
     return written
 
 
@@ -106,7 +117,8 @@ def register(app: typer.Typer) -> None:
     def scene(
         out: Annotated[Path, typer.Option(help="Folder for the images.")] = Path("renders"),
         scene_file: Annotated[Path | None, typer.Option(
-            "--scene", help="JSON scene (objects with name, kind, color, x, y) or episode record."
+            "--scene", help="JSON scene (objects with name, kind, color, x, y), or an episode "
+            "record: then its final state is drawn too (final_*.png)."
         )] = None,
         seed: Annotated[int, typer.Option(help="Seed of the random scene.")] = 0,
         blocks: Annotated[int, typer.Option(help="Blocks in the random scene.")] = 3,
@@ -118,8 +130,9 @@ def register(app: typer.Typer) -> None:
         """Write top and front PNGs of a scene (random from --seed, or --scene FILE)."""
 
         def go() -> None:
-            spec = load_scene(scene_file) if scene_file else random_scene(seed, blocks, bowls)
-            for path in render_scene(spec, out, size, gif, every):
+            spec, final = (load_scene(scene_file) if scene_file
+                           else (random_scene(seed, blocks, bowls), None))
+            for path in render_scene(spec, out, size, final=final, gif=gif, every=every):
                 console.print(f"wrote {path}", highlight=False)
 
         run_cli(go)

@@ -41,6 +41,21 @@ def test_render_scene_from_a_json_file(tmp_path: Path) -> None:
     assert not (tmp_path / "out" / "demo.gif").exists()
 
 
+def test_render_scene_draws_an_episode_records_final_state(tmp_path: Path) -> None:
+    record = tmp_path / "episode.json"
+    record.write_text(json.dumps({
+        "scene": [{"name": "red block", "kind": "block", "color": "red", "x": 0.0, "y": -0.5}],
+        "final_state": [{"name": "red block", "kind": "block", "position": [0.2, -0.3, 0.02],
+                         "orientation": [0.0, 0.0, 0.0, 1.0]}],
+    }))
+    result = runner.invoke(app, ["render", "scene", "--scene", str(record), "--out",
+                                 str(tmp_path), "--size", "48"])
+    assert result.exit_code == 0, result.output
+    before = np.asarray(Image.open(tmp_path / "scene_top.png"), dtype=int)
+    after = np.asarray(Image.open(tmp_path / "final_top.png"), dtype=int)
+    assert np.abs(before - after).sum() > 0
+
+
 def test_render_scene_reports_bad_input_without_a_traceback(tmp_path: Path) -> None:
     bad = tmp_path / "bad.json"
     bad.write_text("{not json")
