@@ -73,7 +73,6 @@ def calls(record: EpisodeRecord) -> list[dict[str, Any]]:
     ]
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize("strategy", ["cap", "multi_agent"])
 def test_a_recorded_scripted_run_replays_identically(tmp_path: Path, strategy: str) -> None:
     cassette = tmp_path / "run.jsonl"
@@ -93,5 +92,6 @@ def test_a_recorded_scripted_run_replays_identically(tmp_path: Path, strategy: s
     assert replayed.usage.replayed_calls == replayed.usage.calls == recorded.usage.calls
     assert recorded.usage.replayed_calls == 0
     assert replayed.usage.cost_usd == recorded.usage.cost_usd
+    assert recorded.outcome not in ("llm_error", "infra_error"), recorded.reason
     assert (replayed.outcome, replayed.code) == (recorded.outcome, recorded.code)
     assert replayed.final_state == recorded.final_state
