@@ -19,6 +19,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from capbench.errors import ConfigError
+from capbench.limits import DEFAULT_WORKER_MEMORY_BYTES
 from capbench.llm.base import BackendSpec, ModelSettings
 
 # Dotted paths of the fields holding file paths (resolved against the config's directory).
@@ -183,7 +184,8 @@ class ExecutionConfig(_Section):
         default=300.0, gt=0, description="Wall seconds before an episode is killed (timeout)."
     )
     memory_limit_mb: int | None = Field(
-        default=4096, ge=256, description="Address-space limit per worker; null for none."
+        default=DEFAULT_WORKER_MEMORY_BYTES // 2**20, ge=256,
+        description="Address-space limit per local worker (capbench.limits); null for none.",
     )
 
 

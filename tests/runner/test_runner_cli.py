@@ -52,11 +52,12 @@ def wait_group_gone(pgid: int, timeout_s: float = 30) -> None:
         time.sleep(0.1)
 
 
-def outcomes(directory: Path) -> dict[str, str]:
+def outcomes(directory: Path) -> dict[str, tuple]:
+    """id -> (outcome, sim steps, final poses): equal only if the physics was identical."""
     records = runner.read_records(directory / runner.EPISODES_FILE)
     ids = [r.id for r in records]
     assert len(ids) == len(set(ids)), "an episode was recorded twice"
-    return {r.id: r.outcome for r in records}
+    return {r.id: (r.outcome, r.sim_steps, r.final_state) for r in records}
 
 
 @pytest.mark.slow
@@ -67,6 +68,7 @@ def test_sigkill_midway_then_resume_matches_an_uninterrupted_run(tmp_path: Path)
     runner.run(reference, progress=False)
     expected = outcomes(reference.output_dir)
     assert len(expected) == 12
+    assert all(outcome == "success" for outcome, _, _ in expected.values())
 
     killed = tmp_path / "killed"
     process = capbench("run", str(config_path), "--output", str(killed), "--no-progress")

@@ -153,3 +153,25 @@ def test_config_diff_ignores_execution_only_fields(tmp_path: Path) -> None:
     assert config_diff(one, two) == []
     three = parse_config(base_config(tmp_path, tasks={"seed": 3})).resolved()
     assert config_diff(one, three) == ["tasks.seed: 0 -> 3"]
+
+
+def test_docs_describe_every_config_field() -> None:
+    from capbench.config import (
+        CellConfig,
+        ExecutionConfig,
+        LLMConfig,
+        OutputConfig,
+        Price,
+        RunConfig,
+        StrategyConfig,
+        TasksConfig,
+    )
+
+    docs = (REPO / "docs" / "config.md").read_text(encoding="utf-8")
+    sections = (RunConfig, StrategyConfig, LLMConfig, TasksConfig, ExecutionConfig, OutputConfig)
+    for model in sections:
+        for field in model.model_fields:
+            assert f"| `{field}` |" in docs, f"docs/config.md lacks {model.__name__}.{field}"
+    for model in (CellConfig, Price):
+        for field in model.model_fields:
+            assert field in docs
