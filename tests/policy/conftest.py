@@ -100,7 +100,7 @@ def settings() -> ModelSettings:
 
 
 @pytest.fixture
-def api() -> FakeAPI:
+def fake_api() -> FakeAPI:
     return FakeAPI()
 
 

@@ -42,11 +42,11 @@ def callers(llm: Any) -> list[str]:
 
 
 def test_cap_runs_nested_lmps_at_run_time_and_fgen_writes_functions_recursively(
-        api, make_episode, role_backend, episode_llm):
+        fake_api, make_episode, role_backend, episode_llm):
     llm = episode_llm(role_backend({"tabletop_ui": HIERARCHY_CODE, "fgen": fgen_answer}))
-    result = cap().run(make_episode("Put all the blocks on the top left corner"), api, llm)
+    result = cap().run(make_episode("Put all the blocks on the top left corner"), fake_api, llm)
     assert result.status == "completed", result.error
-    assert api.moves == [("red block", TOP_LEFT), ("blue block", TOP_LEFT)]
+    assert fake_api.moves == [("red block", TOP_LEFT), ("blue block", TOP_LEFT)]
     # fgen writes move_all, then place_one (called in move_all's body), before the program
     # runs; parse_obj_name and parse_position are asked while it runs.
     assert callers(llm) == ["tabletop_ui", "fgen", "fgen", "parse_obj_name", "parse_position"]
@@ -59,29 +59,30 @@ def test_cap_runs_nested_lmps_at_run_time_and_fgen_writes_functions_recursively(
 
 
 @pytest.mark.parametrize(("depth", "missing"), [(1, "place_one"), (0, "move_all")])
-def test_fgen_depth_bounds_the_recursion(api, make_episode, role_backend, episode_llm,
+def test_fgen_depth_bounds_the_recursion(fake_api, make_episode, role_backend, episode_llm,
                                          depth, missing):
     llm = episode_llm(role_backend({"tabletop_ui": HIERARCHY_CODE, "fgen": fgen_answer}))
-    result = cap(depth).run(make_episode("Put all the blocks on the top left corner"), api, llm)
+    episode = make_episode("Put all the blocks on the top left corner")
+    result = cap(depth).run(episode, fake_api, llm)
     assert result.status == "code_error"
     assert missing in (result.error or "")
     assert callers(llm).count("fgen") == depth
-    assert api.moves == []
+    assert fake_api.moves == []
 
 
 def test_a_nested_lmp_whose_code_is_refused_makes_the_episode_rejected(
-        api, make_episode, role_backend, episode_llm):
+        fake_api, make_episode, role_backend, episode_llm):
     llm = episode_llm(role_backend({
         "tabletop_ui": "put_first_on_second(parse_obj_name('the red one', ''), 'green bowl')\n",
         "parse_obj_name": "import os\nret_val = os.getcwd()\n",
     }))
-    result = cap().run(make_episode("Put the red block on the green bowl"), api, llm)
+    result = cap().run(make_episode("Put the red block on the green bowl"), fake_api, llm)
     assert result.status == "rejected"
     assert "parse_obj_name" in (result.error or "")
     assert any(e.kind == "sandbox_error" and e.name == "parse_obj_name" for e in result.trace)
 
 
-def test_an_llm_error_inside_running_code_propagates(api, make_episode, role_backend,
+def test_an_llm_error_inside_running_code_propagates(fake_api, make_episode, role_backend,
                                                      episode_llm):
     def fail(request: LLMRequest) -> str:
         raise LLMError("provider down")
@@ -89,7 +90,7 @@ def test_an_llm_error_inside_running_code_propagates(api, make_episode, role_bac
     llm = episode_llm(role_backend({"tabletop_ui": HIERARCHY_CODE, "fgen": fgen_answer,
                                     "parse_obj_name": fail}))
     with pytest.raises(LLMError, match="provider down"):
-        cap().run(make_episode("Put all the blocks on the top left corner"), api, llm)
+        cap().run(make_episode("Put all the blocks on the top left corner"), fake_api, llm)
 
 
 def test_chat_answers_are_trimmed_to_the_continuation():
@@ -100,15 +101,15 @@ def test_chat_answers_are_trimmed_to_the_continuation():
     assert code == "say('ok')\n"
 
 
-def test_cot_keeps_its_reasoning_and_runs_its_code(api, make_episode, episode_llm):
+def test_cot_keeps_its_reasoning_and_runs_its_code(fake_api, make_episode, episode_llm):
     from capbench.llm.scripted import ScriptedBackend
 
     strategy = build_strategy("cot", {}, ModelSettings(model="scripted"))
     llm = episode_llm(ScriptedBackend())
     result = strategy.run(make_episode("Pick up the red block and place it on the green bowl"),
-                          api, llm)
+                          fake_api, llm)
     assert result.status == "completed", result.error
-    assert api.moves == [("red block", "green bowl")]
+    assert fake_api.moves == [("red block", "green bowl")]
     assert callers(llm) == ["cot"]
     reasoning = next(e.detail["reasoning"] for e in result.trace if e.kind == "note")
     assert reasoning.startswith("Reasoning:\nObjects:") and "Plan:" in reasoning
@@ -120,12 +121,12 @@ def test_cot_keeps_its_reasoning_and_runs_its_code(api, make_episode, episode_ll
      [("red block", "green bowl")]),
     ("Reasoning: I am not sure what to do.", []),
 ])
-def test_cot_without_a_fenced_block(api, make_episode, role_backend, episode_llm, answer,
+def test_cot_without_a_fenced_block(fake_api, make_episode, role_backend, episode_llm, answer,
                                     moves):
     llm = episode_llm(role_backend({"cot": answer}))
     strategy = build_strategy("cot", {}, ModelSettings(model="scripted"))
-    result = strategy.run(make_episode("Put the red block on the green bowl"), api, llm)
-    assert api.moves == moves
+    result = strategy.run(make_episode("Put the red block on the green bowl"), fake_api, llm)
+    assert fake_api.moves == moves
     assert result.status == ("completed" if moves else "code_error")
 
 
@@ -139,15 +140,15 @@ CHAIN = [("UI", "ObjectParser"), ("ObjectParser", "PositionParser"),
 
 @pytest.mark.parametrize("tool_calling", [True, False])
 def test_multi_agent_chain_hands_off_in_order_with_per_agent_models(
-        api, make_episode, episode_llm, oracle_moves, tool_calling):
+        fake_api, make_episode, episode_llm, oracle_moves, tool_calling):
     from capbench.llm.scripted import ScriptedBackend
 
     settings = ModelSettings(model="scripted", agent_models={"ObjectParser": "scripted-small"})
     strategy = build_strategy("multi_agent", {"tool_calling": tool_calling}, settings)
     llm = episode_llm(ScriptedBackend())
-    result = strategy.run(make_episode("Put all the blocks on the top side"), api, llm)
+    result = strategy.run(make_episode("Put all the blocks on the top side"), fake_api, llm)
     assert result.status == "completed", result.error
-    assert api.moves == oracle_moves("Put all the blocks on the top side")
+    assert fake_api.moves == oracle_moves("Put all the blocks on the top side")
     assert handoffs(result) == CHAIN
     expected = ["UI", "ObjectParser", "PositionParser", "FunctionGenerator"]
     assert callers(llm) == (expected + ["Executor"] if tool_calling else expected)
@@ -182,13 +183,13 @@ BAD = "put_first_on_second('purple block', 'green bowl')\n"
 GOOD = "put_first_on_second('blue block', 'green bowl')\n"
 
 
-def test_the_executor_sends_errors_back_for_repair(api, make_episode, role_backend,
+def test_the_executor_sends_errors_back_for_repair(fake_api, make_episode, role_backend,
                                                    episode_llm):
     llm = episode_llm(role_backend({"FunctionGenerator": code_writer(BAD, GOOD)}))
     strategy = build_strategy("multi_agent", {"max_repairs": 2}, ModelSettings(model="scripted"))
-    result = strategy.run(make_episode("Put the blue block in the green bowl"), api, llm)
+    result = strategy.run(make_episode("Put the blue block in the green bowl"), fake_api, llm)
     assert result.status == "completed", result.error
-    assert api.moves == [("blue block", "green bowl")]
+    assert fake_api.moves == [("blue block", "green bowl")]
     assert ("Executor", "FunctionGenerator") in handoffs(result)
     errors = [e for e in result.trace if e.kind == "sandbox_error"]
     assert len(errors) == 1 and "purple block" in errors[0].detail["error"]
@@ -197,7 +198,7 @@ def test_the_executor_sends_errors_back_for_repair(api, make_episode, role_backe
 
 
 @pytest.mark.parametrize("tool_calling", [True, False])
-def test_repairs_are_bounded(api, make_episode, role_backend, episode_llm, tool_calling):
+def test_repairs_are_bounded(fake_api, make_episode, role_backend, episode_llm, tool_calling):
     writer = code_writer(BAD)
     answers: dict[str, Any] = {"FunctionGenerator": writer}
     if not tool_calling:
@@ -205,14 +206,14 @@ def test_repairs_are_bounded(api, make_episode, role_backend, episode_llm, tool_
     llm = episode_llm(role_backend(answers))
     strategy = build_strategy("multi_agent", {"max_repairs": 1, "tool_calling": tool_calling},
                               ModelSettings(model="scripted"))
-    result = strategy.run(make_episode("Put the blue block in the green bowl"), api, llm)
+    result = strategy.run(make_episode("Put the blue block in the green bowl"), fake_api, llm)
     assert result.status == "code_error"
     runs = [e for e in result.trace if e.kind == "code" and e.name == "Executor"]
     assert len(runs) == 2  # the first run and one repair
     assert callers(llm).count("FunctionGenerator") == 2
 
 
-def test_parsers_see_their_errors_and_cannot_act(api, make_episode, role_backend,
+def test_parsers_see_their_errors_and_cannot_act(fake_api, make_episode, role_backend,
                                                  episode_llm):
     attempts = iter([{"target": "'purple block'"},
                      {"target": "put_first_on_second('red block', 'green bowl')"},
@@ -228,9 +229,9 @@ def test_parsers_see_their_errors_and_cannot_act(api, make_episode, role_backend
     llm = episode_llm(role_backend({"ObjectParser": parser}))
     strategy = build_strategy("multi_agent", {}, ModelSettings(model="scripted"))
     result = strategy.run(make_episode("Pick up the red block and place it on the green bowl"),
-                          api, llm)
+                          fake_api, llm)
     assert result.status == "completed", result.error
-    assert api.moves == [("red block", "green bowl")]  # parsing moved nothing
+    assert fake_api.moves == [("red block", "green bowl")]  # parsing moved nothing
     replies = [m["content"] for m in llm.calls[3].request.messages if m["role"] == "tool"]
     assert "not objects of the scene: ['purple block']" in replies[1]
     assert "put_first_on_second" in replies[2] and replies[2].startswith("error:")
