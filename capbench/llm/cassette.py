@@ -58,6 +58,15 @@ def cassette_key(request: LLMRequest, key: CallKey) -> str:
     return hashlib.sha256(canonical_json(payload).encode()).hexdigest()
 
 
+def _parse_line(raw: bytes) -> dict[str, Any] | None:
+    """The JSON object on a line, or None for a torn (or otherwise unreadable) line."""
+    try:
+        value = json.loads(raw)
+    except (UnicodeDecodeError, json.JSONDecodeError):
+        return None
+    return value if isinstance(value, dict) else None
+
+
 class Cassette:
     """A cassette file: appends lines safely and keeps an index of what it has read.
 
@@ -87,7 +96,7 @@ class Cassette:
             self._line_no += 1
             self._ingest(raw)
         self._offset += end
-        if tail and self._parse(tail) is not None:  # a final line that lacks only its newline
+        if tail and _parse_line(tail) is not None:  # a final line that lacks only its newline
             self._line_no += 1
             self._ingest(tail)
             self._offset += len(tail)
@@ -113,17 +122,10 @@ class Cassette:
         finally:
             os.close(fd)  # closing releases the lock
 
-    def _parse(self, raw: bytes) -> dict[str, Any] | None:
-        try:
-            value = json.loads(raw)
-        except (UnicodeDecodeError, json.JSONDecodeError):
-            return None
-        return value if isinstance(value, dict) else None
-
     def _ingest(self, raw: bytes) -> None:
         if not raw.strip():
             return
-        value = self._parse(raw)
+        value = _parse_line(raw)
         if value is None:
             self.torn_lines += 1
             return
