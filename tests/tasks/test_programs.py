@@ -11,6 +11,7 @@ import builtins
 
 import pytest
 
+from capbench.errors import ConfigError
 from capbench.tasks import TEMPLATES, build_episodes, get_template, match_instruction
 from tests.tasks.helpers import KinematicAPI
 
@@ -81,6 +82,8 @@ def test_parse_rejects_other_wordings_and_values():
 
 
 def test_registry_ids_and_flags():
+    with pytest.raises(ConfigError, match="valid templates: pick_place, stack_all"):
+        get_template("pick_and_place")
     assert len(TEMPLATES) == 14
     assert sum(t.seen_instruction for t in TEMPLATES.values()) == 8
     for template_id, template in TEMPLATES.items():
