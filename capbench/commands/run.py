@@ -35,9 +35,13 @@ def run_command(
     limit: Annotated[
         int | None, typer.Option(min=1, help="Run only the first K episodes of the plan.")
     ] = None,
-    resume: Annotated[bool, typer.Option(help="Continue the run in the output dir.")] = False,
+    resume: Annotated[
+        bool, typer.Option("--resume", help="Continue the run in the output dir.")
+    ] = False,
     retry_errors: Annotated[
-        bool, typer.Option(help="With --resume, also rerun llm_error and infra_error episodes.")
+        bool,
+        typer.Option("--retry-errors",
+                     help="With --resume, also rerun llm_error and infra_error episodes."),
     ] = False,
     output: Annotated[Path | None, typer.Option(help="Run directory (output.dir).")] = None,
     set_: SetOption = None,
@@ -91,7 +95,7 @@ def _print_summary(summary: RunSummary) -> None:
 def validate_command(
     config: ConfigArg,
     set_: SetOption = None,
-    show: Annotated[bool, typer.Option(help="Print the resolved config.")] = False,
+    show: Annotated[bool, typer.Option("--show", help="Print the resolved config.")] = False,
 ) -> None:
     """Check a config (schema, strategy options, cassette) without running anything."""
     from capbench.config import check_runnable, load_config
