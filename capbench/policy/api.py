@@ -167,25 +167,26 @@ class RobotAPI:
         return check_workspace((x, y, z))
 
     def _place_point(self, target: str | Point, moving: str | Point) -> np.ndarray:
+        """Where the grasped point should end: just above what is already at the target,
+        so that the slow, straight last stretch of the descent is the one that meets it."""
         if isinstance(target, str):
             name = self._resolve(target)
             x, y, z = self.env.state().pose(name).position
-            if self._kinds[name] == "bowl":
-                return check_workspace((x, y, z + BOWL_FLOOR + BLOCK_SIZE / 2))
-            return check_workspace((x, y, self.env.object_aabb(name)[1][2] + BLOCK_SIZE / 2))
-        point = np.asarray(target, dtype=float).reshape(-1)
-        if point.shape == (3,):
-            return check_workspace(point)
-        # On the table, or on a block already there: aim just above it, so that the slow,
-        # straight last stretch of the descent is the one that meets it.
-        x, y = _xy(point)
+            is_bowl = self._kinds[name] == "bowl"
+            base = z + BOWL_FLOOR if is_bowl else float(self.env.object_aabb(name)[1][2])
+        else:
+            point = np.asarray(target, dtype=float).reshape(-1)
+            if point.shape == (3,):
+                return check_workspace(point)
+            (x, y), base = _xy(point), 0.0
         if isinstance(moving, str):
             held = self._resolve(moving)
         else:
             below = self._top_block(*_xy(moving), margin=0.0)
             held = below[0] if below else None
         found = self._top_block(x, y, margin=BLOCK_SIZE / 2, exclude=held)
-        return check_workspace((x, y, (found[1] if found else 0.0) + BLOCK_SIZE / 2))
+        support = max(base, found[1]) if found else base
+        return check_workspace((x, y, support + BLOCK_SIZE / 2))
 
     def _top_block(self, x: float, y: float, *, margin: float,
                    exclude: str | None = None) -> tuple[str, float] | None:

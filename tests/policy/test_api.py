@@ -97,6 +97,14 @@ def test_blocks_put_at_one_point_stack_there(api: RobotAPI) -> None:
     assert np.linalg.norm(api.get_obj_pos("red block") - corner) < 3e-3
 
 
+def test_blocks_put_in_one_bowl_all_end_inside_it(api: RobotAPI) -> None:
+    api.put_first_on_second("red block", "green bowl")
+    api.put_first_on_second("blue block", "green bowl")  # lands on the red one, inside
+    for name in ("red block", "blue block"):
+        assert np.linalg.norm(api.get_obj_pos(name) - (0.1, -0.4)) < 0.01, name
+    assert api.get_bbox("blue block")[2] > api.get_bbox("red block")[5] - 3e-3
+
+
 def test_a_failed_grasp_is_logged_not_raised(api: RobotAPI) -> None:
     api.put_first_on_second((0.0, -0.7), "green bowl")
     assert api.actions == 1
