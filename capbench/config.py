@@ -291,7 +291,7 @@ def _apply_override(raw: dict[str, Any], item: str) -> str:
             where = ".".join(keys[: depth + 1])
             raise ConfigError(f"--set {item!r}: {where} is a value ({child!r}), not a section")
         node = child
-    if dotted in PATH_FIELDS and isinstance(value, str):
+    if dotted.strip() in PATH_FIELDS and isinstance(value, str):
         value = str(Path(value).expanduser().resolve())
     node[keys[-1]] = value
     return dotted.strip()

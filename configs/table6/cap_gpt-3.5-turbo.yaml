@@ -3,6 +3,11 @@
 name: table6_cap_gpt-3.5-turbo
 strategy:
   name: cap
+  options:
+    # The sandbox ends a runaway program as `timeout` with its code and trace kept; model
+    # calls made from inside the code count, so leave room. episode_time_limit_s (the
+    # worker is killed) is the backstop.
+    time_limit_s: 300
 llm:
   backend: litellm
   model: openai/gpt-3.5-turbo
