@@ -33,6 +33,10 @@ def event_line(event: TraceEvent) -> str:
                 f"{detail.get('completion_tokens', 0)} tokens, {cost_text}{replayed}")
         answer = detail.get("content") or detail.get("tool_calls") or ""
         return f"{event.kind} {event.name}: {head} — {_short(answer)}"
+    code = detail.get("code")
+    if isinstance(code, str) and len(detail) == 1:  # shown in full elsewhere
+        lines = code.strip().splitlines()
+        return f"{event.kind} {event.name}: {len(lines)} lines, {_short(lines[0] if lines else '')}"
     if not detail:
         return f"{event.kind} {event.name}"
     return f"{event.kind} {event.name}: {_short(detail)}"

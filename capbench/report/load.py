@@ -46,6 +46,7 @@ class Run:
     backend: str | None
     status: str
     planned: int | None
+    limit: int | None
     records: tuple[EpisodeRecord, ...]
     start: datetime | None
     end: datetime | None
@@ -53,16 +54,24 @@ class Run:
     superseded_lines: int
 
     @property
+    def limited(self) -> bool:
+        """True when `--limit` may have cut the plan short (the runner then plans only K)."""
+        return self.limit is not None and (self.planned is None or self.limit <= self.planned)
+
+    @property
     def complete(self) -> bool:
-        """True only when the runner says it finished and every planned episode is here."""
+        """True only when the runner finished, every planned episode is here, and no
+        `--limit` cut the config's episodes short."""
         enough = self.planned is None or len(self.records) >= self.planned
-        return self.status == "complete" and enough
+        return self.status == "complete" and enough and not self.limited
 
     @property
     def state_label(self) -> str:
         """"complete", or what the run is instead, with how far it got."""
         if self.complete:
             return "complete"
+        if self.status == "complete" and self.limited:
+            return f"limited by --limit {self.limit}, {len(self.records)} episodes"
         progress = f"{len(self.records)}/{self.planned}" if self.planned else str(len(self.records))
         words = {"running": "in progress", "interrupted": "interrupted", "failed": "failed"}
         return f"{words.get(self.status, 'incomplete')}, {progress} episodes"
@@ -176,7 +185,7 @@ def load_run(path: Path | str) -> Run:
     config = _read_mapping(run_dir / CONFIG_FILE, yaml.safe_load)
     manifest = _read_mapping(run_dir / MANIFEST_FILE, json.loads)
     first = lines[0]
-    status = manifest.get("status")
+    status, limit = manifest.get("status"), manifest.get("limit")
     return Run(
         path=run_dir,
         name=str(_get(config, "name") or manifest.get("name") or run_dir.name),
@@ -185,6 +194,7 @@ def load_run(path: Path | str) -> Run:
         backend=_get(config, "llm.backend"),
         status=status if isinstance(status, str) else "unknown",
         planned=_planned(manifest),
+        limit=limit if isinstance(limit, int) else None,
         records=tuple(by_id.values()),
         start=_time(manifest.get("started", manifest.get("start"))),
         end=_time(manifest.get("ended", manifest.get("end"))),

@@ -150,7 +150,8 @@ def _run_json(report: Report, c: RunColumn) -> dict[str, Any]:
     return {
         "path": str(run.path), "name": run.name, "label": c.label, "strategy": run.strategy,
         "model": run.model, "backend": run.backend, "status": run.status,
-        "complete": run.complete, "planned": run.planned, "episodes": len(run.records),
+        "complete": run.complete, "planned": run.planned, "limit": run.limit,
+        "episodes": len(run.records),
         "cells": [_cell_json(row.split, row.template, c.cells[row.key]) for row in report.rows],
         "totals": [_cell_json(split, "total", c.split_totals[split]) for split in report.splits],
         "overall": _cell_json("all", "total", c.overall),

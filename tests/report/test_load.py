@@ -90,3 +90,13 @@ def test_manifest_epoch_times_and_interrupted_status(tmp_path: Path) -> None:
     run = load_run(path)
     assert run.wall_s == 61.5 and run.planned == 8
     assert run.state_label == "interrupted, 3/8 episodes"
+
+
+def test_a_limited_run_is_not_final(tmp_path: Path) -> None:
+    path = write_run(tmp_path / "r", _records(), name="r", strategy="cap", model="m")
+    manifest = json.loads((path / "manifest.json").read_text())
+    (path / "manifest.json").write_text(json.dumps(manifest | {"limit": 3}))
+    run = load_run(path)
+    assert not run.complete and run.state_label == "limited by --limit 3, 3 episodes"
+    (path / "manifest.json").write_text(json.dumps(manifest | {"limit": 50}))
+    assert load_run(path).complete  # the limit was above the plan: nothing was cut

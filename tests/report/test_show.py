@@ -38,6 +38,7 @@ def test_show_prints_the_episode(run_dir: Path) -> None:
     assert "Do line number 0 <now>" in out and "outcome success: checker said success" in out
     assert "put_first_on_second(block, [0.25, -0.25])" in out
     assert "llm_call tabletop_ui: m, 500+40 tokens, $0.0010" in out
+    assert "code tabletop_ui: 5 lines, # put the block on the corner" in out
     assert "action put_first_on_second" in out
 
 
