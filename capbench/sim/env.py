@@ -78,7 +78,7 @@ class TabletopEnv:
         )
         pb.setGravity(0, 0, -9.81, physicsClientId=client)
         pb.loadURDF(str(ASSETS / "table.urdf"), useFixedBase=True, physicsClientId=client)
-        self._stepper = Stepper(self.client)
+        self._stepper.steps, self._stepper.seconds = 0, 0.0  # a recording carries on
         self._robot = Robot(client, self._stepper, self.params, TIMESTEP)
         self._bodies = {}
         for obj in scene.objects:
