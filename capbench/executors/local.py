@@ -164,7 +164,7 @@ class LocalExecutor:
                 alive = False
             if not alive:
                 workers.remove(worker)
-                if pending or any(w.key is not None for w in workers):
+                if pending:
                     workers.append(self._spawn())
 
     def _read(self, worker: _Worker, sink: ResultSink) -> bool:
