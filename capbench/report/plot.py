@@ -34,11 +34,11 @@ def plot_png(report: Report, dpi: int = 110) -> bytes:
     rows = [row for split in report.splits for row in report.rows_of(split)]
     positions = list(range(len(rows)))
     n_runs = max(len(report.runs), 1)
-    width = 0.8 / n_runs
+    width = 0.7 / n_runs
     fig, ax = plt.subplots(figsize=(min(22.0, 1.5 + len(rows) * (0.3 + 0.22 * n_runs)), 4.0))
     for i, column in enumerate(report.runs):
         stats = [column.cells[row.key] for row in rows]
-        xs = [x - 0.4 + width * (i + 0.5) for x in positions]
+        xs = [x - 0.4 + width * (i + 0.5) for x in positions]  # bars span [x-0.4, x+0.3]
         heights = [100 * s.rate if s.rate is not None else 0.0 for s in stats]
         low = [h - 100 * s.ci_low if s.ci_low is not None else 0.0
                for h, s in zip(heights, stats, strict=True)]
@@ -48,7 +48,8 @@ def plot_png(report: Report, dpi: int = 110) -> bytes:
         label = column.label if run.complete else f"{column.label} ({run.state_label})"
         ax.bar(xs, heights, width=width, yerr=[low, high], capsize=2, label=label)
     for marker, paper in zip(_MARKERS, report.paper_columns, strict=False):
-        points = [(x, v) for x, row in zip(positions, rows, strict=True)
+        # Published values sit in the gap right of their group, clear of the bars.
+        points = [(x + 0.42, v) for x, row in zip(positions, rows, strict=True)
                   if (v := paper.values[row.key]) is not None]
         if points:
             ax.scatter([p[0] for p in points], [p[1] for p in points], marker=marker, s=28,
