@@ -11,7 +11,7 @@ from capbench.scene import SceneState
 from capbench.tasks import checks
 from capbench.tasks.base import Sample, TemplateBase
 from capbench.tasks.scenes import pick_colors, spawn
-from capbench.tasks.snippets import BLOCK_NAMES, lines
+from capbench.tasks.snippets import BLOCK_NAMES, STACK_ON_PREVIOUS, lines
 from capbench.tasks.vocab import Vocabulary
 
 
@@ -48,8 +48,9 @@ class AllInBowl(TemplateBase):
         return goal.blocks
 
     def program(self, attributes: Mapping[str, str]) -> str:
+        # Stack by name inside the bowl, as `all_on_location` does at a place.
         return lines(
             BLOCK_NAMES,
-            "for block_name in block_names:",
-            f"    put_first_on_second(block_name, '{attributes['bowl']}')",
+            f"put_first_on_second(block_names[0], '{attributes['bowl']}')",
+            STACK_ON_PREVIOUS,
         )
