@@ -11,6 +11,7 @@ from collections.abc import Iterator
 import pytest
 
 from capbench.policy.api import RobotAPI
+from capbench.policy.sandbox import execute
 from capbench.sim import TabletopEnv
 from capbench.tasks import SUITES, build_episodes, get_template
 
@@ -31,7 +32,8 @@ def test_oracle_succeeds_in_sim(env, cell):
         env.reset(episode.scene)
         api = RobotAPI(env)
         template = get_template(episode.template)
-        exec(template.program(episode.attributes), api.namespace())
+        run = execute(template.program(episode.attributes), api.namespace())
+        assert run.status == "completed", f"{episode.id}: {run.error}"
         result = template.check(episode, env.state())
         failed_actions = [a.reason for a in api.action_log if not a.ok]
         assert result.success, f"{episode.id}: {result.reason}; failed actions: {failed_actions}"

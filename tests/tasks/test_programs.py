@@ -12,6 +12,7 @@ import builtins
 import pytest
 
 from capbench.errors import ConfigError
+from capbench.policy.sandbox import execute
 from capbench.tasks import TEMPLATES, build_episodes, get_template, match_instruction
 from tests.tasks.helpers import KinematicAPI
 
@@ -31,9 +32,11 @@ FORBIDDEN_CALLS = {"exec", "eval", "compile", "open", "getattr", "setattr", "glo
 
 @pytest.mark.parametrize("episode", EPISODES, ids=lambda e: e.id)
 def test_oracle_solves_episode_kinematically(episode):
+    """Through the real sandbox (AST checks, builtins whitelist, numpy facade)."""
     api = KinematicAPI(episode.scene)
     template = get_template(episode.template)
-    exec(template.program(episode.attributes), api.namespace())
+    run = execute(template.program(episode.attributes), api.namespace())
+    assert run.status == "completed", run.error
     result = template.check(episode, api.state())
     assert result.success, result.reason
     assert result.disturbed == ()
