@@ -25,7 +25,7 @@ from dataclasses import dataclass
 from datetime import datetime, timezone
 from importlib import metadata
 from pathlib import Path
-from typing import TYPE_CHECKING, Literal
+from typing import TYPE_CHECKING, BinaryIO, Literal
 
 import yaml
 from pydantic import BaseModel, Field
@@ -168,33 +168,43 @@ def measure_throughput(config: RunConfig, workers: int, directory: Path) -> Thro
 
 
 def read_records(path: Path) -> list[EpisodeRecord]:
-    """The records of an episodes file; a torn last line (a killed writer) is cut off."""
+    """The records of an episodes file, without a torn last line (a killed writer's)."""
+    return _scan(path)[0]
+
+
+def _scan(path: Path) -> tuple[list[EpisodeRecord], int]:
+    """The records and the byte length of the file's intact part (all but a torn tail)."""
     if not path.exists():
-        return []
+        return [], 0
     data = path.read_bytes()
     records: list[EpisodeRecord] = []
-    offset = 0
-    for number, line in enumerate(data.splitlines(keepends=True), start=1):
-        last = offset + len(line) == len(data)
+    intact = 0
+    lines = data.splitlines(keepends=True)
+    for number, line in enumerate(lines, start=1):
         try:
             records.append(EpisodeRecord.model_validate_json(line))
         except ValueError as exc:
-            if not last:
+            if number < len(lines):
                 raise RunError(f"{path}:{number}: not an episode record ({exc})") from None
             break
-        offset += len(line)
-        if last and not line.endswith(b"\n"):
-            offset = _complete_line(path, offset)
-    if offset < len(data):
+        intact += len(line)
+    return records, intact
+
+
+def _repair(path: Path) -> list[EpisodeRecord]:
+    """Cut a torn last line off the episodes file (and end a whole one); return its records."""
+    records, intact = _scan(path)
+    if path.exists():
         with path.open("r+b") as handle:
-            handle.truncate(offset)
+            handle.truncate(intact)
+            if intact and not _ends_with_newline(handle, intact):
+                handle.write(b"\n")
     return records
 
 
-def _complete_line(path: Path, offset: int) -> int:
-    with path.open("ab") as handle:
-        handle.write(b"\n")
-    return offset + 1
+def _ends_with_newline(handle: BinaryIO, size: int) -> bool:
+    handle.seek(size - 1)
+    return handle.read(1) == b"\n"
 
 
 def _prepare(
@@ -220,7 +230,7 @@ def _prepare(
                 f"cannot resume {directory} with a different config; fields that differ "
                 "(run -> now):\n  " + "\n  ".join(diff)
             )
-    records = read_records(episodes)
+    records = _repair(episodes)
     if retry_errors:
         kept = [r for r in records if r.outcome not in RETRYABLE_OUTCOMES]
         if len(kept) < len(records):

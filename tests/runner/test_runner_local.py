@@ -155,3 +155,14 @@ def test_read_records_rejects_a_corrupt_line_in_the_middle(tmp_path: Path) -> No
     episodes.write_text("garbage\n" + "".join(lines))
     with pytest.raises(RunError, match=r"episodes.jsonl:1: not an episode record"):
         runner.read_records(episodes)
+
+
+def test_resume_keeps_a_whole_last_record_that_lost_its_newline(tmp_path: Path) -> None:
+    config = fake_config(tmp_path)
+    runner.run(config, limit=2, progress=False, factory=FakeRunner)
+    episodes = config.output_dir / runner.EPISODES_FILE
+    episodes.write_bytes(episodes.read_bytes().rstrip(b"\n"))
+    assert len(runner.read_records(episodes)) == 2  # reading never changes the file
+    assert not episodes.read_bytes().endswith(b"\n")
+    runner.run(config, resume=True, progress=False, factory=FakeRunner)
+    assert len(records_of(config.output_dir)) == FIG2_EPISODES
