@@ -149,7 +149,8 @@ class _Chain:
                                         for f in AGENT_TOOLS[name]))
             for name in CHAIN}
 
-    def _instructions(self, name: str) -> Any:
+    def _instructions(self, name: str) -> Callable[[ContextVariables], str]:
+        """Swarm-style instructions: the agent's prompt, then the shared context now."""
         def render(ctx: ContextVariables) -> str:
             shown = {key: _shown(ctx.get(key)) for key in (
                 "command", "objects", "task", "parsed_objects", "positions",
