@@ -82,6 +82,18 @@ def test_a_nested_lmp_whose_code_is_refused_makes_the_episode_rejected(
     assert any(e.kind == "sandbox_error" and e.name == "parse_obj_name" for e in result.trace)
 
 
+@pytest.mark.parametrize("where", ["tabletop_ui", "parse_obj_name"])
+def test_a_runaway_program_times_out_even_inside_a_nested_lmp(
+        fake_api, make_episode, role_backend, episode_llm, where):
+    loop = "while True:\n    pass\n"
+    answers = {"tabletop_ui": "name = parse_obj_name('the red one', '')\n",
+               "parse_obj_name": "ret_val = 'red block'\n", where: loop}
+    strategy = build_strategy("cap", {"time_limit_s": 0.3}, ModelSettings(model="scripted"))
+    result = strategy.run(make_episode("Put the red block on the green bowl"), fake_api,
+                          episode_llm(role_backend(answers)))
+    assert result.status == "timeout"
+
+
 def test_an_llm_error_inside_running_code_propagates(fake_api, make_episode, role_backend,
                                                      episode_llm):
     def fail(request: LLMRequest) -> str:
