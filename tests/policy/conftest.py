@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from capbench.errors import UnknownObjectError
-from capbench.llm.base import CallKey, EpisodeLLM, LLMRequest, LLMResponse, ModelSettings
+from capbench.llm.base import CallKey, EpisodeLLM, LLMRequest, LLMResponse
 from capbench.llm.scripted import ScriptedBackend
 from capbench.scene import ObjectSpec, SceneSpec
 from capbench.tasks import Episode
@@ -92,11 +92,6 @@ class RoleBackend:
         value = answer(request) if callable(answer) else answer
         return value if isinstance(value, LLMResponse) else LLMResponse(content=value,
                                                                          model="fake")
-
-
-@pytest.fixture
-def settings() -> ModelSettings:
-    return ModelSettings(model="scripted")
 
 
 @pytest.fixture
