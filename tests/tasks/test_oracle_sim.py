@@ -1,7 +1,7 @@
 """The oracle in the PyBullet simulator: a few episodes of every table6 cell must succeed.
 
 The full proof (50 episodes per cell, >= 49/50 each) is a sweep recorded in the report;
-this keeps CI honest about the same path at a cost of about a minute.
+this keeps CI honest about the same path, through the sandbox.
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ from capbench.policy.sandbox import execute
 from capbench.sim import TabletopEnv
 from capbench.tasks import SUITES, build_episodes, get_template
 
-EPISODES_PER_CELL = 2
+EPISODES_PER_CELL = 3
 
 
 @pytest.fixture(scope="module")
