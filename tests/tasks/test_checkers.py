@@ -18,7 +18,8 @@ from capbench.tasks.vocab import (
     UNSEEN_SEEN,
     UNSEEN_UNSEEN,
 )
-from tests.tasks.helpers import find_episode, state_from, xy_of
+
+from .helpers import find_episode, state_from, xy_of
 
 H = 0.04  # block height
 

@@ -9,7 +9,8 @@ import pytest
 
 from capbench.scene import ObjectPose, SceneState
 from capbench.tasks import SUITES, TEMPLATES, build_episode, build_episodes, get_template
-from tests.tasks.helpers import KinematicAPI, state_from
+
+from .helpers import KinematicAPI, state_from
 
 CELLS = SUITES["table6"]
 

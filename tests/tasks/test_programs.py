@@ -14,7 +14,8 @@ import pytest
 from capbench.errors import ConfigError
 from capbench.policy.sandbox import execute
 from capbench.tasks import TEMPLATES, build_episodes, get_template, match_instruction
-from tests.tasks.helpers import KinematicAPI
+
+from .helpers import KinematicAPI
 
 EPISODES = build_episodes("table6", 0, 10)
 API_NAMES = {
