@@ -6,7 +6,7 @@ its record alone.
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 
 import numpy as np
 
@@ -22,6 +22,11 @@ def xy(final: SceneState, name: str) -> np.ndarray:
 
 def z(final: SceneState, name: str) -> float:
     return float(final.pose(name).position[2])
+
+
+def nearest(point: np.ndarray, named: Mapping[str, Sequence[float] | np.ndarray]) -> str:
+    """The name whose point is closest to `point` in xy."""
+    return min(named, key=lambda name: float(np.linalg.norm(point - np.asarray(named[name]))))
 
 
 def on_block(final: SceneState, top: str, bottom: str) -> Verdict:

@@ -41,8 +41,7 @@ class DifferentCorners(TemplateBase):
         taken: dict[str, str] = {}
         reasons = []
         for block in goal.blocks:
-            corner = min(CORNERS, key=lambda c: np.linalg.norm(checks.xy(final, block)
-                                                               - np.asarray(CORNERS[c])))
+            corner = checks.nearest(checks.xy(final, block), CORNERS)
             ok, reason = checks.at_place(final, block, corner, CORNERS[corner])
             if not ok:
                 return False, f"{block} is at no corner ({reason})"

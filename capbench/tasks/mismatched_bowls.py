@@ -45,10 +45,10 @@ class MismatchedBowls(TemplateBase):
         return Sample(self.text, {}, scene, goal)
 
     def judge(self, goal: MismatchGoal, final: SceneState) -> tuple[bool, str]:
+        bowls = {bowl: checks.xy(final, bowl) for bowl in goal.bowls}
         reasons = []
         for block in goal.blocks:
-            bowl = min(goal.bowls, key=lambda b: np.linalg.norm(checks.xy(final, block)
-                                                                - checks.xy(final, b)))
+            bowl = checks.nearest(checks.xy(final, block), bowls)
             ok, reason = checks.in_bowl(final, block, bowl)
             if not ok:
                 return False, f"{block} is in no bowl ({reason})"
