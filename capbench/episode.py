@@ -10,12 +10,8 @@ infra_error with the exception's last line (DESIGN.md §8).
 
 from __future__ import annotations
 
-import os
-import sys
 import time
 import traceback
-from collections.abc import Iterator
-from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -76,9 +72,7 @@ class EpisodeRunner:
         """Build the env, backend and strategy; `strategy` replaces the configured one (tests)."""
         from capbench.llm import build_backend
         from capbench.policy import build_strategy
-
-        with _quiet_stderr():  # pybullet prints a build banner per process; one per worker
-            from capbench.sim import TabletopEnv
+        from capbench.sim import TabletopEnv
 
         self._config = config
         self._worker = worker
@@ -107,7 +101,7 @@ class EpisodeRunner:
             final = self._env.state()
             fields.update(
                 code=result.code,
-                trace=result.trace,
+                trace=result.trace + api.trace,
                 final_state=[PoseRecord.from_pose(p) for p in final.objects],
             )
             if result.status == "completed":
@@ -180,21 +174,6 @@ def episode_usage(llm: EpisodeLLM | None) -> Usage:
         replayed_calls=sum(c.response.replayed for c in llm.calls),
         latency_s=sum(c.response.latency_s for c in llm.calls),
     )
-
-
-@contextmanager
-def _quiet_stderr() -> Iterator[None]:
-    """Send file descriptor 2 (C code's stderr too) to /dev/null for the block."""
-    sys.stderr.flush()
-    saved = os.dup(2)
-    devnull = os.open(os.devnull, os.O_WRONLY)
-    try:
-        os.dup2(devnull, 2)
-        yield
-    finally:
-        os.dup2(saved, 2)
-        os.close(saved)
-        os.close(devnull)
 
 
 def describe_exception(exc: BaseException) -> str:
