@@ -31,15 +31,6 @@ def run_cli(fn: Callable[[], T]) -> T:
         raise typer.Exit(exc.exit_code) from None
 
 
-def _load() -> list[ModuleType]:
-    modules = []
-    for name in _MODULES:
-        try:
-            modules.append(importlib.import_module(f"capbench.commands.{name}"))
-        except ModuleNotFoundError as exc:  # a group not written yet
-            if exc.name != f"capbench.commands.{name}":
-                raise
-    return modules
-
-
-COMMAND_GROUPS = _load()
+COMMAND_GROUPS: list[ModuleType] = [
+    importlib.import_module(f"capbench.commands.{name}") for name in _MODULES
+]
