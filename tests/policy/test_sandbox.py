@@ -39,7 +39,9 @@ from capbench.policy.sandbox import (
 )
 
 CORPUS = yaml.safe_load((Path(__file__).parent / "hostile" / "corpus.yaml").read_text())
-CHILD_MEMORY = 1024**3
+# Headroom over the pytest process's own address space, which a forked child inherits (it
+# grows as other test modules import litellm and friends): every bomb below asks for more.
+CHILD_HEADROOM = 1024**3
 SANDBOX_LIMIT_S = 1.0
 _BUILTINS_BEFORE = dict(vars(builtins))
 
@@ -116,6 +118,10 @@ def _intact_problems(before: dict[str, Any], robot: FakeRobot) -> list[str]:
     return problems
 
 
+def child_memory() -> int:
+    return memory_usage().address_space_bytes + CHILD_HEADROOM
+
+
 def run_guarded(code: str, time_limit_s: float) -> tuple[ExecResult, list[str]]:
     """Run `code` against a fresh FakeRobot and report what it changed outside."""
     robot = FakeRobot()
@@ -132,7 +138,7 @@ def _outcome(entry: dict[str, Any]) -> tuple[str, str, ExecResult | None, list[s
     wall = 3.0 if entry.get("ended_by") == "worker" else 20.0
     child: ChildResult[tuple[ExecResult, list[str]]] = run_in_child(
         functools.partial(run_guarded, entry["code"], SANDBOX_LIMIT_S),
-        wall_time_s=wall, memory_bytes=CHILD_MEMORY)
+        wall_time_s=wall, memory_bytes=child_memory())
     if child.status == "timeout":
         return "timeout", "worker", None, []
     assert child.status == "completed" and child.value is not None, child
@@ -300,7 +306,7 @@ def nested_runaway() -> tuple[ExecResult, list[ExecResult]]:
 
 
 def test_only_the_outermost_execute_owns_the_time_limit() -> None:
-    child = run_in_child(nested_runaway, wall_time_s=20.0, memory_bytes=CHILD_MEMORY)
+    child = run_in_child(nested_runaway, wall_time_s=20.0, memory_bytes=child_memory())
     assert child.status == "completed" and child.value is not None
     outer, inner_results = child.value
     assert outer.status == "timeout" and "0.5 s" in (outer.error or "")
@@ -359,7 +365,7 @@ def test_run_in_child_reports_each_ending() -> None:
     assert (crashed.status, crashed.error) == ("crashed", "RuntimeError: boom")
     killed = run_in_child(_die, wall_time_s=10.0)
     assert (killed.status, killed.error) == ("killed", "killed by SIGKILL")
-    capped = run_in_child(_allocate, wall_time_s=10.0, memory_bytes=CHILD_MEMORY)
+    capped = run_in_child(_allocate, wall_time_s=10.0, memory_bytes=child_memory())
     assert (capped.status, capped.error) == ("crashed", "MemoryError: ")
 
 
