@@ -10,7 +10,7 @@ import numpy as np
 from capbench.scene import SceneState
 from capbench.tasks import checks
 from capbench.tasks.base import Sample, TemplateBase
-from capbench.tasks.scenes import pick_colors, spawn
+from capbench.tasks.scenes import choose, pick_colors, spawn
 from capbench.tasks.snippets import BLOCK_NAMES, STACK_ON_PREVIOUS, lines
 from capbench.tasks.vocab import Vocabulary
 
@@ -36,7 +36,7 @@ class AllInBowl(TemplateBase):
         if scene is None:
             return None
         bowls = scene.names("bowl")
-        bowl = bowls[int(rng.integers(len(bowls)))]
+        bowl = choose(rng, bowls)
         attributes = {"bowl": bowl}
         goal = AllInBowlGoal(tuple(scene.names("block")), bowl)
         return Sample(self.instruction(attributes), attributes, scene, goal)

@@ -10,7 +10,7 @@ import numpy as np
 from capbench.scene import SceneState
 from capbench.tasks import checks
 from capbench.tasks.base import Sample, TemplateBase
-from capbench.tasks.scenes import pick_colors, spawn
+from capbench.tasks.scenes import choose, pick_colors, spawn
 from capbench.tasks.snippets import BLOCK_NAMES, STACK_ON_PREVIOUS, lines, place_pos
 from capbench.tasks.vocab import PLACE_POSITIONS, Vocabulary
 
@@ -28,7 +28,7 @@ class AllOnLocation(TemplateBase):
     slots = {"place": "place"}
 
     def draw(self, rng: np.random.Generator, vocab: Vocabulary) -> Sample | None:
-        place = vocab.places[int(rng.integers(len(vocab.places)))]
+        place = choose(rng, vocab.places)
         scene = spawn(
             rng,
             pick_colors(rng, vocab, int(rng.integers(2, 5))),

@@ -16,7 +16,7 @@ from capbench.scene import SceneState
 from capbench.tasks import checks
 from capbench.tasks import tolerances as tol
 from capbench.tasks.base import Sample, TemplateBase
-from capbench.tasks.scenes import pick_colors, positions, spawn
+from capbench.tasks.scenes import choose, pick_colors, positions, spawn
 from capbench.tasks.snippets import BLOCK_NAMES, lines, place_pos
 from capbench.tasks.vocab import DIRECTION_VECTORS, PLACE_POSITIONS, Vocabulary
 
@@ -37,19 +37,25 @@ class MoveToPlaceGoal:
     place: str
 
 
-def judge_move_to_place(goal: MoveToPlaceGoal, final: SceneState) -> tuple[bool, str]:
-    return checks.at_place(final, goal.block, goal.place, PLACE_POSITIONS[goal.place])
+class MoveBlockToPlace(TemplateBase):
+    """Templates that pick one block (chosen by a relation) and put it on a named place."""
+
+    def judge(self, goal: MoveToPlaceGoal, final: SceneState) -> tuple[bool, str]:
+        return checks.at_place(final, goal.block, goal.place, PLACE_POSITIONS[goal.place])
+
+    def movers(self, goal: MoveToPlaceGoal) -> tuple[str, ...]:
+        return (goal.block,)
 
 
-class BlockDirectionOfBowl(TemplateBase):
+class BlockDirectionOfBowl(MoveBlockToPlace):
     id = "block_direction_of_bowl"
     text = "Pick up the block to the {direction} of the {bowl} and place it on the {place}"
     seen_instruction = True
     slots = {"direction": "direction", "bowl": "bowl", "place": "place"}
 
     def draw(self, rng: np.random.Generator, vocab: Vocabulary) -> Sample | None:
-        place = vocab.places[int(rng.integers(len(vocab.places)))]
-        direction = vocab.directions[int(rng.integers(len(vocab.directions)))]
+        place = choose(rng, vocab.places)
+        direction = choose(rng, vocab.directions)
         scene = spawn(
             rng,
             pick_colors(rng, vocab, int(rng.integers(2, 5))),
@@ -59,7 +65,7 @@ class BlockDirectionOfBowl(TemplateBase):
         if scene is None:
             return None
         bowls = scene.names("bowl")
-        bowl = bowls[int(rng.integers(len(bowls)))]
+        bowl = choose(rng, bowls)
         bowl_xy = positions(scene)[bowl]
         offsets = {
             name: float(np.dot(xy - bowl_xy, DIRECTION_VECTORS[direction]))
@@ -73,12 +79,6 @@ class BlockDirectionOfBowl(TemplateBase):
         attributes = {"direction": direction, "bowl": bowl, "place": place}
         goal = MoveToPlaceGoal(on_side[0], place)
         return Sample(self.instruction(attributes), attributes, scene, goal)
-
-    def judge(self, goal: MoveToPlaceGoal, final: SceneState) -> tuple[bool, str]:
-        return judge_move_to_place(goal, final)
-
-    def movers(self, goal: MoveToPlaceGoal) -> tuple[str, ...]:
-        return (goal.block,)
 
     def program(self, attributes: Mapping[str, str]) -> str:
         return lines(

@@ -10,25 +10,24 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from capbench.scene import SceneState
-from capbench.tasks.base import Sample, TemplateBase
-from capbench.tasks.block_direction_of_bowl import MoveToPlaceGoal, judge_move_to_place
-from capbench.tasks.scenes import pick_colors, positions, spawn, unique_extreme
+from capbench.tasks.base import Sample
+from capbench.tasks.block_direction_of_bowl import MoveBlockToPlace, MoveToPlaceGoal
+from capbench.tasks.scenes import choose, pick_colors, positions, spawn, unique_extreme
 from capbench.tasks.snippets import BLOCK_NAMES, lines, place_pos
 from capbench.tasks.vocab import PLACE_POSITIONS, Vocabulary
 
 ARG_EXTREME = {"closest": "np.argmin", "farthest": "np.argmax"}
 
 
-class BlockDistanceToBowl(TemplateBase):
+class BlockDistanceToBowl(MoveBlockToPlace):
     id = "block_distance_to_bowl"
     text = "Pick up the block {distance} to the {bowl} and place it on the {place}"
     seen_instruction = True
     slots = {"distance": "distance", "bowl": "bowl", "place": "place"}
 
     def draw(self, rng: np.random.Generator, vocab: Vocabulary) -> Sample | None:
-        place = vocab.places[int(rng.integers(len(vocab.places)))]
-        distance = vocab.distances[int(rng.integers(len(vocab.distances)))]
+        place = choose(rng, vocab.places)
+        distance = choose(rng, vocab.distances)
         scene = spawn(
             rng,
             pick_colors(rng, vocab, int(rng.integers(2, 5))),
@@ -38,7 +37,7 @@ class BlockDistanceToBowl(TemplateBase):
         if scene is None:
             return None
         bowls = scene.names("bowl")
-        bowl = bowls[int(rng.integers(len(bowls)))]
+        bowl = choose(rng, bowls)
         bowl_xy = positions(scene)[bowl]
         blocks = positions(scene, "block")
         gaps = [float(np.linalg.norm(xy - bowl_xy)) for xy in blocks.values()]
@@ -48,12 +47,6 @@ class BlockDistanceToBowl(TemplateBase):
         attributes = {"distance": distance, "bowl": bowl, "place": place}
         goal = MoveToPlaceGoal(list(blocks)[pick], place)
         return Sample(self.instruction(attributes), attributes, scene, goal)
-
-    def judge(self, goal: MoveToPlaceGoal, final: SceneState) -> tuple[bool, str]:
-        return judge_move_to_place(goal, final)
-
-    def movers(self, goal: MoveToPlaceGoal) -> tuple[str, ...]:
-        return (goal.block,)
 
     def program(self, attributes: Mapping[str, str]) -> str:
         return lines(

@@ -16,7 +16,7 @@ from capbench.scene import CORNERS, SceneState
 from capbench.tasks import checks
 from capbench.tasks.base import Sample, TemplateBase
 from capbench.tasks.block_distance_to_bowl import ARG_EXTREME
-from capbench.tasks.scenes import is_clear, pick_colors, positions, spawn, unique_extreme
+from capbench.tasks.scenes import choose, is_clear, pick_colors, positions, spawn, unique_extreme
 from capbench.tasks.snippets import lines
 from capbench.tasks.vocab import Vocabulary
 
@@ -44,9 +44,9 @@ class CornerDistanceToBowl(TemplateBase):
         if scene is None:
             return None
         blocks, bowls = scene.names("block"), scene.names("bowl")
-        block = blocks[int(rng.integers(len(blocks)))]
-        bowl = bowls[int(rng.integers(len(bowls)))]
-        distance = vocab.distances[int(rng.integers(len(vocab.distances)))]
+        block = choose(rng, blocks)
+        bowl = choose(rng, bowls)
+        distance = choose(rng, vocab.distances)
         bowl_xy = positions(scene)[bowl]
         gaps = [float(np.linalg.norm(np.asarray(p) - bowl_xy)) for p in CORNERS.values()]
         pick = unique_extreme(gaps, largest=distance == "farthest")

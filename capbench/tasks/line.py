@@ -17,7 +17,7 @@ from capbench.scene import MIDDLE, SceneState
 from capbench.tasks import checks
 from capbench.tasks import tolerances as tol
 from capbench.tasks.base import Sample, TemplateBase
-from capbench.tasks.scenes import is_clear, pick_colors, spawn
+from capbench.tasks.scenes import choose, is_clear, pick_colors, spawn
 from capbench.tasks.snippets import BLOCK_NAMES, lines
 from capbench.tasks.vocab import Vocabulary
 
@@ -69,7 +69,7 @@ class Line(TemplateBase):
     slots = {"line": "line"}
 
     def draw(self, rng: np.random.Generator, vocab: Vocabulary) -> Sample | None:
-        line = vocab.lines[int(rng.integers(len(vocab.lines)))]
+        line = choose(rng, vocab.lines)
         scene = spawn(
             rng,
             pick_colors(rng, vocab, int(rng.integers(tol.LINE_MIN_BLOCKS, 5))),

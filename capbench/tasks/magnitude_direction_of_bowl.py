@@ -17,7 +17,7 @@ from capbench.scene import SceneState
 from capbench.tasks import checks
 from capbench.tasks import tolerances as tol
 from capbench.tasks.base import Sample, TemplateBase
-from capbench.tasks.scenes import is_clear, pick_colors, positions, reachable, spawn
+from capbench.tasks.scenes import choose, is_clear, pick_colors, positions, reachable, spawn
 from capbench.tasks.snippets import lines
 from capbench.tasks.vocab import DIRECTION_VECTORS, Vocabulary
 
@@ -47,10 +47,10 @@ class MagnitudeDirectionOfBowl(TemplateBase):
         if scene is None:
             return None
         blocks, bowls = scene.names("block"), scene.names("bowl")
-        block = blocks[int(rng.integers(len(blocks)))]
-        bowl = bowls[int(rng.integers(len(bowls)))]
-        direction = vocab.directions[int(rng.integers(len(vocab.directions)))]
-        magnitude = vocab.magnitudes[int(rng.integers(len(vocab.magnitudes)))]
+        block = choose(rng, blocks)
+        bowl = choose(rng, bowls)
+        direction = choose(rng, vocab.directions)
+        magnitude = choose(rng, vocab.magnitudes)
         probe = positions(scene)[bowl] + PROBE[magnitude] * np.array(DIRECTION_VECTORS[direction])
         if not (reachable(probe) and is_clear(scene, probe, exclude=[block])):
             return None

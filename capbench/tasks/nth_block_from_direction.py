@@ -11,11 +11,10 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from capbench.scene import SceneState
 from capbench.tasks import tolerances as tol
-from capbench.tasks.base import Sample, TemplateBase
-from capbench.tasks.block_direction_of_bowl import MoveToPlaceGoal, judge_move_to_place
-from capbench.tasks.scenes import pick_colors, positions, spawn
+from capbench.tasks.base import Sample
+from capbench.tasks.block_direction_of_bowl import MoveBlockToPlace, MoveToPlaceGoal
+from capbench.tasks.scenes import choose, pick_colors, positions, spawn
 from capbench.tasks.snippets import BLOCK_NAMES, lines, place_pos
 from capbench.tasks.vocab import DIRECTION_VECTORS, NTH_INDEX, PLACE_POSITIONS, Vocabulary
 
@@ -28,16 +27,16 @@ SORT_CALL = {
 }
 
 
-class NthBlockFromDirection(TemplateBase):
+class NthBlockFromDirection(MoveBlockToPlace):
     id = "nth_block_from_direction"
     text = "Pick up the {nth} block from the {direction} and place it on the {place}"
     seen_instruction = True
     slots = {"nth": "nth", "direction": "direction", "place": "place"}
 
     def draw(self, rng: np.random.Generator, vocab: Vocabulary) -> Sample | None:
-        place = vocab.places[int(rng.integers(len(vocab.places)))]
-        direction = vocab.directions[int(rng.integers(len(vocab.directions)))]
-        nth = vocab.nths[int(rng.integers(len(vocab.nths)))]
+        place = choose(rng, vocab.places)
+        direction = choose(rng, vocab.directions)
+        nth = choose(rng, vocab.nths)
         rank = NTH_INDEX[nth]
         scene = spawn(
             rng,
@@ -59,12 +58,6 @@ class NthBlockFromDirection(TemplateBase):
         attributes = {"nth": nth, "direction": direction, "place": place}
         goal = MoveToPlaceGoal(order[rank], place)
         return Sample(self.instruction(attributes), attributes, scene, goal)
-
-    def judge(self, goal: MoveToPlaceGoal, final: SceneState) -> tuple[bool, str]:
-        return judge_move_to_place(goal, final)
-
-    def movers(self, goal: MoveToPlaceGoal) -> tuple[str, ...]:
-        return (goal.block,)
 
     def program(self, attributes: Mapping[str, str]) -> str:
         return lines(

@@ -10,7 +10,7 @@ import numpy as np
 from capbench.scene import SceneState
 from capbench.tasks import checks
 from capbench.tasks.base import Sample, TemplateBase
-from capbench.tasks.scenes import pick_colors, spawn
+from capbench.tasks.scenes import choose, pick_colors, spawn
 from capbench.tasks.snippets import lines
 from capbench.tasks.vocab import Vocabulary
 
@@ -36,9 +36,9 @@ class PickPlace(TemplateBase):
         if scene is None:
             return None
         blocks = scene.names("block")
-        block = blocks[int(rng.integers(len(blocks)))]
+        block = choose(rng, blocks)
         others = [name for name in scene.names() if name != block]
-        target = others[int(rng.integers(len(others)))]
+        target = choose(rng, others)
         attributes = {"block": block, "target": target}
         return Sample(self.instruction(attributes), attributes, scene, PickPlaceGoal(block, target))
 

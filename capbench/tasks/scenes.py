@@ -8,6 +8,7 @@ Positions are rounded to 0.1 mm so episodes print and serialise exactly.
 from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
+from typing import TypeVar
 
 import numpy as np
 
@@ -23,6 +24,13 @@ from capbench.tasks import tolerances as tol
 from capbench.tasks.vocab import Vocabulary
 
 Point = tuple[float, float]
+
+T = TypeVar("T")
+
+
+def choose(rng: np.random.Generator, options: Sequence[T]) -> T:
+    """One of `options`, uniformly (one `rng.integers` draw, so sampled episodes stay pinned)."""
+    return options[int(rng.integers(len(options)))]
 
 
 def pick_colors(rng: np.random.Generator, vocab: Vocabulary, n: int) -> list[str]:
