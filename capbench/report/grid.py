@@ -7,6 +7,7 @@ the same in each. Cells are plain strings; a row's `kind` says how to style it.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from decimal import ROUND_HALF_UP, Decimal
 from typing import Literal
 
 from capbench.record import OUTCOMES
@@ -61,7 +62,9 @@ def mean_text(mean: float | None, count: int, rows: int) -> str:
     """A published column's split mean; says so when some rows had no published number."""
     if mean is None:
         return "—"
-    return f"{mean:.1f}%" + ("" if count == rows else f" (mean of {count})")
+    # Half up, as the papers rounded their totals (CaP's 94.25 is printed 94.3, not 94.2).
+    shown = Decimal(repr(mean)).quantize(Decimal("0.1"), rounding=ROUND_HALF_UP)
+    return f"{shown}%" + ("" if count == rows else f" (mean of {count})")
 
 
 def run_header(column: RunColumn) -> str:

@@ -170,7 +170,8 @@ class Report:
     def paper_split_mean(self, column: PaperColumn, split: str) -> tuple[float | None, int]:
         """The mean of a published column over a split's rows, and how many rows had a value.
 
-        The papers print no totals; with equal n per cell the mean is the pooled rate.
+        With equal n per cell the mean is the pooled rate; for CaP's Table VI it reproduces
+        the printed "Total" rows (rounded half up, as printed).
         """
         values = [v for row in self.rows_of(split) if (v := column.values[row.key]) is not None]
         return (sum(values) / len(values) if values else None, len(values))
