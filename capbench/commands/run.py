@@ -17,6 +17,10 @@ if TYPE_CHECKING:
 
 console = Console()
 
+# Exit code of a run that finished but has episodes that failed outside the policy
+# (llm_error, infra_error): the table is not final until they are retried.
+EXIT_EPISODE_ERRORS = 3
+
 ConfigArg = Annotated[Path, typer.Argument(help="Experiment YAML, e.g. configs/demo.yaml.")]
 SetOption = Annotated[
     list[str] | None,
@@ -50,6 +54,7 @@ def run_command(
     """Run an experiment: every episode of the config, streamed to DIR/episodes.jsonl."""
     from capbench import runner
     from capbench.config import check_runnable, load_config
+    from capbench.record import RETRYABLE_OUTCOMES
 
     overrides = list(set_ or [])
     if workers is not None:
@@ -72,6 +77,14 @@ def run_command(
         )
         raise typer.Exit(130) from None
     _print_summary(summary)
+    errored = sum(summary.manifest.counts.get(o, 0) for o in RETRYABLE_OUTCOMES)
+    if errored:
+        err_console.print(
+            f"[yellow]{errored} episode(s) ended in llm_error or infra_error[/] (not the "
+            f"policy's fault; see their `reason`): retry them with `capbench run {config} "
+            "--resume --retry-errors` (same --set/--output)", highlight=False,
+        )
+        raise typer.Exit(EXIT_EPISODE_ERRORS)
 
 
 def _print_summary(summary: RunSummary) -> None:

@@ -124,3 +124,15 @@ def test_demo_config_runs_offline(tmp_path: Path) -> None:
         r.reason for r in records]
     assert all(r.usage.replayed_calls == r.usage.calls > 0 for r in records)
     assert all(r.model == "scripted" for r in records)
+
+
+def test_episodes_failing_outside_the_policy_exit_3_and_say_how_to_retry(tmp_path: Path) -> None:
+    # Another seed gives other instructions, so the demo cassette misses: llm_error.
+    out_dir = tmp_path / "miss"
+    process = capbench("run", "configs/demo.yaml", "--set", "tasks.seed=1", "--limit", "1",
+                       "--output", str(out_dir), "--no-progress")
+    out, err = process.communicate(timeout=300)
+    assert process.returncode == 3, err
+    assert "--resume --retry-errors" in " ".join(err.split())
+    (record,) = runner.read_records(out_dir / runner.EPISODES_FILE)
+    assert record.outcome == "llm_error" and "replay miss" in record.reason
