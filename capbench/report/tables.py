@@ -64,7 +64,7 @@ class PairStat:
     other_successes: int
     only_base: int
     only_other: int
-    p_value: float
+    p_value: float | None  # None when no episode is shared: there is nothing to test
 
     @property
     def diff(self) -> float | None:
@@ -86,7 +86,7 @@ class PairStat:
             other_successes=sum(other_ok),
             only_base=only_base,
             only_other=only_other,
-            p_value=mcnemar_exact(only_base, only_other),
+            p_value=mcnemar_exact(only_base, only_other) if pairs else None,
         )
 
 

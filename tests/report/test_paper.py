@@ -33,3 +33,17 @@ def test_every_published_row_maps_to_a_template() -> None:
         paper = load_paper(name)
         assert len({row.key for row in paper.rows}) == len(paper.rows)
     assert len(load_paper("table6").rows) == 22 and len(load_paper("fig2").rows) == 6
+
+
+def test_a_paired_comparison_with_no_shared_episode_has_no_p_value() -> None:
+    from capbench.report.tables import PairStat
+    from report.synth import make_record
+
+    base = [make_record("seen_attributes_seen_instructions", "pick_place", 0, "success",
+                        strategy="cap", model="m")]
+    other = make_record("seen_attributes_seen_instructions", "pick_place", 1, "failure",
+                        strategy="cot", model="m")
+    alone = PairStat.count(base, {other.id: other})
+    assert (alone.pairs, alone.diff, alone.p_value) == (0, None, None)
+    same = PairStat.count(base, {base[0].id: base[0]})
+    assert (same.pairs, same.diff, same.p_value) == (1, 0.0, 1.0)
