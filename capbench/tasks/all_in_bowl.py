@@ -10,7 +10,7 @@ import numpy as np
 from capbench.scene import SceneState
 from capbench.tasks import checks
 from capbench.tasks.base import Sample, TemplateBase
-from capbench.tasks.scenes import choose, pick_colors, spawn
+from capbench.tasks.scenes import choose, spawn_random
 from capbench.tasks.snippets import BLOCK_NAMES, STACK_ON_PREVIOUS, lines
 from capbench.tasks.vocab import Vocabulary
 
@@ -28,11 +28,7 @@ class AllInBowl(TemplateBase):
     slots = {"bowl": "bowl"}
 
     def draw(self, rng: np.random.Generator, vocab: Vocabulary) -> Sample | None:
-        scene = spawn(
-            rng,
-            pick_colors(rng, vocab, int(rng.integers(2, 4))),
-            pick_colors(rng, vocab, int(rng.integers(1, 3))),
-        )
+        scene = spawn_random(rng, vocab, blocks=(2, 4), bowls=(1, 3))
         if scene is None:
             return None
         bowls = scene.names("bowl")

@@ -10,7 +10,7 @@ import numpy as np
 from capbench.scene import SceneState
 from capbench.tasks import checks
 from capbench.tasks.base import Sample, TemplateBase
-from capbench.tasks.scenes import choose, pick_colors, spawn
+from capbench.tasks.scenes import choose, spawn_random
 from capbench.tasks.snippets import BLOCK_NAMES, STACK_ON_PREVIOUS, lines, place_pos
 from capbench.tasks.vocab import PLACE_POSITIONS, Vocabulary
 
@@ -29,12 +29,8 @@ class AllOnLocation(TemplateBase):
 
     def draw(self, rng: np.random.Generator, vocab: Vocabulary) -> Sample | None:
         place = choose(rng, vocab.places)
-        scene = spawn(
-            rng,
-            pick_colors(rng, vocab, int(rng.integers(2, 5))),
-            pick_colors(rng, vocab, int(rng.integers(0, 3))),
-            keep_clear=[PLACE_POSITIONS[place]],
-        )
+        scene = spawn_random(rng, vocab, blocks=(2, 5), bowls=(0, 3),
+                             keep_clear=[PLACE_POSITIONS[place]])
         if scene is None:
             return None
         attributes = {"place": place}

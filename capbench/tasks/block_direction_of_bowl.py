@@ -16,7 +16,7 @@ from capbench.scene import SceneState
 from capbench.tasks import checks
 from capbench.tasks import tolerances as tol
 from capbench.tasks.base import Sample, TemplateBase
-from capbench.tasks.scenes import choose, pick_colors, positions, spawn
+from capbench.tasks.scenes import choose, positions, spawn_random
 from capbench.tasks.snippets import BLOCK_NAMES, lines, place_pos
 from capbench.tasks.vocab import DIRECTION_VECTORS, PLACE_POSITIONS, Vocabulary
 
@@ -56,12 +56,8 @@ class BlockDirectionOfBowl(MoveBlockToPlace):
     def draw(self, rng: np.random.Generator, vocab: Vocabulary) -> Sample | None:
         place = choose(rng, vocab.places)
         direction = choose(rng, vocab.directions)
-        scene = spawn(
-            rng,
-            pick_colors(rng, vocab, int(rng.integers(2, 5))),
-            pick_colors(rng, vocab, int(rng.integers(1, 3))),
-            keep_clear=[PLACE_POSITIONS[place]],
-        )
+        scene = spawn_random(rng, vocab, blocks=(2, 5), bowls=(1, 3),
+                             keep_clear=[PLACE_POSITIONS[place]])
         if scene is None:
             return None
         bowls = scene.names("bowl")

@@ -12,7 +12,7 @@ import numpy as np
 
 from capbench.tasks.base import Sample
 from capbench.tasks.block_direction_of_bowl import MoveBlockToPlace, MoveToPlaceGoal
-from capbench.tasks.scenes import choose, pick_colors, positions, spawn, unique_extreme
+from capbench.tasks.scenes import choose, positions, spawn_random, unique_extreme
 from capbench.tasks.snippets import BLOCK_NAMES, lines, place_pos
 from capbench.tasks.vocab import PLACE_POSITIONS, Vocabulary
 
@@ -28,12 +28,8 @@ class BlockDistanceToBowl(MoveBlockToPlace):
     def draw(self, rng: np.random.Generator, vocab: Vocabulary) -> Sample | None:
         place = choose(rng, vocab.places)
         distance = choose(rng, vocab.distances)
-        scene = spawn(
-            rng,
-            pick_colors(rng, vocab, int(rng.integers(2, 5))),
-            pick_colors(rng, vocab, int(rng.integers(1, 3))),
-            keep_clear=[PLACE_POSITIONS[place]],
-        )
+        scene = spawn_random(rng, vocab, blocks=(2, 5), bowls=(1, 3),
+                             keep_clear=[PLACE_POSITIONS[place]])
         if scene is None:
             return None
         bowls = scene.names("bowl")

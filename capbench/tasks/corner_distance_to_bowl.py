@@ -16,7 +16,7 @@ from capbench.scene import CORNERS, SceneState
 from capbench.tasks import checks
 from capbench.tasks.base import Sample, TemplateBase
 from capbench.tasks.block_distance_to_bowl import ARG_EXTREME
-from capbench.tasks.scenes import choose, is_clear, pick_colors, positions, spawn, unique_extreme
+from capbench.tasks.scenes import choose, is_clear, positions, spawn_random, unique_extreme
 from capbench.tasks.snippets import lines
 from capbench.tasks.vocab import Vocabulary
 
@@ -36,11 +36,7 @@ class CornerDistanceToBowl(TemplateBase):
     slots = {"block": "block", "distance": "distance", "bowl": "bowl"}
 
     def draw(self, rng: np.random.Generator, vocab: Vocabulary) -> Sample | None:
-        scene = spawn(
-            rng,
-            pick_colors(rng, vocab, int(rng.integers(1, 4))),
-            pick_colors(rng, vocab, int(rng.integers(1, 3))),
-        )
+        scene = spawn_random(rng, vocab, blocks=(1, 4), bowls=(1, 3))
         if scene is None:
             return None
         blocks, bowls = scene.names("block"), scene.names("bowl")

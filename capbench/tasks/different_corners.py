@@ -10,7 +10,7 @@ import numpy as np
 from capbench.scene import CORNERS, SceneState
 from capbench.tasks import checks
 from capbench.tasks.base import Sample, TemplateBase
-from capbench.tasks.scenes import pick_colors, spawn
+from capbench.tasks.scenes import spawn_random
 from capbench.tasks.snippets import BLOCK_NAMES, lines
 from capbench.tasks.vocab import Vocabulary
 
@@ -27,12 +27,7 @@ class DifferentCorners(TemplateBase):
     slots = {}
 
     def draw(self, rng: np.random.Generator, vocab: Vocabulary) -> Sample | None:
-        scene = spawn(
-            rng,
-            pick_colors(rng, vocab, int(rng.integers(2, 5))),
-            pick_colors(rng, vocab, int(rng.integers(0, 3))),
-            keep_clear=CORNERS.values(),
-        )
+        scene = spawn_random(rng, vocab, blocks=(2, 5), bowls=(0, 3), keep_clear=CORNERS.values())
         if scene is None:
             return None
         return Sample(self.text, {}, scene, DifferentCornersGoal(tuple(scene.names("block"))))

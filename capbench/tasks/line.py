@@ -17,7 +17,7 @@ from capbench.scene import MIDDLE, SceneState
 from capbench.tasks import checks
 from capbench.tasks import tolerances as tol
 from capbench.tasks.base import Sample, TemplateBase
-from capbench.tasks.scenes import choose, is_clear, pick_colors, spawn
+from capbench.tasks.scenes import choose, is_clear, spawn_random
 from capbench.tasks.snippets import BLOCK_NAMES, lines
 from capbench.tasks.vocab import Vocabulary
 
@@ -70,11 +70,7 @@ class Line(TemplateBase):
 
     def draw(self, rng: np.random.Generator, vocab: Vocabulary) -> Sample | None:
         line = choose(rng, vocab.lines)
-        scene = spawn(
-            rng,
-            pick_colors(rng, vocab, int(rng.integers(tol.LINE_MIN_BLOCKS, 5))),
-            pick_colors(rng, vocab, int(rng.integers(0, 2))),
-        )
+        scene = spawn_random(rng, vocab, blocks=(tol.LINE_MIN_BLOCKS, 5), bowls=(0, 2))
         if scene is None:
             return None
         slots = candidate_slots(line, len(scene.names("block")))

@@ -17,7 +17,7 @@ from capbench.scene import SceneState
 from capbench.tasks import checks
 from capbench.tasks import tolerances as tol
 from capbench.tasks.base import Sample, TemplateBase
-from capbench.tasks.scenes import choose, is_clear, pick_colors, positions, reachable, spawn
+from capbench.tasks.scenes import choose, is_clear, positions, reachable, spawn_random
 from capbench.tasks.snippets import lines
 from capbench.tasks.vocab import DIRECTION_VECTORS, Vocabulary
 
@@ -39,11 +39,7 @@ class MagnitudeDirectionOfBowl(TemplateBase):
     slots = {"block": "block", "magnitude": "magnitude", "direction": "direction", "bowl": "bowl"}
 
     def draw(self, rng: np.random.Generator, vocab: Vocabulary) -> Sample | None:
-        scene = spawn(
-            rng,
-            pick_colors(rng, vocab, int(rng.integers(1, 4))),
-            pick_colors(rng, vocab, int(rng.integers(1, 3))),
-        )
+        scene = spawn_random(rng, vocab, blocks=(1, 4), bowls=(1, 3))
         if scene is None:
             return None
         blocks, bowls = scene.names("block"), scene.names("bowl")

@@ -66,6 +66,24 @@ def spawn(
     return SceneSpec(objects=tuple(objects))
 
 
+def spawn_random(
+    rng: np.random.Generator,
+    vocab: Vocabulary,
+    *,
+    blocks: tuple[int, int],
+    bowls: tuple[int, int],
+    keep_clear: Iterable[Point] = (),
+) -> SceneSpec | None:
+    """`spawn` with a random number of blocks and of bowls (`[low, high)`) of random colours.
+
+    Draws in a fixed order (block count, block colours, bowl count, bowl colours, positions),
+    so every template's episodes stay pinned.
+    """
+    block_colors = pick_colors(rng, vocab, int(rng.integers(*blocks)))
+    bowl_colors = pick_colors(rng, vocab, int(rng.integers(*bowls)))
+    return spawn(rng, block_colors, bowl_colors, keep_clear)
+
+
 def positions(scene: SceneSpec, kind: ObjectKind | None = None) -> dict[str, np.ndarray]:
     """Initial xy of the scene's objects (of one kind), by name, in spawn order."""
     return {

@@ -10,7 +10,7 @@ import numpy as np
 from capbench.scene import SceneState
 from capbench.tasks import checks
 from capbench.tasks.base import Sample, TemplateBase
-from capbench.tasks.scenes import pick_colors, spawn
+from capbench.tasks.scenes import spawn_random
 from capbench.tasks.snippets import BLOCK_NAMES, STACK_ON_PREVIOUS, lines
 from capbench.tasks.vocab import Vocabulary
 
@@ -27,11 +27,7 @@ class StackAll(TemplateBase):
     slots = {}
 
     def draw(self, rng: np.random.Generator, vocab: Vocabulary) -> Sample | None:
-        scene = spawn(
-            rng,
-            pick_colors(rng, vocab, int(rng.integers(2, 5))),
-            pick_colors(rng, vocab, int(rng.integers(0, 3))),
-        )
+        scene = spawn_random(rng, vocab, blocks=(2, 5), bowls=(0, 3))
         if scene is None:
             return None
         return Sample(self.text, {}, scene, StackGoal(tuple(scene.names("block"))))
