@@ -4,11 +4,14 @@ It is not a language model and says so: every answer's `model` is
 "scripted/<strategy>" and costs 0.0 USD. It recognises the prompt it answers from the
 `Role: <strategy>/<part>` line that starts every capbench system message, reads the
 instruction and the scene's object names from the prompt (never the episode's goal),
-and answers as a capable model would: top-level code from the task suite's
-`match_instruction` + `program`, CaP sub-LMP answers (few-shot examples whose query it
-sees again, group and name look-ups, named places, fgen from the examples), CoT
-reasoning followed by code, and the multi-agent chain's tool calls (or, without tools,
-their JSON arguments). Token counts are estimates (4 characters a token).
+and answers as a capable model would, from the task suite's `match_instruction` +
+`program`: CaP's tabletop_ui gets that program with its object look-ups and positions
+asked of parse_obj_name / parse_position at run time, as CaP's few-shot examples do, and
+those sub-LMPs answer the queries it asks with the program lines the calls replaced
+(or a few-shot example whose query they see again), so they compute from the scene
+through the API; fgen copies the examples' functions. CoT gets reasoning followed by the
+program, and the multi-agent chain its tool calls (or, without tools, their JSON
+arguments). Token counts are estimates (4 characters a token).
 """
 
 from __future__ import annotations
@@ -16,11 +19,16 @@ from __future__ import annotations
 import ast
 import json
 import re
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from itertools import product
+from string import Formatter
 from typing import Any
 
 from capbench.llm.base import CallKey, LLMRequest, LLMResponse, ToolCall, Usage
-from capbench.tasks import match_instruction
+from capbench.policy.cap import NESTED_LMPS
+from capbench.tasks import get_template, match_instruction
+from capbench.tasks.base import SLOT_VALUES
 from capbench.tasks.vocab import PLACE_NORMALIZED
 
 _ROLE = re.compile(r"^Role: (\w+)/(\w+)", re.MULTILINE)
@@ -112,18 +120,196 @@ def named_places(command: str) -> dict[str, str]:
 
 
 # ---- Code as Policies' LMPs ----------------------------------------------------------
+# tabletop_ui answers with the task suite's program, less the parts CaP would ask a sub-LMP
+# for: those become calls (`block_name = parse_obj_name('the block closest to the blue
+# bowl', ...)`), and the sub-LMP answers its query with the program lines it replaces.
+
+Selector = Callable[[list[ast.stmt]], ast.expr]
+
+
+def _named(name: str) -> Selector:
+    """The program's variable `name`."""
+    return lambda body: ast.Name(name, ast.Load())
+
+
+def _put_argument(index: int) -> Selector:
+    """What (0) or where to (1) the program's last top-level `put_first_on_second` moves."""
+    def select(body: list[ast.stmt]) -> ast.expr:
+        calls = [s.value for s in body if isinstance(s, ast.Expr)
+                 and isinstance(s.value, ast.Call) and isinstance(s.value.func, ast.Name)
+                 and s.value.func.id == "put_first_on_second"]
+        return calls[-1].args[index]
+    return select
+
+
+@dataclass(frozen=True)
+class Delegation:
+    """A part of a template's program that tabletop_ui asks the sub-LMP `lmp` for.
+
+    `query` words it, with slots named by their kind ("the block {distance} to the {bowl}");
+    `result` picks the program's expression that the sub-LMP's `ret_val` stands for;
+    `var` is the variable the top-level code keeps the answer in.
+    """
+
+    lmp: str
+    query: str
+    result: Selector
+    var: str
+
+    def attributes(self, query: str) -> dict[str, str] | None:
+        """The slot values that word this delegation's query as `query`, if any do."""
+        slots = [slot for _, slot, _, _ in Formatter().parse(self.query) if slot]
+        for values in product(*(SLOT_VALUES[slot] for slot in slots)):
+            attributes = dict(zip(slots, values, strict=True))
+            if self.query.format(**attributes) == query.lower():
+                return attributes
+        return None
+
+    def call(self, attributes: Mapping[str, str]) -> str:
+        """The top-level statement that asks the sub-LMP, as CaP's few-shot examples do."""
+        scene = ", f'objects = {get_obj_names()}'" if NESTED_LMPS[self.lmp][0] else ""
+        return f"{self.var} = {self.lmp}({self.query.format(**attributes)!r}{scene})"
+
+
+def _moved(query: str) -> Delegation:
+    return Delegation("parse_obj_name", query, _put_argument(0), "block_name")
+
+
+_BLOCKS = Delegation("parse_obj_name", "the blocks", _named("block_names"), "block_names")
+_PLACE = Delegation("parse_position", "the {place}", _put_argument(1), "place_pos")
+# Per template, in the order they are taken out of its program.
+DELEGATIONS: dict[str, tuple[Delegation, ...]] = {
+    "pick_place": (_moved("the {block}"),
+                   Delegation("parse_obj_name", "the {target}", _put_argument(1), "target_name")),
+    "stack_all": (_BLOCKS,),
+    "all_on_location": (_BLOCKS, _PLACE),
+    "all_in_bowl": (_BLOCKS,),
+    "matching_bowls": (_BLOCKS,),
+    "block_direction_of_bowl": (_moved("the block to the {direction} of the {bowl}"), _PLACE),
+    "block_distance_to_bowl": (_moved("the block {distance} to the {bowl}"), _PLACE),
+    "nth_block_from_direction": (_moved("the {nth} block from the {direction}"), _PLACE),
+    "different_corners": (_BLOCKS,),
+    "mismatched_bowls": (_BLOCKS,),
+    "stack_on_location": (_BLOCKS, _PLACE),
+    "magnitude_direction_of_bowl": (Delegation(
+        "parse_position", "a point {magnitude} to the {direction} of the {bowl}",
+        _put_argument(1), "target_pos"),),
+    "corner_distance_to_bowl": (Delegation(
+        "parse_position", "the corner {distance} to the {bowl}", _put_argument(1), "corner_pos"),),
+    "line": (_BLOCKS,),
+}
+
+
+class _AnyOther(dict[str, str]):
+    """A delegation's slot values, and any valid value for its template's other slots
+    (named by kind, as every template's are): the lines the delegation covers never read
+    those."""
+
+    def __missing__(self, slot: str) -> str:
+        return SLOT_VALUES[slot][0]
+
+
+def _loads(node: ast.AST) -> set[str]:
+    return {n.id for n in ast.walk(node) if isinstance(n, ast.Name) and isinstance(n.ctx, ast.Load)}
+
+
+def _stores(stmt: ast.stmt) -> set[str]:
+    if not isinstance(stmt, ast.Assign):
+        return set()
+    return {n.id for t in stmt.targets for n in ast.walk(t) if isinstance(n, ast.Name)}
+
+
+def _definitions(body: list[ast.stmt], names: set[str]) -> set[int]:
+    """Indices of the top-level assignments that `names` depend on, transitively."""
+    wanted, found = set(names), set()
+    for i in reversed(range(len(body))):
+        if _stores(body[i]) & wanted:
+            found.add(i)
+            wanted |= _loads(body[i])
+    return found
+
+
+class _Substitute(ast.NodeTransformer):
+    """Replaces every occurrence of one expression by a variable."""
+
+    def __init__(self, expression: ast.expr, var: str) -> None:
+        self.dumped, self.var = ast.dump(expression), var
+
+    def visit(self, node: ast.AST) -> ast.AST:
+        if isinstance(node, ast.expr) and ast.dump(node) == self.dumped:
+            return ast.Name(self.var, ast.Load())
+        return super().visit(node)
+
+
+def delegated_program(program: str, delegation: Delegation, attributes: Mapping[str, str]) -> str:
+    """`program` asking `delegation`'s sub-LMP at run time for the part it covers.
+
+    The call takes the place of the first statement it replaces, or else comes right
+    before the first statement that reads it.
+    """
+    body = ast.parse(program).body
+    result = delegation.result(body)
+    covered = _definitions(body, _loads(result))
+    rest = {i: _Substitute(result, delegation.var).visit(stmt)
+            for i, stmt in enumerate(body) if i not in covered}
+    at = min(covered | {i for i, stmt in rest.items() if delegation.var in _loads(stmt)})
+    lines = [ast.unparse(stmt) for i, stmt in rest.items() if i < at]
+    lines += [delegation.call(attributes)]
+    lines += [ast.unparse(stmt) for i, stmt in rest.items() if i >= at]
+    return "\n".join(lines) + "\n"
+
+
+def sub_lmp_code(program: str, delegation: Delegation) -> str:
+    """A sub-LMP's answer: the lines of `program` that compute `delegation`'s result."""
+    body = ast.parse(program).body
+    result = delegation.result(body)
+    covered = [body[i] for i in sorted(_definitions(body, _loads(result)))]
+    last = covered[-1] if covered else None
+    if (isinstance(result, ast.Name) and isinstance(last, ast.Assign)
+            and _stores(last) == {result.id}):
+        covered, result = covered[:-1], last.value
+    return "".join(f"{ast.unparse(stmt)}\n" for stmt in covered) + \
+        f"ret_val = {ast.unparse(result)}\n"
+
+
+def cap_program(instruction: str) -> str:
+    """tabletop_ui's answer: the task suite's program, its look-ups asked of sub-LMPs."""
+    match = match_instruction(instruction)
+    if match is None:
+        return _unknown_instruction(instruction)
+    template, attributes = match
+    code = template.program(attributes)
+    for delegation in DELEGATIONS.get(template.id, ()):
+        code = delegated_program(code, delegation, attributes)
+    return code
+
+
+def _delegated_answer(lmp: str, query: str) -> str | None:
+    """The code for a query tabletop_ui's own programs ask `lmp`, computed from the scene."""
+    for template_id, delegations in DELEGATIONS.items():
+        for delegation in delegations:
+            attributes = delegation.attributes(query) if delegation.lmp == lmp else None
+            if attributes is not None:
+                program = get_template(template_id).program(_AnyOther(attributes))
+                return sub_lmp_code(program, delegation)
+    return None
+
+
+# What a sub-LMP answers a query it cannot resolve: its return value unchanged or unknown.
+_UNRESOLVED = {"transform_shape_pts": "new_shape_pts = shape_pts\n"}
+
 
 def _cap(role: str, request: LLMRequest) -> Answer:
     prompt = _last_user(request)
     if role == "tabletop_ui":
-        instruction = _last_query(prompt)
-        return program_for(instruction) or _unknown_instruction(instruction), []
+        return cap_program(_last_query(prompt)), []
     if role == "fgen":
         signatures = _DEFINE.findall(prompt)
         return _fgen(prompt, signatures[-1] if signatures else ""), []
     query = _last_query(prompt)
     code = _example_code(prompt.rsplit("\n", 1)[0], f"# {query}.")
-    return code or _SUB_LMPS.get(role, _no_idea)(query, _objects(prompt)), []
+    return (code or _delegated_answer(role, query)
+            or _UNRESOLVED.get(role, "ret_val = None\n")), []
 
 
 def _fgen(prompt: str, signature: str) -> str:
@@ -133,34 +319,6 @@ def _fgen(prompt: str, signature: str) -> str:
         return defs[0].rstrip() + "\n"
     return (f"def {name}(*args, **kwargs):\n"
             f"    raise NotImplementedError('the scripted model cannot write {name}()')\n")
-
-
-def _parse_obj_name(query: str, objects: list[str]) -> str:
-    """A plain name or group; relations ("the block left of ...") it leaves unresolved."""
-    text = re.sub(r"^(all )?the ", "", query.lower().strip())
-    if text in objects:
-        return f"ret_val = {text!r}\n"
-    if text in ("blocks", "bowls"):
-        return f"ret_val = [name for name in objects if {text[:-1]!r} in name]\n"
-    return "ret_val = None\n"
-
-
-def _parse_position(query: str, objects: list[str]) -> str:
-    places = named_places(query)
-    if len(places) == 1:
-        return f"ret_val = {next(iter(places.values()))}\n"
-    return "ret_val = None\n"
-
-
-def _no_idea(query: str, objects: list[str]) -> str:
-    return "ret_val = None\n"
-
-
-_SUB_LMPS: dict[str, Callable[[str, list[str]], str]] = {
-    "parse_obj_name": _parse_obj_name,
-    "parse_position": _parse_position,
-    "transform_shape_pts": lambda query, objects: "new_shape_pts = shape_pts\n",
-}
 
 
 # ---- chain of thought -----------------------------------------------------------------
