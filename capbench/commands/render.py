@@ -1,10 +1,14 @@
-"""`capbench render scene`: top and front PNGs of a scene, and optionally a pick-and-place GIF."""
+"""`capbench render`: pictures of the tabletop.
+
+`render scene` draws a scene (and optionally a pick-and-place demo GIF); `render episode`
+replays a recorded episode's robot actions into a GIF with before/after pictures.
+"""
 
 from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, cast
 
 import numpy as np
 import typer
@@ -71,6 +75,18 @@ def demo_actions(scene: SceneSpec) -> list[tuple[str, str]]:
     return actions
 
 
+def save_gif(frames: list[np.ndarray], path: Path, every: int) -> Path:
+    """Frames grabbed every `every` sim steps, played back in simulated time."""
+    from PIL import Image
+
+    from capbench.sim.env import TIMESTEP
+
+    images = [Image.fromarray(f) for f in frames]
+    images[0].save(path, save_all=True, append_images=images[1:], loop=0,
+                   duration=max(20, round(every * TIMESTEP * 1000)))
+    return path
+
+
 def render_scene(scene: SceneSpec, out: Path, size: int, *, final: SceneState | None = None,
                  gif: bool = False, every: int = 12) -> list[Path]:
     """Write the scene's pictures into `out` (and a recorded final state's, and a demo)."""
@@ -78,7 +94,6 @@ def render_scene(scene: SceneSpec, out: Path, size: int, *, final: SceneState | 
 
     from capbench.policy.api import RobotAPI
     from capbench.sim import TabletopEnv
-    from capbench.sim.env import TIMESTEP
 
     out.mkdir(parents=True, exist_ok=True)
     written: list[Path] = []
@@ -97,11 +112,7 @@ def render_scene(scene: SceneSpec, out: Path, size: int, *, final: SceneState | 
             env.start_recording(every_n_steps=every)
             for obj, target in demo_actions(scene):
                 api.put_first_on_second(obj, target)
-            frames = [Image.fromarray(f) for f in env.stop_recording()]
-            path = out / "demo.gif"
-            frames[0].save(path, save_all=True, append_images=frames[1:], loop=0,
-                           duration=max(20, round(every * TIMESTEP * 1000)))
-            written.append(path)
+            written.append(save_gif(env.stop_recording(), out / "demo.gif", every))
             snap(env, "after")
         if final is not None:
             env.reset(scene)
@@ -137,4 +148,50 @@ def register(app: typer.Typer) -> None:
 
         run_cli(go)
 
+    @render_app.command("episode")
+    def episode(
+        run: Annotated[Path, typer.Argument(help="Run directory (holds episodes.jsonl).")],
+        episode_id: Annotated[str, typer.Argument(help="'<split>/<template>/<index>'.")],
+        out: Annotated[Path, typer.Option(help="Folder for the images.")] = Path("renders"),
+        size: Annotated[int, typer.Option(min=32, max=2048, help="Image side, pixels.")] = 360,
+        every: Annotated[int, typer.Option(min=1, help="Sim steps between GIF frames.")] = 12,
+        camera: Annotated[str, typer.Option(help="top or front.")] = "front",
+    ) -> None:
+        """Replay a recorded episode's robot actions: a GIF and before/after PNGs."""
+        run_cli(lambda: render_episode(run, episode_id, out, size, every, camera))
+
     app.add_typer(render_app, name="render")
+
+
+def render_episode(run: Path, episode_id: str, out: Path, size: int, every: int,
+                   camera: str) -> None:
+    from PIL import Image
+
+    from capbench.report import load_run
+    from capbench.sim import TabletopEnv
+    from capbench.sim.camera import Camera
+    from capbench.sim.replay import replay_episode
+
+    if camera not in ("top", "front"):
+        raise SceneError(f"--camera must be 'top' or 'front', not {camera!r}")
+    view = cast(Camera, camera)
+    record = load_run(run).record(episode_id)
+    out.mkdir(parents=True, exist_ok=True)
+    stem = episode_id.replace("/", "__")
+    with TabletopEnv(image_size=size) as env:
+        env.reset(record.scene_spec())
+        before = env.render(view)
+        replay = replay_episode(env, record, every_n_steps=every, camera=view)
+        after = env.render(view)
+    paths = [save_gif(replay.frames, out / f"{stem}.gif", every)]
+    for name, image in (("before", before), ("after", after)):
+        paths.append(out / f"{stem}_{name}.png")
+        Image.fromarray(image).save(paths[-1])
+    for path in paths:
+        console.print(f"wrote {path}", highlight=False)
+    console.print(f"{record.outcome}: {record.instruction} ({replay.actions} robot action(s) replayed)",
+                  highlight=False)
+    if replay.deviation_m is not None:
+        verdict = "reproduces" if replay.deviation_m < 1e-3 else "does NOT reproduce"
+        console.print(f"the replay {verdict} the recorded final state (largest gap "
+                      f"{replay.deviation_m * 1000:.3f} mm)", highlight=False)
