@@ -189,8 +189,8 @@ def render_episode(run: Path, episode_id: str, out: Path, size: int, every: int,
         Image.fromarray(image).save(paths[-1])
     for path in paths:
         console.print(f"wrote {path}", highlight=False)
-    console.print(f"{record.outcome}: {record.instruction} ({replay.actions} robot action(s) replayed)",
-                  highlight=False)
+    console.print(f"{record.outcome}: {record.instruction} "
+                  f"({replay.actions} robot action(s) replayed)", highlight=False)
     if replay.deviation_m is not None:
         verdict = "reproduces" if replay.deviation_m < 1e-3 else "does NOT reproduce"
         console.print(f"the replay {verdict} the recorded final state (largest gap "
