@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from capbench.scene import SceneState
+from capbench.scene import SceneSpec, SceneState
 from capbench.tasks import checks
 from capbench.tasks import tolerances as tol
 from capbench.tasks.base import Sample, TemplateBase
@@ -46,6 +46,17 @@ class MoveBlockToPlace(TemplateBase):
     def movers(self, goal: MoveToPlaceGoal) -> tuple[str, ...]:
         return (goal.block,)
 
+    @staticmethod
+    def spawn_around_bowl(rng: np.random.Generator, vocab: Vocabulary,
+                          place: str) -> tuple[SceneSpec, str, np.ndarray] | None:
+        """A scene kept clear at `place`, the bowl the relation is anchored on, and its xy."""
+        scene = spawn_random(rng, vocab, blocks=(2, 5), bowls=(1, 3),
+                             keep_clear=[PLACE_POSITIONS[place]])
+        if scene is None:
+            return None
+        bowl = choose(rng, scene.names("bowl"))
+        return scene, bowl, positions(scene)[bowl]
+
 
 class BlockDirectionOfBowl(MoveBlockToPlace):
     id = "block_direction_of_bowl"
@@ -56,13 +67,10 @@ class BlockDirectionOfBowl(MoveBlockToPlace):
     def draw(self, rng: np.random.Generator, vocab: Vocabulary) -> Sample | None:
         place = choose(rng, vocab.places)
         direction = choose(rng, vocab.directions)
-        scene = spawn_random(rng, vocab, blocks=(2, 5), bowls=(1, 3),
-                             keep_clear=[PLACE_POSITIONS[place]])
-        if scene is None:
+        spawned = self.spawn_around_bowl(rng, vocab, place)
+        if spawned is None:
             return None
-        bowls = scene.names("bowl")
-        bowl = choose(rng, bowls)
-        bowl_xy = positions(scene)[bowl]
+        scene, bowl, bowl_xy = spawned
         offsets = {
             name: float(np.dot(xy - bowl_xy, DIRECTION_VECTORS[direction]))
             for name, xy in positions(scene, "block").items()

@@ -12,9 +12,9 @@ import numpy as np
 
 from capbench.tasks.base import Sample
 from capbench.tasks.block_direction_of_bowl import MoveBlockToPlace, MoveToPlaceGoal
-from capbench.tasks.scenes import choose, positions, spawn_random, unique_extreme
+from capbench.tasks.scenes import choose, positions, unique_extreme
 from capbench.tasks.snippets import BLOCK_NAMES, lines, place_pos
-from capbench.tasks.vocab import PLACE_POSITIONS, Vocabulary
+from capbench.tasks.vocab import Vocabulary
 
 ARG_EXTREME = {"closest": "np.argmin", "farthest": "np.argmax"}
 
@@ -28,13 +28,10 @@ class BlockDistanceToBowl(MoveBlockToPlace):
     def draw(self, rng: np.random.Generator, vocab: Vocabulary) -> Sample | None:
         place = choose(rng, vocab.places)
         distance = choose(rng, vocab.distances)
-        scene = spawn_random(rng, vocab, blocks=(2, 5), bowls=(1, 3),
-                             keep_clear=[PLACE_POSITIONS[place]])
-        if scene is None:
+        spawned = self.spawn_around_bowl(rng, vocab, place)
+        if spawned is None:
             return None
-        bowls = scene.names("bowl")
-        bowl = choose(rng, bowls)
-        bowl_xy = positions(scene)[bowl]
+        scene, bowl, bowl_xy = spawned
         blocks = positions(scene, "block")
         gaps = [float(np.linalg.norm(xy - bowl_xy)) for xy in blocks.values()]
         pick = unique_extreme(gaps, largest=distance == "farthest")

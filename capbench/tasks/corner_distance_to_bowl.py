@@ -16,7 +16,13 @@ from capbench.scene import CORNERS, SceneState
 from capbench.tasks import checks
 from capbench.tasks.base import Sample, TemplateBase
 from capbench.tasks.block_distance_to_bowl import ARG_EXTREME
-from capbench.tasks.scenes import choose, is_clear, positions, spawn_random, unique_extreme
+from capbench.tasks.scenes import (
+    choose,
+    is_clear,
+    positions,
+    spawn_block_and_bowl,
+    unique_extreme,
+)
 from capbench.tasks.snippets import lines
 from capbench.tasks.vocab import Vocabulary
 
@@ -36,12 +42,10 @@ class CornerDistanceToBowl(TemplateBase):
     slots = {"block": "block", "distance": "distance", "bowl": "bowl"}
 
     def draw(self, rng: np.random.Generator, vocab: Vocabulary) -> Sample | None:
-        scene = spawn_random(rng, vocab, blocks=(1, 4), bowls=(1, 3))
-        if scene is None:
+        spawned = spawn_block_and_bowl(rng, vocab)
+        if spawned is None:
             return None
-        blocks, bowls = scene.names("block"), scene.names("bowl")
-        block = choose(rng, blocks)
-        bowl = choose(rng, bowls)
+        scene, block, bowl = spawned
         distance = choose(rng, vocab.distances)
         bowl_xy = positions(scene)[bowl]
         gaps = [float(np.linalg.norm(np.asarray(p) - bowl_xy)) for p in CORNERS.values()]

@@ -17,7 +17,13 @@ from capbench.scene import SceneState
 from capbench.tasks import checks
 from capbench.tasks import tolerances as tol
 from capbench.tasks.base import Sample, TemplateBase
-from capbench.tasks.scenes import choose, is_clear, positions, reachable, spawn_random
+from capbench.tasks.scenes import (
+    choose,
+    is_clear,
+    positions,
+    reachable,
+    spawn_block_and_bowl,
+)
 from capbench.tasks.snippets import lines
 from capbench.tasks.vocab import DIRECTION_VECTORS, Vocabulary
 
@@ -39,12 +45,10 @@ class MagnitudeDirectionOfBowl(TemplateBase):
     slots = {"block": "block", "magnitude": "magnitude", "direction": "direction", "bowl": "bowl"}
 
     def draw(self, rng: np.random.Generator, vocab: Vocabulary) -> Sample | None:
-        scene = spawn_random(rng, vocab, blocks=(1, 4), bowls=(1, 3))
-        if scene is None:
+        spawned = spawn_block_and_bowl(rng, vocab)
+        if spawned is None:
             return None
-        blocks, bowls = scene.names("block"), scene.names("bowl")
-        block = choose(rng, blocks)
-        bowl = choose(rng, bowls)
+        scene, block, bowl = spawned
         direction = choose(rng, vocab.directions)
         magnitude = choose(rng, vocab.magnitudes)
         probe = positions(scene)[bowl] + PROBE[magnitude] * np.array(DIRECTION_VECTORS[direction])

@@ -84,6 +84,17 @@ def spawn_random(
     return spawn(rng, block_colors, bowl_colors, keep_clear)
 
 
+def spawn_block_and_bowl(
+    rng: np.random.Generator, vocab: Vocabulary
+) -> tuple[SceneSpec, str, str] | None:
+    """1–3 blocks and 1–2 bowls, with the block to move and the bowl it is placed relative to."""
+    scene = spawn_random(rng, vocab, blocks=(1, 4), bowls=(1, 3))
+    if scene is None:
+        return None
+    block = choose(rng, scene.names("block"))
+    return scene, block, choose(rng, scene.names("bowl"))
+
+
 def positions(scene: SceneSpec, kind: ObjectKind | None = None) -> dict[str, np.ndarray]:
     """Initial xy of the scene's objects (of one kind), by name, in spawn order."""
     return {
