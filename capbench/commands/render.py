@@ -179,12 +179,10 @@ def render_episode(run: Path, episode_id: str, out: Path, size: int, every: int,
     out.mkdir(parents=True, exist_ok=True)
     stem = episode_id.replace("/", "__")
     with TabletopEnv(image_size=size) as env:
-        env.reset(record.scene_spec())
-        before = env.render(view)
         replay = replay_episode(env, record, every_n_steps=every, camera=view)
         after = env.render(view)
     paths = [save_gif(replay.frames, out / f"{stem}.gif", every)]
-    for name, image in (("before", before), ("after", after)):
+    for name, image in (("before", replay.frames[0]), ("after", after)):
         paths.append(out / f"{stem}_{name}.png")
         Image.fromarray(image).save(paths[-1])
     for path in paths:

@@ -23,15 +23,19 @@ from capbench.sim.env import TabletopEnv
 class Replay:
     """The frames of a replayed episode and how well it reproduced the record."""
 
-    frames: list[np.ndarray]
+    frames: list[np.ndarray]  # frames[0]: the scene before the first action
     actions: int
     deviation_m: float | None  # largest replayed-vs-recorded position gap; None: no record
 
 
 def replay_episode(env: TabletopEnv, record: EpisodeRecord, *, every_n_steps: int = 12,
                    camera: Camera = "front") -> Replay:
-    """Reset `env` to the record's scene, command its recorded actions, grab frames."""
+    """Reset `env` to the record's scene, command its recorded actions, grab frames.
+
+    The first frame is the settled scene before any action (the episode's "before").
+    """
     env.reset(record.scene_spec())
+    before = env.render(camera)
     env.start_recording(every_n_steps=every_n_steps, camera=camera)
     actions = 0
     for event in record.trace:
@@ -44,7 +48,7 @@ def replay_episode(env: TabletopEnv, record: EpisodeRecord, *, every_n_steps: in
         else:
             continue
         actions += 1
-    frames = env.stop_recording() or [env.render(camera)]
+    frames = [before, *env.stop_recording()]
     return Replay(frames=frames, actions=actions, deviation_m=_deviation(env, record))
 
 
