@@ -11,7 +11,7 @@ from __future__ import annotations
 import json
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
@@ -78,7 +78,9 @@ def _lower(headers: Any) -> dict[str, str]:
 class FakeOpenAI:
     """The server's state: the reply script and the requests received so far."""
 
-    def __init__(self) -> None:
+    def __init__(self, responder: Callable[[dict[str, Any]], Reply] | None = None) -> None:
+        """`responder`, when given, answers each request body once the script runs out."""
+        self.responder = responder
         self.script: list[Reply] = []
         self.received: list[Received] = []
         self._lock = threading.Lock()
@@ -92,9 +94,11 @@ class FakeOpenAI:
     def api_base(self) -> str:
         return f"http://127.0.0.1:{self._server.server_address[1]}/v1"
 
-    def _next_reply(self) -> Reply:
+    def _next_reply(self, body: dict[str, Any]) -> Reply:
         with self._lock:
-            return self.script.pop(0) if self.script else Reply()
+            if self.script:
+                return self.script.pop(0)
+        return self.responder(body) if self.responder else Reply()
 
     def _handler_class(self) -> type[BaseHTTPRequestHandler]:
         fake = self
@@ -107,7 +111,7 @@ class FakeOpenAI:
                     fake.received.append(
                         Received(time.monotonic(), self.path, _lower(self.headers), body)
                     )
-                reply = fake._next_reply()
+                reply = fake._next_reply(body)
                 if reply.delay_s:
                     time.sleep(reply.delay_s)
                 payload = json.dumps(reply.body).encode()
@@ -136,8 +140,9 @@ class FakeOpenAI:
 
 
 @contextmanager
-def fake_openai() -> Iterator[FakeOpenAI]:
-    server = FakeOpenAI()
+def fake_openai(responder: Callable[[dict[str, Any]], Reply] | None = None
+                ) -> Iterator[FakeOpenAI]:
+    server = FakeOpenAI(responder)
     server.start()
     try:
         yield server

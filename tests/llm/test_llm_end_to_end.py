@@ -1,6 +1,6 @@
 """`capbench run` through the litellm backend against a local OpenAI-compatible server.
 
-The server (started here, on 127.0.0.1) answers every chat completion with the scripted
+The fake server (started here, on 127.0.0.1) answers every chat completion with the scripted
 stand-in model's answer to the same request, so whole episodes run over real HTTP and
 litellm, tool calls included, with no key and no internet: the path a researcher's
 `openai/<name>` + `api_base` run takes. A second run over the same cache cassette must send
@@ -9,18 +9,13 @@ no request at all.
 
 from __future__ import annotations
 
-import json
 import os
 import subprocess
-import threading
-from collections.abc import Iterator
-from contextlib import contextmanager
-from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
 from typing import Any
 
 import pytest
-from llm_fakes import chat_body
+from llm_fakes import Reply, chat_body, fake_openai
 
 from capbench.llm.base import CallKey, LLMRequest
 from capbench.llm.scripted import ScriptedBackend
@@ -29,54 +24,16 @@ from capbench.record import EpisodeRecord
 REPO = Path(__file__).resolve().parents[2]
 
 
-class ScriptedServer:
-    """An OpenAI chat-completions endpoint whose 'model' is capbench's scripted stand-in."""
-
-    def __init__(self) -> None:
-        self.requests = 0
-        model = ScriptedBackend()
-        server = self
-
-        class Handler(BaseHTTPRequestHandler):
-            def do_POST(self) -> None:  # noqa: N802 (http.server's naming)
-                body = json.loads(self.rfile.read(int(self.headers["Content-Length"])))
-                server.requests += 1
-                request = LLMRequest(model=body["model"], messages=body["messages"],
-                                     tools=body.get("tools"))
-                answer = model.complete(request, CallKey("served", server.requests))
-                tool_calls = [{"id": call.id, "type": "function",
-                               "function": {"name": call.name, "arguments": call.arguments}}
-                              for call in answer.tool_calls] or None
-                payload = json.dumps(chat_body(
-                    answer.content, tool_calls=tool_calls, model=body["model"],
-                    prompt_tokens=answer.usage.prompt_tokens,
-                    completion_tokens=answer.usage.completion_tokens)).encode()
-                self.send_response(200)
-                self.send_header("Content-Type", "application/json")
-                self.send_header("Content-Length", str(len(payload)))
-                self.end_headers()
-                self.wfile.write(payload)
-
-            def log_message(self, format: str, *args: Any) -> None:  # noqa: A002
-                """Silence the per-request stderr log."""
-
-        self._http = ThreadingHTTPServer(("127.0.0.1", 0), Handler)
-        self._http.daemon_threads = True
-
-    @property
-    def api_base(self) -> str:
-        return f"http://127.0.0.1:{self._http.server_address[1]}/v1"
-
-    @contextmanager
-    def serving(self) -> Iterator[ScriptedServer]:
-        thread = threading.Thread(target=self._http.serve_forever,
-                                  kwargs={"poll_interval": 0.05}, daemon=True)
-        thread.start()
-        try:
-            yield self
-        finally:
-            self._http.shutdown()
-            self._http.server_close()
+def answer_as_scripted_model(body: dict[str, Any]) -> Reply:
+    """The scripted stand-in's answer to an OpenAI chat-completions request body."""
+    request = LLMRequest(model=body["model"], messages=body["messages"], tools=body.get("tools"))
+    answer = ScriptedBackend().complete(request, CallKey("served", 0))
+    tool_calls = [{"id": call.id, "type": "function",
+                   "function": {"name": call.name, "arguments": call.arguments}}
+                  for call in answer.tool_calls] or None
+    return Reply(body=chat_body(answer.content, tool_calls=tool_calls, model=body["model"],
+                                prompt_tokens=answer.usage.prompt_tokens,
+                                completion_tokens=answer.usage.completion_tokens))
 
 
 def run_cli(*args: str) -> subprocess.CompletedProcess[str]:
@@ -90,7 +47,7 @@ def run_cli(*args: str) -> subprocess.CompletedProcess[str]:
 def test_capbench_run_over_litellm_and_http_then_again_from_the_cache(
         tmp_path: Path, strategy: str) -> None:
     cassette = tmp_path / "cache.jsonl"
-    with ScriptedServer().serving() as server:
+    with fake_openai(answer_as_scripted_model) as server:
         settings = [
             "--set", f"strategy.name={strategy}", "--set", "llm.backend=litellm",
             "--set", "llm.model=openai/local-scripted", "--set", f"llm.api_base={server.api_base}",
@@ -100,10 +57,10 @@ def test_capbench_run_over_litellm_and_http_then_again_from_the_cache(
         ]
         first = run_cli("run", "configs/ci.yaml", *settings, "--output", str(tmp_path / "a"))
         assert first.returncode == 0, first.stderr
-        served = server.requests
+        served = len(server.received)
         again = run_cli("run", "configs/ci.yaml", *settings, "--output", str(tmp_path / "b"))
         assert again.returncode == 0, again.stderr
-        assert server.requests == served  # every call answered from the cache
+        assert len(server.received) == served  # every call answered from the cache
 
     def records(name: str) -> list[EpisodeRecord]:
         lines = (tmp_path / name / "episodes.jsonl").read_text().splitlines()
