@@ -214,6 +214,13 @@ class RunConfig(_Section):
         return self.output.dir if self.output.dir is not None else Path("results") / self.name
 
     @property
+    def label(self) -> str:
+        """The run as a report column names it: the strategy, what it is told, the model."""
+        from capbench.policy import strategy_label
+
+        return f"{strategy_label(self.strategy.name, self.strategy.options)} · {self.model_name}"
+
+    @property
     def model_name(self) -> str:
         """The model string an episode record carries."""
         return "oracle" if self.llm is None else self.llm.model

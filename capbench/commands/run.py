@@ -121,8 +121,8 @@ def validate_command(
         cells = len({(ep.split, ep.template) for ep in episodes})
         console.print(
             f"{config}: valid; {len(episodes)} episodes ({cells} cells x "
-            f"{cfg.tasks.episodes_per_cell}, suite {cfg.tasks.suite}), strategy "
-            f"{cfg.strategy.name}, model {cfg.model_name}, output {cfg.output_dir}",
+            f"{cfg.tasks.episodes_per_cell}, suite {cfg.tasks.suite}), {cfg.label}, "
+            f"output {cfg.output_dir}",
             highlight=False, soft_wrap=True,
         )
         if show:

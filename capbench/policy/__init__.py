@@ -8,6 +8,7 @@ from capbench.policy.base import PolicyResult, PolicyStatus, Strategy, llm_call_
 from capbench.policy.registry import (
     STRATEGY_NAMES,
     build_strategy,
+    strategy_label,
     strategy_option_fields,
     validate_options,
 )
@@ -19,6 +20,7 @@ __all__ = [
     "Strategy",
     "build_strategy",
     "llm_call_event",
+    "strategy_label",
     "strategy_option_fields",
     "validate_options",
 ]

@@ -29,6 +29,7 @@ class PolicyResult:
     code: str | None = None
     error: str | None = None
     trace: list[TraceEvent] = field(default_factory=list)
+    repairs: int = 0
 
 
 class Strategy(Protocol):

@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING, Any
 from capbench.llm.base import EpisodeLLM, ModelSettings
 from capbench.policy.base import PolicyResult
 from capbench.policy.lmp import (
+    FewShot,
     FunctionGenerator,
     LMPFailure,
     LMPSpec,
@@ -52,17 +53,23 @@ class CapPrompts:
     systems: dict[str, str]
 
     @classmethod
-    def load(cls, prompt_dir: Path) -> CapPrompts:
-        template = load_prompt(prompt_dir, "cap/system.txt")
-        text = {name: load_prompt(prompt_dir, f"cap/{name}.txt") for name in PROMPT_FILES}
+    def load(cls, prompt_dir: Path, *, api_doc: bool = False,
+             fewshot: FewShot = "script") -> CapPrompts:
+        """`api_doc` adds the robot API description to every system message (CaP had
+        none); `fewshot` is how the examples are sent (see `LMPSpec.messages`)."""
+        system_file = "cap/system.txt" if fewshot == "script" else "cap/system_turns.txt"
+        template = load_prompt(prompt_dir, system_file, api_doc=api_doc)
+        text = {name: load_prompt(prompt_dir, f"cap/{name}.txt", api_doc=api_doc)
+                for name in PROMPT_FILES}
         specs = {TOP_LMP: LMPSpec(TOP_LMP, text[TOP_LMP], include_context=True,
-                                  has_return=False)}
+                                  has_return=False, fewshot=fewshot)}
         for name, (context, returns, ret_name) in NESTED_LMPS.items():
             specs[name] = LMPSpec(name, text[name], include_context=context,
-                                  has_return=returns, return_val_name=ret_name)
+                                  has_return=returns, return_val_name=ret_name,
+                                  fewshot=fewshot)
         specs[FGEN] = LMPSpec(FGEN, text[FGEN], include_context=False, has_return=False,
                               query_prefix="# define function: ",
-                              stops=("# define function:", "objects = ["))
+                              stops=("# define function:", "objects = ["), fewshot=fewshot)
         systems = {name: role_header(f"cap/{name}") + template.replace("{name}", name)
                    for name in PROMPT_FILES}
         return cls(specs=specs, systems=systems)

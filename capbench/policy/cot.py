@@ -56,8 +56,9 @@ class CotStrategy:
 
     @classmethod
     def from_prompts(cls, settings: ModelSettings, prompt_dir: Path,
-                     time_limit_s: float | None) -> CotStrategy:
-        system = role_header(f"cot/{CALLER}") + load_prompt(prompt_dir, "cot/system.txt")
+                     time_limit_s: float | None, *, api_doc: bool = True) -> CotStrategy:
+        system = role_header(f"cot/{CALLER}") + load_prompt(prompt_dir, "cot/system.txt",
+                                                             api_doc=api_doc)
         return cls(settings=settings, system=system, time_limit_s=time_limit_s)
 
     def run(self, episode: Episode, api: RobotAPI, llm: EpisodeLLM | None) -> PolicyResult:

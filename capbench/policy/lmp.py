@@ -21,7 +21,7 @@ import re
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 from capbench.errors import ConfigError, LLMError
 from capbench.llm.base import EpisodeLLM, LLMResponse, ModelSettings
@@ -32,6 +32,11 @@ from capbench.record import TraceEvent, TraceKind
 DEFAULT_PROMPT_DIR = Path(__file__).resolve().parents[2] / "prompts"
 _ROLE_LINE = "Role: {role}\n"
 _INCLUDE = "@include "
+# A line `@api_doc` stands for the robot API description, present only when the strategy's
+# `api_doc` option is on: what a strategy is told is a setting (docs/config.md).
+_API_DOC = "@api_doc"
+API_DOC_FILE = "common/robot_api.txt"
+FewShot = Literal["script", "turns"]
 _FENCE = re.compile(r"```[^\n`]*\n(.*?)(?:```|$)", re.DOTALL)
 
 
@@ -46,19 +51,28 @@ def prompt_dir_or_default(prompt_dir: Path | None) -> Path:
     return folder
 
 
-def load_prompt(prompt_dir: Path, relpath: str) -> str:
-    """One prompt file's text, with each `@include <relpath>` line replaced by that file.
+def load_prompt(prompt_dir: Path, relpath: str, *, api_doc: bool) -> str:
+    """One prompt file's text, with each `@include <relpath>` line replaced by that file
+    and each `@api_doc` line by the robot API description when `api_doc` is on (else
+    dropped).
 
-    Includes let several prompts share one description of the robot API. A missing file
-    names the path to create.
+    Includes let several prompts share their few-shot examples. A missing file names the
+    path to create.
     """
     path = prompt_dir / relpath
     if not path.is_file():
         raise ConfigError(f"prompt file {path} is missing; strategy.options.prompt_dir must "
                           f"hold {relpath}")
-    lines = path.read_text(encoding="utf-8").splitlines(keepends=True)
-    return "".join(load_prompt(prompt_dir, line.split(maxsplit=1)[1].strip())
-                   if line.startswith(_INCLUDE) else line for line in lines)
+
+    def expand(line: str) -> str:
+        if line.startswith(_INCLUDE):
+            return load_prompt(prompt_dir, line.split(maxsplit=1)[1].strip(), api_doc=api_doc)
+        if line.strip() == _API_DOC:
+            return load_prompt(prompt_dir, API_DOC_FILE, api_doc=api_doc) if api_doc else ""
+        return line
+
+    return "".join(expand(line) for line in path.read_text(encoding="utf-8")
+                   .splitlines(keepends=True))
 
 
 def role_header(role: str) -> str:
@@ -188,20 +202,67 @@ class LMPSpec:
     query_prefix: str = "# "
     query_suffix: str = "."
     stops: tuple[str, ...] = ("objects = [",)
+    fewshot: FewShot = "script"
 
     def query_line(self, query: str) -> str:
         return f"{self.query_prefix}{query}{self.query_suffix}"
 
     def messages(self, system: str, query: str, context: str) -> list[dict[str, Any]]:
-        user = self.prompt.rstrip("\n")
+        """`script`: the whole few-shot script and the query as one user message to
+        continue, as CaP's completion prompts were. `turns`: each example as a user /
+        assistant pair, then the query (the usual chat port); the script's import lines
+        go to the system message, where `{imports}` marks their place."""
+        ask = self.query_line(query)
         if self.include_context and context:
-            user += f"\n\n{context}"
-        user += f"\n{self.query_line(query)}"
-        return [{"role": "system", "content": system}, {"role": "user", "content": user}]
+            ask = f"{context}\n{ask}"
+        if self.fewshot == "script":
+            gap = "\n\n" if self.include_context and context else "\n"
+            user = self.prompt.rstrip("\n") + gap + ask
+            return [{"role": "system", "content": system}, {"role": "user", "content": user}]
+        header, examples = split_examples(self.prompt, include_context=self.include_context,
+                                          query_prefix=self.query_prefix)
+        messages = [{"role": "system", "content": system.replace("{imports}", header)}]
+        for example in examples:
+            messages += [{"role": "user", "content": example.query},
+                         {"role": "assistant", "content": example.code}]
+        return [*messages, {"role": "user", "content": ask}]
 
     def code_from(self, text: str, query: str, context: str) -> str:
         return continuation_code(text, echoes=(context.strip(), self.query_line(query)),
                                  stops=self.stops)
+
+
+@dataclass(frozen=True)
+class Example:
+    """One few-shot example of an LMP script: its query lines and its code."""
+
+    query: str
+    code: str
+
+
+def split_examples(prompt: str, *, include_context: bool,
+                   query_prefix: str) -> tuple[str, list[Example]]:
+    """(the script's header, its examples) of a CaP-style few-shot script.
+
+    An example starts at an `objects = [...]` line for LMPs that take the scene, else at
+    a line starting with the query prefix; its query is that line and the comment lines
+    right after it, its code the lines up to the next example. The header (imports) is
+    everything before the first example.
+    """
+    starts = ("objects = [",) if include_context else (query_prefix,)
+    header: list[str] = []
+    examples: list[tuple[list[str], list[str]]] = []
+    for line in prompt.rstrip().splitlines():
+        if line.startswith(starts):
+            examples.append(([line], []))
+        elif not examples:
+            header.append(line)
+        elif not examples[-1][1] and line.startswith("# "):
+            examples[-1][0].append(line)
+        elif line.strip() or examples[-1][1]:
+            examples[-1][1].append(line)
+    return "\n".join(header).strip(), [
+        Example("\n".join(q), "\n".join(code).rstrip() + "\n") for q, code in examples]
 
 
 class _CallSites(ast.NodeVisitor):

@@ -1,4 +1,5 @@
-"""`multi_agent`: the seed paper's chain UI -> ObjectParser -> PositionParser ->
+"""`multi_agent`: the chain of *Improving LLM code generated policies using Multi-Agent
+Reasoning Frameworks* (the multi-agent paper), UI -> ObjectParser -> PositionParser ->
 FunctionGenerator -> Executor, Swarm-style (see `swarm.py`).
 
 Shared context variables carry the command, the scene's objects, the UI's task summary,
@@ -9,14 +10,19 @@ the agent), helper functions, the code and the errors. The Executor runs
 if it fails and repairs are left, the error goes back to the FunctionGenerator. With
 `tool_calling` off, the agents run in that fixed order, each answering with its
 function's arguments as JSON, and the Executor step needs no model: the same functions,
-the same flow.
+the same flow. With tool calling on, an agent that answers in text without making its
+handoff is not the end of the chain: what its text carries (the UI's summary, a parser's
+mapping, the FunctionGenerator's program) is recorded as its function would have, and the
+next agent of the paper's order takes over (an implicit handoff in the trace), so that a
+model's tool-calling skill is not what the benchmark measures.
 """
 
 from __future__ import annotations
 
 import ast
+import json
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -92,13 +98,14 @@ class ChainPrompts:
     no_tools: str
 
     @classmethod
-    def load(cls, prompt_dir: Path) -> ChainPrompts:
+    def load(cls, prompt_dir: Path, *, api_doc: bool = True) -> ChainPrompts:
+        """`api_doc` keeps the robot API description in the agents that write code."""
         return cls(
             instructions={name: role_header(f"multi_agent/{name}")
-                          + load_prompt(prompt_dir, f"multi_agent/{stem}.txt")
+                          + load_prompt(prompt_dir, f"multi_agent/{stem}.txt", api_doc=api_doc)
                           for name, stem in AGENT_FILES.items()},
-            context=load_prompt(prompt_dir, "multi_agent/context.txt"),
-            no_tools=load_prompt(prompt_dir, "multi_agent/no_tools.txt"),
+            context=load_prompt(prompt_dir, "multi_agent/context.txt", api_doc=api_doc),
+            no_tools=load_prompt(prompt_dir, "multi_agent/no_tools.txt", api_doc=api_doc),
         )
 
 
@@ -160,6 +167,31 @@ class _Chain:
 
     def handoff(self, name: str, value: str | None = None, **updates: Any) -> Result:
         return Result(value or f"{name} takes over.", self.agents[name], updates)
+
+    def implicit_handoff(self, agent: Agent, answer: str, ctx: ContextVariables) -> Result:
+        """An agent answered in text without its handoff: keep what the text carries and
+        pass on in the paper's order; the Executor runs the code (which may send it back
+        for repair)."""
+        if agent.name == "Executor":
+            result = self.execute_code(ctx)
+            via = "implicit (execute_code)"
+        else:
+            following = self.agents[CHAIN[CHAIN.index(agent.name) + 1]]
+            function = agent.function(FIXED_FUNCTIONS[agent.name])
+            assert function is not None  # FIXED_FUNCTIONS names one of the agent's tools
+            found = swarm.arguments_from_text(function, answer)
+            if found is None:
+                result = Result(f"{following.name} takes over.", following)
+            else:
+                recorded = swarm.call_function(self.session, agent, function.name,
+                                               json.dumps(found), ctx, note_handoff=False)
+                result = Result(f"{function.name} returned: {recorded.value}", following,
+                                recorded.context_variables)
+            via = "implicit"
+        if result.agent is not None:
+            self.session.note("handoff", agent.name, to=result.agent.name, via=via,
+                              context_keys=sorted(result.context_variables))
+        return result
 
     def transfer_to_object_parser(self, ctx: ContextVariables, task: str) -> Result:
         return self.handoff("ObjectParser", task=str(task))
@@ -252,7 +284,7 @@ def _finished(ctx: ContextVariables) -> bool:
 
 @dataclass(frozen=True)
 class MultiAgentStrategy:
-    """The seed paper's five-agent chain with Swarm-style handoffs."""
+    """The multi-agent paper's five-agent chain with Swarm-style handoffs."""
 
     settings: ModelSettings
     prompts: ChainPrompts
@@ -271,18 +303,19 @@ class MultiAgentStrategy:
         messages: list[dict[str, Any]] = [{"role": "user", "content": episode.instruction}]
         if self.tool_calling:
             swarm.run(session, chain.agents["UI"], messages, ctx, until=_finished,
-                      max_turns=self.max_turns)
+                      max_turns=self.max_turns, on_text=chain.implicit_handoff)
         else:
             self._fixed_chain(chain, messages, ctx)
         if chain.last is None and ctx.get("code", "").strip():
             session.note("note", "Executor", outcome="the agents stopped before running "
                          "their code; the Executor runs it")
             chain.execute_code({**ctx, "repairs": self.max_repairs})
+        repairs = int(ctx.get("repairs", 0))
         if chain.last is None:
             session.note("note", "Executor", outcome="the agents wrote no code")
-            return PolicyResult(status="completed", code=None,
-                                error="the agents wrote no code", trace=session.trace)
-        return session.policy_result(program(ctx), chain.last)
+            return PolicyResult(status="completed", code=None, error="the agents wrote no code",
+                                trace=session.trace, repairs=repairs)
+        return replace(session.policy_result(program(ctx), chain.last), repairs=repairs)
 
     def _fixed_chain(self, chain: _Chain, messages: list[dict[str, Any]],
                      ctx: ContextVariables) -> None:

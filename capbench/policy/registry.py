@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
@@ -36,9 +36,21 @@ class ModelOptions(OracleOptions):
 
     prompt_dir: Path | None = Field(
         default=None, description="Folder of prompt files (default: the repository's prompts/).")
+    api_doc: bool = Field(
+        default=True,
+        description="Tell the model the robot API and its coordinate conventions "
+        "(prompts/common/robot_api.txt, where a prompt has an `@api_doc` line).")
 
 
 class CapOptions(ModelOptions):
+    api_doc: bool = Field(
+        default=False,
+        description="Tell the model the robot API and its coordinate conventions "
+        "(prompts/common/robot_api.txt); off by default, as in Code as Policies.")
+    fewshot: Literal["script", "turns"] = Field(
+        default="script",
+        description="script: the few-shot examples and the query as one program to continue "
+        "(CaP's form); turns: each example as a user/assistant pair (the usual chat port).")
     fgen_depth: int = Field(
         default=2, ge=0, le=6,
         description="How deep fgen may recurse writing undefined functions (0 turns it off).")
@@ -90,6 +102,23 @@ def validate_options(name: str, options: Mapping[str, Any]) -> OracleOptions:
         raise ConfigError("; ".join(problems)) from None
 
 
+def strategy_label(name: str, options: Mapping[str, Any]) -> str:
+    """The strategy as a run label shows it: its name and what it is told.
+
+    E.g. "cap (no api_doc, fewshot script)", "multi_agent (api_doc, no tools)"; the
+    settings that change what the model sees are part of what a number means.
+    """
+    opts = validate_options(name, options)
+    if not isinstance(opts, ModelOptions):
+        return name
+    parts = ["api_doc" if opts.api_doc else "no api_doc"]
+    if isinstance(opts, CapOptions):
+        parts.append(f"fewshot {opts.fewshot}")
+    if isinstance(opts, MultiAgentOptions) and not opts.tool_calling:
+        parts.append("no tools")
+    return f"{name} ({', '.join(parts)})"
+
+
 def build_strategy(name: str, options: Mapping[str, Any],
                    settings: ModelSettings | None) -> Strategy:
     """The strategy `name` with validated `options`; model strategies need `settings`."""
@@ -121,21 +150,24 @@ def _cap(opts: ModelOptions, settings: ModelSettings) -> Strategy:
     from capbench.policy.cap import CapPrompts, CapStrategy
 
     assert isinstance(opts, CapOptions)
-    return CapStrategy(settings=settings, prompts=CapPrompts.load(_prompt_dir(opts)),
-                       fgen_depth=opts.fgen_depth, time_limit_s=opts.time_limit_s)
+    prompts = CapPrompts.load(_prompt_dir(opts), api_doc=opts.api_doc, fewshot=opts.fewshot)
+    return CapStrategy(settings=settings, prompts=prompts, fgen_depth=opts.fgen_depth,
+                       time_limit_s=opts.time_limit_s)
 
 
 def _cot(opts: ModelOptions, settings: ModelSettings) -> Strategy:
     from capbench.policy.cot import CotStrategy
 
-    return CotStrategy.from_prompts(settings, _prompt_dir(opts), opts.time_limit_s)
+    return CotStrategy.from_prompts(settings, _prompt_dir(opts), opts.time_limit_s,
+                                    api_doc=opts.api_doc)
 
 
 def _multi_agent(opts: ModelOptions, settings: ModelSettings) -> Strategy:
     from capbench.policy.multi_agent import ChainPrompts, MultiAgentStrategy
 
     assert isinstance(opts, MultiAgentOptions)
-    return MultiAgentStrategy(settings=settings, prompts=ChainPrompts.load(_prompt_dir(opts)),
+    prompts = ChainPrompts.load(_prompt_dir(opts), api_doc=opts.api_doc)
+    return MultiAgentStrategy(settings=settings, prompts=prompts,
                               tool_calling=opts.tool_calling, max_repairs=opts.max_repairs,
                               max_turns=opts.max_turns, time_limit_s=opts.time_limit_s)
 

@@ -3,14 +3,17 @@
 An `Agent` has a name, instructions (rendered from the shared context variables), a
 model and functions. The active agent is asked with the shared history; each tool call
 it makes runs the named function, whose `Result(value, agent, context_variables)`
-answers the call, updates the context and, when `agent` is set, hands off. The loop ends
-when the agent answers without tool calls, when `until(context)` holds, or after
-`max_turns` model calls. `answer_with_arguments` drives the same functions without tool
-calling: the agent answers with its function's JSON arguments instead.
+answers the call, updates the context and, when `agent` is set, hands off. An agent that
+answers in text instead is passed to `on_text`, which may hand off implicitly (the
+multi-agent chain follows its fixed order); otherwise the loop ends there. It also ends
+when `until(context)` holds, or after `max_turns` model calls. `answer_with_arguments`
+drives the same functions without tool calling: the agent answers with its function's
+arguments instead, which `arguments_from_text` reads out of the answer.
 """
 
 from __future__ import annotations
 
+import ast
 import json
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -18,8 +21,10 @@ from typing import Any
 
 from capbench.llm.base import ToolCall
 from capbench.policy.lmp import Session, split_last_fenced_block
+from capbench.policy.sandbox import clean_code
 
 ContextVariables = dict[str, Any]
+TextHandler = Callable[["Agent", str, ContextVariables], "Result | None"]
 
 
 @dataclass(frozen=True)
@@ -57,7 +62,7 @@ class Agent:
 
 
 def call_function(session: Session, agent: Agent, name: str, arguments: str,
-                  context: ContextVariables) -> Result:
+                  context: ContextVariables, *, note_handoff: bool = True) -> Result:
     """Run one tool call; a bad name or bad arguments is answered, not raised."""
     function = agent.function(name)
     if function is None:
@@ -73,7 +78,7 @@ def call_function(session: Session, agent: Agent, name: str, arguments: str,
         result = function.call(context, **args)
     except TypeError as exc:
         return Result(f"error: bad arguments for {name}: {exc}")
-    if result.agent is not None:
+    if result.agent is not None and note_handoff:
         session.note("handoff", agent.name, to=result.agent.name, via=name,
                      context_keys=sorted(result.context_variables))
     return result
@@ -91,15 +96,27 @@ def _assistant_message(content: str | None, calls: Sequence[ToolCall]) -> dict[s
 
 def run(session: Session, agent: Agent, messages: list[dict[str, Any]],
         context: ContextVariables, *, until: Callable[[ContextVariables], bool],
-        max_turns: int) -> Agent:
-    """Swarm's loop with tool calling; returns the agent active at the end."""
+        max_turns: int, on_text: TextHandler | None = None) -> Agent:
+    """Swarm's loop with tool calling; returns the agent active at the end.
+
+    When the agent answers without a tool call, `on_text(agent, answer, context)` may
+    return a `Result` that hands off anyway; its value joins the history as a user message.
+    """
     for _ in range(max_turns):
         system = {"role": "system", "content": agent.instructions(context)}
         tools = [f.schema() for f in agent.functions]
         response = session.ask(agent.name, [system, *messages], tools=tools)
         messages.append(_assistant_message(response.content, response.tool_calls))
         if not response.tool_calls:
-            return agent
+            passed = on_text(agent, response.content or "", context) if on_text else None
+            if passed is None:
+                return agent
+            context.update(passed.context_variables)
+            if passed.agent is None or until(context):
+                return passed.agent or agent
+            messages.append({"role": "user", "content": passed.value})
+            agent = passed.agent
+            continue
         next_agent = agent
         for call in response.tool_calls:
             result = call_function(session, agent, call.name, call.arguments, context)
@@ -116,10 +133,58 @@ def run(session: Session, agent: Agent, messages: list[dict[str, Any]],
 def json_object_text(answer: str) -> str:
     """The JSON object in a free-text answer: a fenced block, else the outermost braces."""
     split = split_last_fenced_block(answer)
-    if split is not None:
-        return split[1]
+    if split is not None and "{" in split[1]:
+        answer = split[1]
     start, end = answer.find("{"), answer.rfind("}")
     return answer[start : end + 1] if 0 <= start < end else answer
+
+
+def _object_in(answer: str) -> dict[str, Any] | None:
+    """The mapping a free-text answer holds, written as JSON or as a Python dict literal."""
+    text = json_object_text(answer)
+    for parse in (json.loads, ast.literal_eval):
+        try:
+            value = parse(text)
+        except (ValueError, SyntaxError, TypeError, MemoryError, RecursionError):
+            continue
+        if isinstance(value, dict):
+            return value
+    return None
+
+
+def _code_in(answer: str) -> str | None:
+    """The program a free-text answer holds: its last fenced block, or the whole answer
+    when that is Python that calls something (prose does not parse)."""
+    split = split_last_fenced_block(answer)
+    code = clean_code(split[1] if split is not None else answer)
+    try:
+        tree = ast.parse(code)
+    except SyntaxError:
+        return code if split is not None and code.strip() else None
+    return code if any(isinstance(node, ast.Call) for node in ast.walk(tree)) else None
+
+
+def arguments_from_text(function: Function, answer: str) -> dict[str, Any] | None:
+    """`function`'s arguments as a model wrote them in text, if it wrote them at all.
+
+    A JSON (or Python) object whose keys are the function's parameters is taken as is. For
+    a one-parameter function the answer may also carry the value alone: a mapping for an
+    object parameter, a program (fenced, or plain Python) for `code`, the text itself for
+    any other string.
+    """
+    properties = function.parameters.get("properties", {})
+    found = _object_in(answer)
+    if found is not None and found and set(found) <= set(properties):
+        return found
+    if len(properties) != 1:
+        return None
+    name, schema = next(iter(properties.items()))
+    if schema.get("type") == "object":
+        return {name: found} if found else None
+    if name == "code":
+        code = _code_in(answer)
+        return {name: code} if code else None
+    return {name: answer.strip()} if answer.strip() else None
 
 
 def answer_with_arguments(session: Session, agent: Agent, function: Function,
@@ -134,7 +199,9 @@ def answer_with_arguments(session: Session, agent: Agent, function: Function,
     system = f"{agent.instructions(context)}\n\n{no_tools.replace('{function}', schema)}"
     response = session.ask(agent.name, [{"role": "system", "content": system}, *messages])
     messages.append({"role": "assistant", "content": response.content})
-    arguments = json_object_text(response.content or "")
+    found = arguments_from_text(function, response.content or "")
+    arguments = json.dumps(found) if found is not None else json_object_text(
+        response.content or "")
     result = call_function(session, agent, function.name, arguments, context)
     messages.append({"role": "user", "content": f"{function.name} returned: {result.value}"})
     context.update(result.context_variables)

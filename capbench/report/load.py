@@ -11,7 +11,7 @@ the middle of the file, or records of an unknown schema version.
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from datetime import datetime
 from pathlib import Path
 from typing import Any
@@ -19,7 +19,7 @@ from typing import Any
 import yaml
 from pydantic import ValidationError
 
-from capbench.errors import CapbenchError
+from capbench.errors import CapbenchError, ConfigError
 from capbench.record import RECORD_VERSION, EpisodeRecord
 
 EPISODES_FILE = "episodes.jsonl"
@@ -52,6 +52,7 @@ class Run:
     end: datetime | None
     torn_last_line: bool
     superseded_lines: int
+    options: dict[str, Any] = field(default_factory=dict)
 
     @property
     def limited(self) -> bool:
@@ -75,6 +76,17 @@ class Run:
         progress = f"{len(self.records)}/{self.planned}" if self.planned else str(len(self.records))
         words = {"running": "in progress", "interrupted": "interrupted", "failed": "failed"}
         return f"{words.get(self.status, 'incomplete')}, {progress} episodes"
+
+    @property
+    def label(self) -> str:
+        """"strategy (what it is told) · model"; a run's unreadable options show the name."""
+        from capbench.policy import strategy_label  # the strategy registry, on demand
+
+        try:
+            strategy = strategy_label(self.strategy, self.options)
+        except ConfigError:
+            strategy = self.strategy
+        return f"{strategy} · {self.model}"
 
     @property
     def wall_s(self) -> float | None:
@@ -200,4 +212,5 @@ def load_run(path: Path | str) -> Run:
         end=_time(manifest.get("ended", manifest.get("end"))),
         torn_last_line=torn,
         superseded_lines=len(lines) - len(by_id),
+        options=dict(_get(config, "strategy.options") or {}),
     )

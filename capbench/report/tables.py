@@ -192,8 +192,8 @@ def choose_paper(runs: list[Run]) -> PaperName:
 
 
 def _labels(runs: list[Run]) -> list[str]:
-    """"strategy · model", with the run name added where two runs would share a label."""
-    base = [f"{run.strategy} · {run.model}" for run in runs]
+    """Each run's label, with the run name added where two runs would share one."""
+    base = [run.label for run in runs]
     counts = Counter(base)
     return [label if counts[label] == 1 else f"{label} ({run.name})"
             for label, run in zip(base, runs, strict=True)]

@@ -71,19 +71,49 @@ def test_no_tool_a_model_sees_mentions_an_unseen_attribute():
     assert unseen_mentions(text) == []
 
 
-def test_every_prompt_loads_with_its_includes_resolved():
-    cap = CapPrompts.load(DEFAULT_PROMPT_DIR)
-    chain = ChainPrompts.load(DEFAULT_PROMPT_DIR)
+API_DOC_LINE = "The robot API (positions are numpy arrays"
+
+
+@pytest.mark.parametrize("api_doc", [True, False])
+@pytest.mark.parametrize("fewshot", ["script", "turns"])
+def test_every_prompt_loads_with_its_includes_resolved(api_doc: bool, fewshot: str):
+    cap = CapPrompts.load(DEFAULT_PROMPT_DIR, api_doc=api_doc, fewshot=fewshot)
+    chain = ChainPrompts.load(DEFAULT_PROMPT_DIR, api_doc=api_doc)
+    cot = load_prompt(DEFAULT_PROMPT_DIR, "cot/system.txt", api_doc=api_doc)
     texts = [*(s.prompt for s in cap.specs.values()), *cap.systems.values(),
-             *chain.instructions.values(), chain.context, chain.no_tools,
-             load_prompt(DEFAULT_PROMPT_DIR, "cot/system.txt")]
-    assert all(text.strip() and "@include" not in text for text in texts)
+             *chain.instructions.values(), chain.context, chain.no_tools, cot]
+    assert all(text.strip() and "@include" not in text and "@api_doc" not in text
+               for text in texts)
     assert set(cap.specs) == set(PROMPT_FILES)
+    # The API description reaches every cap LMP, the CoT prompt and the agents that write
+    # code exactly when the option is on, and nothing else carries it.
+    told = [*cap.systems.values(), cot, chain.instructions["FunctionGenerator"],
+            chain.instructions["PositionParser"]]
+    assert all((API_DOC_LINE in text) == api_doc for text in told)
+    assert not any(API_DOC_LINE in text for text in (
+        *(s.prompt for s in cap.specs.values()), chain.instructions["UI"], chain.context))
+
+
+def test_api_doc_is_off_for_cap_and_on_for_the_others_by_default():
+    from capbench.llm.base import ModelSettings
+    from capbench.policy import build_strategy
+
+    settings = ModelSettings(model="m")
+    systems = {
+        "cap": build_strategy("cap", {}, settings).prompts.systems["tabletop_ui"],
+        "cot": build_strategy("cot", {}, settings).system,
+        "multi_agent": build_strategy("multi_agent", {}, settings).prompts
+        .instructions["FunctionGenerator"],
+    }
+    assert {name: API_DOC_LINE in text for name, text in systems.items()} == {
+        "cap": False, "cot": True, "multi_agent": True}
+    flipped = build_strategy("cap", {"api_doc": True}, settings).prompts.systems["fgen"]
+    assert API_DOC_LINE in flipped
 
 
 @pytest.mark.parametrize("name", PROMPT_FILES)
 def test_cap_prompts_are_python_in_caps_format(name: str):
-    text = load_prompt(DEFAULT_PROMPT_DIR, f"cap/{name}.txt")
+    text = load_prompt(DEFAULT_PROMPT_DIR, f"cap/{name}.txt", api_doc=False)
     ast.parse(text)  # the few-shot examples are valid code
     queries = [line for line in text.splitlines() if line.startswith("# ")]
     assert len(queries) >= 6 and all(q.endswith(".") for q in queries)
@@ -116,7 +146,8 @@ def few_shot_examples(text: str) -> list[tuple[str, str]]:
 def test_cap_few_shot_examples_run_and_return(name: str, api_with_every_seen_object):
     from capbench.policy.sandbox import execute
 
-    examples = few_shot_examples(load_prompt(DEFAULT_PROMPT_DIR, f"cap/{name}.txt"))
+    examples = few_shot_examples(
+        load_prompt(DEFAULT_PROMPT_DIR, f"cap/{name}.txt", api_doc=False))
     returned = "new_shape_pts" if name == "transform_shape_pts" else "ret_val"
     for query, code in examples:
         namespace = api_with_every_seen_object.namespace()
