@@ -70,6 +70,7 @@ class EpisodeRunner:
 
     def __init__(self, config: RunConfig, worker: str, *, strategy: Strategy | None = None) -> None:
         """Build the env, backend and strategy; `strategy` replaces the configured one (tests)."""
+        from capbench import standin
         from capbench.llm import build_backend
         from capbench.policy import build_strategy
         from capbench.sim import TabletopEnv
@@ -80,6 +81,7 @@ class EpisodeRunner:
         self._strategy = strategy or build_strategy(
             config.strategy.name, config.strategy.options, settings
         )
+        standin.register()
         self._backend = None if config.llm is None else build_backend(config.llm.backend_spec())
         self._env = TabletopEnv()
 

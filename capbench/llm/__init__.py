@@ -1,11 +1,15 @@
-"""LLM backends (DESIGN.md §6): one interface, `LLMRequest` -> `LLMResponse`.
+"""LLM backends: one interface, `LLMRequest` -> `LLMResponse` (docs/architecture.md).
 
-`build_backend` turns a `BackendSpec` into a backend: litellm (any provider), the scripted
-stand-in, or strict replay from a cassette, optionally wrapped to record or cache. Nothing
-here imports litellm; the litellm backend does so on its first call.
+`build_backend` turns a `BackendSpec` into a backend: litellm (any provider), strict
+replay from a cassette, or any kind a higher layer registered with `register_backend`
+(the scripted stand-in of `capbench.standin` is one), optionally wrapped to record or
+cache. This package imports only its own modules and `capbench.errors`; nothing here
+imports litellm, which the litellm backend does on its first call.
 """
 
 from __future__ import annotations
+
+from collections.abc import Callable
 
 from capbench.errors import ConfigError
 from capbench.llm.base import (
@@ -53,7 +57,17 @@ __all__ = [
     "Usage",
     "build_backend",
     "cassette_key",
+    "register_backend",
 ]
+
+BackendFactory = Callable[[BackendSpec], LLMBackend]
+# kind -> factory of the model backend, for kinds beyond litellm (filled by higher layers).
+_FACTORIES: dict[str, BackendFactory] = {}
+
+
+def register_backend(kind: str, factory: BackendFactory) -> None:
+    """Let `build_backend` build backends of `kind` (a later registration replaces one)."""
+    _FACTORIES[kind] = factory
 
 
 def build_backend(spec: BackendSpec) -> LLMBackend:
@@ -83,10 +97,14 @@ def build_backend(spec: BackendSpec) -> LLMBackend:
 
 
 def _model_backend(spec: BackendSpec) -> LLMBackend:
-    if spec.kind == "scripted":
-        from capbench.llm.scripted import ScriptedBackend  # its task knowledge is heavy
-
-        return ScriptedBackend()
+    if spec.kind in _FACTORIES:
+        return _FACTORIES[spec.kind](spec)
+    if spec.kind != "litellm":
+        known = ", ".join(sorted({"litellm", "replay", *_FACTORIES}))
+        raise ConfigError(
+            f"backend kind {spec.kind!r} is not registered in this process (known: {known}); "
+            "the scripted stand-in needs capbench.standin.register() before build_backend"
+        )
     return LiteLLMBackend(
         timeout_s=spec.timeout_s,
         max_retries=spec.max_retries,

@@ -11,8 +11,8 @@ import pytest
 from capbench.config import parse_config
 from capbench.episode import EpisodeRunner, plan_episodes
 from capbench.llm import CallKey, EpisodeLLM, LLMRequest, RecordingBackend, ReplayBackend
-from capbench.llm.scripted import ScriptedBackend
 from capbench.record import EpisodeRecord
+from capbench.standin import ScriptedBackend
 
 INSTRUCTION = "Pick up the red block and place it on the blue bowl"
 OBJECTS = "['red block', 'blue bowl', 'green block']"

@@ -17,8 +17,8 @@ import pytest
 
 from capbench.errors import UnknownObjectError
 from capbench.llm.base import CallKey, EpisodeLLM, LLMRequest, LLMResponse
-from capbench.llm.scripted import ScriptedBackend
 from capbench.scene import ObjectSpec, SceneSpec
+from capbench.standin import ScriptedBackend
 from capbench.tasks import Episode
 
 SCENE = SceneSpec(objects=(

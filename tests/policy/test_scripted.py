@@ -9,12 +9,12 @@ from typing import Any
 import pytest
 
 from capbench.llm.base import CallKey, EpisodeLLM, LLMRequest, LLMResponse, ModelSettings
-from capbench.llm.scripted import ScriptedBackend
 from capbench.policy import build_strategy
 from capbench.policy.cap import CapPrompts
 from capbench.policy.lmp import DEFAULT_PROMPT_DIR
 from capbench.policy.multi_agent import TOOLS
 from capbench.policy.sandbox import execute
+from capbench.standin import ScriptedBackend
 from capbench.tasks import TEMPLATES, match_instruction
 
 KEY = CallKey(episode_id="s/t/0", ordinal=3)

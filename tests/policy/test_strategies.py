@@ -114,7 +114,7 @@ def test_chat_answers_are_trimmed_to_the_continuation():
 
 
 def test_cot_keeps_its_reasoning_and_runs_its_code(fake_api, make_episode, episode_llm):
-    from capbench.llm.scripted import ScriptedBackend
+    from capbench.standin import ScriptedBackend
 
     strategy = build_strategy("cot", {}, ModelSettings(model="scripted"))
     llm = episode_llm(ScriptedBackend())
@@ -153,7 +153,7 @@ CHAIN = [("UI", "ObjectParser"), ("ObjectParser", "PositionParser"),
 @pytest.mark.parametrize("tool_calling", [True, False])
 def test_multi_agent_chain_hands_off_in_order_with_per_agent_models(
         fake_api, make_episode, episode_llm, oracle_moves, tool_calling):
-    from capbench.llm.scripted import ScriptedBackend
+    from capbench.standin import ScriptedBackend
 
     settings = ModelSettings(model="scripted", agent_models={"ObjectParser": "scripted-small"})
     strategy = build_strategy("multi_agent", {"tool_calling": tool_calling}, settings)
@@ -302,7 +302,7 @@ def run_cells(strategy_name: str, options: dict[str, Any], backend: Any,
 @pytest.mark.parametrize(("strategy", "options"), [
     ("cap", {}), ("cot", {}), ("multi_agent", {}), ("multi_agent", {"tool_calling": False})])
 def test_scripted_model_solves_every_table6_template(strategy, options):
-    from capbench.llm.scripted import ScriptedBackend
+    from capbench.standin import ScriptedBackend
     from capbench.tasks import SUITES
 
     outcomes = run_cells(strategy, options, ScriptedBackend(), SUITES["table6"])
@@ -318,7 +318,7 @@ def test_scripted_model_solves_every_table6_template(strategy, options):
 @pytest.mark.slow
 def test_replaying_a_recorded_cassette_reproduces_the_outcomes(tmp_path: Path):
     from capbench.llm.cassette import RecordingBackend, ReplayBackend
-    from capbench.llm.scripted import ScriptedBackend
+    from capbench.standin import ScriptedBackend
     from capbench.tasks import SUITES
 
     cells = SUITES["fig2"][:3]

@@ -1,0 +1,27 @@
+"""The stand-in's answer to the chain-of-thought prompt (`capbench.policy.cot`):
+reasoning in the prompt's format, then the task suite's program in a fenced block."""
+
+from __future__ import annotations
+
+from capbench.llm.base import LLMRequest
+from capbench.standin.programs import mentioned, unknown_instruction
+from capbench.standin.reading import last_query, last_user, objects
+from capbench.tasks import match_instruction
+
+
+def answer(request: LLMRequest) -> str:
+    prompt = last_user(request)
+    instruction, names = last_query(prompt), objects(prompt)
+    match = match_instruction(instruction)
+    if match is None:
+        fallback = unknown_instruction(instruction)
+        return f"Reasoning:\nPlan: none.\nCode:\n```python\n{fallback}```\n"
+    template, attributes = match
+    reasoning = (
+        "Reasoning:\n"
+        f"Objects: the command involves {mentioned(instruction, names) or 'no named object'}"
+        f"; the table holds {names}.\n"
+        f"Relations: it reads as the task '{template.id}' with {dict(attributes)}.\n"
+        "Plan: carry out that task's program through the robot API.\n"
+    )
+    return f"{reasoning}Code:\n```python\n{template.program(attributes)}```\n"
