@@ -312,6 +312,7 @@ def test_scripted_model_solves_every_table6_template(strategy, options):
     not_run = {k: v[0] for k, v in outcomes.items() if not v[0].startswith(("success", "fail"))}
     assert not not_run
     failed = {k: v[0] for k, v in outcomes.items() if v[0] != "success"}
+    print("FAILED", failed)
     assert len(failed) <= 1, failed
 
 
