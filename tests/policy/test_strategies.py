@@ -299,21 +299,20 @@ def run_cells(strategy_name: str, options: dict[str, Any], backend: Any,
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize(("strategy", "options"), [
-    ("cap", {}), ("cot", {}), ("multi_agent", {}), ("multi_agent", {"tool_calling": False})])
-def test_scripted_model_solves_every_table6_template(strategy, options):
+@pytest.mark.parametrize(("strategy", "options", "tool_calls"), [
+    ("cap", {}, True), ("cap", {"fewshot": "turns", "api_doc": True}, True), ("cot", {}, True),
+    ("multi_agent", {}, True), ("multi_agent", {"tool_calling": False}, True),
+    ("multi_agent", {}, False)])
+def test_scripted_model_solves_every_table6_template(strategy, options, tool_calls):
+    """Episode 0 of every cell; the simulator is deterministic, so every one succeeds, every
+    time (`tool_calls=False`: a model that answers in text, through implicit handoffs)."""
     from capbench.standin import ScriptedBackend
     from capbench.tasks import SUITES
 
-    outcomes = run_cells(strategy, options, ScriptedBackend(), SUITES["table6"])
+    outcomes = run_cells(strategy, options, ScriptedBackend(tool_calls=tool_calls),
+                         SUITES["table6"])
     assert len(outcomes) == 22
-    # The code always runs to its end; whether the grasp holds is the simulator's business,
-    # so one physical miss in 22 is tolerated (the >= 95 % figure is measured separately).
-    not_run = {k: v[0] for k, v in outcomes.items() if not v[0].startswith(("success", "fail"))}
-    assert not not_run
-    failed = {k: v[0] for k, v in outcomes.items() if v[0] != "success"}
-    print("FAILED", failed)
-    assert len(failed) <= 1, failed
+    assert {k: v[0] for k, v in outcomes.items() if v[0] != "success"} == {}
 
 
 @pytest.mark.slow

@@ -77,11 +77,12 @@ def outcomes_for(cells: Sequence[tuple[str, str]], per_cell: int, seed: int,
 
 def write_run(directory: Path, records: Sequence[EpisodeRecord], *, name: str, strategy: str,
               model: str, status: str | None = "complete", planned: int | None = None,
-              extra_lines: Sequence[str] = ()) -> Path:
+              extra_lines: Sequence[str] = (),
+              strategy_options: dict[str, object] | None = None) -> Path:
     directory.mkdir(parents=True, exist_ok=True)
     lines = [r.model_dump_json() for r in records] + list(extra_lines)
     (directory / "episodes.jsonl").write_text("\n".join(lines) + "\n", encoding="utf-8")
-    config = {"name": name, "strategy": {"name": strategy, "options": {}},
+    config = {"name": name, "strategy": {"name": strategy, "options": strategy_options or {}},
               "llm": {"model": model, "backend": "scripted"}}
     (directory / "config.resolved.yaml").write_text(yaml.safe_dump(config), encoding="utf-8")
     if status is not None:

@@ -181,11 +181,22 @@ def test_missing_run_is_a_clean_error(tmp_path: Path) -> None:
     assert result.exit_code == 1 and "no episodes.jsonl" in " ".join(result.output.split())
 
 
+def test_run_labels_show_what_the_strategy_was_told(make_run: RunFactory) -> None:
+    """An ablation pair differs only in its options: its columns are told apart by them,
+    not by run names."""
+    off = make_run("off", "cap", "m", strategy_options={"api_doc": False})
+    on = make_run("on", "cap", "m", strategy_options={"api_doc": True, "fewshot": "turns"})
+    data = json.loads(cli(str(off), str(on), "--format", "json"))
+    assert [run["label"] for run in data["runs"]] == [
+        "cap (no api_doc, fewshot script) · m", "cap (api_doc, fewshot turns) · m"]
+    assert "cap (api_doc, fewshot turns) · m" in cli(str(off), str(on), "--format", "markdown")
+
+
 def test_runs_without_shared_episodes_get_no_paired_test(make_run: RunFactory) -> None:
     cells = [r.key for r in load_paper("fig2").rows]
     first = make_run("first", "cap", "m1", cells=cells[:3], per_cell=3)
     second = make_run("second", "cot", "m2", cells=cells[3:], per_cell=3)
     data = json.loads(cli(str(first), str(second), "--format", "json"))
     assert data["layout"] == "fig2" and data["comparisons"] == []
-    assert data["unpaired"] == ["cot · m2"]
-    assert any("No paired test for cot · m2" in note for note in data["footnotes"])
+    assert data["unpaired"] == ["cot (api_doc) · m2"]
+    assert any("No paired test for cot (api_doc) · m2" in note for note in data["footnotes"])
