@@ -1,5 +1,5 @@
 # The default demo: no API key, no network. The multi-agent chain answered from a cassette
-# recorded from the `scripted` stand-in model (clearly not a real model) on the seed paper's
+# recorded from the `scripted` stand-in model (clearly not a real model) on the multi-agent paper's
 # six Fig. 2 cells. Then: capbench report results/demo
 name: demo
 strategy:

@@ -74,3 +74,24 @@ def test_cli_help_and_backend_building_do_not_import_litellm() -> None:
     done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
                           timeout=120, check=True)
     assert done.stdout.strip() == "[]"
+
+
+def test_an_unregistered_kind_says_how_to_register_it(monkeypatch: pytest.MonkeyPatch) -> None:
+    import capbench.llm as llm
+
+    monkeypatch.setattr(llm, "_FACTORIES", {})
+    with pytest.raises(ConfigError, match=r"backend kind 'scripted' is not registered.*"
+                                          r"capbench\.standin\.register\(\)"):
+        build_backend(BackendSpec(kind="scripted"))
+
+
+def test_the_stand_in_registers_the_scripted_kind(monkeypatch: pytest.MonkeyPatch) -> None:
+    import capbench.llm as llm
+    from capbench.standin import ScriptedBackend, register
+
+    monkeypatch.setattr(llm, "_FACTORIES", {})
+    register()
+    assert isinstance(build_backend(BackendSpec(kind="scripted")), ScriptedBackend)
+    wrapped = build_backend(BackendSpec(kind="scripted", cassette=Path("c.jsonl"),
+                                        cassette_mode="record"))
+    assert isinstance(wrapped, RecordingBackend) and wrapped.name == "scripted"
