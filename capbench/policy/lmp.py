@@ -101,11 +101,16 @@ def continuation_code(text: str, *, echoes: tuple[str, ...], stops: tuple[str, .
     """The code of a chat answer to an LMP prompt, as CaP's completion would have been.
 
     Strips fences (and a leading `import numpy as np`) via the sandbox's `clean_code`,
-    drops leading lines that merely repeat the prompt's context or query (`echoes`), and
-    cuts at the first line starting with a stop marker (the model starting a new example).
+    drops leading lines that repeat the prompt's context or query (`echoes`) or start with
+    a stop marker, and cuts at the next line starting with a stop marker (the model
+    starting a new example). A stop-marked line before any code is the model restating
+    context (`objects = [...]`, often garbled or copied from an example); the prompt
+    already set it, and letting the answer overwrite it would change the scene the code
+    reads.
     """
     lines = sandbox.clean_code(text).splitlines()
-    while lines and (not lines[0].strip() or lines[0].strip() in echoes):
+    while lines and (not lines[0].strip() or lines[0].strip() in echoes
+                     or lines[0].startswith(stops)):
         lines.pop(0)
     for i, line in enumerate(lines):
         if i > 0 and any(line.startswith(stop) for stop in stops):

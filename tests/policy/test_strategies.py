@@ -105,6 +105,20 @@ def test_an_llm_error_inside_running_code_propagates(fake_api, make_episode, rol
         cap().run(make_episode("Put all the blocks on the top left corner"), fake_api, llm)
 
 
+@pytest.mark.parametrize(("answer", "code"), [
+    # A real small model's answer: a garbled restatement of the scene, then its code.
+    ("```python\nobjects = ['brown block', 'cyan bowl', 'brown block']\n"
+     "for name in objects:\n    say(name)\nobjects = ['red block']\nsay('next')\n```",
+     "for name in objects:\n    say(name)\n"),
+    ("objects = ['a']\nobjects = ['b']\n\n# the query.\nret_val = 1", "ret_val = 1\n"),
+    ("objects = ['only context']", ""),
+])
+def test_context_the_model_restates_before_its_code_is_dropped(answer, code):
+    found = continuation_code(answer, echoes=("objects = ['red block']", "# the query."),
+                              stops=("objects = [",))
+    assert found == code
+
+
 def test_chat_answers_are_trimmed_to_the_continuation():
     answer = ("```python\nimport numpy as np\nobjects = ['red block']\n# stack the blocks.\n"
               "say('ok')\nobjects = ['blue block']\n# another example.\nsay('no')\n```")
