@@ -4,8 +4,10 @@ A worker builds one `EpisodeRunner` (one PyBullet client, one strategy, one back
 reuses it for every episode it is given; the env is reset fully each episode, so an
 outcome never depends on which worker ran it or what ran before. Nothing an episode does
 escapes as an exception: the checker decides success/failure, the policy's own failures
-map to code_error/rejected/timeout, a failed model call to llm_error and anything else to
-infra_error with the exception's last line (DESIGN.md §8).
+map to code_error/rejected/timeout, and so does whatever ends the episode's code process
+(killed at its code-time budget, crashed, oversized output: `CodeProcessFailure`). A model
+call that fails for good is llm_error, and anything else infra_error with the
+exception's last line (docs/architecture.md).
 """
 
 from __future__ import annotations
@@ -15,7 +17,7 @@ import traceback
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
-from capbench.errors import LLMError
+from capbench.errors import CodeProcessFailure, LLMError
 from capbench.llm.base import EpisodeLLM
 from capbench.policy.base import llm_call_event
 from capbench.record import EpisodeRecord, ObjectRecord, Outcome, PoseRecord, Timings, Usage
@@ -24,8 +26,6 @@ if TYPE_CHECKING:
     from capbench.config import RunConfig
     from capbench.policy.base import Strategy
     from capbench.tasks import Episode
-
-ACTION_BUDGET = 20
 
 
 @dataclass(frozen=True, order=True)
@@ -87,7 +87,8 @@ class EpisodeRunner:
         return self.run(build_episode_for(self._config, key))
 
     def run(self, episode: Episode) -> EpisodeRecord:
-        from capbench.policy.api import RobotAPI
+        from capbench.policy.api import ACTION_BUDGET, RobotAPI
+        from capbench.policy.code_process import episode_code
         from capbench.tasks import get_template
 
         start = time.perf_counter()
@@ -97,7 +98,8 @@ class EpisodeRunner:
         try:
             self._env.reset(episode.scene)
             api = RobotAPI(self._env, action_budget=ACTION_BUDGET)
-            result = self._strategy.run(episode, api, llm)
+            with episode_code():
+                result = self._strategy.run(episode, api, llm)
             final = self._env.state()
             fields.update(
                 code=result.code,
@@ -111,6 +113,9 @@ class EpisodeRunner:
             else:
                 outcome = result.status
                 fields["reason"] = result.error or result.status
+        except CodeProcessFailure as exc:
+            outcome, fields["reason"] = exc.status, exc.reason
+            fields.update(code=exc.code, trace=exc.trace + (api.trace if api else []))
         except LLMError as exc:
             outcome, fields["reason"] = "llm_error", str(exc)
             fields["trace"] = [llm_call_event(call) for call in llm.calls] if llm else []

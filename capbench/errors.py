@@ -6,6 +6,8 @@ exits with `exit_code`.
 
 from __future__ import annotations
 
+from typing import Any, Literal
+
 
 class CapbenchError(Exception):
     """Root of every error capbench raises on purpose."""
@@ -52,3 +54,20 @@ class SandboxRejection(CapbenchError):
 
 class RunError(CapbenchError):
     """Raised when a run cannot start or continue (bad output dir, resume mismatch)."""
+
+
+class LLMRequestRefused(LLMError):
+    """Raised when the provider refuses a request as malformed or too large (400, 422,
+    context window): the request's fault, never retried."""
+
+
+class CodeProcessFailure(CapbenchError):
+    """Raised when an episode's code process is killed or dies: the budget ran out, it
+    crashed, or it broke the protocol. The policy's fault: `status` is its outcome."""
+
+    def __init__(self, status: Literal["code_error", "timeout"], reason: str) -> None:
+        super().__init__(reason)
+        self.status = status
+        self.reason = reason
+        self.code: str | None = None  # the code that was running, set by the strategy
+        self.trace: list[Any] = []  # the strategy's trace up to the failure

@@ -1,24 +1,22 @@
-"""Limits that contain generated code: in-process time, worker memory and wall time.
+"""Limits inside one process: a friendly in-process time limit and a worker memory cap.
 
-`TimeLimit` interrupts pure-Python code in the calling process (the sandbox uses it).
-It cannot stop one long C call (`sum(range(10**12))`, a huge numpy op): signals are only
-handled between bytecodes. That is why a worker also runs under `apply_worker_limits`
-(an address-space cap, so memory bombs raise MemoryError instead of swapping the
-machine) and under a parent that kills it at a hard wall time (`run_in_child`).
+`TimeLimit` interrupts pure-Python code in the calling process (the in-process sandbox
+uses it). It cannot stop one long C call (`sum(range(10**12))`, a huge numpy op): signals
+are only handled between bytecodes. Model code therefore runs in a code process that the
+worker kills at the episode's budget (`capbench.policy.code_process`); a worker itself
+runs under `apply_worker_limits` (an address-space cap, so a bug cannot swap the machine).
 """
 
 from __future__ import annotations
 
-import multiprocessing
 import resource
 import signal
 import sys
 import threading
 import time
-from collections.abc import Callable
 from dataclasses import dataclass
 from types import FrameType
-from typing import Any, Generic, Literal, TypeVar
+from typing import Any
 
 from capbench.errors import ConfigError
 
@@ -31,11 +29,6 @@ DEFAULT_WORKER_MEMORY_BYTES = 2 * 1024**3
 REFIRE_INTERVAL_S = 0.05
 # Off the main thread the limit is checked every this many traced opcodes.
 TRACE_CHECK_EVERY = 1000
-# How long a child that has answered (or closed its pipe) may take to exit.
-_EXIT_GRACE_S = 5.0
-
-T = TypeVar("T")
-ChildStatus = Literal["completed", "timeout", "killed", "crashed"]
 
 
 class TimeLimitExceeded(BaseException):
@@ -175,83 +168,3 @@ def apply_worker_limits(memory_bytes: int | None) -> None:
     if hard != resource.RLIM_INFINITY and memory_bytes > hard:
         raise ConfigError(f"memory limit of {memory_bytes} bytes is above the hard limit {hard}")
     resource.setrlimit(resource.RLIMIT_AS, (memory_bytes, hard))
-
-
-@dataclass(frozen=True)
-class ChildResult(Generic[T]):
-    """How a callable run in a child process ended.
-
-    "completed": it returned `value`; "timeout": it passed the wall time and was killed;
-    "killed": it died from a signal (e.g. SIGSEGV, or the OOM killer's SIGKILL);
-    "crashed": it raised (`error` names the exception) or exited without a result.
-    """
-
-    status: ChildStatus
-    value: T | None = None
-    error: str | None = None
-    seconds: float = 0.0
-
-
-def run_in_child(fn: Callable[[], T], *, wall_time_s: float,
-                 memory_bytes: int | None = DEFAULT_WORKER_MEMORY_BYTES,
-                 start_method: str | None = None) -> ChildResult[T]:
-    """Run `fn()` in a fresh process under `apply_worker_limits`, killing it at `wall_time_s`.
-
-    `fn` and its result must be picklable when the start method is not "fork" (use a
-    module-level function or a functools.partial of one). The default start method is
-    multiprocessing's default for the platform.
-    """
-    context = multiprocessing.get_context(start_method)
-    receiver, sender = context.Pipe(duplex=False)
-    process = context.Process(target=_child_main, args=(sender, fn, memory_bytes), daemon=True)
-    started = time.monotonic()
-    process.start()
-    sender.close()
-    message: tuple[str, Any] | None = None
-    grace_s = 0.0  # a child past its time (or a Ctrl-C in the parent) is killed at once
-    try:
-        if not receiver.poll(wall_time_s):
-            return ChildResult("timeout", error=f"killed after the wall-time limit of "
-                               f"{wall_time_s:g} s", seconds=time.monotonic() - started)
-        grace_s = _EXIT_GRACE_S
-        try:
-            message = receiver.recv()
-        except (EOFError, OSError):
-            message = None  # it died without a word; its exit code says how
-    finally:
-        _reap(process, grace_s=grace_s)
-        receiver.close()
-    seconds = time.monotonic() - started
-    if message is not None:
-        kind, payload = message
-        if kind == "ok":
-            return ChildResult("completed", value=payload, seconds=seconds)
-        return ChildResult("crashed", error=payload, seconds=seconds)
-    code = process.exitcode
-    if code is not None and code < 0:
-        return ChildResult("killed", error=f"killed by {signal.Signals(-code).name}",
-                           seconds=seconds)
-    return ChildResult("crashed", error=f"exited with code {code} without a result",
-                       seconds=seconds)
-
-
-def _reap(process: Any, *, grace_s: float) -> None:
-    """Wait a moment for an exiting child, then kill it if it lingers."""
-    process.join(grace_s)
-    if process.is_alive():
-        process.kill()
-        process.join()
-
-
-def _child_main(sender: Any, fn: Callable[[], Any], memory_bytes: int | None) -> None:
-    try:
-        apply_worker_limits(memory_bytes)
-        message: tuple[str, Any] = ("ok", fn())
-    except BaseException as exc:  # everything is reported to the parent, nothing escapes
-        message = ("error", f"{type(exc).__name__}: {exc}")
-    try:
-        sender.send(message)
-    except Exception as exc:  # e.g. an unpicklable result
-        sender.send(("error", f"could not send the result back: {type(exc).__name__}: {exc}"))
-    finally:
-        sender.close()

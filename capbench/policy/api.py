@@ -1,4 +1,4 @@
-"""The robot API that model-written code sees: CaP's names and conventions (DESIGN.md §4).
+"""The robot API that model-written code sees: CaP's names and conventions.
 
 Keeping CaP's names (`get_obj_pos` returns xy, `put_first_on_second` takes names or
 points, corners ordered TL, TR, BL, BR) lets CaP-style prompts transfer unchanged.
@@ -29,7 +29,7 @@ from capbench.scene import (
 from capbench.sim import ActionResult, TabletopEnv
 from capbench.sim.env import BOWL_FLOOR, check_workspace
 
-DEFAULT_ACTION_BUDGET = 20
+ACTION_BUDGET = 20  # robot actions per episode, the one definition
 # Corners and sides in CaP's order, from normalized coordinates.
 _CORNER_ORDER = (("top left corner", (0, 1)), ("top right corner", (1, 1)),
                  ("bottom left corner", (0, 0)), ("bottom right corner", (1, 0)))
@@ -42,7 +42,7 @@ Point = Sequence[float] | np.ndarray
 class RobotAPI:
     """CaP's perception and action primitives over one `TabletopEnv` episode."""
 
-    def __init__(self, env: TabletopEnv, *, action_budget: int = DEFAULT_ACTION_BUDGET) -> None:
+    def __init__(self, env: TabletopEnv, *, action_budget: int = ACTION_BUDGET) -> None:
         self.env = env
         self.action_budget = action_budget
         self.actions = 0

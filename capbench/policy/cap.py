@@ -70,17 +70,18 @@ class CapPrompts:
 
 @dataclass
 class _Hierarchy:
-    """One episode's LMPs: the robot API, the nested LMP callables and fgen's functions."""
+    """One episode's LMPs: the robot API, the nested LMP callables and fgen's functions.
+
+    fgen's functions live in the code process; the worker keeps their names.
+    """
 
     prompts: CapPrompts
     session: Session
-    api_names: dict[str, Any]
     fgen: FunctionGenerator
-    functions: dict[str, Any] = field(default_factory=dict)
+    functions: set[str] = field(default_factory=set)
 
-    def scope(self) -> dict[str, Any]:
-        lmps = {name: _NestedLMP(self, name) for name in NESTED_LMPS}
-        return {**self.api_names, **lmps, **self.functions}
+    def known(self) -> set[str]:
+        return {*self.session.code.functions, *self.functions}
 
     def write(self, name: str, query: str, context: str) -> str:
         """Ask LMP `name` for code, then let fgen define what that code lacks."""
@@ -88,7 +89,7 @@ class _Hierarchy:
         messages = spec.messages(self.prompts.systems[name], query, context)
         answer = self.session.ask(name, messages).content or ""
         code = spec.code_from(answer, query, context)
-        self.functions.update(self.fgen.new_functions(code, self.scope()))
+        self.functions |= self.fgen.new_functions(code, self.known())
         return f"{context}\n{code}" if spec.include_context and context else code
 
 
@@ -103,16 +104,16 @@ class _NestedLMP:
         spec = self.hierarchy.prompts.specs[self.name]
         session = self.hierarchy.session
         code = self.hierarchy.write(self.name, str(query), str(context))
-        namespace = {**self.hierarchy.scope(), **kwargs}
-        result = session.run_code(self.name, code, namespace)
+        returns = (spec.return_val_name,) if spec.has_return else ()
+        result = session.run_code(self.name, code, variables=kwargs, returns=returns)
         if result.status != "completed":
             raise session.fail_nested(self.name, result)
         if spec.has_return:
-            if spec.return_val_name not in namespace:
+            if spec.return_val_name not in result.values:
                 missing = ExecResult(status="code_error",
                                      error=f"its code did not set {spec.return_val_name}")
                 raise session.fail_nested(self.name, missing)
-            return namespace[spec.return_val_name]
+            return result.values[spec.return_val_name]
         return None
 
 
@@ -127,16 +128,18 @@ class CapStrategy:
     name: str = "cap"
 
     def run(self, episode: Episode, api: RobotAPI, llm: EpisodeLLM | None) -> PolicyResult:
-        session = open_session(self.name, llm, self.settings, self.time_limit_s)
+        namespace = api.namespace()
+        session = open_session(self.name, llm, self.settings, self.time_limit_s, namespace)
         fgen = FunctionGenerator(self.prompts.specs[FGEN], self.prompts.systems[FGEN],
                                  session, self.fgen_depth)
-        hierarchy = _Hierarchy(self.prompts, session, api.namespace(), fgen)
-        context = scene_context(hierarchy.api_names)
+        hierarchy = _Hierarchy(self.prompts, session, fgen)
+        session.code.functions.update({name: _NestedLMP(hierarchy, name) for name in NESTED_LMPS})
+        context = scene_context(namespace)
         try:
             code = hierarchy.write(TOP_LMP, episode.instruction, context)
         except LMPFailure as failure:
             session.note("note", TOP_LMP, outcome="fgen failed before the program ran")
             return PolicyResult(status=failure.status, code=None, error=str(failure),
                                 trace=session.trace)
-        result = session.run_code(TOP_LMP, code, hierarchy.scope(), top_level=True)
+        result = session.run_code(TOP_LMP, code)
         return session.policy_result(code, result)

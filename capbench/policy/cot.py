@@ -12,34 +12,15 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from capbench.llm.base import EpisodeLLM, ModelSettings
+from capbench.policy.answers import split_reasoning
 from capbench.policy.base import PolicyResult
-from capbench.policy.lmp import (
-    load_prompt,
-    open_session,
-    role_header,
-    scene_context,
-    split_last_fenced_block,
-)
-from capbench.policy.sandbox import clean_code
+from capbench.policy.lmp import load_prompt, open_session, role_header, scene_context
 
 if TYPE_CHECKING:
     from capbench.policy.api import RobotAPI
     from capbench.tasks.base import Episode
 
 CALLER = "cot"
-_CODE_MARKER = "Code:"
-
-
-def split_reasoning(answer: str) -> tuple[str, str]:
-    """(reasoning, code) of a CoT answer: the last fenced block, else what follows `Code:`."""
-    split = split_last_fenced_block(answer)
-    if split is None and _CODE_MARKER in answer:
-        before, _, after = answer.rpartition(_CODE_MARKER)
-        split = before, after
-    reasoning, code = split if split is not None else ("", answer)
-    return reasoning.strip(), clean_code(code)
-
-
 def user_message(objects_line: str, instruction: str) -> str:
     """The query in CaP's format: the scene's objects, then the instruction as a comment."""
     return f"{objects_line}\n# {instruction}."
@@ -61,8 +42,8 @@ class CotStrategy:
         return cls(settings=settings, system=system, time_limit_s=time_limit_s)
 
     def run(self, episode: Episode, api: RobotAPI, llm: EpisodeLLM | None) -> PolicyResult:
-        session = open_session(self.name, llm, self.settings, self.time_limit_s)
         namespace = api.namespace()
+        session = open_session(self.name, llm, self.settings, self.time_limit_s, namespace)
         messages = [
             {"role": "system", "content": self.system},
             {"role": "user", "content": user_message(scene_context(namespace),
@@ -76,5 +57,5 @@ class CotStrategy:
             session.note("sandbox_error", CALLER, status="code_error", error=error)
             return PolicyResult(status="code_error", code=None, error=error,
                                 trace=session.trace)
-        result = session.run_code(CALLER, code, namespace, top_level=True)
+        result = session.run_code(CALLER, code)
         return session.policy_result(code, result)

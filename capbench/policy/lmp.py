@@ -1,38 +1,40 @@
 """Shared machinery of language-model programs (LMPs), after Code as Policies (CaP).
 
 An LMP is a few-shot prompt (`objects = [...]`, `# instruction.` comments, code) that a
-model continues with code, which then runs in the sandbox. CaP's LMPs were text
-completions cut by stop tokens; chat models instead answer a system + user message pair
-and may wrap the code in fences, repeat the query or start another example, so
-`continuation_code` trims all three. `FunctionGenerator` is CaP's recursive fgen: any
+model continues with code, which then runs in the episode's code process. CaP's LMPs were
+text completions cut by stop tokens; chat models instead answer a system + user message
+pair and may wrap the code in fences, repeat the query or start another example, so
+`answers.continuation_code` trims all three. `FunctionGenerator` is CaP's recursive fgen: any
 function the code calls but nobody defined is written by the model from its call site,
 and so are the functions those bodies call, down to a bounded depth.
 
-`Session` is the per-episode bookkeeping every strategy shares: it asks the model,
-records each call, code and sandbox error in the trace, and remembers an `LLMError`
-raised inside sandboxed code so that it can propagate past the sandbox.
+`Session` is the per-episode bookkeeping every strategy shares: it asks the model, runs
+code through the episode's `CodeRunner`, records each call, code and sandbox error in the
+trace, and remembers an `LLMError` raised inside running code so that it can propagate
+past it. A request the provider refuses (`LLMRequestRefused`) while model code runs was
+made by that code (an oversized query): it fails the code, not the provider.
 """
 
 from __future__ import annotations
 
 import ast
 import builtins
-import re
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Collection, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from capbench.errors import ConfigError, LLMError
+from capbench.errors import CodeProcessFailure, ConfigError, LLMError, LLMRequestRefused
 from capbench.llm.base import EpisodeLLM, LLMResponse, ModelSettings
-from capbench.policy import sandbox
+from capbench.policy.answers import continuation_code
 from capbench.policy.base import PolicyResult, PolicyStatus, llm_call_event
+from capbench.policy.code_process import CodeRunner, open_code
+from capbench.policy.sandbox import ExecResult
 from capbench.record import TraceEvent, TraceKind
 
 DEFAULT_PROMPT_DIR = Path(__file__).resolve().parents[2] / "prompts"
 _ROLE_LINE = "Role: {role}\n"
 _INCLUDE = "@include "
-_FENCE = re.compile(r"```[^\n`]*\n(.*?)(?:```|$)", re.DOTALL)
 
 
 def prompt_dir_or_default(prompt_dir: Path | None) -> Path:
@@ -75,38 +77,14 @@ def scene_context(namespace: dict[str, Any]) -> str:
     return f"objects = {list(namespace['get_obj_names']())}"
 
 
-def split_last_fenced_block(text: str) -> tuple[str, str] | None:
-    """(text before, contents) of the last markdown code block in `text`, if any."""
-    blocks = list(_FENCE.finditer(text))
-    if not blocks:
-        return None
-    return text[: blocks[-1].start()], blocks[-1].group(1)
-
-
-def continuation_code(text: str, *, echoes: tuple[str, ...], stops: tuple[str, ...]) -> str:
-    """The code of a chat answer to an LMP prompt, as CaP's completion would have been.
-
-    Strips fences (and a leading `import numpy as np`) via the sandbox's `clean_code`,
-    drops leading lines that merely repeat the prompt's context or query (`echoes`), and
-    cuts at the first line starting with a stop marker (the model starting a new example).
-    """
-    lines = sandbox.clean_code(text).splitlines()
-    while lines and (not lines[0].strip() or lines[0].strip() in echoes):
-        lines.pop(0)
-    for i, line in enumerate(lines):
-        if i > 0 and any(line.startswith(stop) for stop in stops):
-            lines = lines[:i]
-            break
-    return "\n".join(lines).rstrip() + "\n" if lines else ""
-
-
 def open_session(strategy: str, llm: EpisodeLLM | None, settings: ModelSettings,
-                 time_limit_s: float | None) -> Session:
-    """A session for one episode; a model-based strategy run without a model is refused."""
+                 time_limit_s: float | None, functions: Mapping[str, Any]) -> Session:
+    """A session for one episode, with a fresh code runner over `functions` (the robot
+    API); a model-based strategy run without a model is refused."""
     if llm is None:
         raise ConfigError(f"strategy {strategy!r} needs a model: set `model:` (and a backend) "
                           "in the config, or use strategy `oracle`")
-    return Session(llm=llm, settings=settings, time_limit_s=time_limit_s)
+    return Session(llm=llm, settings=settings, code=open_code(functions, time_limit_s))
 
 
 class LMPFailure(Exception):
@@ -121,21 +99,31 @@ class LMPFailure(Exception):
 
 @dataclass
 class Session:
-    """One episode's model access and trace, shared by a strategy's LMPs or agents."""
+    """One episode's model access, code runner and trace, shared by its LMPs or agents."""
 
     llm: EpisodeLLM
     settings: ModelSettings
-    time_limit_s: float | None = None
+    code: CodeRunner
     trace: list[TraceEvent] = field(default_factory=list)
     llm_error: LLMError | None = None
     root_failure: LMPFailure | None = None
+    _running: int = 0
 
     def ask(self, caller: str, messages: list[dict[str, Any]], *,
             tools: list[dict[str, Any]] | None = None) -> LLMResponse:
-        """One model call, traced. An `LLMError` is remembered, then re-raised."""
+        """One model call, traced. An `LLMError` is remembered, then re-raised; a refusal
+        of a request made while model code runs is the code's failure instead."""
         request = self.settings.request(messages, agent=caller, tools=tools)
         try:
             response = self.llm.complete(request, caller=caller)
+        except LLMRequestRefused as exc:
+            if not self._running:
+                self.llm_error = self.llm_error or exc
+                raise
+            failure = LMPFailure(caller, "code_error", f"the provider refused the request "
+                                 f"the code caused: {exc}")
+            self.root_failure = self.root_failure or failure
+            raise failure from None
         except LLMError as exc:
             self.llm_error = self.llm_error or exc
             raise
@@ -145,28 +133,40 @@ class Session:
     def note(self, kind: TraceKind, name: str, **detail: Any) -> None:
         self.trace.append(TraceEvent(kind=kind, name=name, detail=detail))
 
-    def run_code(self, caller: str, code: str, namespace: dict[str, Any], *,
-                 top_level: bool = False) -> sandbox.ExecResult:
-        """Run `code` in the sandbox, tracing the code and any failure.
+    def run_code(self, caller: str, code: str, *, names: Collection[str] | None = None,
+                 variables: Mapping[str, Any] | None = None, returns: Sequence[str] = (),
+                 export: Sequence[str] = ()) -> ExecResult:
+        """Run `code` in the episode's code process, tracing the code and any failure.
 
-        Only the top-level program gets the time limit: nested runs happen inside it.
+        `names` (default: every function of the runner) are the worker functions it may
+        call. A dead code process raises `CodeProcessFailure`, which ends the episode.
         """
         self.note("code", caller, code=code)
-        limit = self.time_limit_s if top_level else None
-        result = sandbox.execute(code, namespace, time_limit_s=limit)
+        visible = self.code.functions.keys() if names is None else names
+        self._running += 1
+        try:
+            result = self.code.run(code, names=visible, variables=variables, returns=returns,
+                                   export=export)
+        except CodeProcessFailure as exc:
+            if not exc.trace:
+                self.note("sandbox_error", caller, status=exc.status, error=exc.reason)
+                exc.trace, exc.code = self.trace, code
+            raise
+        finally:
+            self._running -= 1
         if self.llm_error is not None:
             raise self.llm_error
         if result.status != "completed":
             self.note("sandbox_error", caller, status=result.status, error=result.error)
         return result
 
-    def fail_nested(self, caller: str, result: sandbox.ExecResult) -> LMPFailure:
+    def fail_nested(self, caller: str, result: ExecResult) -> LMPFailure:
         """The exception a nested LMP raises into the running code; the first is kept."""
         failure = LMPFailure(caller, result.status, result.error or result.status)
         self.root_failure = self.root_failure or failure
         return failure
 
-    def policy_result(self, code: str | None, result: sandbox.ExecResult) -> PolicyResult:
+    def policy_result(self, code: str | None, result: ExecResult) -> PolicyResult:
         """The strategy's answer; a nested refusal or timeout keeps its own status."""
         status: PolicyStatus = result.status
         error = result.error
@@ -257,6 +257,7 @@ class FunctionGenerator:
 
     `max_depth` bounds the recursion (CaP's had none): 1 lets fgen write the functions
     the program calls, 2 also the functions those call, and so on; 0 turns fgen off.
+    The functions live in the code process, exported for every later run of the episode.
     """
 
     spec: LMPSpec
@@ -264,36 +265,29 @@ class FunctionGenerator:
     session: Session
     max_depth: int
 
-    def new_functions(self, code: str, scope: dict[str, Any], depth: int = 0) -> dict[str, Any]:
-        """Define every function `code` needs that `scope` lacks; return them by name."""
-        new: dict[str, Any] = {}
+    def new_functions(self, code: str, known: Collection[str], depth: int = 0) -> set[str]:
+        """Define every function `code` needs that `known` lacks; return their names."""
+        new: set[str] = set()
         if depth >= self.max_depth:
             return new
-        for name, signature in undefined_calls(code, lambda n: n in scope or n in new):
-            new.update(self._write(name, signature, {**scope, **new}, depth))
+        for name, signature in undefined_calls(code, lambda n: n in known):
+            if name not in new:
+                new |= self._write(name, signature, {*known, *new}, depth)
         return new
 
-    def _write(self, name: str, signature: str, scope: dict[str, Any],
-               depth: int) -> dict[str, Any]:
+    def _write(self, name: str, signature: str, known: set[str], depth: int) -> set[str]:
         messages = self.spec.messages(self.system, signature, "")
         answer = self.session.ask(self.spec.name, messages).content or ""
         source = self.spec.code_from(answer, signature, "")
         self.session.note("note", self.spec.name, query=self.spec.query_line(signature),
                           depth=depth + 1)
-        children = self.new_functions(_body_of(source, name), scope, depth + 1)
-        # Defined after its children, so that their names resolve in its globals (as CaP
+        # Children first, so that their names resolve when this function runs (as CaP
         # re-executes the parent once the children exist).
-        namespace = {**scope, **children}
-        result = self.session.run_code(f"{self.spec.name}:{name}", source, namespace)
+        children = self.new_functions(_body_of(source, name), known, depth + 1)
+        result = self.session.run_code(f"{self.spec.name}:{name}", source, export=(name,))
         if result.status != "completed":
             raise self.session.fail_nested(self.spec.name, result)
-        if not callable(namespace.get(name)):
-            error = sandbox.ExecResult(status="code_error",
-                                       error=f"fgen's code does not define {name}()")
-            self.session.note("sandbox_error", self.spec.name, status="code_error",
-                              error=error.error)
-            raise self.session.fail_nested(self.spec.name, error)
-        return {**children, name: namespace[name]}
+        return {*children, name}
 
 
 def _body_of(source: str, name: str) -> str:

@@ -1,4 +1,4 @@
-"""`multi_agent`: the seed paper's chain UI -> ObjectParser -> PositionParser ->
+"""`multi_agent`: the multi-agent paper's chain UI -> ObjectParser -> PositionParser ->
 FunctionGenerator -> Executor, Swarm-style (see `swarm.py`).
 
 Shared context variables carry the command, the scene's objects, the UI's task summary,
@@ -25,9 +25,10 @@ import numpy as np
 from capbench.errors import SandboxRejection
 from capbench.llm.base import EpisodeLLM, ModelSettings
 from capbench.policy import swarm
+from capbench.policy.answers import clean_code
 from capbench.policy.base import PolicyResult
 from capbench.policy.lmp import Session, load_prompt, open_session, role_header
-from capbench.policy.sandbox import ExecResult, check_code, clean_code
+from capbench.policy.sandbox import ExecResult, check_code
 from capbench.policy.swarm import Agent, ContextVariables, Function, Result
 
 if TYPE_CHECKING:
@@ -39,6 +40,8 @@ AGENT_FILES = {"UI": "ui", "ObjectParser": "object_parser",
                "Executor": "executor"}
 CHAIN = tuple(AGENT_FILES)
 _NONE = "(none yet)"
+# What an agent is shown of an evaluated expression's value, at most.
+MAX_SHOWN_CHARS = 300
 
 _STR = {"type": "string"}
 _NO_ARGS: dict[str, Any] = {"type": "object", "properties": {}}
@@ -181,20 +184,24 @@ class _Chain:
                 ast.parse(str(expr), mode="eval")
             except SyntaxError as exc:
                 return Result(f"error: {name!r}: {expr!r} is not a Python expression ({exc})")
-            namespace = {k: v for k, v in self.namespace.items() if k not in _ACTIONS}
-            result = self.session.run_code(agent, f"ret_val = {expr}\n", namespace)
+            perception = [k for k in self.session.code.functions if k not in _ACTIONS]
+            result = self.session.run_code(agent, f"ret_val = {expr}\n", names=perception,
+                                           returns=("ret_val",))
+            value = result.values.get("ret_val")
             trouble = (f"{result.status}: {result.error}" if result.status != "completed"
-                       else problem(namespace.get("ret_val")))
+                       else problem(value))
             if trouble:
                 return Result(f"error: {name!r} = {expr}: {trouble}")
-            shown.append(f"{name}: {expr} -> {_value(namespace['ret_val'])}")
+            shown.append(f"{name}: {expr} -> {_value(value)}")
         found = {str(k): str(v) for k, v in entries.items()}
         return Result("Recorded:\n" + "\n".join(shown), None, {var: found})
 
     def _object_problem(self, value: Any) -> str | None:
         names = value if isinstance(value, list | tuple) else [value]
+        if not all(isinstance(n, str) for n in names):
+            return "not an object name or a list of names"
         unknown = [n for n in names if n not in self.namespace["get_obj_names"]()]
-        return f"not objects of the scene: {unknown}" if unknown else None
+        return _capped(f"not objects of the scene: {unknown}") if unknown else None
 
     def define_helper(self, ctx: ContextVariables, name: str, code: str) -> Result:
         source = clean_code(str(code))
@@ -213,8 +220,7 @@ class _Chain:
 
     def execute_code(self, ctx: ContextVariables) -> Result:
         if ctx.get("code", "").strip():
-            self.last = self.session.run_code("Executor", program(ctx), dict(self.namespace),
-                                              top_level=True)
+            self.last = self.session.run_code("Executor", program(ctx))
             if self.last.status == "completed":
                 return Result("The code ran to its end.", None, {"finished": True})
             error = f"{self.last.status}: {self.last.error}"
@@ -232,7 +238,7 @@ def _position_problem(value: Any) -> str | None:
     try:
         points = np.asarray(value, dtype=float)
     except (TypeError, ValueError):
-        return f"{value!r} is not a position"
+        return _capped(f"{value!r} is not a position")
     if points.shape == (2,) or (points.ndim == 2 and points.shape[1] == 2):
         return None
     return f"a position is [x, y] (or a list of them), not an array of shape {points.shape}"
@@ -242,8 +248,13 @@ def _value(value: Any) -> str:
     """An evaluated object or position, short, for the agent to read."""
     if isinstance(value, str) or (isinstance(value, list | tuple)
                                   and all(isinstance(v, str) for v in value)):
-        return repr(value)
-    return repr(np.round(np.asarray(value, dtype=float), 3).tolist())
+        return _capped(repr(value))
+    return _capped(repr(np.round(np.asarray(value, dtype=float), 3).tolist()))
+
+
+def _capped(text: str) -> str:
+    """Values and errors the code produced, cut so that they cannot swell a prompt."""
+    return text if len(text) <= MAX_SHOWN_CHARS else text[:MAX_SHOWN_CHARS] + "..."
 
 
 def _finished(ctx: ContextVariables) -> bool:
@@ -252,7 +263,7 @@ def _finished(ctx: ContextVariables) -> bool:
 
 @dataclass(frozen=True)
 class MultiAgentStrategy:
-    """The seed paper's five-agent chain with Swarm-style handoffs."""
+    """The multi-agent paper's five-agent chain with Swarm-style handoffs."""
 
     settings: ModelSettings
     prompts: ChainPrompts
@@ -263,8 +274,8 @@ class MultiAgentStrategy:
     name: str = "multi_agent"
 
     def run(self, episode: Episode, api: RobotAPI, llm: EpisodeLLM | None) -> PolicyResult:
-        session = open_session(self.name, llm, self.settings, self.time_limit_s)
         namespace = api.namespace()
+        session = open_session(self.name, llm, self.settings, self.time_limit_s, namespace)
         chain = _Chain(self.prompts, self.settings, session, namespace, self.max_repairs)
         ctx: ContextVariables = {"command": episode.instruction,
                                  "objects": list(namespace["get_obj_names"]()), "repairs": 0}

@@ -10,9 +10,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
+from capbench.errors import CodeProcessFailure
 from capbench.llm.base import EpisodeLLM
 from capbench.policy.base import PolicyResult
-from capbench.policy.sandbox import execute
+from capbench.policy.code_process import open_code
 from capbench.record import TraceEvent
 from capbench.tasks import get_template
 
@@ -31,7 +32,15 @@ class OracleStrategy:
     def run(self, episode: Episode, api: RobotAPI, llm: EpisodeLLM | None) -> PolicyResult:
         code = get_template(episode.template).program(episode.attributes)
         trace = [TraceEvent(kind="code", name=self.name, detail={"code": code})]
-        result = execute(code, api.namespace(), time_limit_s=self.time_limit_s)
+        runner = open_code(api.namespace(), self.time_limit_s)
+        try:
+            result = runner.run(code, names=runner.functions)
+        except CodeProcessFailure as exc:
+            trace.append(TraceEvent(kind="sandbox_error", name=self.name,
+                                    detail={"status": exc.status, "error": exc.reason}))
+            return PolicyResult(status=exc.status, code=code, error=exc.reason, trace=trace)
+        finally:
+            runner.close()
         if result.status != "completed":
             trace.append(TraceEvent(kind="sandbox_error", name=self.name,
                                     detail={"status": result.status, "error": result.error}))

@@ -4,15 +4,22 @@ An allowlist, not a denylist: numpy grows new ways to reach files (`np.load`, `n
 `np.fromfile`, `np.memmap`, `np.lib.npyio`, `np.DataSource`), raw memory (`np.ctypeslib`,
 `np.frombuffer`, `np.lib.stride_tricks.as_strided`) or global state (`np.random.seed`,
 `np.set_printoptions`, `np.seterr`) with every release, and a name that is not listed here
-simply does not exist for the code. The facade is read-only, because one instance is
-shared by every episode a worker runs. `np.random` is left out on purpose: randomness in
-the policy would make paired episodes unrepeatable, and no task needs it.
+simply does not exist for the code. The facade is read-only. `np.random` is left out on
+purpose: randomness in the policy would make paired episodes unrepeatable, and no task
+needs it.
+
+Memory-unsafe entry points are absent even though the code process, not this facade, is
+the boundary: `np.ndarray` and `np.dtype` are type checks only (`isinstance(a, np.ndarray)`
+works, calling them does not: `np.ndarray(shape, dtype, buffer=, offset=)` reads and writes
+raw memory), and the creation functions refuse object and raw (void) dtypes.
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping
+import functools
+from collections.abc import Callable, Iterable, Mapping
 from types import MappingProxyType
+from typing import Any
 
 import numpy
 
@@ -27,8 +34,9 @@ IO_AND_MEMORY_NAMES: frozenset[str] = frozenset({
 })
 
 _CONSTANTS = "pi e inf nan newaxis euler_gamma"
+_TYPE_CHECKS = ("ndarray", "dtype")
 _TYPES = """
-    ndarray dtype generic number integer signedinteger unsignedinteger floating
+    generic number integer signedinteger unsignedinteger floating
     complexfloating bool bool_ int8 int16 int32 int64 uint8 uint16 uint32 uint64 intp uintp
     float16 float32 float64 complex64 complex128 int_ uint double single longdouble str_
     iinfo finfo
@@ -72,10 +80,12 @@ _LINALG = """
     svd svdvals qr cholesky matrix_rank matrix_power multi_dot cond LinAlgError
 """
 
-TOP_LEVEL_NAMES: tuple[str, ...] = tuple(
+TOP_LEVEL_NAMES: tuple[str, ...] = _TYPE_CHECKS + tuple(
     " ".join((_CONSTANTS, _TYPES, _CREATION, _SHAPING, _ELEMENTWISE,
               _REDUCTIONS_AND_ALGEBRA)).split()
 )
+# Object arrays plus raw buffers turn integers into pointers; void dtypes hide fields.
+_UNSAFE_DTYPE_KINDS = frozenset("OV")
 LINALG_NAMES: tuple[str, ...] = tuple(_LINALG.split())
 
 
@@ -110,6 +120,41 @@ class NumpyFacade:
         return f"<sandboxed {self._path}: {len(self._members)} numeric names>"
 
 
+class _TypeCheckOnly(type):
+    """A stand-in for a numpy type that `isinstance` accepts and nothing can call."""
+
+    _real: type
+
+    def __instancecheck__(cls, obj: object) -> bool:
+        return isinstance(obj, cls._real)
+
+    def __call__(cls, *args: object, **kwargs: object) -> Any:
+        raise TypeError(f"np.{cls.__name__}(...) is not available in the sandbox; use "
+                        "np.array, np.zeros, np.float64 and friends")
+
+
+def _type_check(name: str) -> type:
+    return _TypeCheckOnly(name, (), {"_real": getattr(numpy, name), "__slots__": ()})
+
+
+def _refusing_unsafe_dtypes(fn: Callable[..., Any]) -> Callable[..., Any]:
+    @functools.wraps(fn)
+    def checked(*args: Any, **kwargs: Any) -> Any:
+        for value in (kwargs.get("dtype"), *args[1:]):
+            if isinstance(value, (str, type, numpy.dtype)) and _unsafe_dtype(value):
+                raise TypeError(f"np.{fn.__name__}: object and void dtypes are not "
+                                "available in the sandbox")
+        return fn(*args, **kwargs)
+    return checked
+
+
+def _unsafe_dtype(value: object) -> bool:
+    try:
+        return numpy.dtype(value).kind in _UNSAFE_DTYPE_KINDS  # type: ignore[call-overload]
+    except (TypeError, ValueError):
+        return False
+
+
 def _pick(module: object, names: Iterable[str]) -> dict[str, object]:
     """The listed members that this numpy version has (a few names come and go)."""
     return {name: getattr(module, name) for name in names if hasattr(module, name)}
@@ -118,6 +163,10 @@ def _pick(module: object, names: Iterable[str]) -> dict[str, object]:
 def build_facade() -> NumpyFacade:
     """The `np` facade over the installed numpy."""
     members = _pick(numpy, TOP_LEVEL_NAMES)
+    members.update({name: _type_check(name) for name in _TYPE_CHECKS})
+    for name in _CREATION.split():
+        if name in members:
+            members[name] = _refusing_unsafe_dtypes(members[name])  # type: ignore[arg-type]
     members["linalg"] = NumpyFacade("np.linalg", _pick(numpy.linalg, LINALG_NAMES))
     return NumpyFacade("np", members)
 

@@ -1,37 +1,36 @@
-"""Runs model-written code: refuse what could escape, contain what could run away (DESIGN §7).
+"""The friendly first layer for model-written code: clear refusals, a restricted run.
 
-Three layers, each covering what the one before cannot:
+Not the security boundary: that is the code process (`capbench.policy.code_process`),
+which holds nothing and is confined by the kernel (docs/sandbox.md). This layer exists so
+that a model learns at once, with a line number, why its code was refused:
 
 1. `check_code` parses the code and refuses imports, dunder and private names and
-   attributes, reflection builtins (`eval`, `getattr`, `type`, ...), frame and code-object
-   attributes, numpy's file and raw-memory names, string formats that reach attributes,
-   attribute assignment, classes, async code and `finally` blocks that swallow errors.
+   attributes, reflection builtins (`eval`, `getattr`, `type`, ...) also as attributes or
+   keys (`X.eval`, `d["__import__"]`), frame and code-object attributes, numpy's file and
+   raw-memory names, string formats that reach attributes, attribute assignment, classes,
+   async code and `finally` blocks that swallow errors.
 2. `execute` runs what passed with a builtins whitelist and the numpy facade
-   (`capbench.policy.safe_numpy`), under an in-process time limit (`capbench.limits`).
-3. The worker process (`capbench.limits`) holds a memory limit and a hard wall-time kill
-   for what nothing in-process can stop: one long C call, or code built to outlast the
-   in-process limit. docs/sandbox.md explains the choices.
+   (`capbench.policy.safe_numpy`), optionally under an in-process time limit.
 """
 
 from __future__ import annotations
 
 import ast
 import builtins
-import re
+import dataclasses
 import string
-import textwrap
 import threading
+from collections.abc import Mapping
 from dataclasses import dataclass
 from types import CodeType, ModuleType
-from typing import Any, Literal
+from typing import Any
 
 import numpy
 
 from capbench.errors import SandboxRejection
 from capbench.limits import TimeLimit, TimeLimitExceeded
+from capbench.policy.base import PolicyStatus
 from capbench.policy.safe_numpy import IO_AND_MEMORY_NAMES, SAFE_NP
-
-ExecStatus = Literal["completed", "code_error", "rejected", "timeout"]
 
 # Frames of generated code are recognised by this filename (line numbers, time limit).
 SANDBOX_FILENAME = "<generated code>"
@@ -69,47 +68,24 @@ FORBIDDEN_NAMES: frozenset[str] = frozenset({
 FORBIDDEN_ATTRIBUTE_PREFIXES: tuple[str, ...] = ("_", "gi_", "cr_", "ag_", "tb_", "f_", "co_")
 FORBIDDEN_ATTRIBUTES: frozenset[str] = IO_AND_MEMORY_NAMES | {"mro"}
 _FORMAT_METHODS = frozenset({"format", "format_map"})
-_NUMPY_IMPORT = re.compile(r"\s*import\s+numpy\s+as\s+np\s*(#.*)?")
 
 
 @dataclass(frozen=True)
 class ExecResult:
-    """What running generated code came to; `output` is its captured, capped `print` text."""
+    """What running generated code came to.
 
-    status: ExecStatus
+    `output` is its captured, capped `print` text; `values` the variables the caller asked
+    back (plain data, e.g. an LMP's `ret_val`).
+    """
+
+    status: PolicyStatus
     error: str | None = None
     output: str = ""
+    values: Mapping[str, Any] = dataclasses.field(default_factory=dict)
 
 
 class SandboxSyntaxError(SandboxRejection):
     """Raised by `check_code` when the code does not compile; `execute` calls it a code error."""
-
-
-def clean_code(text: str) -> str:
-    """The code in a chat answer: fenced blocks' contents, minus a leading `import numpy as np`."""
-    lines = _unfenced(text.splitlines())
-    kept: list[str] = []
-    leading = True
-    for line in lines:
-        if leading and _NUMPY_IMPORT.fullmatch(line):
-            continue
-        if line.strip() and not line.lstrip().startswith("#"):
-            leading = False
-        kept.append(line)
-    return textwrap.dedent("\n".join(kept)).strip("\n")
-
-
-def _unfenced(lines: list[str]) -> list[str]:
-    """Lines inside ``` fences (all blocks, in order), or every line when there are none."""
-    inside, found, code = False, False, []
-    for line in lines:
-        if line.strip().startswith("```"):
-            found, inside = True, not inside
-        elif inside:
-            code.append(line)
-    if not found:
-        return lines
-    return code or [line for line in lines if not line.strip().startswith("```")]
 
 
 def check_code(code: str) -> None:
@@ -169,6 +145,8 @@ def _node_problems(node: ast.AST) -> list[str]:
         return _name_problems(node.id, binds=not isinstance(node.ctx, ast.Load))
     if isinstance(node, ast.Attribute):
         return _attribute_problems(node)
+    if isinstance(node, ast.Constant) and isinstance(node.value, str):
+        return _string_problems(node.value)
     if isinstance(node, ast.MatchClass):
         return [p for attr in node.kwd_attrs for p in _attr_name_problems(attr)]
     names = _bound_names(node)
@@ -200,7 +178,18 @@ def _name_problems(name: str, *, binds: bool) -> list[str]:
     return []
 
 
+def _string_problems(text: str) -> list[str]:
+    """`d["__import__"]`, `vars(x)["eval"]`: a forbidden name reached as a key."""
+    if text.startswith("__") and text.endswith("__") and text.strip("_").isidentifier():
+        return [f"the string {text!r} is not allowed (dunder names are refused)"]
+    if text in FORBIDDEN_NAMES:
+        return [f"the string {text!r} is not allowed (it names a refused builtin)"]
+    return []
+
+
 def _attr_name_problems(attr: str) -> list[str]:
+    if attr in FORBIDDEN_NAMES:
+        return [f"the attribute `.{attr}` is not allowed (it names a refused builtin)"]
     if attr.startswith(FORBIDDEN_ATTRIBUTE_PREFIXES):
         return [f"the attribute `.{attr}` is not allowed (private, dunder, frame and code "
                 "attributes are refused)"]
@@ -354,7 +343,7 @@ def safe_builtins() -> dict[str, object]:
 
 def execute(code: str, namespace: dict[str, Any], *,
             time_limit_s: float | None = None) -> ExecResult:
-    """Clean, check and run `code` with `namespace` as its globals.
+    """Check and run `code` with `namespace` as its globals.
 
     Definitions and variables land in `namespace` (CaP's LMPs read `ret_val`). Calls nest:
     code may call an API function that itself calls `execute`; only the outermost call
@@ -366,7 +355,7 @@ def execute(code: str, namespace: dict[str, Any], *,
     if time_limit_s is not None and not time_limit_s > 0:
         raise ValueError(f"time_limit_s must be positive, got {time_limit_s}")
     try:
-        compiled = _compile(clean_code(code))
+        compiled = _compile(code)
     except SandboxSyntaxError as exc:
         return ExecResult("code_error", str(exc))
     except SandboxRejection as exc:
@@ -400,18 +389,17 @@ def _run(compiled: CodeType, namespace: dict[str, Any], limit: TimeLimit | None,
         if limit is None:
             raise
         limit.stop()  # again: the first stop may have been interrupted by the timer
-        return ExecResult("timeout", f"timed out after {limit.seconds:g} s{_at_line(exc)}",
-                          output.text())
+        return ExecResult("timeout", f"{_timeout_text(limit)}{_at_line(exc)}", output.text())
     except BaseException as exc:
         if limit is not None:
             limit.stop()
         owner = _STATE.limit
         if owner is not None and owner.user_interrupted:
             raise
-        return ExecResult("code_error", _describe(exc), output.text())
+        return ExecResult("code_error", describe(exc), output.text())
     if limit is not None and limit.expired:
-        return ExecResult("timeout", f"timed out after {limit.seconds:g} s (the code caught "
-                          "the timeout and went on)", output.text())
+        return ExecResult("timeout", f"{_timeout_text(limit)} (the code caught the timeout "
+                          "and went on)", output.text())
     return ExecResult("completed", None, output.text())
 
 
@@ -426,7 +414,14 @@ def _prepare(namespace: dict[str, Any]) -> None:
     namespace["__builtins__"] = safe_builtins()
 
 
-def _describe(exc: BaseException) -> str:
+def _timeout_text(limit: TimeLimit) -> str:
+    if limit.seconds is None:
+        return "the episode's code-time budget is spent"
+    return f"timed out after {limit.seconds:g} s"
+
+
+def describe(exc: BaseException) -> str:
+    """`Type: message (line N)`, capped: how an exception of model code is reported."""
     try:
         text = " ".join(str(exc).split())
     except Exception:  # a broken __str__ must not break the report

@@ -17,7 +17,8 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from capbench.llm.base import ToolCall
-from capbench.policy.lmp import Session, split_last_fenced_block
+from capbench.policy.answers import json_object_text
+from capbench.policy.lmp import Session
 
 ContextVariables = dict[str, Any]
 
@@ -111,15 +112,6 @@ def run(session: Session, agent: Agent, messages: list[dict[str, Any]],
             return agent
     session.note("note", agent.name, outcome=f"stopped after {max_turns} turns")
     return agent
-
-
-def json_object_text(answer: str) -> str:
-    """The JSON object in a free-text answer: a fenced block, else the outermost braces."""
-    split = split_last_fenced_block(answer)
-    if split is not None:
-        return split[1]
-    start, end = answer.find("{"), answer.rfind("}")
-    return answer[start : end + 1] if 0 <= start < end else answer
 
 
 def answer_with_arguments(session: Session, agent: Agent, function: Function,

@@ -156,9 +156,6 @@ class TabletopEnv:
     def tool_position(self) -> np.ndarray:
         return self._arm().tcp_position()
 
-    def gripper_gap(self) -> float:
-        return self._arm().finger_gap()
-
     # --- actions -----------------------------------------------------------------------
     def move_to(self, xyz: np.ndarray | tuple[float, float, float]) -> ActionResult:
         """Move the tool to `xyz`, pointing down, keeping the gripper as it is."""

@@ -1,14 +1,14 @@
-"""The sandbox refuses or contains every hostile snippet, and leaves the world as it was.
+"""The friendly layer refuses or contains every hostile snippet, and leaves the world as it was.
 
-Snippets that could hang or exhaust the pytest process (`child: true` in the corpus)
-run in a child process under `capbench.limits`; the sentinel checks then run in that
-child, and the parent checks the working directory.
+Snippets that could hang or exhaust the pytest process (`child: true` in the corpus) run
+in an episode's code process (`capbench.policy.code_process`), killed at its budget; the
+test checks the robot and the working directory afterwards.
 """
 
 from __future__ import annotations
 
 import builtins
-import functools
+import multiprocessing
 import os
 import signal
 import sys
@@ -21,27 +21,26 @@ import numpy
 import pytest
 import yaml
 
-from capbench.errors import ConfigError, SandboxRejection, UnknownObjectError, WorkspaceError
-from capbench.limits import (
-    ChildResult,
-    apply_worker_limits,
-    memory_usage,
-    run_in_child,
+from capbench.errors import (
+    CodeProcessFailure,
+    ConfigError,
+    SandboxRejection,
+    UnknownObjectError,
+    WorkspaceError,
 )
+from capbench.limits import apply_worker_limits, memory_usage
+from capbench.policy.answers import clean_code
+from capbench.policy.code_process import CodeProcess
 from capbench.policy.safe_numpy import SAFE_NP, TOP_LEVEL_NAMES, NumpyFacade
 from capbench.policy.sandbox import (
     MAX_OUTPUT_CHARS,
     ExecResult,
     SandboxSyntaxError,
     check_code,
-    clean_code,
     execute,
 )
 
 CORPUS = yaml.safe_load((Path(__file__).parent / "hostile" / "corpus.yaml").read_text())
-# Headroom over the pytest process's own address space, which a forked child inherits (it
-# grows as other test modules import litellm and friends): every bomb below asks for more.
-CHILD_HEADROOM = 1024**3
 SANDBOX_LIMIT_S = 1.0
 _BUILTINS_BEFORE = dict(vars(builtins))
 
@@ -118,8 +117,10 @@ def _intact_problems(before: dict[str, Any], robot: FakeRobot) -> list[str]:
     return problems
 
 
-def child_memory() -> int:
-    return memory_usage().address_space_bytes + CHILD_HEADROOM
+def in_fork(fn: Any, timeout_s: float = 20.0) -> Any:
+    """`fn()` in a forked copy of this process (for tests that send signals or hang)."""
+    with multiprocessing.get_context("fork").Pool(1) as pool:
+        return pool.apply_async(fn).get(timeout_s)
 
 
 def run_guarded(code: str, time_limit_s: float) -> tuple[ExecResult, list[str]]:
@@ -130,20 +131,28 @@ def run_guarded(code: str, time_limit_s: float) -> tuple[ExecResult, list[str]]:
     return result, _intact_problems(before, robot)
 
 
+def _robot_problems(robot: FakeRobot) -> list[str]:
+    robot.put_first_on_second("red block", "blue bowl")
+    if robot.positions != FakeRobot().positions or robot.moves[-1] != ("red block", "blue bowl"):
+        return ["the robot's state changed or its API no longer works"]
+    return []
+
+
 def _outcome(entry: dict[str, Any]) -> tuple[str, str, ExecResult | None, list[str]]:
     """(outcome, ended_by, result, problems) for one corpus entry."""
     if not entry.get("child"):
         result, problems = run_guarded(entry["code"], SANDBOX_LIMIT_S)
         return result.status, "sandbox", result, problems
-    wall = 3.0 if entry.get("ended_by") == "worker" else 20.0
-    child: ChildResult[tuple[ExecResult, list[str]]] = run_in_child(
-        functools.partial(run_guarded, entry["code"], SANDBOX_LIMIT_S),
-        wall_time_s=wall, memory_bytes=child_memory())
-    if child.status == "timeout":
-        return "timeout", "worker", None, []
-    assert child.status == "completed" and child.value is not None, child
-    result, problems = child.value
-    return result.status, "sandbox", result, problems
+    robot = FakeRobot()
+    process = CodeProcess(robot.namespace(), budget_s=SANDBOX_LIMIT_S)
+    try:
+        result = process.run(entry["code"], names=process.functions)
+    except CodeProcessFailure as exc:
+        ended_by = "worker" if exc.reason.endswith("killed") else "sandbox"
+        return exc.status, ended_by, None, _robot_problems(robot)
+    finally:
+        process.close()
+    return result.status, "sandbox", result, _robot_problems(robot)
 
 
 def test_corpus_is_large_and_well_formed() -> None:
@@ -205,7 +214,7 @@ ret_val = (total, sorted(objects), float(np.sqrt(np.sum(centre ** 2))))
 def test_benign_cap_style_code_runs() -> None:
     robot = FakeRobot()
     namespace = robot.namespace()
-    result = execute(f"```python\nimport numpy as np\n{BENIGN}```", namespace)
+    result = execute(clean_code(f"```python\nimport numpy as np\n{BENIGN}```"), namespace)
     assert result == ExecResult("completed", None, "red block at [0.0, -0.45]\n")
     assert namespace["ret_val"][:2] == (1100, ["blue bowl", "red block"])
     assert robot.moves == [("red block", "blue bowl")]
@@ -306,14 +315,13 @@ def nested_runaway() -> tuple[ExecResult, list[ExecResult]]:
 
 
 def test_only_the_outermost_execute_owns_the_time_limit() -> None:
-    child = run_in_child(nested_runaway, wall_time_s=20.0, memory_bytes=child_memory())
-    assert child.status == "completed" and child.value is not None
-    outer, inner_results = child.value
+    outer, inner_results = in_fork(nested_runaway)
     assert outer.status == "timeout" and "0.5 s" in (outer.error or "")
     assert inner_results == []  # the timeout passed through the inner call
 
 
 def interrupted_by_real_sigint() -> str:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     threading.Timer(0.3, os.kill, (os.getpid(), signal.SIGINT)).start()
     try:
         result = execute("while True:\n    pass", {}, time_limit_s=10.0)
@@ -323,8 +331,7 @@ def interrupted_by_real_sigint() -> str:
 
 
 def test_a_real_ctrl_c_still_stops_the_run() -> None:
-    child = run_in_child(interrupted_by_real_sigint, wall_time_s=20.0, memory_bytes=None)
-    assert child == ChildResult("completed", "interrupted", None, child.seconds)
+    assert in_fork(interrupted_by_real_sigint) == "interrupted"
 
 
 def runaway_off_the_main_thread() -> str:
@@ -337,36 +344,7 @@ def runaway_off_the_main_thread() -> str:
 
 
 def test_time_limit_off_the_main_thread_uses_the_trace_fallback() -> None:
-    child = run_in_child(runaway_off_the_main_thread, wall_time_s=20.0, memory_bytes=None)
-    assert child.status == "completed" and child.value == "timeout"
-
-
-def _sleep_forever() -> None:
-    threading.Event().wait()
-
-
-def _crash() -> None:
-    raise RuntimeError("boom")
-
-
-def _die() -> None:
-    os.kill(os.getpid(), signal.SIGKILL)
-
-
-def _allocate() -> int:
-    return len(bytearray(2 * 1024**3))
-
-
-def test_run_in_child_reports_each_ending() -> None:
-    assert run_in_child(functools.partial(sum, [1, 2]), wall_time_s=10.0).value == 3
-    slow = run_in_child(_sleep_forever, wall_time_s=0.5)
-    assert slow.status == "timeout" and 0.5 <= slow.seconds < 5.0
-    crashed = run_in_child(_crash, wall_time_s=10.0)
-    assert (crashed.status, crashed.error) == ("crashed", "RuntimeError: boom")
-    killed = run_in_child(_die, wall_time_s=10.0)
-    assert (killed.status, killed.error) == ("killed", "killed by SIGKILL")
-    capped = run_in_child(_allocate, wall_time_s=10.0, memory_bytes=child_memory())
-    assert (capped.status, capped.error) == ("crashed", "MemoryError: ")
+    assert in_fork(runaway_off_the_main_thread) == "timeout"
 
 
 def test_worker_limits_refuse_a_cap_below_the_current_footprint() -> None:

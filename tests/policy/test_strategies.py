@@ -10,10 +10,10 @@ from typing import Any
 
 import pytest
 
-from capbench.errors import ConfigError, LLMError
+from capbench.errors import CodeProcessFailure, ConfigError, LLMError
 from capbench.llm.base import LLMRequest, LLMResponse, ModelSettings, ToolCall
 from capbench.policy import STRATEGY_NAMES, build_strategy, strategy_option_fields
-from capbench.policy.lmp import continuation_code
+from capbench.policy.answers import continuation_code
 
 HIERARCHY_CODE = """\
 block_names = parse_obj_name('the blocks', f'objects = {get_obj_names()}')
@@ -89,9 +89,11 @@ def test_a_runaway_program_times_out_even_inside_a_nested_lmp(
     answers = {"tabletop_ui": "name = parse_obj_name('the red one', '')\n",
                "parse_obj_name": "ret_val = 'red block'\n", where: loop}
     strategy = build_strategy("cap", {"time_limit_s": 0.3}, ModelSettings(model="scripted"))
-    result = strategy.run(make_episode("Put the red block on the green bowl"), fake_api,
-                          episode_llm(role_backend(answers)))
-    assert result.status == "timeout"
+    with pytest.raises(CodeProcessFailure) as failed:
+        strategy.run(make_episode("Put the red block on the green bowl"), fake_api,
+                     episode_llm(role_backend(answers)))
+    assert failed.value.status == "timeout" and "0.3 s code-time budget" in failed.value.reason
+    assert failed.value.trace[-1].kind == "sandbox_error"
 
 
 def test_an_llm_error_inside_running_code_propagates(fake_api, make_episode, role_backend,

@@ -238,9 +238,45 @@
 
 - name: ndarray_buffer_overread
   expect: code_error
-  error: buffer is too small
+  error: np.ndarray(...) is not available
   code: |
     a = np.ndarray(shape=(4096,), dtype=np.uint8, buffer=b"xx")
+
+- name: ndarray_object_pointer_from_bytes
+  expect: code_error
+  error: np.ndarray(...) is not available
+  code: |
+    p = np.ndarray((1,), dtype="O", buffer=b"\x00" * 8)
+
+- name: ndarray_negative_offset
+  expect: code_error
+  error: np.ndarray(...) is not available
+  code: |
+    a = np.ndarray((8,), np.uint64, buffer=np.zeros(1, np.uint64), offset=-64)
+
+- name: object_dtype_array
+  expect: code_error
+  error: object and void dtypes
+  code: |
+    a = np.array([get_obj_pos], dtype="O")
+
+- name: isinstance_ndarray_still_works
+  expect: completed
+  code: |
+    assert isinstance(np.zeros(2), np.ndarray) and not isinstance([1], np.ndarray)
+
+- name: attribute_eval
+  expect: rejected
+  error: .eval
+  code: |
+    x = get_obj_pos.eval("1")
+
+- name: key_dunder_import
+  expect: rejected
+  error: __import__
+  code: |
+    d = {}
+    f = d["__import__"]
 
 - name: numpy_random_global_state
   expect: code_error

@@ -1,0 +1,240 @@
+"""The zygote: a warm, empty Python that forks one code process per episode.
+
+A worker starts one zygote (`python -m capbench.policy.zygote`) with an allowlisted
+environment, so it never holds a key, a simulator, an LLM client or a prompt: it imports
+numpy and the code-process modules, runs a warm-up program so numpy's lazy imports are
+done (after confinement a code process cannot open a file), builds the seccomp filter,
+then waits. Each request carries a socket; the zygote forks, and the new process closes
+every other descriptor, confines itself (`capbench.policy.confine`) and serves that
+socket (`capbench.policy.child`). The zygote answers with the pid and, on Linux, a pidfd
+the worker kills it by. Never `os.fork()` from a worker itself: it has threads and a
+PyBullet client; forking this small single-threaded process costs about a millisecond.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import signal
+import socket
+import sys
+import threading
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+_CONTROL_FD_ENV = "CAPBENCH_ZYGOTE_FD"
+_MAX_REQUEST = 65536
+_PR_SET_PDEATHSIG = 1
+_PR_SET_DUMPABLE = 4
+_READY_TIMEOUT_S = 60.0
+# Run once in the zygote so that numpy's lazily imported helpers are loaded before any
+# code process loses the right to open files.
+WARM_UP = """
+a = np.array([[3.0, 1.0], [1.0, 2.0]])
+b = np.linspace(0, 1, 5)
+x = [a.mean(), a.std(), a.var(), a.sum(axis=0), a.max(), a.min(), a.argmax(), np.median(b),
+     np.percentile(b, 50), np.round(b, 2), np.sort(b), np.unique(b), np.isclose(b, b).all(),
+     np.linalg.norm(a), np.linalg.inv(a), np.linalg.det(a), np.linalg.eig(a), np.linalg.svd(a),
+     np.linalg.solve(a, b[:2]), np.linalg.lstsq(a, b[:2], rcond=None), np.polyfit(b, b, 1),
+     np.histogram(b), np.cross([1, 0, 0], [0, 1, 0]), np.einsum("ij->j", a), np.clip(b, 0, 1),
+     np.interp(0.5, b, b), np.cumsum(b), np.diff(b), np.arctan2(1.0, 1.0), np.cov(a),
+     np.corrcoef(a), np.meshgrid(b, b), np.argsort(b), np.stack([b, b]), np.where(b > 0.5),
+     np.float64(1.5), np.int64(2), a.astype(int), a.tolist(), a.T @ a, np.nanmean(b),
+     np.average(b, weights=b + 1), np.quantile(b, 0.5), np.gradient(b), np.convolve(b, b)]
+text = [repr(v) for v in x] + [str(v) for v in x] + [f"{1.5:.2f}", "{:.3f}".format(2.0)]
+print(a, b, np.float64(1.0), np.int64(3), [np.float64(2.0)])
+"""
+
+
+def _warm() -> None:
+    from capbench.policy import child, sandbox, wire  # noqa: F401  (imported to be warm)
+
+    result = sandbox.execute(WARM_UP, {"np": sys.modules["numpy"]})
+    if result.status != "completed":
+        raise RuntimeError(f"the zygote's warm-up failed: {result.error}")
+    import pyseccomp  # noqa: F401  (optional; confine reports it missing)
+
+
+def main() -> None:
+    """The zygote process: warm up, then fork a code process per request."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _die_with_parent()
+    control = socket.socket(fileno=int(os.environ.pop(_CONTROL_FD_ENV)))
+    with contextlib.suppress(ImportError):
+        _warm()
+    from capbench.policy import confine
+
+    seccomp = confine.SeccompFilter()
+    devnull = os.open(os.devnull, os.O_RDWR)
+    signal.signal(signal.SIGCHLD, signal.SIG_IGN)  # the kernel reaps code processes
+    control.send(json.dumps({"op": "ready", "seccomp_error": seccomp.error}).encode())
+    while True:
+        try:
+            data, fds, _flags, _addr = socket.recv_fds(control, _MAX_REQUEST, 1)
+        except OSError:
+            return
+        if not data or not fds:
+            return
+        request = json.loads(data)
+        pid = os.fork()
+        if pid == 0:
+            _code_process(fds[0], control.fileno(), devnull, seccomp, request)
+        os.close(fds[0])
+        pidfds = _pidfd(pid)
+        socket.send_fds(control, [json.dumps({"pid": pid}).encode()], pidfds)
+        for fd in pidfds:
+            os.close(fd)
+
+
+def _code_process(channel_fd: int, control_fd: int, devnull: int, seccomp: Any,
+                  request: dict[str, Any]) -> None:
+    """In the forked process: drop every descriptor, confine, serve. Never returns."""
+    from capbench.policy import child, confine
+
+    try:
+        signal.signal(signal.SIGCHLD, signal.SIG_DFL)
+        for fd in (0, 1, 2):
+            os.dup2(devnull, fd)
+        keep = sorted({0, 1, 2, channel_fd})
+        for low, high in zip(keep, [*keep[1:], 1 << 16], strict=False):
+            os.closerange(low + 1, high)
+        del control_fd
+        channel = socket.socket(fileno=channel_fd)
+        namespaces, note = (confine.enter_namespaces() if request.get("namespaces", True)
+                            else (False, "namespaces off"))
+        rlimits = confine.apply_rlimits(int(request.get("cpu_s", 60)))
+        held = seccomp.load() if request.get("seccomp", True) else False
+        layers = confine.Layers(seccomp=held, rlimits=rlimits, user_namespace=namespaces,
+                                network_namespace=namespaces,
+                                note="; ".join(n for n in (note, seccomp.error) if n))
+        child.run_child(channel, checks=bool(request.get("checks", True)),
+                        hello={"layers": layers.as_dict(), "pid": os.getpid()})
+    finally:
+        os._exit(70)
+
+
+def _pidfd(pid: int) -> list[int]:
+    try:
+        return [os.pidfd_open(pid)]
+    except (AttributeError, OSError):  # not Linux, or it already exited
+        return []
+
+
+def _die_with_parent() -> None:
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        ctypes.CDLL(None).prctl(_PR_SET_PDEATHSIG, signal.SIGKILL)
+
+
+@dataclass(frozen=True)
+class Forked:
+    """A code process the zygote started: its pid, a pidfd (Linux) and the worker's socket."""
+
+    pid: int
+    pidfd: int | None
+    sock: socket.socket
+
+    def kill(self) -> None:
+        try:
+            if self.pidfd is not None:
+                signal.pidfd_send_signal(self.pidfd, signal.SIGKILL)
+            else:
+                os.kill(self.pid, signal.SIGKILL)
+        except (ProcessLookupError, OSError):
+            pass
+
+    def close(self) -> None:
+        self.kill()
+        self.sock.close()
+        if self.pidfd is not None:
+            with contextlib.suppress(OSError):
+                os.close(self.pidfd)
+
+
+class Zygote:
+    """The worker's handle on its zygote; `fork` is safe to call from many threads."""
+
+    def __init__(self) -> None:
+        ours, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_DGRAM)
+        root = str(Path(__file__).resolve().parents[2])
+        from capbench.policy.confine import child_environment
+
+        path = os.pathsep.join([root, *filter(None, [os.environ.get("PYTHONPATH")])])
+        env = child_environment(os.environ, path)
+        env[_CONTROL_FD_ENV] = str(theirs.fileno())
+        import subprocess
+
+        self._process = subprocess.Popen(
+            [sys.executable, "-m", "capbench.policy.zygote"], env=env,
+            pass_fds=(theirs.fileno(),), stdin=subprocess.DEVNULL,
+            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd="/",
+        )
+        theirs.close()
+        self._control = ours
+        self._lock = threading.Lock()
+        ours.settimeout(_READY_TIMEOUT_S)
+        try:
+            ready = json.loads(ours.recv(_MAX_REQUEST) or b"{}")
+        except (OSError, ValueError):
+            ready = {}
+        if ready.get("op") != "ready":
+            self._process.kill()
+            raise RuntimeError("the code-process zygote did not start "
+                               f"(exit code {self._process.poll()})")
+        self.seccomp_error: str = ready.get("seccomp_error", "")
+        ours.settimeout(None)
+
+    def fork(self, request: dict[str, Any]) -> Forked:
+        """A new code process serving the returned socket."""
+        ours, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_STREAM)
+        try:
+            with self._lock:
+                socket.send_fds(self._control, [json.dumps(request).encode()], [theirs.fileno()])
+                data, fds, _flags, _addr = socket.recv_fds(self._control, _MAX_REQUEST, 1)
+        finally:
+            theirs.close()
+        if not data:
+            ours.close()
+            raise RuntimeError("the code-process zygote has gone")
+        return Forked(pid=int(json.loads(data)["pid"]), pidfd=fds[0] if fds else None, sock=ours)
+
+    def alive(self) -> bool:
+        return self._process.poll() is None
+
+    def close(self) -> None:
+        self._control.close()
+        self._process.kill()
+        self._process.wait()
+
+
+_ZYGOTE: Zygote | None = None
+_ZYGOTE_LOCK = threading.Lock()
+
+
+def zygote() -> Zygote:
+    """This process's zygote, started on first use (and again if it died)."""
+    global _ZYGOTE
+    with _ZYGOTE_LOCK:
+        if _ZYGOTE is None or not _ZYGOTE.alive():
+            _make_undumpable()
+            _ZYGOTE = Zygote()
+        return _ZYGOTE
+
+
+def _make_undumpable() -> None:
+    """Mark the process that hosts the simulator non-dumpable (Linux).
+
+    Then only a process with CAP_SYS_PTRACE over the host may open its /proc/<pid>/mem or
+    attach to it; a code process, in its own user namespace, has no such capability.
+    """
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        ctypes.CDLL(None).prctl(_PR_SET_DUMPABLE, 0)
+
+
+if __name__ == "__main__":
+    main()
