@@ -78,6 +78,9 @@ class Manifest(BaseModel):
     host: str = ""
     executor: str = "local"
     workers: int = 1
+    isolation: dict[str, bool | str] | None = Field(
+        default=None, description="Which layers around model code held on this machine "
+                                  "(process, seccomp, rlimits, namespaces), probed at start.")
 
 
 @dataclass(frozen=True)
@@ -267,7 +270,22 @@ def _start_manifest(
         host=socket.gethostname(),
         executor=config.execution.executor,
         workers=config.execution.workers,
+        isolation=_isolation(),
     )
+
+
+def _isolation() -> dict[str, bool | str]:
+    """The code process's layers here; a missing one is said once, never fatal."""
+    from capbench.policy.code_process import probe_layers
+
+    layers = probe_layers()
+    missing = [name for name, held in layers.items() if held is False]
+    if missing:
+        Console(stderr=True).print(
+            f"[yellow]capbench: model code runs in its own process, but without "
+            f"{', '.join(missing)} here ({layers.get('note') or 'unavailable'}); the "
+            "manifest records it.[/yellow]", highlight=False)
+    return layers
 
 
 class _Recorder:

@@ -25,6 +25,7 @@ from capbench.llm.slots import ModelSlots
 # insists on one.
 LOCAL_SERVER_KEY = "no-key-required"
 _RETRYABLE_STATUS = frozenset({408, 409, 429})
+_REFUSED_STATUS = frozenset({400, 413, 422})  # the request itself is refused: never retried
 _QUIET_LOGGERS = (
     "LiteLLM", "LiteLLM Router", "LiteLLM Proxy", "litellm", "httpx", "httpcore", "openai"
 )
@@ -61,7 +62,8 @@ def classify(exc: Exception) -> Failure:
     status = getattr(exc, "status_code", None)
     message = _LITELLM_PREFIX.sub("", str(exc)).strip() or type(exc).__name__
     if isinstance(exc, litellm.ContextWindowExceededError):
-        return Failure(f"the prompt exceeds the model's context window: {message}", False)
+        return Failure(f"the prompt exceeds the model's context window: {message}", False,
+                       refused=True)
     transport = _transport_failure(exc)
     if isinstance(exc, litellm.Timeout) or transport == "timeout":
         return Failure(f"the request timed out: {message}", True)
@@ -76,7 +78,8 @@ def classify(exc: Exception) -> Failure:
         return Failure(f"could not reach the provider: {message}", True)
     if isinstance(status, int):
         retryable = status in _RETRYABLE_STATUS or status >= 500
-        return Failure(f"HTTP {status}: {message}", retryable, _retry_after(exc))
+        return Failure(f"HTTP {status}: {message}", retryable, _retry_after(exc),
+                       refused=status in _REFUSED_STATUS)
     return Failure(f"{type(exc).__name__}: {message}", False)
 
 

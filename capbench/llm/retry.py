@@ -17,7 +17,7 @@ from dataclasses import dataclass
 from datetime import datetime, timezone
 from typing import TypeVar
 
-from capbench.errors import LLMError
+from capbench.errors import LLMError, LLMRequestRefused
 from capbench.llm.secrets import redact
 
 log = logging.getLogger("capbench.llm")
@@ -31,6 +31,7 @@ class Failure:
     cause: str
     retryable: bool
     retry_after_s: float | None = None
+    refused: bool = False  # the provider refused this request itself (400, 422, too long)
 
 
 @dataclass(frozen=True)
@@ -103,7 +104,8 @@ def call_with_retries(
         except Exception as exc:  # noqa: BLE001 (classify decides what each failure means)
             failure = classify(exc)
         if not failure.retryable:
-            raise LLMError(redact(f"{what} failed (not retried): {failure.cause}"))
+            error = LLMRequestRefused if failure.refused else LLMError
+            raise error(redact(f"{what} failed (not retried): {failure.cause}"))
         if retry == policy.max_retries:
             tries = policy.max_retries + 1
             raise LLMError(redact(f"{what} failed after {tries} attempts: {failure.cause}"))

@@ -30,6 +30,9 @@ from capbench.sim import ActionResult, TabletopEnv
 from capbench.sim.env import BOWL_FLOOR, check_workspace
 
 ACTION_BUDGET = 20  # robot actions per episode, the one definition
+# What `say` keeps of one episode, in UTF-8 bytes, so that a record can always be written.
+MAX_SAY_BYTES = 64 * 1024
+_SAY_CUT = "[say output truncated]"
 # Corners and sides in CaP's order, from normalized coordinates.
 _CORNER_ORDER = (("top left corner", (0, 1)), ("top right corner", (1, 1)),
                  ("bottom left corner", (0, 0)), ("bottom right corner", (1, 0)))
@@ -133,8 +136,15 @@ class RobotAPI:
         self._log("goto_pos", {"target": target.tolist()}, self.env.move_to(target))
 
     def say(self, msg: str) -> None:
-        self.said.append(str(msg))
-        self.trace.append(TraceEvent(kind="say", name="say", detail={"message": str(msg)}))
+        """Speak `msg`; past `MAX_SAY_BYTES` in an episode the rest is dropped, marked once."""
+        room = MAX_SAY_BYTES - sum(len(m.encode()) for m in self.said)
+        if room <= 0:
+            return
+        text = str(msg)
+        if len(text.encode()) > room:
+            text = text.encode()[:room].decode(errors="ignore") + _SAY_CUT
+        self.said.append(text)
+        self.trace.append(TraceEvent(kind="say", name="say", detail={"message": text}))
 
     # --- helpers -----------------------------------------------------------------------
     def _resolve(self, name: str) -> str:

@@ -243,6 +243,16 @@ class InProcessCode:
         """Nothing to release."""
 
 
+def probe_layers() -> dict[str, bool | str]:
+    """Which isolation layers a code process gets on this machine (for the manifest)."""
+    try:
+        process = CodeProcess({}, budget_s=1.0)
+    except (OSError, RuntimeError) as exc:
+        return {"process": False, "note": f"no code process could start: {exc}"}
+    process.close()
+    return {k: v for k, v in process.layers.items() if isinstance(v, (bool, str))}
+
+
 RunnerFactory = Callable[[Mapping[str, Callable[..., Any]], float], CodeRunner]
 _FACTORY: contextvars.ContextVar[RunnerFactory | None] = contextvars.ContextVar(
     "capbench_code_runner", default=None)

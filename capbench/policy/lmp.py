@@ -107,6 +107,7 @@ class Session:
     trace: list[TraceEvent] = field(default_factory=list)
     llm_error: LLMError | None = None
     root_failure: LMPFailure | None = None
+    refusal: LMPFailure | None = None  # a request of the code refused: the episode's verdict
     _running: int = 0
 
     def ask(self, caller: str, messages: list[dict[str, Any]], *,
@@ -123,6 +124,7 @@ class Session:
             failure = LMPFailure(caller, "code_error", f"the provider refused the request "
                                  f"the code caused: {exc}")
             self.root_failure = self.root_failure or failure
+            self.refusal = self.refusal or failure
             raise failure from None
         except LLMError as exc:
             self.llm_error = self.llm_error or exc
@@ -167,9 +169,12 @@ class Session:
         return failure
 
     def policy_result(self, code: str | None, result: ExecResult) -> PolicyResult:
-        """The strategy's answer; a nested refusal or timeout keeps its own status."""
+        """The strategy's answer; a nested refusal or timeout keeps its own status, and a
+        provider's refusal of the code's request makes it a code error even if caught."""
         status: PolicyStatus = result.status
         error = result.error
+        if self.refusal is not None and status == "completed":
+            status, error = "code_error", str(self.refusal)
         root = self.root_failure
         if status == "code_error" and root is not None and root.status != "code_error":
             status, error = root.status, str(root)

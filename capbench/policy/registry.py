@@ -26,9 +26,10 @@ class OracleOptions(BaseModel):
 
     model_config = ConfigDict(extra="forbid", frozen=True)
 
-    time_limit_s: float | None = Field(
-        default=None, gt=0,
-        description="Wall seconds the sandbox allows the program (None: the worker's limit).")
+    time_limit_s: float = Field(
+        default=20.0, gt=0, le=3600,
+        description="Code-time budget of one episode: seconds all its model code may run in "
+                    "total, time waiting on the robot or the model excluded.")
 
 
 class ModelOptions(OracleOptions):

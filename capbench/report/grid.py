@@ -151,9 +151,13 @@ def footnotes(report: Report) -> tuple[str, ...]:
     """What a reader needs to read the tables right, including every caveat about a run."""
     paper = report.paper.name
     notes = [
-        "Cells: success rate (successes/attempts) [95 % Wilson interval, %]. llm_error and "
-        "infra_error episodes are not the policy's fault: they are left out of n and shown as "
-        "'+k excl.'; code_error, rejected and timeout count as failures.",
+        "Cells: success rate (successes/attempts) [95 % Wilson interval, %]. Anything the "
+        "model's code causes counts against the policy: a crash, kill, oversized output or "
+        "exception of its code process, and a provider refusal of a request the code made (an "
+        "oversized prompt, a 400), end as code_error or timeout with the reason, and "
+        "code_error, rejected and timeout count as failures. llm_error is only a provider or "
+        "transport fault after retries and infra_error only a fault of capbench itself: "
+        "neither is the policy's fault, so they are left out of n and shown as '+k excl.'.",
         f"Published columns: {PAPER_TITLES[paper]}, as printed "
         f"({PAPER_EPISODES_PER_CELL[paper]} episodes per cell); their totals are row means.",
     ]

@@ -4,10 +4,10 @@ name: fig2_baseline_gpt-4o
 strategy:
   name: cap
   options:
-    # The sandbox ends a runaway program as `timeout` with its code and trace kept; model
-    # calls made from inside the code count, so leave room. episode_time_limit_s (the
-    # worker is killed) is the backstop.
-    time_limit_s: 300
+    # Seconds all of an episode's model code may run together (default 20);
+    # time waiting on the model or the robot does not count, so a slow provider
+    # needs no more. A program past it is killed and recorded as `timeout`.
+    time_limit_s: 20
 llm:
   backend: litellm
   model: openai/gpt-4o
@@ -23,4 +23,5 @@ tasks:
 execution:
   # The model is the bottleneck, not the CPU: more workers than cores is fine.
   workers: 4
+  # The backstop for the whole episode, every model call included (the worker is killed).
   episode_time_limit_s: 600
