@@ -5,7 +5,7 @@ reuses it for every episode it is given; the env is reset fully each episode, so
 outcome never depends on which worker ran it or what ran before. Nothing an episode does
 escapes as an exception: the checker decides success/failure, the policy's own failures
 map to code_error/rejected/timeout, a failed model call to llm_error and anything else to
-infra_error with the exception's last line (DESIGN.md §8).
+infra_error with the exception's last line (docs/architecture.md).
 """
 
 from __future__ import annotations
@@ -18,7 +18,15 @@ from typing import TYPE_CHECKING, Any
 from capbench.errors import LLMError
 from capbench.llm.base import EpisodeLLM
 from capbench.policy.base import llm_call_event
-from capbench.record import EpisodeRecord, ObjectRecord, Outcome, PoseRecord, Timings, Usage
+from capbench.record import (
+    EpisodeRecord,
+    ObjectRecord,
+    Outcome,
+    PoseRecord,
+    Timings,
+    Usage,
+)
+from capbench.tasks.grading import classify_policy
 
 if TYPE_CHECKING:
     from capbench.config import RunConfig
@@ -104,13 +112,17 @@ class EpisodeRunner:
                 trace=result.trace + api.trace,
                 final_state=[PoseRecord.from_pose(p) for p in final.objects],
             )
-            if result.status == "completed":
+            fields["repairs"] = result.repairs
+            kind, error_type = classify_policy(result.status, result.code, result.error)
+            if result.status == "completed" and kind is None:
                 check = get_template(episode.template).check(episode, final)
                 outcome: Outcome = "success" if check.success else "failure"
-                fields.update(reason=check.reason, disturbed=list(check.disturbed))
+                fields.update(reason=check.reason, disturbed=list(check.disturbed),
+                              lenient=check.lenient, failure_kind=check.kind)
             else:
-                outcome = result.status
-                fields["reason"] = result.error or result.status
+                outcome = "failure" if result.status == "completed" else result.status
+                fields.update(reason=result.error or result.status, failure_kind=kind,
+                              error_type=error_type)
         except LLMError as exc:
             outcome, fields["reason"] = "llm_error", str(exc)
             fields["trace"] = [llm_call_event(call) for call in llm.calls] if llm else []

@@ -1,20 +1,27 @@
 """What a run writes to disk: one `EpisodeRecord` per finished episode, a JSON line each.
 
 Pydantic models with a schema `version`, so reports can read old runs and refuse
-incompatible ones. Outcomes are a closed set (DESIGN.md §8): the first five are the
-policy's doing and count as not successful unless `success`; `llm_error` and
+incompatible ones. Outcomes are a closed set (docs/architecture.md): the first five are
+the policy's doing and count as not successful unless `success`; `llm_error` and
 `infra_error` are not the policy's fault, are reported apart and are retryable.
+
+Version 2 made `success` strict (the goal holds and nothing else moved), kept the
+goal-only verdict as `lenient`, and added `failure_kind`, `error_type` and `repairs`.
+Version 1 records are upgraded as they are read (see `EpisodeRecord._upgrade`).
 """
 
 from __future__ import annotations
 
 from typing import Any, Literal
 
-from pydantic import BaseModel, Field
+from pydantic import BaseModel, Field, model_validator
 
 from capbench.scene import ObjectPose, ObjectSpec, SceneSpec, SceneState
+from capbench.tasks.grading import POLICY_STATUS_KINDS, FailureKind, error_type_of
 
-RECORD_VERSION = 1
+RECORD_VERSION = 2
+# Versions this capbench reads: older ones are upgraded on read.
+READABLE_VERSIONS: frozenset[int] = frozenset({1, 2})
 
 Outcome = Literal[
     "success", "failure", "code_error", "rejected", "timeout", "llm_error", "infra_error"
@@ -106,10 +113,22 @@ class EpisodeRecord(BaseModel):
     strategy: str
     model: str = Field(description="The model string the strategy used ('scripted/...', 'oracle').")
     outcome: Outcome
-    success: bool
+    success: bool = Field(
+        description="Strict: the goal holds and no object the instruction did not ask to move "
+        "was displaced (outcome 'success').")
+    lenient: bool = Field(
+        default=False, description="Goal only, ignoring collateral moves (closest to CaP's check).")
+    failure_kind: FailureKind | None = Field(
+        default=None, description="Why a non-success failed; None for a success, for "
+        "llm_error/infra_error, and for version-1 failures that cannot be told apart.")
+    error_type: str | None = Field(
+        default=None, description="The exception class of a code_error, e.g. 'NameError'.")
+    repairs: int = Field(
+        default=0, ge=0, description="Times the policy re-wrote its code after an error.")
     reason: str = Field(description="Why the checker (or the sandbox, or the runner) decided.")
     disturbed: list[str] = Field(
-        default_factory=list, description="Non-target objects that moved more than 3 cm."
+        default_factory=list, description="Objects not asked to move that moved more than the "
+        "disturbance tolerance (tasks/tolerances.py DISTURBED_XY)."
     )
     final_state: list[PoseRecord] | None = None
     code: str | None = Field(default=None, description="The final code the policy ran.")
@@ -120,6 +139,30 @@ class EpisodeRecord(BaseModel):
     actions: int = Field(default=0, description="Robot actions (pick-and-place, goto) taken.")
     worker: str | None = None
 
+    @model_validator(mode="before")
+    @classmethod
+    def _upgrade(cls, data: Any) -> Any:
+        """Read a version-1 record: its `success` was goal-only, so it becomes `lenient`.
+
+        Strict success is that and nothing disturbed (version 1 recorded disturbance at the
+        same 3 cm). A failure kind follows from the outcome where it can: version 1 did not
+        record which goal failed, so a plain `failure` stays unclassified (None).
+        """
+        if not isinstance(data, dict) or data.get("version") != 1:
+            return data
+        data = dict(data)
+        lenient = bool(data.get("success"))
+        disturbed = bool(data.get("disturbed"))
+        data["lenient"] = lenient
+        data["success"] = lenient and not disturbed
+        if data.get("outcome") == "success" and disturbed:
+            data["outcome"], data["failure_kind"] = "failure", "collateral"
+        else:
+            data["failure_kind"] = POLICY_STATUS_KINDS.get(str(data.get("outcome")))
+        if data.get("outcome") == "code_error":
+            data["error_type"] = error_type_of(data.get("reason"))
+        return data
+
     def scene_spec(self) -> SceneSpec:
         return SceneSpec(objects=tuple(o.to_spec() for o in self.scene))
 
@@ -127,3 +170,4 @@ class EpisodeRecord(BaseModel):
         if self.final_state is None:
             return None
         return SceneState(objects=tuple(p.to_pose() for p in self.final_state))
+

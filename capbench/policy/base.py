@@ -25,10 +25,14 @@ PolicyStatus = Literal["completed", "code_error", "rejected", "timeout"]
 
 @dataclass
 class PolicyResult:
+    """What a strategy did: `repairs` counts the times it re-wrote its code after an error
+    (a success with 0 repairs is a first-attempt success)."""
+
     status: PolicyStatus
     code: str | None = None
     error: str | None = None
     trace: list[TraceEvent] = field(default_factory=list)
+    repairs: int = 0
 
 
 class Strategy(Protocol):

@@ -20,7 +20,7 @@ import yaml
 from pydantic import ValidationError
 
 from capbench.errors import CapbenchError
-from capbench.record import RECORD_VERSION, EpisodeRecord
+from capbench.record import READABLE_VERSIONS, RECORD_VERSION, EpisodeRecord
 
 EPISODES_FILE = "episodes.jsonl"
 CONFIG_FILE = "config.resolved.yaml"
@@ -111,10 +111,11 @@ def _read_records(path: Path) -> tuple[list[EpisodeRecord], bool]:
                 "(remove that line, then re-run the missing episode with `capbench run --resume`)"
             ) from None
         version = data.get("version") if isinstance(data, dict) else None
-        if version != RECORD_VERSION:
+        if version not in READABLE_VERSIONS:
             raise RunLoadError(
                 f"line {number} of {path} has record version {version!r}; this capbench reads "
-                f"version {RECORD_VERSION}: report it with the capbench version that wrote it"
+                f"versions {sorted(READABLE_VERSIONS)} (it writes {RECORD_VERSION}): report it "
+                "with the capbench version that wrote it"
             )
         try:
             records.append(EpisodeRecord.model_validate(data))

@@ -40,8 +40,14 @@ class AllInBowl(TemplateBase):
     def judge(self, goal: AllInBowlGoal, final: SceneState) -> tuple[bool, str]:
         return checks.every(checks.in_bowl(final, block, goal.bowl) for block in goal.blocks)
 
+    def subgoals(self, goal: AllInBowlGoal, final: SceneState) -> tuple[bool, ...]:
+        return tuple(checks.in_bowl(final, block, goal.bowl)[0] for block in goal.blocks)
+
     def movers(self, goal: AllInBowlGoal) -> tuple[str, ...]:
         return goal.blocks
+
+    def targets(self, goal: AllInBowlGoal, final: SceneState) -> dict[str, np.ndarray | None]:
+        return {block: checks.xy(final, goal.bowl) for block in goal.blocks}
 
     def program(self, attributes: Mapping[str, str]) -> str:
         # Stack by name inside the bowl, as `all_on_location` does at a place.

@@ -21,6 +21,7 @@ import numpy as np
 from capbench.errors import SceneError
 from capbench.scene import ObjectPose, SceneSpec, SceneState
 from capbench.tasks import tolerances as tol
+from capbench.tasks.grading import FailureKind, Movement, classify_state
 from capbench.tasks.vocab import (
     ALL_COLORS,
     DIRECTION_VECTORS,
@@ -70,11 +71,18 @@ class Episode:
 
 @dataclass(frozen=True)
 class CheckResult:
-    """The checker's verdict; `disturbed` lists non-target objects that moved (diagnostic)."""
+    """The checker's verdict on a final state.
+
+    `success` is strict: the goal holds (`lenient`) and nothing is in `disturbed` (objects
+    the instruction did not ask to move that moved anyway). `kind` says why a
+    non-success failed, and is None for a success.
+    """
 
     success: bool
+    lenient: bool
     reason: str
     disturbed: tuple[str, ...] = ()
+    kind: FailureKind | None = None
 
 
 @dataclass(frozen=True)
@@ -102,9 +110,16 @@ class Template(Protocol):
 
     def program(self, attributes: Mapping[str, str]) -> str: ...
 
+    def movers(self, goal: Any) -> tuple[str, ...]: ...
+
 
 class TemplateBase(ABC):
-    """Shared machinery: bounded resampling, text parsing, the disturbed-object diagnostic."""
+    """Shared machinery: bounded resampling, text parsing, strict grading and failure kinds.
+
+    A template says what it asks (`judge`), which objects may move (`movers`), and, where
+    it can, where each should end (`targets`) and its separate goals (`subgoals`);
+    `check` turns that into a strict verdict, a lenient one and a failure kind.
+    """
 
     id: str
     text: str
@@ -121,7 +136,18 @@ class TemplateBase(ABC):
 
     @abstractmethod
     def movers(self, goal: Any) -> tuple[str, ...]:
-        """The objects the instruction asks to move (all others should stay put)."""
+        """The objects the instruction asks to move: all others must stay put."""
+
+    def targets(self, goal: Any, final: SceneState) -> dict[str, np.ndarray | None]:
+        """Where each mover should end (xy); None where only a shape is asked (a tower, a line)."""
+        return dict.fromkeys(self.movers(goal))
+
+    def subgoals(self, goal: Any, final: SceneState) -> tuple[bool, ...]:
+        """Whether each separate goal of the instruction holds; one for a single goal.
+
+        Multi-goal templates override it, so that "partly done" can be told apart.
+        """
+        return (self.judge(goal, final)[0],)
 
     @abstractmethod
     def program(self, attributes: Mapping[str, str]) -> str:
@@ -165,13 +191,24 @@ class TemplateBase(ABC):
         return attributes
 
     def check(self, episode: Episode, final: SceneState) -> CheckResult:
+        movers = self.movers(episode.goal)
+        movement = Movement.between(episode.scene, final)
+        disturbed = movement.disturbed(movers)
         names = set(final.names())
         missing = [o.name for o in episode.scene.objects if o.name not in names]
         if missing:
-            return CheckResult(False, f"final state lacks {', '.join(missing)}")
-        success, reason = self.judge(episode.goal, final)
-        disturbed = disturbed_objects(episode, final, self.movers(episode.goal))
-        return CheckResult(success, reason, disturbed)
+            kind: FailureKind = "wrong_place" if set(missing) & set(movers) else "wrong_object"
+            return CheckResult(False, False, f"final state lacks {', '.join(missing)}",
+                               disturbed, kind)
+        goal_met, reason = self.judge(episode.goal, final)
+        failure = classify_state(
+            goal_met=goal_met, subgoals=self.subgoals(episode.goal, final), movers=movers,
+            movement=movement, targets=self.targets(episode.goal, final), final=final,
+        )
+        if goal_met and disturbed:
+            reason += (f"; but {', '.join(disturbed)} moved more than {tol.DISTURBED_XY} m, "
+                       "which the instruction did not ask for")
+        return CheckResult(goal_met and not disturbed, goal_met, reason, disturbed, failure)
 
 
 def resting_state(scene: SceneSpec) -> SceneState:
@@ -185,17 +222,3 @@ def resting_state(scene: SceneSpec) -> SceneState:
             for o in scene.objects
         )
     )
-
-
-def disturbed_objects(
-    episode: Episode, final: SceneState, movers: tuple[str, ...]
-) -> tuple[str, ...]:
-    """Objects not asked to move whose xy changed by more than `DISTURBED_XY`."""
-    moved = []
-    for spec in episode.scene.objects:
-        if spec.name in movers:
-            continue
-        x, y, _ = final.pose(spec.name).position
-        if np.hypot(x - spec.x, y - spec.y) > tol.DISTURBED_XY:
-            moved.append(spec.name)
-    return tuple(moved)

@@ -8,17 +8,15 @@ Exactly one block lies on the named side of the bowl, every block at least
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass
 
 import numpy as np
 
-from capbench.scene import SceneSpec, SceneState
-from capbench.tasks import checks
 from capbench.tasks import tolerances as tol
-from capbench.tasks.base import Sample, TemplateBase
-from capbench.tasks.scenes import choose, positions, spawn_random
+from capbench.tasks.base import Sample
+from capbench.tasks.relations import MoveBlockToPlace, MoveToPlaceGoal
+from capbench.tasks.scenes import choose, positions
 from capbench.tasks.snippets import BLOCK_NAMES, lines, place_pos
-from capbench.tasks.vocab import DIRECTION_VECTORS, PLACE_POSITIONS, Vocabulary
+from capbench.tasks.vocab import DIRECTION_VECTORS, Vocabulary
 
 # The test generated code would write for "to the <direction> of" (bowl_pos is the bowl's xy).
 SIDE_TEST = {
@@ -27,35 +25,6 @@ SIDE_TEST = {
     "top": "get_obj_pos(name)[1] > bowl_pos[1]",
     "bottom": "get_obj_pos(name)[1] < bowl_pos[1]",
 }
-
-
-@dataclass(frozen=True)
-class MoveToPlaceGoal:
-    """Move `block` (resolved at sampling time) to the named `place`."""
-
-    block: str
-    place: str
-
-
-class MoveBlockToPlace(TemplateBase):
-    """Templates that pick one block (chosen by a relation) and put it on a named place."""
-
-    def judge(self, goal: MoveToPlaceGoal, final: SceneState) -> tuple[bool, str]:
-        return checks.at_place(final, goal.block, goal.place, PLACE_POSITIONS[goal.place])
-
-    def movers(self, goal: MoveToPlaceGoal) -> tuple[str, ...]:
-        return (goal.block,)
-
-    @staticmethod
-    def spawn_around_bowl(rng: np.random.Generator, vocab: Vocabulary,
-                          place: str) -> tuple[SceneSpec, str, np.ndarray] | None:
-        """A scene kept clear at `place`, the bowl the relation is anchored on, and its xy."""
-        scene = spawn_random(rng, vocab, blocks=(2, 5), bowls=(1, 3),
-                             keep_clear=[PLACE_POSITIONS[place]])
-        if scene is None:
-            return None
-        bowl = choose(rng, scene.names("bowl"))
-        return scene, bowl, positions(scene)[bowl]
 
 
 class BlockDirectionOfBowl(MoveBlockToPlace):

@@ -11,12 +11,10 @@ from collections.abc import Mapping
 import numpy as np
 
 from capbench.tasks.base import Sample
-from capbench.tasks.block_direction_of_bowl import MoveBlockToPlace, MoveToPlaceGoal
+from capbench.tasks.relations import ARG_EXTREME, MoveBlockToPlace, MoveToPlaceGoal
 from capbench.tasks.scenes import choose, positions, unique_extreme
 from capbench.tasks.snippets import BLOCK_NAMES, lines, place_pos
 from capbench.tasks.vocab import Vocabulary
-
-ARG_EXTREME = {"closest": "np.argmin", "farthest": "np.argmax"}
 
 
 class BlockDistanceToBowl(MoveBlockToPlace):

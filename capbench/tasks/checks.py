@@ -78,6 +78,15 @@ def tower(final: SceneState, blocks: Sequence[str]) -> Verdict:
     return True, "tower of " + ", ".join(ordered) + " (bottom first)"
 
 
+def stacked(final: SceneState, blocks: Sequence[str]) -> tuple[bool, ...]:
+    """For each block but the lowest: whether it rests on one of the others (tower sub-goals)."""
+    ordered = sorted(blocks, key=lambda name: z(final, name))
+    return tuple(
+        any(on_block(final, upper, lower)[0] for lower in ordered if lower != upper)
+        for upper in ordered[1:]
+    )
+
+
 def every(verdicts: Iterable[Verdict]) -> Verdict:
     """All verdicts hold; the reason is the first failure, else the successes joined."""
     reasons = []

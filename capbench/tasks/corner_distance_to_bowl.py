@@ -15,7 +15,7 @@ import numpy as np
 from capbench.scene import CORNERS, SceneState
 from capbench.tasks import checks
 from capbench.tasks.base import Sample, TemplateBase
-from capbench.tasks.block_distance_to_bowl import ARG_EXTREME
+from capbench.tasks.relations import ARG_EXTREME
 from capbench.tasks.scenes import (
     choose,
     is_clear,
@@ -63,6 +63,9 @@ class CornerDistanceToBowl(TemplateBase):
 
     def movers(self, goal: CornerGoal) -> tuple[str, ...]:
         return (goal.block,)
+
+    def targets(self, goal: CornerGoal, final: SceneState) -> dict[str, np.ndarray | None]:
+        return {goal.block: np.array(CORNERS[goal.corner])}
 
     def program(self, attributes: Mapping[str, str]) -> str:
         return lines(

@@ -32,19 +32,27 @@ class DifferentCorners(TemplateBase):
             return None
         return Sample(self.text, {}, scene, DifferentCornersGoal(tuple(scene.names("block"))))
 
-    def judge(self, goal: DifferentCornersGoal, final: SceneState) -> tuple[bool, str]:
+    def _per_block(self, goal: DifferentCornersGoal, final: SceneState) -> list[checks.Verdict]:
+        """Each block at a corner no earlier block took."""
         taken: dict[str, str] = {}
-        reasons = []
+        verdicts = []
         for block in goal.blocks:
             corner = checks.nearest(checks.xy(final, block), CORNERS)
             ok, reason = checks.at_place(final, block, corner, CORNERS[corner])
             if not ok:
-                return False, f"{block} is at no corner ({reason})"
-            if corner in taken:
-                return False, f"{block} and {taken[corner]} share the {corner}"
-            taken[corner] = block
-            reasons.append(reason)
-        return True, "; ".join(reasons)
+                verdicts.append((False, f"{block} is at no corner ({reason})"))
+            elif corner in taken:
+                verdicts.append((False, f"{block} and {taken[corner]} share the {corner}"))
+            else:
+                taken[corner] = block
+                verdicts.append((True, reason))
+        return verdicts
+
+    def judge(self, goal: DifferentCornersGoal, final: SceneState) -> tuple[bool, str]:
+        return checks.every(self._per_block(goal, final))
+
+    def subgoals(self, goal: DifferentCornersGoal, final: SceneState) -> tuple[bool, ...]:
+        return tuple(ok for ok, _ in self._per_block(goal, final))
 
     def movers(self, goal: DifferentCornersGoal) -> tuple[str, ...]:
         return goal.blocks

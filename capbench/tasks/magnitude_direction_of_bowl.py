@@ -2,8 +2,8 @@
 {direction} of the {bowl}".
 
 "A little" is `A_LITTLE_RANGE` from the bowl's centre, "a lot" at least `A_LOT_MIN`, in
-both cases within `DIRECTION_CONE` of the direction. The sampler keeps a point at the
-probe distance (`A_LITTLE_PROBE`, `A_LOT_PROBE`) reachable and free of other objects.
+both cases within `DIRECTION_CONE` of the direction. The sampler keeps the point at every
+natural reading (`A_LITTLE_PROBES`, `A_LOT_PROBES`) reachable and free of other objects.
 """
 
 from __future__ import annotations
@@ -27,7 +27,9 @@ from capbench.tasks.scenes import (
 from capbench.tasks.snippets import lines
 from capbench.tasks.vocab import DIRECTION_VECTORS, Vocabulary
 
-PROBE = {"a little": tol.A_LITTLE_PROBE, "a lot": tol.A_LOT_PROBE}
+PROBES = {"a little": tol.A_LITTLE_PROBES, "a lot": tol.A_LOT_PROBES}
+# The reading the oracle takes (and the classifier's "where the block should be").
+PROBE = {magnitude: readings[-1] for magnitude, readings in PROBES.items()}
 
 
 @dataclass(frozen=True)
@@ -51,9 +53,11 @@ class MagnitudeDirectionOfBowl(TemplateBase):
         scene, block, bowl = spawned
         direction = choose(rng, vocab.directions)
         magnitude = choose(rng, vocab.magnitudes)
-        probe = positions(scene)[bowl] + PROBE[magnitude] * np.array(DIRECTION_VECTORS[direction])
-        if not (reachable(probe) and is_clear(scene, probe, exclude=[block])):
-            return None
+        unit = np.array(DIRECTION_VECTORS[direction])
+        for reading in PROBES[magnitude]:
+            probe = positions(scene)[bowl] + reading * unit
+            if not (reachable(probe) and is_clear(scene, probe, exclude=[block, bowl])):
+                return None
         attributes = {"block": block, "magnitude": magnitude, "direction": direction, "bowl": bowl}
         goal = OffsetGoal(block, bowl, direction, magnitude)
         return Sample(self.instruction(attributes), attributes, scene, goal)
@@ -78,6 +82,10 @@ class MagnitudeDirectionOfBowl(TemplateBase):
 
     def movers(self, goal: OffsetGoal) -> tuple[str, ...]:
         return (goal.block,)
+
+    def targets(self, goal: OffsetGoal, final: SceneState) -> dict[str, np.ndarray | None]:
+        unit = np.array(DIRECTION_VECTORS[goal.direction])
+        return {goal.block: checks.xy(final, goal.bowl) + PROBE[goal.magnitude] * unit}
 
     def program(self, attributes: Mapping[str, str]) -> str:
         reach = PROBE[attributes["magnitude"]]

@@ -44,8 +44,14 @@ class MatchingBowls(TemplateBase):
     def judge(self, goal: BowlAssignmentGoal, final: SceneState) -> tuple[bool, str]:
         return checks.every(checks.in_bowl(final, block, bowl) for block, bowl in goal.pairs)
 
+    def subgoals(self, goal: BowlAssignmentGoal, final: SceneState) -> tuple[bool, ...]:
+        return tuple(checks.in_bowl(final, block, bowl)[0] for block, bowl in goal.pairs)
+
     def movers(self, goal: BowlAssignmentGoal) -> tuple[str, ...]:
         return tuple(block for block, _ in goal.pairs)
+
+    def targets(self, goal: BowlAssignmentGoal, final: SceneState) -> dict[str, np.ndarray | None]:
+        return {block: checks.xy(final, bowl) for block, bowl in goal.pairs}
 
     def program(self, attributes: Mapping[str, str]) -> str:
         return lines(

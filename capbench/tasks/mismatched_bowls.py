@@ -44,18 +44,26 @@ class MismatchedBowls(TemplateBase):
         goal = MismatchGoal(tuple(scene.names("block")), tuple(scene.names("bowl")))
         return Sample(self.text, {}, scene, goal)
 
-    def judge(self, goal: MismatchGoal, final: SceneState) -> tuple[bool, str]:
+    def _per_block(self, goal: MismatchGoal, final: SceneState) -> list[checks.Verdict]:
+        """Each block in a bowl (its nearest) of another colour."""
         bowls = {bowl: checks.xy(final, bowl) for bowl in goal.bowls}
-        reasons = []
+        verdicts = []
         for block in goal.blocks:
             bowl = checks.nearest(checks.xy(final, block), bowls)
             ok, reason = checks.in_bowl(final, block, bowl)
             if not ok:
-                return False, f"{block} is in no bowl ({reason})"
-            if _color(bowl) == _color(block):
-                return False, f"{block} is in the {bowl}, which matches its colour"
-            reasons.append(reason)
-        return True, "; ".join(reasons)
+                verdicts.append((False, f"{block} is in no bowl ({reason})"))
+            elif _color(bowl) == _color(block):
+                verdicts.append((False, f"{block} is in the {bowl}, which matches its colour"))
+            else:
+                verdicts.append((True, reason))
+        return verdicts
+
+    def judge(self, goal: MismatchGoal, final: SceneState) -> tuple[bool, str]:
+        return checks.every(self._per_block(goal, final))
+
+    def subgoals(self, goal: MismatchGoal, final: SceneState) -> tuple[bool, ...]:
+        return tuple(ok for ok, _ in self._per_block(goal, final))
 
     def movers(self, goal: MismatchGoal) -> tuple[str, ...]:
         return goal.blocks

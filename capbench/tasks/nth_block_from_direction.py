@@ -13,7 +13,7 @@ import numpy as np
 
 from capbench.tasks import tolerances as tol
 from capbench.tasks.base import Sample
-from capbench.tasks.block_direction_of_bowl import MoveBlockToPlace, MoveToPlaceGoal
+from capbench.tasks.relations import MoveBlockToPlace, MoveToPlaceGoal
 from capbench.tasks.scenes import choose, pick_colors, positions, spawn
 from capbench.tasks.snippets import BLOCK_NAMES, lines, place_pos
 from capbench.tasks.vocab import DIRECTION_VECTORS, NTH_INDEX, PLACE_POSITIONS, Vocabulary

@@ -46,5 +46,8 @@ class PickPlace(TemplateBase):
     def movers(self, goal: PickPlaceGoal) -> tuple[str, ...]:
         return (goal.block,)
 
+    def targets(self, goal: PickPlaceGoal, final: SceneState) -> dict[str, np.ndarray | None]:
+        return {goal.block: checks.xy(final, goal.target)}
+
     def program(self, attributes: Mapping[str, str]) -> str:
         return lines(f"put_first_on_second('{attributes['block']}', '{attributes['target']}')")

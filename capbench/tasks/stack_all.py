@@ -35,6 +35,9 @@ class StackAll(TemplateBase):
     def judge(self, goal: StackGoal, final: SceneState) -> tuple[bool, str]:
         return checks.tower(final, goal.blocks)
 
+    def subgoals(self, goal: StackGoal, final: SceneState) -> tuple[bool, ...]:
+        return checks.stacked(final, goal.blocks)
+
     def movers(self, goal: StackGoal) -> tuple[str, ...]:
         return goal.blocks
 

@@ -1,8 +1,9 @@
 """Every tolerance and sampling margin of the task suite, in one place (docs/tasks.md says why).
 
-Success tolerances are DESIGN.md §2's starting values; tune them only by running the
-oracle, never against LLM outputs. Distances are metres in the table plane (xy) unless
-named `_Z`; angles are degrees.
+Tune success tolerances only by running the oracle, never against LLM outputs, and keep
+every threshold clearly between the readings a policy may reasonably take (never on one:
+docs/tasks.md, "Deviations from CaP"). Distances are metres in the table plane (xy)
+unless named `_Z`; angles are degrees.
 """
 
 from __future__ import annotations
@@ -28,20 +29,26 @@ LINE_MAX_RESIDUAL = 0.025
 LINE_AXIS_ANGLE = 15.0
 LINE_DIAGONAL_ANGLE = (30.0, 60.0)
 # "A little" / "a lot" from a bowl's centre, within DIRECTION_CONE of the direction.
-A_LITTLE_RANGE = (0.05, 0.15)
-A_LOT_MIN = 0.20
+# Natural readings: "a little" 0.05 or 0.10 m (our prompts show 0.1), "a lot" 0.20, 0.25
+# or 0.30 m; each bound sits halfway between two readings, and 0.15 m is neither.
+A_LITTLE_RANGE = (0.025, 0.125)
+A_LOT_MIN = 0.175
 DIRECTION_CONE = 30.0
-# A non-target object that moved more than this is reported as disturbed (diagnostic only).
-DISTURBED_XY = 0.03
+# An object the instruction did not ask to move that moved more than this in xy is
+# disturbed, and fails strict success. The oracle on table6 (1100 episodes, 2404 such
+# objects) moved them by at most 0.07 mm (bowls are fixed, as in CaP); 1 cm is far above
+# that settling noise and a quarter of a block width, far below any deliberate move.
+DISTURBED_XY = 0.01
 
 # --- sampling (what makes an instruction unambiguous and doable) -----------------------
 # Closest vs next closest, nth vs its neighbours, side-of-bowl offsets: at least this apart.
 RELATION_MARGIN = 0.05
 # Nothing spawns this close to a point the task sends a block to (bowl radius + a block).
 TARGET_CLEARANCE = 0.10
-# Where "a little" / "a lot" targets are checked to be reachable and clear when sampling.
-A_LITTLE_PROBE = 0.10
-A_LOT_PROBE = 0.25
+# The readings of "a little" / "a lot" the sampler keeps reachable and clear of other
+# objects (so every natural reading can be carried out); the oracle uses the last.
+A_LITTLE_PROBES = (0.05, 0.10)
+A_LOT_PROBES = (0.20, 0.25)
 # Targets must fall inside this square (the `denormalize_xy` square, well within reach).
 REACHABLE_X = (-0.25, 0.25)
 REACHABLE_Y = (-0.75, -0.25)

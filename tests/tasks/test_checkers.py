@@ -178,7 +178,7 @@ def test_magnitude_a_little():
     bx, by = xy_of(ep, bowl)
     assert judge(ep, {block: (bx - 0.10, by)}).success
     assert not judge(ep, {block: (bx - 0.25, by)}).success  # a lot, asked a little
-    assert not judge(ep, {block: (bx - 0.03, by)}).success  # inside the bowl
+    assert not judge(ep, {block: (bx - 0.01, by)}).success  # dropped in the bowl
 
 
 def test_corner_distance_to_bowl():
@@ -222,15 +222,18 @@ def test_line_horizontal_and_vertical():
         assert not judge(lined, line_moves(ep.goal.blocks, (-0.1, -0.6), wrong)).success
 
 
-def test_disturbed_objects_are_reported_not_failed():
+def test_disturbed_objects_fail_strict_and_pass_lenient():
     ep = find_episode(SEEN_SEEN, "pick_place", lambda e: e.goal.target.endswith("bowl")
                       and len(e.scene.names("block")) >= 2)
     bystander = next(b for b in ep.scene.names("block") if b != ep.goal.block)
     bx, by = xy_of(ep, bystander)
     result = judge(ep, {ep.goal.block: tuple(xy_of(ep, ep.goal.target)),
                         bystander: (bx + 0.05, by)})
-    assert result.success and result.disturbed == (bystander,)
-    assert judge(ep, {ep.goal.block: tuple(xy_of(ep, ep.goal.target))}).disturbed == ()
+    assert (result.success, result.lenient, result.kind) == (False, True, "collateral")
+    assert result.disturbed == (bystander,) and "did not ask" in result.reason
+    nudged = judge(ep, {ep.goal.block: tuple(xy_of(ep, ep.goal.target)),
+                        bystander: (bx + 0.009, by)})  # under DISTURBED_XY: settling, not a move
+    assert (nudged.success, nudged.disturbed, nudged.kind) == (True, (), None)
 
 
 def test_missing_object_fails_with_reason():

@@ -82,6 +82,13 @@ GOLDEN = {
         [("brown block", 0.0683, -0.5642), ("brown bowl", -0.0885, -0.4539),
          ("cyan bowl", 0.1432, -0.328)],
     ),
+    # Re-sampled when the sampler began keeping every natural reading of "a lot" (0.20 and
+    # 0.25 m) clear: before, the 0.20 m point lay 9.8 cm from the gray block.
+    ("unseen_attributes_unseen_instructions", "magnitude_direction_of_bowl", 5): (
+        "Pick up the cyan block and place it a lot to the right of the pink bowl",
+        [("cyan block", 0.1378, -0.6324), ("cyan bowl", -0.0876, -0.5329),
+         ("pink bowl", -0.1976, -0.3196)],
+    ),
     ("unseen_attributes_unseen_instructions", "line", 2): (
         "Put all the blocks in a diagonal line",
         [("pink block", -0.0786, -0.4738), ("brown block", -0.1702, -0.6352),
@@ -170,10 +177,13 @@ def test_targets_are_clear_and_reachable():
         gaps = [np.linalg.norm(xy(e, n) - place) for n in e.scene.names()]
         assert min(gaps) >= tol.TARGET_CLEARANCE
     for e in of("magnitude_direction_of_bowl"):
-        reach = tol.A_LOT_PROBE if e.attributes["magnitude"] == "a lot" else tol.A_LITTLE_PROBE
-        target = xy(e, e.goal.bowl) + reach * np.array(DIRECTION_VECTORS[e.goal.direction])
-        assert tol.REACHABLE_X[0] <= target[0] <= tol.REACHABLE_X[1]
-        assert tol.REACHABLE_Y[0] <= target[1] <= tol.REACHABLE_Y[1]
+        readings = tol.A_LOT_PROBES if e.attributes["magnitude"] == "a lot" else tol.A_LITTLE_PROBES
+        for reach in readings:  # every natural reading can be carried out
+            target = xy(e, e.goal.bowl) + reach * np.array(DIRECTION_VECTORS[e.goal.direction])
+            assert tol.REACHABLE_X[0] <= target[0] <= tol.REACHABLE_X[1]
+            assert tol.REACHABLE_Y[0] <= target[1] <= tol.REACHABLE_Y[1]
+            others = [n for n in e.scene.names() if n not in (e.goal.block, e.goal.bowl)]
+            assert all(np.linalg.norm(xy(e, n) - target) >= tol.TARGET_CLEARANCE for n in others)
 
 
 def test_bad_cells_are_config_errors():
