@@ -40,6 +40,7 @@ from rich.progress import (
 )
 
 from capbench.config import RunConfig, config_diff, parse_config
+from capbench.contamination import Contamination, scan_config
 from capbench.episode import EpisodeKey, EpisodeRunner, failed_record, key_of, plan_episodes
 from capbench.errors import RunError
 from capbench.executors import ExecutionStats, RunnerFactory, build_executor
@@ -78,6 +79,9 @@ class Manifest(BaseModel):
     host: str = ""
     executor: str = "local"
     workers: int = 1
+    contamination: Contamination | None = Field(
+        default=None, description="Unseen-split words in the prompts in use and the cells they "
+        "affect (None: the strategy shows no prompt).")
 
 
 @dataclass(frozen=True)
@@ -267,6 +271,7 @@ def _start_manifest(
         host=socket.gethostname(),
         executor=config.execution.executor,
         workers=config.execution.workers,
+        contamination=scan_config(config),
     )
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 from enum import Enum
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 from rich.console import Console
@@ -13,12 +13,20 @@ from rich.console import Console
 from capbench.commands import run_cli
 from capbench.errors import CapbenchError
 
+if TYPE_CHECKING:
+    from capbench.record import EpisodeRecord
+
 console = Console()
 
 
 class PaperChoice(str, Enum):
     fig2 = "fig2"
     table6 = "table6"
+
+
+class GradingChoice(str, Enum):
+    strict = "strict"
+    lenient = "lenient"
 
 
 class Format(str, Enum):
@@ -39,11 +47,12 @@ def _write(text: str, output: Path | None) -> None:
 
 
 def _report(runs: list[Path], paper: PaperChoice | None, fmt: Format, output: Path | None,
-            plot: Path | None, images: bool, gallery_max: int, image_size: int) -> None:
+            plot: Path | None, images: bool, gallery_max: int, image_size: int,
+            grading: GradingChoice) -> None:
     from capbench import report as rep
 
     report = rep.build_report([rep.load_run(path) for path in runs],
-                              paper.value if paper else None)
+                              paper.value if paper else None, grading.value)
     if fmt is Format.table and output is None:
         console.print(rep.to_rich(report))
     elif fmt is Format.table:
@@ -84,6 +93,7 @@ def _show(run_dir: Path, episode_id: str, images_dir: Path | None, image_size: i
         f"[bold]{record.instruction}[/]\n"
         f"strategy {record.strategy} · model {record.model} · seed {record.seed}\n"
         f"outcome [bold]{record.outcome}[/]: {record.reason}\n"
+        + _grading_line(record) +
         f"{usage.calls} LLM calls, {usage.prompt_tokens}+{usage.completion_tokens} tokens, "
         f"cost {cost}{f', {usage.replayed_calls} replayed' if usage.replayed_calls else ''}; "
         f"{record.actions} actions, {record.sim_steps} sim steps, {record.timings.total_s:.1f} s"
@@ -122,6 +132,9 @@ def register(app: typer.Typer) -> None:
             help="Layout and published columns; default: fig2 when the runs fit in it, "
             "else table6.")] = None,
         fmt: Annotated[Format, typer.Option("--format", help="Output format.")] = Format.table,
+        grading: Annotated[GradingChoice, typer.Option(
+            help="strict: the goal holds and nothing else moved; lenient: the goal only "
+            "(closest to CaP's check).")] = GradingChoice.strict,
         output: Annotated[Path | None, typer.Option(
             "--output", "-o", help="Write to this file instead of stdout.")] = None,
         plot: Annotated[Path | None, typer.Option(help="Also write a bar chart PNG.")] = None,
@@ -132,7 +145,8 @@ def register(app: typer.Typer) -> None:
         image_size: Annotated[int, typer.Option(min=32, help="HTML image side, pixels.")] = 200,
     ) -> None:
         """Success per template, beside the paper's numbers, with 95 % intervals."""
-        run_cli(lambda: _report(runs, paper, fmt, output, plot, images, gallery_max, image_size))
+        run_cli(lambda: _report(runs, paper, fmt, output, plot, images, gallery_max, image_size,
+                                grading))
 
     @app.command("show")
     def show(
@@ -144,3 +158,14 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """One episode: instruction, code, trace and outcome."""
         run_cli(lambda: _show(run, episode_id, images, image_size))
+
+
+def _grading_line(record: EpisodeRecord) -> str:
+    """Strict and lenient verdicts, the failure kind and repairs, for `capbench show`."""
+    from capbench.tasks.grading import FAILURE_KIND_TEXT
+
+    kind = "" if record.failure_kind is None else (
+        f"; failure kind: {FAILURE_KIND_TEXT[record.failure_kind]}"
+        + (f" ({record.error_type})" if record.error_type else ""))
+    return (f"strict {'pass' if record.success else 'fail'}, lenient "
+            f"{'pass' if record.lenient else 'fail'}{kind}; {record.repairs} repairs\n")

@@ -13,6 +13,7 @@ from rich.table import Table
 from capbench.commands import err_console, run_cli
 
 if TYPE_CHECKING:
+    from capbench.config import RunConfig
     from capbench.runner import RunSummary
 
 console = Console()
@@ -65,6 +66,7 @@ def run_command(
     def go() -> runner.RunSummary:
         cfg = load_config(config, overrides)
         check_runnable(cfg)
+        _warn_contamination(cfg)
         return runner.run(cfg, limit=limit, resume=resume, retry_errors=retry_errors,
                           progress=progress)
 
@@ -125,8 +127,24 @@ def validate_command(
             f"{cfg.strategy.name}, model {cfg.model_name}, output {cfg.output_dir}",
             highlight=False, soft_wrap=True,
         )
+        _warn_contamination(cfg)
         if show:
             console.print(yaml.safe_dump(cfg.resolved(), sort_keys=False), highlight=False,
                           soft_wrap=True)
 
     run_cli(go)
+
+
+def _warn_contamination(cfg: RunConfig) -> None:
+    """Name each unseen-split word in the prompts in use; a warning, never a failure."""
+    from capbench.contamination import scan_config
+
+    found = scan_config(cfg)
+    if found is None or not found.hits:
+        return
+    err_console.print(
+        f"[yellow]contamination:[/] the prompts in use show {len(found.hits)} unseen-split "
+        f"word(s); {len(found.cells)} cell(s) are marked contaminated in the manifest and the "
+        "report: " + ", ".join(found.cells), highlight=False, soft_wrap=True)
+    for line in found.lines():
+        err_console.print(f"  {line}", highlight=False, markup=False, soft_wrap=True)

@@ -13,6 +13,11 @@ from typing import Literal
 from capbench.record import OUTCOMES
 from capbench.report.paper import PAPER_EPISODES_PER_CELL, PAPER_TITLES, SPLIT_TITLES
 from capbench.report.tables import CellStat, PairStat, Report, RunColumn, RunSummary
+from capbench.tasks.grading import FAILURE_KIND_TEXT, FAILURE_KINDS
+from capbench.tasks.tolerances import DISTURBED_XY
+
+# Marks a run's cell whose prompts showed the cell's unseen words (see the footnote).
+CONTAMINATED = "†"
 
 RowKind = Literal["split", "row", "total", "overall"]
 
@@ -36,13 +41,15 @@ def pct(rate: float | None) -> str:
     return "—" if rate is None else f"{100 * rate:.1f}%"
 
 
-def cell_text(stat: CellStat) -> str:
-    """`80.0% (12/15) [54.8–93.0]`, plus the excluded llm/infra errors when there are any."""
+def cell_text(stat: CellStat, contaminated: bool = False) -> str:
+    """`80.0% (12/15) [54.8–93.0]`, plus the excluded llm/infra errors when there are any;
+    `80.0% (12/15)† [...]` when the cell is contaminated."""
+    mark = CONTAMINATED if contaminated else ""
     if stat.n == 0:
-        text = "— (0/0)"
+        text = f"— (0/0){mark}"
     else:
         assert stat.ci_low is not None and stat.ci_high is not None
-        text = (f"{pct(stat.rate)} ({stat.successes}/{stat.n}) "
+        text = (f"{pct(stat.rate)} ({stat.successes}/{stat.n}){mark} "
                 f"[{100 * stat.ci_low:.1f}–{100 * stat.ci_high:.1f}]")
     return f"{text} +{stat.excluded} excl." if stat.excluded else text
 
@@ -106,7 +113,7 @@ def main_grid(report: Report) -> Grid:
         for row in report.rows_of(split):
             rows.append(GridRow("row", (
                 row.text,
-                *(cell_text(c.cells[row.key]) for c in report.runs),
+                *(cell_text(c.cells[row.key], row.key in c.contaminated) for c in report.runs),
                 *(published_text(p.values[row.key]) for p in report.paper_columns),
                 *(pair_text(c.cells[row.key]) for c in report.comparisons),
             ), cell=f"{row.split}/{row.template}"))
@@ -147,6 +154,41 @@ def summary_grid(report: Report) -> Grid:
     return Grid(headers=headers, rows=rows)
 
 
+def _fraction(k: int, n: int) -> str:
+    return f"{pct(k / n if n else None)} ({k}/{n})"
+
+
+def grading_grid(report: Report) -> Grid:
+    """Per run: strict, lenient and first-attempt success, contamination, and failure kinds.
+
+    Runs are columns and measures are rows, so the grid stays narrow however many kinds.
+    """
+    headers = ("Grading", *(c.label for c in report.runs))
+    rows: list[GridRow] = [
+        GridRow("row", ("success, strict", *(_fraction(c.overall.strict, c.overall.n)
+                                              for c in report.runs))),
+        GridRow("row", ("success, lenient", *(_fraction(c.overall.lenient, c.overall.n)
+                                               for c in report.runs))),
+        GridRow("row", (f"first-attempt success ({report.grading})",
+                        *(_fraction(c.overall.first_attempt, c.overall.n) for c in report.runs))),
+        GridRow("row", ("contaminated cells", *(
+            f"{len(c.contaminated & set(c.cells))}/{len(c.cells)}" for c in report.runs))),
+        GridRow("split", (f"Failure kinds ({report.grading})",) + ("",) * len(report.runs)),
+    ]
+    for kind in FAILURE_KINDS:
+        rows.append(GridRow("row", (FAILURE_KIND_TEXT[kind],
+                                    *(str(c.summary.failure_kinds[kind]) for c in report.runs))))
+        if kind == "code_error":
+            types = dict.fromkeys(t for c in report.runs for t in c.summary.error_types)
+            rows += [GridRow("row", (f"  {t or 'no exception named'}",
+                                     *(str(c.summary.error_types.get(t, 0)) for c in report.runs)))
+                     for t in types]
+    if any(c.summary.unclassified for c in report.runs):
+        rows.append(GridRow("row", ("not classified (version-1 records)",
+                                    *(str(c.summary.unclassified) for c in report.runs))))
+    return Grid(headers=headers, rows=tuple(rows))
+
+
 def footnotes(report: Report) -> tuple[str, ...]:
     """What a reader needs to read the tables right, including every caveat about a run."""
     paper = report.paper.name
@@ -156,6 +198,11 @@ def footnotes(report: Report) -> tuple[str, ...]:
         "'+k excl.'; code_error, rejected and timeout count as failures.",
         f"Published columns: {PAPER_TITLES[paper]}, as printed "
         f"({PAPER_EPISODES_PER_CELL[paper]} episodes per cell); their totals are row means.",
+        "Grading: strict (the goal holds and no object the instruction did not ask to move "
+        f"was displaced by more than {100 * DISTURBED_XY:g} cm; `--grading lenient` for the "
+        "goal only)." if report.grading == "strict" else
+        "Grading: lenient (the goal holds; objects moved that the instruction did not ask "
+        "for are ignored, as CaP could not check them). The default is strict.",
     ]
     if report.comparisons:
         notes.append("Δ (j) − (i): paired difference in success rate of run j over run i "
@@ -185,6 +232,12 @@ def footnotes(report: Report) -> tuple[str, ...]:
                 f"{len(c.outside_layout)} cells outside this layout are not shown "
                 f"(try --paper {other})."
             )
+        if c.contaminated & set(c.cells) and c.run.contamination is not None:
+            found = c.run.contamination
+            notes.append(
+                f"{c.label}: {CONTAMINATED} contaminated: the prompts in use show unseen-split "
+                f"words of these cells, so they are not unseen ({len(found.hits)} hits: "
+                + "; ".join(found.lines(limit=5)) + ").")
         if c.summary.cost_unknown_episodes:
             notes.append(f"{c.label}: some calls had no known price, so the cost is a lower "
                          "bound.")

@@ -2,8 +2,9 @@
 
 Everything is inline (CSS, JS, images as base64 PNG), so the file can be mailed or
 attached to a paper's supplement and opens offline. The gallery is capped: it takes
-episodes round-robin across (run, cell, outcome) groups, so every kind of outcome of
-every cell is shown before any group gets a second example.
+episodes round-robin across (run, cell, outcome, failure kind) groups, so every kind of
+outcome of every cell is shown before any group gets a second example; the gallery
+filters by run, cell, outcome and failure kind.
 """
 
 from __future__ import annotations
@@ -18,21 +19,23 @@ from itertools import zip_longest
 from capbench.errors import CapbenchError
 from capbench.record import OUTCOMES, EpisodeRecord
 from capbench.report.describe import highlight_python, trace_summary
-from capbench.report.grid import Grid, footnotes, main_grid, summary_grid
+from capbench.report.grid import Grid, footnotes, grading_grid, main_grid, summary_grid
 from capbench.report.images import Imager
 from capbench.report.paper import PAPER_TITLES
 from capbench.report.plot import plot_png
 from capbench.report.tables import Report
+from capbench.tasks.grading import FAILURE_KIND_TEXT, FAILURE_KINDS
 
 DEFAULT_GALLERY_MAX = 60
 
 
 def select_gallery(report: Report, limit: int) -> list[tuple[int, EpisodeRecord]]:
-    """Up to `limit` (run index, record) pairs, round-robin over (run, cell, outcome)."""
-    groups: dict[tuple[int, str, str, str], list[EpisodeRecord]] = {}
+    """Up to `limit` (run index, record) pairs, round-robin over (run, cell, outcome, kind)."""
+    groups: dict[tuple[int, str, str, str, str], list[EpisodeRecord]] = {}
     for i, column in enumerate(report.runs):
         for record in sorted(column.run.records, key=lambda r: (r.split, r.template, r.index)):
-            groups.setdefault((i, record.split, record.template, record.outcome), []).append(record)
+            key = (i, record.split, record.template, record.outcome, record.failure_kind or "")
+            groups.setdefault(key, []).append(record)
     ordered = sorted(groups.items(), key=lambda item: item[0])
     chosen: list[tuple[int, EpisodeRecord]] = []
     for layer in zip_longest(*(records for _, records in ordered)):
@@ -94,16 +97,27 @@ def _episode_html(run_index: int, label: str, record: EpisodeRecord,
     trace_html = (f"<details><summary>trace ({len(trace)} events)</summary><ol class=\"trace\">"
                   + "".join(f"<li>{_e(line)}</li>" for line in trace)
                   + "</ol></details>") if trace else ""
+    kind = record.failure_kind or ""
+    kind_html = f'<span class="kind">{_e(_kind_label(record))}</span>' if kind else ""
     return (
         f'<article class="episode" data-run="{run_index}" '
-        f'data-cell="{_e(record.split)}/{_e(record.template)}" data-outcome="{_e(record.outcome)}">'
+        f'data-cell="{_e(record.split)}/{_e(record.template)}" data-outcome="{_e(record.outcome)}" '
+        f'data-kind="{_e(kind)}">'
         f"<header><code>{_e(record.id)}</code>"
         f'<span class="outcome outcome-{_e(record.outcome)}">{_e(record.outcome)}</span>'
-        f"<span>{_e(label)}</span></header>"
+        f"{kind_html}<span>{_e(label)}</span></header>"
         f'<p class="instruction">{_e(record.instruction)}</p>'
         f'<p class="reason">{_e(record.reason)}</p>'
         f"{_images_html(record, imager)}{code}{trace_html}</article>"
     )
+
+
+def _kind_label(record: EpisodeRecord) -> str:
+    kind = record.failure_kind
+    if kind is None:
+        return ""
+    text = FAILURE_KIND_TEXT[kind]
+    return f"{text}: {record.error_type}" if kind == "code_error" and record.error_type else text
 
 
 def _options(values: Iterator[tuple[str, str]]) -> str:
@@ -127,6 +141,7 @@ def render_html(report: Report, *, imager: Imager | None,
         "subtitle": subtitle,
         "main_table": _table(main_grid(report), range(1, 1 + len(report.runs))),
         "summary_table": _table(summary_grid(report)),
+        "grading_table": _table(grading_grid(report)),
         "notes": "".join(f"<li>{_e(note)}</li>" for note in footnotes(report)),
         "chart": _png_img(plot_png(report), "success rate by template"),
         "gallery_note": _e(f"{len(chosen)} of {total} episodes, chosen to cover every run, cell "
@@ -134,6 +149,7 @@ def render_html(report: Report, *, imager: Imager | None,
         "run_options": _options((str(i), label) for i, label in enumerate(labels)),
         "cell_options": _options((f"{s}/{t}", f"{s}/{t}") for s, t in cells),
         "outcome_options": _options((o, o) for o in OUTCOMES),
+        "kind_options": _options((k, FAILURE_KIND_TEXT[k]) for k in FAILURE_KINDS),
         "episodes": "\n".join(_episode_html(i, labels[i], record, imager) for i, record in chosen),
     }
     page = resources.files("capbench.report").joinpath("page.html").read_text(encoding="utf-8")

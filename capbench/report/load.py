@@ -19,6 +19,7 @@ from typing import Any
 import yaml
 from pydantic import ValidationError
 
+from capbench.contamination import Contamination
 from capbench.errors import CapbenchError
 from capbench.record import READABLE_VERSIONS, RECORD_VERSION, EpisodeRecord
 
@@ -52,6 +53,15 @@ class Run:
     end: datetime | None
     torn_last_line: bool
     superseded_lines: int
+    contamination: Contamination | None = None
+
+    @property
+    def contaminated_cells(self) -> frozenset[tuple[str, str]]:
+        """(split, template) of every cell whose prompts showed its unseen words."""
+        if self.contamination is None:
+            return frozenset()
+        return frozenset((split, template) for split, _, template
+                         in (key.partition("/") for key in self.contamination.cells))
 
     @property
     def limited(self) -> bool:
@@ -163,6 +173,14 @@ def _planned(manifest: dict[str, Any]) -> int | None:
     return None
 
 
+def _contamination(manifest: dict[str, Any]) -> Contamination | None:
+    """The manifest's contamination scan; None when absent (older runs, the oracle) or damaged."""
+    try:
+        return Contamination.model_validate(manifest["contamination"])
+    except (KeyError, ValidationError):
+        return None
+
+
 def load_run(path: Path | str) -> Run:
     """Read the run in directory `path`; `RunLoadError` when it is not a readable run."""
     run_dir = Path(path)
@@ -201,4 +219,5 @@ def load_run(path: Path | str) -> Run:
         end=_time(manifest.get("ended", manifest.get("end"))),
         torn_last_line=torn,
         superseded_lines=len(lines) - len(by_id),
+        contamination=_contamination(manifest),
     )

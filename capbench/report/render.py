@@ -14,7 +14,7 @@ from rich.console import Console, Group
 from rich.table import Table
 from rich.text import Text
 
-from capbench.report.grid import Grid, footnotes, main_grid, summary_grid
+from capbench.report.grid import Grid, footnotes, grading_grid, main_grid, summary_grid
 from capbench.report.paper import PAPER_TITLES, SPLIT_TITLES
 from capbench.report.tables import CellStat, PairStat, Report, RunColumn
 
@@ -53,6 +53,7 @@ def to_rich(report: Report, *, split_interval: bool = True) -> Group:
                    f"Success by template, in the layout of {PAPER_TITLES[report.paper.name]}",
                    split_interval),
         _rich_grid(summary_grid(report), "Runs", split_interval),
+        _rich_grid(grading_grid(report), "Grading and failure kinds", split_interval),
         notes,
     )
 
@@ -84,6 +85,7 @@ def _md_grid(grid: Grid) -> list[str]:
 def to_markdown(report: Report) -> str:
     """Both tables and the footnotes, as GitHub-flavoured markdown."""
     lines = _md_grid(main_grid(report)) + [""] + _md_grid(summary_grid(report)) + [""]
+    lines += _md_grid(grading_grid(report)) + [""]
     lines += [f"{i}. {note}" for i, note in enumerate(footnotes(report), 1)]
     return "\n".join(lines) + "\n"
 
@@ -92,9 +94,16 @@ def _num(value: float | None, digits: int = 4) -> str:
     return "" if value is None else f"{value:.{digits}f}"
 
 
-def _stat_fields(stat: CellStat) -> list[str]:
+def _stat_fields(stat: CellStat, contaminated: bool = False) -> list[str]:
     return [_num(None if stat.rate is None else 100 * stat.rate, 1), str(stat.successes),
-            str(stat.n), _num(stat.ci_low), _num(stat.ci_high), str(stat.excluded)]
+            str(stat.n), _num(stat.ci_low), _num(stat.ci_high), str(stat.excluded),
+            str(stat.strict), str(stat.lenient), str(stat.first_attempt),
+            "yes" if contaminated else ""]
+
+
+_STAT_COLUMNS = ("success %", "successes", "n", "ci95 low", "ci95 high", "excluded",
+                 "strict successes", "lenient successes", "first-attempt successes",
+                 "contaminated")
 
 
 def _pair_fields(stat: PairStat) -> list[str]:
@@ -106,8 +115,7 @@ def to_csv(report: Report) -> str:
     """One line per template (and per split total), one group of columns per run."""
     header = ["split", "template", "text"]
     for c in report.runs:
-        header += [f"{c.label} {field}" for field in
-                   ("success %", "successes", "n", "ci95 low", "ci95 high", "excluded")]
+        header += [f"{c.label} {field}" for field in _STAT_COLUMNS]
     header += [f"{p.label} (published) %" for p in report.paper_columns]
     for c in report.comparisons:
         header += [f"{c.other} vs {c.base} {field}" for field in ("diff pts", "p", "pairs")]
@@ -118,7 +126,7 @@ def to_csv(report: Report) -> str:
         for row in report.rows_of(split):
             line = [split, row.template, row.text]
             for c in report.runs:
-                line += _stat_fields(c.cells[row.key])
+                line += _stat_fields(c.cells[row.key], row.key in c.contaminated)
             line += [_num(p.values[row.key], 1) for p in report.paper_columns]
             for comparison in report.comparisons:
                 line += _pair_fields(comparison.cells[row.key])
@@ -133,10 +141,16 @@ def to_csv(report: Report) -> str:
     return out.getvalue()
 
 
-def _cell_json(split: str, template: str, stat: CellStat) -> dict[str, Any]:
-    return {"split": split, "template": template, "n": stat.n, "successes": stat.successes,
+def _cell_json(split: str, template: str, stat: CellStat,
+               contaminated: bool | None = None) -> dict[str, Any]:
+    """A cell (or a total): `successes` under the report's grading, and both gradings."""
+    data = {"split": split, "template": template, "n": stat.n, "successes": stat.successes,
             "success_rate": stat.rate, "ci_low": stat.ci_low, "ci_high": stat.ci_high,
-            "excluded": stat.excluded}
+            "excluded": stat.excluded, "strict_successes": stat.strict,
+            "lenient_successes": stat.lenient, "first_attempt_successes": stat.first_attempt}
+    if contaminated is not None:
+        data["contaminated"] = contaminated
+    return data
 
 
 def _pair_json(stat: PairStat) -> dict[str, Any]:
@@ -152,10 +166,15 @@ def _run_json(report: Report, c: RunColumn) -> dict[str, Any]:
         "model": run.model, "backend": run.backend, "status": run.status,
         "complete": run.complete, "planned": run.planned, "limit": run.limit,
         "episodes": len(run.records),
-        "cells": [_cell_json(row.split, row.template, c.cells[row.key]) for row in report.rows],
+        "cells": [_cell_json(row.split, row.template, c.cells[row.key], row.key in c.contaminated)
+                  for row in report.rows],
         "totals": [_cell_json(split, "total", c.split_totals[split]) for split in report.splits],
         "overall": _cell_json("all", "total", c.overall),
         "outcomes": dict(summary.outcomes),
+        "failure_kinds": dict(summary.failure_kinds),
+        "error_types": dict(summary.error_types),
+        "unclassified_failures": summary.unclassified,
+        "contamination": None if run.contamination is None else run.contamination.model_dump(),
         "llm_calls": summary.llm_calls,
         "tokens": summary.tokens,
         "prompt_tokens": summary.prompt_tokens,
@@ -174,6 +193,7 @@ def to_json(report: Report) -> dict[str, Any]:
     """The report as plain data (`runs`, `paper`, `comparisons`, `footnotes`)."""
     return {
         "layout": report.paper.name,
+        "grading": report.grading,
         "runs": [_run_json(report, c) for c in report.runs],
         "paper": [
             {"column": p.column, "label": p.label, "published": True,

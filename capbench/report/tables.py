@@ -5,13 +5,17 @@ JSON, HTML, plot) only formats this model, so the formats cannot disagree.
 
 Counting rule: `llm_error` and `infra_error` episodes are not the policy's fault, so
 they are left out of a cell's n and shown apart (`excluded`); every other outcome is an
-attempt, successful only when the outcome is `success`.
+attempt. Under `strict` grading (the default) an attempt succeeds when its goal holds and
+nothing else moved (`EpisodeRecord.success`); under `lenient`, when its goal holds
+(`EpisodeRecord.lenient`). Both counts are always kept, and so are first-attempt
+successes (no repairs) and, per run, the failure kind of every other attempt.
 """
 
 from __future__ import annotations
 
 from collections import Counter
 from dataclasses import dataclass
+from typing import Literal
 
 from capbench.record import OUTCOMES, RETRYABLE_OUTCOMES, EpisodeRecord, Outcome
 from capbench.report.load import Run
@@ -25,26 +29,40 @@ from capbench.report.paper import (
     load_paper,
 )
 from capbench.report.stats import mcnemar_exact, wilson_interval
+from capbench.tasks.grading import FAILURE_KINDS, FailureKind
+
+Grading = Literal["strict", "lenient"]
+GRADINGS: tuple[Grading, ...] = ("strict", "lenient")
+
+
+def succeeded(record: EpisodeRecord, grading: Grading) -> bool:
+    """Whether an episode counts as a success under `grading`."""
+    return record.lenient if grading == "lenient" else record.success
 
 
 @dataclass(frozen=True)
 class CellStat:
-    """Successes out of n attempts, with the 95 % Wilson interval (None when n is 0)."""
+    """Successes out of n attempts under the report's grading, with the 95 % Wilson
+    interval (None when n is 0); `strict`, `lenient` and `first_attempt` count both gradings
+    and the successes that needed no repair."""
 
     n: int
     successes: int
     excluded: int
     ci_low: float | None
     ci_high: float | None
+    strict: int = 0
+    lenient: int = 0
+    first_attempt: int = 0
 
     @property
     def rate(self) -> float | None:
         return self.successes / self.n if self.n else None
 
     @classmethod
-    def count(cls, records: list[EpisodeRecord]) -> CellStat:
+    def count(cls, records: list[EpisodeRecord], grading: Grading = "strict") -> CellStat:
         attempts = [r for r in records if r.outcome not in RETRYABLE_OUTCOMES]
-        successes = sum(r.outcome == "success" for r in attempts)
+        successes = sum(succeeded(r, grading) for r in attempts)
         interval = wilson_interval(successes, len(attempts))
         return cls(
             n=len(attempts),
@@ -52,6 +70,9 @@ class CellStat:
             excluded=len(records) - len(attempts),
             ci_low=interval.low if interval else None,
             ci_high=interval.high if interval else None,
+            strict=sum(r.success for r in attempts),
+            lenient=sum(r.lenient for r in attempts),
+            first_attempt=sum(succeeded(r, grading) and r.repairs == 0 for r in attempts),
         )
 
 
@@ -72,12 +93,13 @@ class PairStat:
         return (self.other_successes - self.base_successes) / self.pairs if self.pairs else None
 
     @classmethod
-    def count(cls, base: list[EpisodeRecord], other: dict[str, EpisodeRecord]) -> PairStat:
+    def count(cls, base: list[EpisodeRecord], other: dict[str, EpisodeRecord],
+              grading: Grading = "strict") -> PairStat:
         pairs = [(b, other[b.id]) for b in base if b.id in other
                  and b.outcome not in RETRYABLE_OUTCOMES
                  and other[b.id].outcome not in RETRYABLE_OUTCOMES]
-        base_ok = [b.outcome == "success" for b, _ in pairs]
-        other_ok = [o.outcome == "success" for _, o in pairs]
+        base_ok = [succeeded(b, grading) for b, _ in pairs]
+        other_ok = [succeeded(o, grading) for _, o in pairs]
         only_base = sum(b and not o for b, o in zip(base_ok, other_ok, strict=True))
         only_other = sum(o and not b for b, o in zip(base_ok, other_ok, strict=True))
         return cls(
@@ -92,9 +114,17 @@ class PairStat:
 
 @dataclass(frozen=True)
 class RunSummary:
-    """Per-run totals: outcome counts, LLM usage, cost and time."""
+    """Per-run totals: outcome and failure-kind counts, LLM usage, cost and time.
+
+    `failure_kinds` counts the attempts that did not succeed under the report's grading;
+    `error_types` splits `code_error` by exception class ("" when none was named);
+    `unclassified` are failures of version-1 records, which did not say what failed.
+    """
 
     outcomes: dict[Outcome, int]
+    failure_kinds: dict[FailureKind, int]
+    error_types: dict[str, int]
+    unclassified: int
     llm_calls: int
     prompt_tokens: int
     completion_tokens: int
@@ -109,11 +139,18 @@ class RunSummary:
         return self.prompt_tokens + self.completion_tokens
 
     @classmethod
-    def count(cls, run: Run) -> RunSummary:
+    def count(cls, run: Run, grading: Grading = "strict") -> RunSummary:
         outcomes = Counter(r.outcome for r in run.records)
+        failed = [r for r in run.records
+                  if r.outcome not in RETRYABLE_OUTCOMES and not succeeded(r, grading)]
+        kinds = Counter(r.failure_kind for r in failed)
+        error_types = Counter(r.error_type or "" for r in failed if r.failure_kind == "code_error")
         usages = [r.usage for r in run.records]
         return cls(
             outcomes={o: outcomes.get(o, 0) for o in OUTCOMES},
+            failure_kinds={k: kinds.get(k, 0) for k in FAILURE_KINDS},
+            error_types=dict(error_types.most_common()),
+            unclassified=kinds.get(None, 0),
             llm_calls=sum(u.calls for u in usages),
             prompt_tokens=sum(u.prompt_tokens for u in usages),
             completion_tokens=sum(u.completion_tokens for u in usages),
@@ -136,6 +173,7 @@ class RunColumn:
     overall: CellStat
     summary: RunSummary
     outside_layout: dict[CellKey, int]
+    contaminated: frozenset[CellKey] = frozenset()
 
 
 @dataclass(frozen=True)
@@ -159,6 +197,7 @@ class Report:
     runs: tuple[RunColumn, ...]
     comparisons: tuple[Comparison, ...]
     unpaired: tuple[str, ...] = ()  # runs sharing no attempted episode with the first
+    grading: Grading = "strict"
 
     @property
     def paper_columns(self) -> tuple[PaperColumn, ...]:
@@ -199,25 +238,28 @@ def _labels(runs: list[Run]) -> list[str]:
             for label, run in zip(base, runs, strict=True)]
 
 
-def _run_column(run: Run, label: str, rows: tuple[LayoutRow, ...]) -> RunColumn:
+def _run_column(run: Run, label: str, rows: tuple[LayoutRow, ...],
+                grading: Grading) -> RunColumn:
     groups = _group(run.records)
     keys = {row.key for row in rows}
     in_layout = [r for r in run.records if (r.split, r.template) in keys]
     return RunColumn(
         run=run,
         label=label,
-        cells={row.key: CellStat.count(groups.get(row.key, [])) for row in rows},
+        cells={row.key: CellStat.count(groups.get(row.key, []), grading) for row in rows},
         split_totals={
-            split: CellStat.count([r for r in in_layout if r.split == split])
+            split: CellStat.count([r for r in in_layout if r.split == split], grading)
             for split in dict.fromkeys(row.split for row in rows)
         },
-        overall=CellStat.count(in_layout),
-        summary=RunSummary.count(run),
+        overall=CellStat.count(in_layout, grading),
+        summary=RunSummary.count(run, grading),
         outside_layout={key: len(recs) for key, recs in groups.items() if key not in keys},
+        contaminated=run.contaminated_cells,
     )
 
 
-def _comparison(base: RunColumn, other: RunColumn, rows: tuple[LayoutRow, ...]) -> Comparison:
+def _comparison(base: RunColumn, other: RunColumn, rows: tuple[LayoutRow, ...],
+                grading: Grading) -> Comparison:
     keys = {row.key for row in rows}
     base_records = [r for r in base.run.records if (r.split, r.template) in keys]
     others = {r.id: r for r in other.run.records}
@@ -225,27 +267,32 @@ def _comparison(base: RunColumn, other: RunColumn, rows: tuple[LayoutRow, ...]) 
     return Comparison(
         base=base.label,
         other=other.label,
-        cells={row.key: PairStat.count(groups.get(row.key, []), others) for row in rows},
+        cells={row.key: PairStat.count(groups.get(row.key, []), others, grading)
+               for row in rows},
         split_totals={
-            split: PairStat.count([r for r in base_records if r.split == split], others)
+            split: PairStat.count([r for r in base_records if r.split == split], others, grading)
             for split in dict.fromkeys(row.split for row in rows)
         },
-        overall=PairStat.count(base_records, others),
+        overall=PairStat.count(base_records, others, grading),
     )
 
 
-def build_report(runs: list[Run], paper: PaperName | None = None) -> Report:
+def build_report(runs: list[Run], paper: PaperName | None = None,
+                 grading: Grading = "strict") -> Report:
     """Count every cell of every run in the layout of `paper` (chosen from the runs if None).
 
     Each run after the first is compared with the first on the episodes they share.
     """
     if paper is not None and paper not in PAPERS:
         raise ValueError(f"unknown paper {paper!r}; expected one of {', '.join(PAPERS)}")
+    if grading not in GRADINGS:
+        raise ValueError(f"unknown grading {grading!r}; expected one of {', '.join(GRADINGS)}")
     layout = load_paper(paper or choose_paper(runs))
     rows = layout.rows
-    columns = tuple(_run_column(run, label, rows)
+    columns = tuple(_run_column(run, label, rows, grading)
                     for run, label in zip(runs, _labels(runs), strict=True))
-    compared = [_comparison(columns[0], other, rows) for other in columns[1:]]
+    compared = [_comparison(columns[0], other, rows, grading) for other in columns[1:]]
     return Report(paper=layout, rows=rows, splits=layout.splits, runs=columns,
                   comparisons=tuple(c for c in compared if c.overall.pairs),
-                  unpaired=tuple(c.other for c in compared if not c.overall.pairs))
+                  unpaired=tuple(c.other for c in compared if not c.overall.pairs),
+                  grading=grading)
