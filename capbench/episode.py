@@ -20,7 +20,15 @@ from typing import TYPE_CHECKING, Any
 from capbench.errors import CodeProcessFailure, LLMError
 from capbench.llm.base import EpisodeLLM
 from capbench.policy.base import llm_call_event
-from capbench.record import EpisodeRecord, ObjectRecord, Outcome, PoseRecord, Timings, Usage
+from capbench.record import (
+    EpisodeRecord,
+    ObjectRecord,
+    Outcome,
+    PoseRecord,
+    Timings,
+    Usage,
+)
+from capbench.tasks.grading import classify_policy
 
 if TYPE_CHECKING:
     from capbench.config import RunConfig
@@ -106,16 +114,22 @@ class EpisodeRunner:
                 trace=result.trace + api.trace,
                 final_state=[PoseRecord.from_pose(p) for p in final.objects],
             )
-            if result.status == "completed":
+            fields["repairs"] = result.repairs
+            kind, error_type = classify_policy(result.status, result.code, result.error)
+            if result.status == "completed" and kind is None:
                 check = get_template(episode.template).check(episode, final)
                 outcome: Outcome = "success" if check.success else "failure"
-                fields.update(reason=check.reason, disturbed=list(check.disturbed))
+                fields.update(reason=check.reason, disturbed=list(check.disturbed),
+                              lenient=check.lenient, failure_kind=check.kind)
             else:
-                outcome = result.status
-                fields["reason"] = result.error or result.status
+                outcome = "failure" if result.status == "completed" else result.status
+                fields.update(reason=result.error or result.status, failure_kind=kind,
+                              error_type=error_type)
         except CodeProcessFailure as exc:
             outcome, fields["reason"] = exc.status, exc.reason
-            fields.update(code=exc.code, trace=exc.trace + (api.trace if api else []))
+            kind, error_type = classify_policy(exc.status, exc.code, exc.reason)
+            fields.update(code=exc.code, trace=exc.trace + (api.trace if api else []),
+                          failure_kind=kind, error_type=error_type)
         except LLMError as exc:
             outcome, fields["reason"] = "llm_error", str(exc)
             fields["trace"] = [llm_call_event(call) for call in llm.calls] if llm else []

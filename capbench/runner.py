@@ -40,6 +40,7 @@ from rich.progress import (
 )
 
 from capbench.config import RunConfig, config_diff, parse_config
+from capbench.contamination import Contamination, scan_config
 from capbench.episode import EpisodeKey, EpisodeRunner, failed_record, key_of, plan_episodes
 from capbench.errors import RunError
 from capbench.executors import ExecutionStats, RunnerFactory, build_executor
@@ -81,6 +82,9 @@ class Manifest(BaseModel):
     isolation: dict[str, bool | str] | None = Field(
         default=None, description="Which layers around model code held on this machine "
                                   "(process, seccomp, rlimits, namespaces), probed at start.")
+    contamination: Contamination | None = Field(
+        default=None, description="Unseen-split words in the prompts in use and the cells they "
+        "affect (None: the strategy shows no prompt).")
 
 
 @dataclass(frozen=True)
@@ -271,6 +275,7 @@ def _start_manifest(
         executor=config.execution.executor,
         workers=config.execution.workers,
         isolation=_isolation(),
+        contamination=scan_config(config),
     )
 
 
