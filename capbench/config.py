@@ -28,9 +28,11 @@ PATH_FIELDS = ("llm.cassette", "output.dir")
 # resumed with different values.
 EXECUTION_ONLY_FIELDS = (
     "execution.workers",
+    "execution.in_flight",
     "execution.executor",
     "execution.ray_address",
     "llm.max_concurrency",
+    "llm.max_cost_usd",
     "output.dir",
 )
 
@@ -87,7 +89,12 @@ class LLMConfig(_Section):
     prices: dict[str, Price] = Field(default_factory=dict, description="model -> Price.")
     timeout_s: float = Field(default=60.0, gt=0, description="Per-request timeout.")
     max_retries: int = Field(default=5, ge=0, description="Retries on rate limits, 5xx, timeouts.")
-    max_concurrency: int = Field(default=4, ge=1, description="Concurrent requests per model.")
+    max_concurrency: int | None = Field(
+        default=None, ge=1, description="Cap on concurrent requests per model across the run; "
+        "default: no cap beyond execution.in_flight.")
+    max_cost_usd: float | None = Field(
+        default=None, gt=0, description="Budget of the run (all invocations) in USD: no new "
+        "model call once spent plus in-flight cost would pass it. Needs a price per model.")
 
     @model_validator(mode="after")
     def _cassette_consistent(self) -> LLMConfig:
@@ -175,7 +182,12 @@ class TasksConfig(_Section):
 class ExecutionConfig(_Section):
     """Where and how episodes run; none of it changes outcomes (but the time limit)."""
 
-    workers: int = Field(default=1, ge=1, description="Worker processes (or Ray tasks in flight).")
+    workers: int = Field(
+        default=1, ge=1, description="Simulator processes (about one per core); Ray actors "
+        "under Ray.")
+    in_flight: int | None = Field(
+        default=None, ge=1, description="Episodes run at once, spread over the workers as "
+        "threads; default: workers. Raise it for latency-bound (model) runs.")
     executor: Literal["local", "ray"] = "local"
     ray_address: str = Field(
         default="local", description="ray.init address, or 'local' to start a local Ray instance."
@@ -187,6 +199,11 @@ class ExecutionConfig(_Section):
         default=DEFAULT_WORKER_MEMORY_BYTES // 2**20, ge=256,
         description="Address-space limit per local worker (capbench.limits); null for none.",
     )
+
+
+    @property
+    def in_flight_episodes(self) -> int:
+        return self.workers if self.in_flight is None else self.in_flight
 
 
 class OutputConfig(_Section):
@@ -212,6 +229,13 @@ class RunConfig(_Section):
     @property
     def output_dir(self) -> Path:
         return self.output.dir if self.output.dir is not None else Path("results") / self.name
+
+    @property
+    def models(self) -> tuple[str, ...]:
+        """Every model the run may call: the main one and the per-agent ones."""
+        if self.llm is None:
+            return ()
+        return tuple(dict.fromkeys([self.llm.model, *self.llm.agent_models.values()]))
 
     @property
     def model_name(self) -> str:

@@ -1,11 +1,14 @@
 """Run one episode inside a worker and turn whatever happened into an `EpisodeRecord`.
 
-A worker builds one `EpisodeRunner` (one PyBullet client, one strategy, one backend) and
-reuses it for every episode it is given; the env is reset fully each episode, so an
-outcome never depends on which worker ran it or what ran before. Nothing an episode does
-escapes as an exception: the checker decides success/failure, the policy's own failures
-map to code_error/rejected/timeout, a failed model call to llm_error and anything else to
-infra_error with the exception's last line (DESIGN.md §8).
+Each episode slot of a worker builds one `EpisodeRunner` (one PyBullet client, one
+strategy) and reuses it for every episode it is given; the env is reset fully each
+episode, so an outcome never depends on which worker or slot ran it or what ran before.
+Runners share nothing, so a worker runs several at once in threads. Nothing an episode
+does escapes as an exception, with one exception: `BudgetExhausted` is not an outcome
+(the episode is cut off, left unrecorded and run again on resume). Otherwise the checker
+decides success/failure, the policy's own failures map to code_error/rejected/timeout, a
+failed model call to llm_error and anything else to infra_error with the exception's
+last line (docs/architecture.md).
 """
 
 from __future__ import annotations
@@ -15,8 +18,8 @@ import traceback
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
-from capbench.errors import LLMError
-from capbench.llm.base import EpisodeLLM
+from capbench.errors import BudgetExhausted, LLMError
+from capbench.llm.base import EpisodeLLM, LLMBackend
 from capbench.policy.base import llm_call_event
 from capbench.record import EpisodeRecord, ObjectRecord, Outcome, PoseRecord, Timings, Usage
 
@@ -68,8 +71,14 @@ def key_of(episode: Episode) -> EpisodeKey:
 class EpisodeRunner:
     """One worker's reusable machinery; call it with an `EpisodeKey` to run that episode."""
 
-    def __init__(self, config: RunConfig, worker: str, *, strategy: Strategy | None = None) -> None:
-        """Build the env, backend and strategy; `strategy` replaces the configured one (tests)."""
+    def __init__(self, config: RunConfig, worker: str, backend: LLMBackend | None = None, *,
+                 strategy: Strategy | None = None) -> None:
+        """Build the env and strategy; `strategy` replaces the configured one (tests).
+
+        `backend` is how the episodes reach a model: in a worker, the run's gateway
+        (`capbench.llm.remote.GatewayClient`). Without one, the configured backend is built
+        here, in this process (single episodes run in the foreground).
+        """
         from capbench.llm import build_backend
         from capbench.policy import build_strategy
         from capbench.sim import TabletopEnv
@@ -80,7 +89,9 @@ class EpisodeRunner:
         self._strategy = strategy or build_strategy(
             config.strategy.name, config.strategy.options, settings
         )
-        self._backend = None if config.llm is None else build_backend(config.llm.backend_spec())
+        if backend is None and config.llm is not None:
+            backend = build_backend(config.llm.backend_spec())
+        self._backend = backend
         self._env = TabletopEnv()
 
     def __call__(self, key: EpisodeKey) -> EpisodeRecord:
@@ -111,6 +122,8 @@ class EpisodeRunner:
             else:
                 outcome = result.status
                 fields["reason"] = result.error or result.status
+        except BudgetExhausted:
+            raise
         except LLMError as exc:
             outcome, fields["reason"] = "llm_error", str(exc)
             fields["trace"] = [llm_call_event(call) for call in llm.calls] if llm else []

@@ -52,3 +52,10 @@ class SandboxRejection(CapbenchError):
 
 class RunError(CapbenchError):
     """Raised when a run cannot start or continue (bad output dir, resume mismatch)."""
+
+
+class BudgetExhausted(LLMError):
+    """Raised by the LLM gateway instead of a call that would take the run past its budget.
+
+    Not an outcome: the episode it cuts off is left unrecorded, and a resume runs it.
+    """

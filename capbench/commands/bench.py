@@ -59,7 +59,7 @@ def run(
 
     def go() -> None:
         from capbench.config import parse_config
-        from capbench.runner import measure_throughput
+        from capbench.throughput import measure_throughput
 
         config = parse_config({
             "name": "bench_run",

@@ -1,9 +1,11 @@
 """Executors run a run's episodes somewhere and stream each result to the runner's sink.
 
 The contract is small so that a local process pool and a Ray cluster are interchangeable:
-an executor gets episode keys and reports every one of them exactly once, either as a
-finished `EpisodeRecord` or as a failure the runner turns into a record (a timeout, a
-worker that died). It never writes files; the runner owns the output directory.
+an executor gets episode keys and reports every one of them it started exactly once: as a
+finished `EpisodeRecord`, as a failure the runner turns into a record (a timeout, a
+worker that died), or as cut off by the budget (not recorded). Once the sink says
+`stopped`, it starts no new episode. It hosts the run's LLM gateway where its workers can
+reach it, and never writes files; the runner owns the output directory.
 """
 
 from __future__ import annotations
@@ -17,16 +19,26 @@ from capbench.record import EpisodeRecord, Outcome
 
 if TYPE_CHECKING:
     from capbench.config import RunConfig
+    from capbench.llm.base import LLMBackend
+    from capbench.llm.gateway import Gateway, GatewayPlan, GatewayStats
 
-# Builds, inside a worker, the callable that runs one episode; `EpisodeRunner` in real runs.
-RunnerFactory = Callable[["RunConfig", str], Callable[[EpisodeKey], EpisodeRecord]]
+# Builds, inside a worker (once per episode slot), the callable that runs one episode, given
+# the backend that reaches the run's gateway; `EpisodeRunner` in real runs.
+RunnerFactory = Callable[
+    ["RunConfig", str, "LLMBackend | None"], Callable[[EpisodeKey], EpisodeRecord]
+]
 
 
 class ResultSink(Protocol):
+    stopped: bool
+
     def record(self, record: EpisodeRecord) -> None: ...
 
     def failed(self, key: EpisodeKey, outcome: Outcome, reason: str, worker: str | None) -> None:
         ...
+
+    def cut_off(self, key: EpisodeKey, reason: str) -> None:
+        """The budget stopped this episode: leave it unrecorded, start nothing new."""
 
 
 @dataclass(frozen=True)
@@ -40,16 +52,22 @@ class ExecutionStats:
 class Executor(Protocol):
     def run(self, keys: Sequence[EpisodeKey], sink: ResultSink) -> ExecutionStats: ...
 
+    def llm_stats(self) -> GatewayStats | None:
+        """The gateway's figures so far (also after an interrupted `run`)."""
 
-def build_executor(config: RunConfig, factory: RunnerFactory = EpisodeRunner) -> Executor:
+
+def build_executor(config: RunConfig, factory: RunnerFactory = EpisodeRunner,
+                   gateway: GatewayPlan | None = None) -> Executor:
+    """The configured executor; `gateway` is None when the run makes no model call."""
     execution = config.execution
     if execution.executor == "ray":
         from capbench.executors.ray_cluster import RayExecutor
 
-        return RayExecutor(config, factory)
+        return RayExecutor(config, factory, gateway)
     from capbench.executors.local import LocalExecutor
 
-    return LocalExecutor(config, factory)
+    local_gateway: Gateway | None = None if gateway is None else gateway.build()
+    return LocalExecutor(config, factory, local_gateway)
 
 
 __all__ = ["ExecutionStats", "Executor", "ResultSink", "RunnerFactory", "build_executor"]

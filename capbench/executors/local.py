@@ -1,213 +1,241 @@
-"""A pool of worker processes on this machine, one PyBullet client each.
+"""A pool of worker processes on this machine, each running several episodes in threads.
 
-Not a `multiprocessing.Pool`: a pool cannot kill one task. Each worker is a spawned
-`Process` with its own `Pipe`; the parent sends an episode key, waits for the record and
-watches the deadline. An episode past its time limit is killed with its worker and
-reported as `timeout`; a worker that dies mid-episode is reported as `infra_error`; both
-are replaced and the pool goes on. Workers ignore SIGINT: Ctrl-C reaches the whole process
-group, and the parent alone decides to stop (it kills the workers on its way out).
+`execution.workers` processes host the simulators (about one per core);
+`execution.in_flight` episodes run at once, spread over them as threads (slots), so a
+latency-bound run keeps many episodes waiting on the model without a process each. The
+run's model calls go to the gateway in this process (`capbench.llm.remote`); workers are
+started with `python -m capbench.executors.worker` and an environment without provider
+keys or settings (`capbench.llm.secrets.worker_environment`).
+
+Not a `multiprocessing.Pool`, which cannot kill one task. The parent sends episode keys,
+collects records and watches every episode's deadline. A thread cannot be killed, so an
+episode past its time limit is reported as `timeout` and its worker is drained: it gets no
+new episodes, its other episodes finish (or reach their own deadlines), and then it is
+killed and replaced. A timeout never kills a sibling episode. A worker that dies is
+replaced, with each of its episodes recorded as `infra_error`. Workers ignore SIGINT:
+Ctrl-C reaches the whole process group, and the parent alone decides to stop.
 """
 
 from __future__ import annotations
 
 import contextlib
-import ctypes
-import multiprocessing
+import json
+import math
 import os
 import signal
+import socket
+import subprocess
 import sys
 import time
 from collections import deque
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from multiprocessing.connection import Connection, wait
-from multiprocessing.process import BaseProcess
 from typing import TYPE_CHECKING, Any
 
-from capbench.episode import EpisodeKey, describe_exception
 from capbench.errors import RunError
 from capbench.executors import ExecutionStats, ResultSink, RunnerFactory
+from capbench.executors.worker import WorkerSetup
+from capbench.llm.secrets import worker_environment
 from capbench.record import EpisodeRecord
 
 if TYPE_CHECKING:
     from capbench.config import RunConfig
+    from capbench.episode import EpisodeKey
+    from capbench.llm.gateway import Gateway, GatewayStats
+    from capbench.llm.remote import GatewayServer
 
 # Workers that die before becoming ready this many times in a row abort the run.
 MAX_STARTUP_DEATHS = 3
 _POLL_S = 0.5
-_PR_SET_PDEATHSIG = 1  # from <sys/prctl.h>
-_CONTEXT = multiprocessing.get_context("spawn")  # no fork: the parent has threads (rich)
-
-
-def _worker_main(
-    conn: Connection, config: RunConfig, factory: RunnerFactory, memory_bytes: int | None,
-    name: str,
-) -> None:
-    """A worker's whole life: start up, say ready, run keys until told to stop."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    _die_with_parent()
-    try:
-        from capbench.limits import apply_worker_limits
-
-        apply_worker_limits(memory_bytes)
-        run_one = factory(config, name)
-    except Exception as exc:
-        conn.send(("init_error", describe_exception(exc)))
-        return
-    conn.send(("ready", ""))
-    while True:
-        try:
-            key = conn.recv()
-        except EOFError:  # the parent is gone
-            return
-        if key is None:
-            return
-        try:
-            conn.send(("record", run_one(key).model_dump_json()))
-        except Exception as exc:  # the runner itself failed: report it, then die
-            conn.send(("crash", describe_exception(exc)))
-            return
-
-
-def _die_with_parent() -> None:
-    """Ask Linux to SIGKILL this worker when the runner dies (even by SIGKILL).
-
-    Otherwise an orphan would finish its episode (or hang in it) with nobody to report to.
-    """
-    if not sys.platform.startswith("linux"):
-        return
-    libc = ctypes.CDLL(None, use_errno=True)
-    libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL)
-    parent = multiprocessing.parent_process()
-    if parent is not None and os.getppid() != parent.pid:  # it died before prctl took effect
-        os._exit(1)
+# glibc gives each thread its own malloc arena (64 MiB of address space each); slots are
+# threads, and the worker runs under an address-space limit.
+_WORKER_ENV_DEFAULTS = {"MALLOC_ARENA_MAX": "2"}
 
 
 @dataclass
 class _Worker:
     name: str
-    process: BaseProcess
+    process: subprocess.Popen[bytes]
     conn: Connection
     ready: bool = False
-    key: EpisodeKey | None = None
-    deadline: float = 0.0
+    draining: bool = False
+    running: dict[str, tuple[EpisodeKey, float]] = field(default_factory=dict)
+    abandoned: set[str] = field(default_factory=set)
+
+
+def slots_per_worker(workers: int, in_flight: int) -> int:
+    return max(1, math.ceil(in_flight / workers))
 
 
 class LocalExecutor:
-    """Runs episodes on `execution.workers` local processes (more than cores is allowed)."""
+    """Runs episodes on `execution.workers` local processes, `in_flight` at a time."""
 
-    def __init__(self, config: RunConfig, factory: RunnerFactory) -> None:
+    def __init__(self, config: RunConfig, factory: RunnerFactory,
+                 gateway: Gateway | None = None) -> None:
         self._config = config
         self._factory = factory
-        self._limit_s = config.execution.episode_time_limit_s
-        mb = config.execution.memory_limit_mb
+        self._gateway = gateway
+        execution = config.execution
+        self._limit_s = execution.episode_time_limit_s
+        self._workers = execution.workers
+        self._slots = slots_per_worker(execution.workers, execution.in_flight_episodes)
+        mb = execution.memory_limit_mb
         self._memory_bytes = None if mb is None else mb * 1024 * 1024
         self._spawned = 0
         self._startup_deaths = 0
+        self._server: GatewayServer | None = None
+
+    def llm_stats(self) -> GatewayStats | None:
+        return None if self._gateway is None else self._gateway.stats()
 
     def run(self, keys: Sequence[EpisodeKey], sink: ResultSink) -> ExecutionStats:
+        from capbench.llm.remote import GatewayServer
+
         start = time.monotonic()
         pending = deque(keys)
-        workers = [self._spawn() for _ in range(min(self._config.execution.workers, len(keys)))]
+        self._server = None if self._gateway is None else GatewayServer(self._gateway)
+        workers: list[_Worker] = []
         ready_s = 0.0
         try:
-            while pending or any(w.key is not None for w in workers):
-                self._dispatch(workers, pending)
+            count = min(self._workers, math.ceil(len(keys) / self._slots))
+            workers.extend(self._spawn() for _ in range(count))
+            while any(w.running for w in workers) or (pending and not sink.stopped):
+                self._dispatch(workers, pending, sink)
                 if not ready_s and workers and all(w.ready for w in workers):
                     ready_s = time.monotonic() - start
                 self._collect(workers, pending, sink)
         except BaseException:
             self._kill(workers)
             raise
+        finally:
+            if self._server is not None:
+                self._server.close()
         self._stop(workers)
         return ExecutionStats(wall_s=time.monotonic() - start, ready_s=ready_s)
 
     def _spawn(self) -> _Worker:
         name = f"local-{self._spawned}"
         self._spawned += 1
-        parent, child = _CONTEXT.Pipe()
-        process = _CONTEXT.Process(
-            target=_worker_main,
-            args=(child, self._config, self._factory, self._memory_bytes, name),
-            name=f"capbench-{name}",
-            daemon=True,
+        ours, theirs = socket.socketpair()
+        env = {**_WORKER_ENV_DEFAULTS, **worker_environment()}
+        process = subprocess.Popen(
+            [sys.executable, "-m", "capbench.executors.worker", str(theirs.fileno()),
+             str(os.getpid())],
+            pass_fds=(theirs.fileno(),), env=env, cwd=os.getcwd(),
         )
-        process.start()
-        child.close()
-        return _Worker(name=name, process=process, conn=parent)
+        theirs.close()
+        conn = Connection(ours.detach())
+        setup = WorkerSetup(
+            config=self._config, factory=self._factory, name=name, slots=self._slots,
+            memory_bytes=self._memory_bytes,
+            gateway=None if self._server is None else self._server.address,
+        )
+        with contextlib.suppress(OSError):  # a worker dead at birth is seen by _read
+            conn.send(list(sys.path))
+            conn.send(setup)
+        return _Worker(name=name, process=process, conn=conn)
 
-    def _dispatch(self, workers: list[_Worker], pending: deque[EpisodeKey]) -> None:
+    def _dispatch(self, workers: list[_Worker], pending: deque[EpisodeKey],
+                  sink: ResultSink) -> None:
         for worker in workers:
-            if worker.ready and worker.key is None and pending:
+            while (worker.ready and not worker.draining and pending and not sink.stopped
+                   and len(worker.running) < self._slots):
                 key = pending.popleft()
                 try:
                     worker.conn.send(key)
                 except OSError:  # died while idle: the key never started; _collect replaces it
                     pending.appendleft(key)
-                    continue
-                worker.key, worker.deadline = key, time.monotonic() + self._limit_s
+                    break
+                worker.running[key.id] = (key, time.monotonic() + self._limit_s)
 
     def _collect(
         self, workers: list[_Worker], pending: deque[EpisodeKey], sink: ResultSink
     ) -> None:
         """Wait for the next message, death or deadline, and handle every one that is due."""
-        deadlines = [w.deadline for w in workers if w.key is not None]
+        deadlines = [d for w in workers for _, d in w.running.values()]
         timeout = min([_POLL_S, *(d - time.monotonic() for d in deadlines)])
-        handles: list[Any] = [w.conn for w in workers] + [w.process.sentinel for w in workers]
-        wait(handles, timeout=max(timeout, 0.0))
+        wait([w.conn for w in workers], timeout=max(timeout, 0.0))
         for worker in list(workers):
             alive = self._read(worker, sink)
-            if alive and worker.key is not None and time.monotonic() > worker.deadline:
-                self._end(worker)
-                reason = f"episode exceeded the {self._limit_s:g} s time limit; worker killed"
-                sink.failed(worker.key, "timeout", reason, worker.name)
-                alive = False
+            if alive:
+                self._expire(worker, sink)
+                if worker.draining and not worker.running:
+                    self._end(worker)
+                    alive = False
             if not alive:
                 workers.remove(worker)
-                if pending:
+                if pending and not sink.stopped:
                     workers.append(self._spawn())
+
+    def _expire(self, worker: _Worker, sink: ResultSink) -> None:
+        now = time.monotonic()
+        for episode_id, (key, deadline) in list(worker.running.items()):
+            if now > deadline:
+                del worker.running[episode_id]
+                worker.abandoned.add(episode_id)
+                worker.draining = True
+                reason = (f"episode exceeded the {self._limit_s:g} s time limit; its worker "
+                          "is retired once its other episodes finish")
+                sink.failed(key, "timeout", reason, worker.name)
 
     def _read(self, worker: _Worker, sink: ResultSink) -> bool:
         """Handle the worker's pending messages; False when it is dead (and reported)."""
         try:
             while worker.conn.poll():
-                kind, payload = worker.conn.recv()
-                if kind == "ready":
-                    worker.ready = True
-                    self._startup_deaths = 0
-                elif kind == "record":
-                    worker.key = None
-                    sink.record(EpisodeRecord.model_validate_json(payload))
-                elif kind == "init_error":
-                    raise RunError(f"worker {worker.name} could not start: {payload}")
-                else:  # "crash": the worker reported why, then exits
-                    self._end(worker)
-                    self._report_death(worker, sink, f"worker {worker.name} failed: {payload}")
-                    return False
+                self._handle(worker, json.loads(worker.conn.recv_bytes()), sink)
         except (EOFError, OSError):
             pass
-        if worker.process.is_alive():
+        if worker.process.poll() is None:
             return True
         self._end(worker)
         self._report_death(worker, sink, f"worker {worker.name} died ({_exit(worker.process)})")
         return False
 
+    def _handle(self, worker: _Worker, message: dict[str, Any], sink: ResultSink) -> None:
+        kind = message.get("kind")
+        if kind == "ready":
+            worker.ready = True
+            self._startup_deaths = 0
+            return
+        if kind == "init_error":
+            raise RunError(f"worker {worker.name} could not start: {message.get('reason')}")
+        episode_id = str(message.get("id"))
+        if episode_id in worker.abandoned:  # already reported as a timeout
+            worker.abandoned.discard(episode_id)
+            return
+        entry = worker.running.pop(episode_id, None)
+        if entry is None:
+            raise RunError(f"worker {worker.name} reported episode {episode_id} it was not given")
+        key = entry[0]
+        if kind == "record":
+            record = EpisodeRecord.model_validate_json(message["record"])
+            if record.id != key.id:
+                raise RunError(f"worker {worker.name} sent {record.id} for episode {key.id}")
+            sink.record(record)
+        elif kind == "cutoff":
+            sink.cut_off(key, str(message.get("reason")))
+        else:  # "failed": the episode's runner raised; the worker goes on
+            sink.failed(key, "infra_error", str(message.get("reason")), worker.name)
+
     def _report_death(self, worker: _Worker, sink: ResultSink, reason: str) -> None:
-        if worker.key is not None:
-            sink.failed(worker.key, "infra_error", reason, worker.name)
-        elif not worker.ready:
+        for key, _ in worker.running.values():
+            sink.failed(key, "infra_error", reason, worker.name)
+        if not worker.running and not worker.ready:
             self._startup_deaths += 1
             if self._startup_deaths >= MAX_STARTUP_DEATHS:
                 raise RunError(
                     f"workers keep dying at start-up ({reason}); if memory_limit_mb is set, "
                     "try a larger value"
                 )
+        worker.running.clear()
 
     @staticmethod
     def _end(worker: _Worker) -> None:
-        if worker.process.is_alive():
+        if worker.process.poll() is None:
             worker.process.kill()
-        worker.process.join(timeout=10)
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            worker.process.wait(timeout=10)
         worker.conn.close()
 
     def _kill(self, workers: list[_Worker]) -> None:
@@ -219,12 +247,13 @@ class LocalExecutor:
             with contextlib.suppress(OSError):
                 worker.conn.send(None)
         for worker in workers:
-            worker.process.join(timeout=10)
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                worker.process.wait(timeout=10)
         self._kill(workers)
 
 
-def _exit(process: BaseProcess) -> str:
-    code = process.exitcode
+def _exit(process: subprocess.Popen[bytes]) -> str:
+    code = process.returncode
     if code is not None and code < 0:
         return f"killed by {signal.Signals(-code).name}"
     return f"exit code {code}"

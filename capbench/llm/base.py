@@ -3,7 +3,7 @@
 Messages and tools use the OpenAI chat format (plain dicts), which litellm speaks for
 every provider. Requests and responses are pydantic models because cassettes persist
 them. A backend answers one request for one call of one episode (`CallKey`), so that
-record/replay can key exchanges by episode and ordinal (DESIGN.md §6).
+record/replay can key exchanges by episode and ordinal (docs/cassettes.md).
 """
 
 from __future__ import annotations
@@ -155,8 +155,9 @@ class BackendSpec:
     cassette_mode, for litellm/scripted: None (no cassette), "record" (append every
       exchange to `cassette`) or "cache" (answer from `cassette` when it holds the key,
       otherwise call the model and record), which makes repeated and resumed runs free.
-    prices: model -> (USD per million prompt tokens, USD per million completion tokens),
-      used when litellm does not know a model's price.
+    max_concurrency: the cap on concurrent requests per model (None: no cap).
+    prices: model -> (USD per million prompt tokens, USD per million completion tokens);
+      they take precedence over litellm's price map.
     """
 
     kind: Literal["litellm", "scripted", "replay"]
@@ -164,5 +165,5 @@ class BackendSpec:
     cassette_mode: Literal["record", "cache"] | None = None
     timeout_s: float = 60.0
     max_retries: int = 5
-    max_concurrency: int = 4
+    max_concurrency: int | None = None
     prices: dict[str, tuple[float, float]] = field(default_factory=dict)

@@ -1,5 +1,9 @@
 """The `litellm` backend: any provider litellm can reach, with our retries and concurrency cap.
 
+Only the run's gateway builds it, so litellm is imported in one process per run and the
+per-model cap is a semaphore shared by that process's threads (held per attempt, not
+while a retry waits).
+
 litellm is imported on first use only (it is slow to import, and `capbench --help` must not
 pay for it), with its cost map pinned to the bundled copy: offline, litellm otherwise tries
 to fetch it and can abort the interpreter at exit. litellm's own retries are switched off so
@@ -11,15 +15,14 @@ from __future__ import annotations
 import logging
 import os
 import re
+import threading
 import time
-from pathlib import Path
 from types import ModuleType
 from typing import Any
 
 from capbench.errors import LLMError
 from capbench.llm.base import CallKey, LLMRequest, LLMResponse, ToolCall, Usage
 from capbench.llm.retry import Failure, RetryPolicy, call_with_retries, parse_retry_after
-from capbench.llm.slots import ModelSlots
 
 # Local OpenAI-compatible servers (llama.cpp, vLLM, Ollama) ignore the key, but the client
 # insists on one.
@@ -100,7 +103,7 @@ def _transport_failure(exc: BaseException) -> str | None:
     return None
 
 
-def _missing_keys(litellm: ModuleType, model: str) -> list[str]:
+def missing_keys(litellm: ModuleType, model: str) -> list[str]:
     """The API-key variables `model` needs but the environment lacks (not base URLs, which
     providers such as Ollama default to localhost)."""
     try:
@@ -120,8 +123,9 @@ class LiteLLMBackend:
     """Calls `litellm.completion`, retrying transient failures, under a per-model cap.
 
     `prices` maps a model string to (USD per million prompt tokens, USD per million
-    completion tokens), for models litellm cannot price; a model priced by neither has a
-    cost of None. `latency_s` is the call's whole wall time, retries included.
+    completion tokens); it wins over litellm's price map, and a model priced by neither has
+    a cost of None. `max_concurrency` caps concurrent requests per model (None: no cap).
+    `latency_s` is the call's whole wall time, retries included.
     """
 
     name = "litellm"
@@ -130,28 +134,40 @@ class LiteLLMBackend:
         self,
         timeout_s: float = 60.0,
         max_retries: int = 5,
-        max_concurrency: int = 4,
+        max_concurrency: int | None = None,
         prices: dict[str, tuple[float, float]] | None = None,
         *,
         base_delay_s: float = 1.0,
         max_delay_s: float = 60.0,
-        slot_dir: Path | None = None,
     ) -> None:
+        if max_concurrency is not None and max_concurrency < 1:
+            raise ValueError(f"max_concurrency must be at least 1, got {max_concurrency}")
         self.timeout_s = timeout_s
         self.policy = RetryPolicy(
             max_retries=max_retries, base_delay_s=base_delay_s, max_delay_s=max_delay_s
         )
         self.max_concurrency = max_concurrency
         self.prices = dict(prices or {})
-        self.slot_dir = slot_dir
+        self._slots: dict[str, threading.BoundedSemaphore] = {}
+        self._slots_lock = threading.Lock()
+
+    def _slot(self, model: str) -> threading.BoundedSemaphore | None:
+        if self.max_concurrency is None:
+            return None
+        with self._slots_lock:
+            if model not in self._slots:
+                self._slots[model] = threading.BoundedSemaphore(self.max_concurrency)
+            return self._slots[model]
 
     def complete(self, request: LLMRequest, key: CallKey) -> LLMResponse:
         litellm = import_litellm()
         kwargs = self._kwargs(litellm, request)
-        slots = ModelSlots(request.model, self.max_concurrency, self.slot_dir)
+        slot = self._slot(request.model)
 
         def attempt() -> Any:
-            with slots.hold():
+            if slot is None:
+                return litellm.completion(**kwargs)
+            with slot:
                 return litellm.completion(**kwargs)
 
         what = f"model {request.model!r}" + (f" at {request.api_base}" if request.api_base else "")
@@ -175,7 +191,7 @@ class LiteLLMBackend:
             "max_retries": 0,
             "drop_params": True,  # e.g. `seed` for providers that do not take one
         }
-        missing = _missing_keys(litellm, request.model)
+        missing = missing_keys(litellm, request.model)
         if missing and request.api_base:
             kwargs["api_key"] = LOCAL_SERVER_KEY
         elif missing:
@@ -215,14 +231,13 @@ class LiteLLMBackend:
     def _cost(
         self, litellm: ModuleType, request: LLMRequest, raw: Any, usage: Usage
     ) -> float | None:
-        """litellm's price when it knows the model, else the config's table, else None."""
+        """The config's price when it has the model, else litellm's, else None."""
+        price = self.prices.get(request.model) or self.prices.get(raw.model or "")
+        if price is not None:
+            prompt_per_m, completion_per_m = price
+            cost = usage.prompt_tokens * prompt_per_m + usage.completion_tokens * completion_per_m
+            return cost / 1e6
         try:
             return float(litellm.completion_cost(completion_response=raw, model=request.model))
         except Exception:  # noqa: BLE001 (litellm raises several kinds for unpriced models)
-            pass
-        price = self.prices.get(request.model) or self.prices.get(raw.model or "")
-        if price is None:
             return None
-        prompt_per_m, completion_per_m = price
-        cost = usage.prompt_tokens * prompt_per_m + usage.completion_tokens * completion_per_m
-        return cost / 1e6

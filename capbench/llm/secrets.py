@@ -46,3 +46,25 @@ def redact(text: str) -> str:
     for spot in _CREDENTIAL_SPOTS:
         text = spot.sub(rf"\g<1>{MASK}", text)
     return _KEY_SHAPES.sub(MASK, text)
+
+
+# Variables that configure a provider (its endpoint, organisation, region, ...) even when
+# their names do not look secret. A worker needs none of them: the gateway makes every call.
+_PROVIDER_PREFIXES = (
+    "OPENAI_", "ANTHROPIC_", "AZURE_", "AWS_", "GEMINI_", "GOOGLE_", "VERTEX", "COHERE_",
+    "MISTRAL_", "GROQ_", "TOGETHER", "HF_", "HUGGINGFACE", "XAI_", "DEEPSEEK_", "OPENROUTER_",
+    "REPLICATE_", "LITELLM_", "OLLAMA_", "FIREWORKS_", "PERPLEXITY", "VOYAGE_", "NVIDIA_",
+    "DATABRICKS_", "WATSONX_", "CEREBRAS_", "SAMBANOVA_", "AI21_", "NLP_CLOUD",
+)
+
+
+def is_provider_variable(name: str) -> bool:
+    """True for a variable a worker must not inherit: a secret or a provider's setting."""
+    upper = name.upper()
+    return bool(_SECRET_NAME.search(upper)) or upper.startswith(_PROVIDER_PREFIXES)
+
+
+def worker_environment(environ: dict[str, str] | None = None) -> dict[str, str]:
+    """`environ` (default: this process's) without secrets or provider settings."""
+    source = os.environ if environ is None else environ
+    return {name: value for name, value in source.items() if not is_provider_variable(name)}

@@ -29,14 +29,13 @@ def planted_key(monkeypatch: pytest.MonkeyPatch) -> str:
 
 @pytest.fixture
 def make_backend(tmp_path: Path, planted_key: str) -> Callable[..., LiteLLMBackend]:
-    """LiteLLMBackend factory with millisecond backoffs and a private slot directory."""
+    """LiteLLMBackend factory with millisecond backoffs."""
 
     def make(**overrides: Any) -> LiteLLMBackend:
         settings: dict[str, Any] = {
             "timeout_s": 5.0,
             "max_retries": 2,
             "base_delay_s": 0.001,
-            "slot_dir": tmp_path / "slots",
         }
         settings.update(overrides)
         return LiteLLMBackend(**settings)

@@ -20,6 +20,7 @@ import yaml
 
 from capbench.config import RunConfig, parse_config
 from capbench.episode import EpisodeKey, build_episode_for, record_identity
+from capbench.llm.base import LLMBackend
 from capbench.record import EpisodeRecord
 
 
@@ -61,7 +62,7 @@ def fake_outcome(index: int) -> str:
 class FakeRunner:
     """Stands in for `EpisodeRunner` inside a worker."""
 
-    def __init__(self, config: RunConfig, worker: str) -> None:
+    def __init__(self, config: RunConfig, worker: str, backend: LLMBackend | None = None) -> None:
         self._behaviour: dict[str, str] = json.loads(os.environ.get(BEHAVIOUR_VAR, "{}"))
         if self._behaviour.get("init") == "raise":
             raise RuntimeError("fake start-up failure")

@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 from runner_fakes import base_config, write_config
 
-from capbench import runner
+from capbench import rundir, runner
 from capbench.config import load_config
 from capbench.record import EpisodeRecord
 
@@ -54,7 +54,7 @@ def wait_group_gone(pgid: int, timeout_s: float = 30) -> None:
 
 def outcomes(directory: Path) -> dict[str, tuple]:
     """id -> (outcome, sim steps, final poses): equal only if the physics was identical."""
-    records = runner.read_records(directory / runner.EPISODES_FILE)
+    records = rundir.read_records(directory / rundir.EPISODES_FILE)[0]
     ids = [r.id for r in records]
     assert len(ids) == len(set(ids)), "an episode was recorded twice"
     return {r.id: (r.outcome, r.sim_steps, r.final_state) for r in records}
@@ -72,11 +72,11 @@ def test_sigkill_midway_then_resume_matches_an_uninterrupted_run(tmp_path: Path)
 
     killed = tmp_path / "killed"
     process = capbench("run", str(config_path), "--output", str(killed), "--no-progress")
-    wait_for_lines(killed / runner.EPISODES_FILE, 3, process)
+    wait_for_lines(killed / rundir.EPISODES_FILE, 3, process)
     process.send_signal(signal.SIGKILL)  # the runner only: its workers must die with it
     process.wait()
     wait_group_gone(process.pid)
-    assert json.loads((killed / runner.MANIFEST_FILE).read_text())["status"] == "running"
+    assert json.loads((killed / rundir.MANIFEST_FILE).read_text())["status"] == "running"
     assert 3 <= len(outcomes(killed)) < 12
 
     resumed = capbench("run", str(config_path), "--output", str(killed), "--resume",
@@ -84,7 +84,7 @@ def test_sigkill_midway_then_resume_matches_an_uninterrupted_run(tmp_path: Path)
     out, err = resumed.communicate(timeout=300)
     assert resumed.returncode == 0, err
     assert outcomes(killed) == expected
-    manifest = json.loads((killed / runner.MANIFEST_FILE).read_text())
+    manifest = json.loads((killed / rundir.MANIFEST_FILE).read_text())
     assert manifest["status"] == "complete" and manifest["done"] == 12
 
 
@@ -94,7 +94,7 @@ def test_ctrl_c_exits_130_and_keeps_finished_episodes(tmp_path: Path) -> None:
     config_path = write_config(tmp_path / "oracle.yaml", raw)
     out_dir = tmp_path / "run"
     process = capbench("run", str(config_path), "--no-progress")
-    wait_for_lines(out_dir / runner.EPISODES_FILE, 2, process)
+    wait_for_lines(out_dir / rundir.EPISODES_FILE, 2, process)
     os.killpg(process.pid, signal.SIGINT)  # what a terminal's Ctrl-C does
     _, err = process.communicate(timeout=60)
     assert process.returncode == 130, err
@@ -102,10 +102,10 @@ def test_ctrl_c_exits_130_and_keeps_finished_episodes(tmp_path: Path) -> None:
     wait_group_gone(process.pid)
     kept = outcomes(out_dir)
     assert 2 <= len(kept) < 18
-    text = (out_dir / runner.EPISODES_FILE).read_text()
+    text = (out_dir / rundir.EPISODES_FILE).read_text()
     assert text.endswith("\n")
     assert all(EpisodeRecord.model_validate_json(line) for line in text.splitlines())
-    manifest = json.loads((out_dir / runner.MANIFEST_FILE).read_text())
+    manifest = json.loads((out_dir / rundir.MANIFEST_FILE).read_text())
     assert manifest["status"] == "interrupted" and manifest["done"] == len(kept)
     assert manifest["ended"] is not None
 
@@ -118,7 +118,7 @@ def test_demo_config_runs_offline(tmp_path: Path) -> None:
     out, err = process.communicate(timeout=300)
     assert process.returncode == 0, err
     assert "6/6 episodes" in out
-    records = runner.read_records(out_dir / runner.EPISODES_FILE)
+    records = rundir.read_records(out_dir / rundir.EPISODES_FILE)[0]
     assert len({(r.split, r.template) for r in records}) == 6  # every fig2 cell
     assert all(r.outcome not in {"llm_error", "infra_error"} for r in records), [
         r.reason for r in records]
@@ -134,5 +134,5 @@ def test_episodes_failing_outside_the_policy_exit_3_and_say_how_to_retry(tmp_pat
     out, err = process.communicate(timeout=300)
     assert process.returncode == 3, err
     assert "--resume --retry-errors" in " ".join(err.split())
-    (record,) = runner.read_records(out_dir / runner.EPISODES_FILE)
+    (record,) = rundir.read_records(out_dir / rundir.EPISODES_FILE)[0]
     assert record.outcome == "llm_error" and "replay miss" in record.reason

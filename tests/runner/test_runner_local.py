@@ -9,7 +9,7 @@ import pytest
 import yaml
 from runner_fakes import BEHAVIOUR_VAR, FakeRunner, behaviour_env, fake_config, fake_outcome
 
-from capbench import runner
+from capbench import rundir, runner
 from capbench.episode import plan_episodes
 from capbench.errors import RunError
 from capbench.record import EpisodeRecord
@@ -18,12 +18,12 @@ FIG2_EPISODES = 6  # fig2 has 6 cells; the fake configs run 1 episode per cell
 
 
 def records_of(directory: Path) -> list[EpisodeRecord]:
-    lines = (directory / runner.EPISODES_FILE).read_text(encoding="utf-8").splitlines()
+    lines = (directory / rundir.EPISODES_FILE).read_text(encoding="utf-8").splitlines()
     return [EpisodeRecord.model_validate_json(line) for line in lines]
 
 
 def manifest_of(directory: Path) -> dict:
-    return json.loads((directory / runner.MANIFEST_FILE).read_text(encoding="utf-8"))
+    return json.loads((directory / rundir.MANIFEST_FILE).read_text(encoding="utf-8"))
 
 
 def test_a_run_writes_records_config_and_manifest(tmp_path: Path) -> None:
@@ -39,7 +39,7 @@ def test_a_run_writes_records_config_and_manifest(tmp_path: Path) -> None:
     assert manifest["counts"]["success"] == FIG2_EPISODES  # index 0 everywhere
     assert set(manifest["versions"]) == {"python", "capbench", "pybullet", "litellm"}
     assert manifest["started"] <= manifest["ended"]
-    resolved = yaml.safe_load((summary.directory / runner.CONFIG_FILE).read_text())
+    resolved = yaml.safe_load((summary.directory / rundir.CONFIG_FILE).read_text())
     assert resolved == config.resolved()
 
 
@@ -80,7 +80,8 @@ def test_a_dead_worker_is_replaced_and_its_episode_is_an_infra_error(
     assert "died (exit code 3)" in by_id[crashed].reason
     assert by_id[broken].outcome == "infra_error"
     assert "RuntimeError: fake runner bug" in by_id[broken].reason
-    assert len({r.worker for r in by_id.values()}) == 3  # two replacements
+    # A crash replaces the worker; a runner that raised is rebuilt in the same worker.
+    assert len({r.worker for r in by_id.values()}) == 2
     assert manifest_of(config.output_dir)["counts"]["infra_error"] == 2
 
 
@@ -98,7 +99,7 @@ def test_a_worker_that_cannot_start_fails_the_run(
 def test_resume_truncates_a_torn_line_and_runs_only_what_is_missing(tmp_path: Path) -> None:
     config = fake_config(tmp_path)
     runner.run(config, limit=3, progress=False, factory=FakeRunner)
-    episodes = config.output_dir / runner.EPISODES_FILE
+    episodes = config.output_dir / rundir.EPISODES_FILE
     first = records_of(config.output_dir)
     with episodes.open("a", encoding="utf-8") as handle:
         handle.write('{"version": 1, "id": "seen_attri')  # a writer killed mid-line
@@ -150,19 +151,19 @@ def test_retry_errors_needs_resume(tmp_path: Path) -> None:
 def test_read_records_rejects_a_corrupt_line_in_the_middle(tmp_path: Path) -> None:
     config = fake_config(tmp_path)
     runner.run(config, limit=2, progress=False, factory=FakeRunner)
-    episodes = config.output_dir / runner.EPISODES_FILE
+    episodes = config.output_dir / rundir.EPISODES_FILE
     lines = episodes.read_text().splitlines(keepends=True)
     episodes.write_text("garbage\n" + "".join(lines))
     with pytest.raises(RunError, match=r"episodes.jsonl:1: not an episode record"):
-        runner.read_records(episodes)
+        rundir.read_records(episodes)[0]
 
 
 def test_resume_keeps_a_whole_last_record_that_lost_its_newline(tmp_path: Path) -> None:
     config = fake_config(tmp_path)
     runner.run(config, limit=2, progress=False, factory=FakeRunner)
-    episodes = config.output_dir / runner.EPISODES_FILE
+    episodes = config.output_dir / rundir.EPISODES_FILE
     episodes.write_bytes(episodes.read_bytes().rstrip(b"\n"))
-    assert len(runner.read_records(episodes)) == 2  # reading never changes the file
+    assert len(rundir.read_records(episodes)[0]) == 2  # reading never changes the file
     assert not episodes.read_bytes().endswith(b"\n")
     runner.run(config, resume=True, progress=False, factory=FakeRunner)
     assert len(records_of(config.output_dir)) == FIG2_EPISODES

@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 from runner_fakes import BEHAVIOUR_VAR, FakeRunner, behaviour_env, fake_config
 
-from capbench import runner
+from capbench import rundir, runner
 from capbench.episode import plan_episodes
 
 pytest.importorskip("ray", reason="ray is not installed (optional extra: pip install -e '.[ray]')")
@@ -28,7 +28,7 @@ def test_ray_streams_records_cancels_a_hung_task_and_survives_a_dead_worker(
     hung, crashed = plan[0].id, plan[1].id
     monkeypatch.setenv(BEHAVIOUR_VAR, behaviour_env({hung: "hang", crashed: "crash"}))
     summary = runner.run(config, progress=False, factory=FakeRunner)
-    by_id = {r.id: r for r in runner.read_records(config.output_dir / runner.EPISODES_FILE)}
+    by_id = {r.id: r for r in rundir.read_records(config.output_dir / rundir.EPISODES_FILE)[0]}
     assert len(by_id) == len(plan)
     assert by_id[hung].outcome == "timeout"
     assert by_id[crashed].outcome == "infra_error" and "ray task failed" in by_id[crashed].reason
@@ -45,6 +45,6 @@ def test_ray_runs_real_oracle_episodes_like_the_local_pool(tmp_path: Path) -> No
     outcomes = []
     for config in (on_ray, local):
         runner.run(config, limit=4, progress=False)
-        records = runner.read_records(config.output_dir / runner.EPISODES_FILE)
+        records = rundir.read_records(config.output_dir / rundir.EPISODES_FILE)[0]
         outcomes.append({r.id: (r.outcome, r.sim_steps) for r in records})
     assert outcomes[0] == outcomes[1] and len(outcomes[0]) == 4

@@ -1,0 +1,140 @@
+"""A local worker process: several episode slots, one PyBullet client each, in threads.
+
+Started by `capbench.executors.local` as `python -m capbench.executors.worker FD PPID`
+with an environment stripped of provider keys and settings (`worker_environment`), so
+nothing in it can reach a provider: its episodes reach a model only through the run's
+gateway (`GatewayClient`). FD is its end of a socket pair to the runner. The runner sends
+pickles (the setup, then episode keys); the worker answers in JSON only, so the runner
+never unpickles anything from a process that runs model-written code.
+
+An episode waiting on the model holds a thread and its slot's simulator, not a process:
+that is how many episodes stay in flight on few cores. Each slot builds its own
+`EpisodeRunner` on first use and keeps it; a slot whose runner raised drops it and builds
+a fresh one for its next episode.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import json
+import os
+import queue
+import signal
+import sys
+import threading
+from dataclasses import dataclass
+from multiprocessing.connection import Connection
+from typing import TYPE_CHECKING, Any
+
+from capbench.errors import BudgetExhausted
+
+if TYPE_CHECKING:
+    from capbench.config import RunConfig
+    from capbench.episode import EpisodeKey
+    from capbench.executors import RunnerFactory
+    from capbench.llm.remote import GatewayAddress
+
+_PR_SET_PDEATHSIG = 1  # from <sys/prctl.h>
+
+
+@dataclass(frozen=True)
+class WorkerSetup:
+    """Everything a worker needs, sent (pickled) by the runner once it is connected."""
+
+    config: RunConfig
+    factory: RunnerFactory
+    name: str
+    slots: int
+    memory_bytes: int | None
+    gateway: GatewayAddress | None
+
+
+class _Worker:
+    def __init__(self, conn: Connection, setup: WorkerSetup) -> None:
+        from capbench.llm.remote import GatewayClient
+
+        self.conn = conn
+        self.setup = setup
+        self.backend = None if setup.gateway is None else GatewayClient(setup.gateway)
+        self.keys: queue.Queue[EpisodeKey | None] = queue.Queue()
+        self._send_lock = threading.Lock()
+
+    def send(self, kind: str, **fields: Any) -> None:
+        data = json.dumps({"kind": kind, **fields}).encode()
+        with self._send_lock:
+            self.conn.send_bytes(data)
+
+    def build(self) -> Any:
+        setup = self.setup
+        return setup.factory(setup.config, setup.name, self.backend)
+
+    def slot(self, runner: Any) -> None:
+        """One slot's life: run keys from the queue until told to stop."""
+        from capbench.episode import describe_exception
+
+        while (key := self.keys.get()) is not None:
+            try:
+                if runner is None:
+                    runner = self.build()
+                record = runner(key)
+            except BudgetExhausted as exc:
+                self.send("cutoff", id=key.id, reason=str(exc))
+                continue
+            except Exception as exc:  # the runner itself failed: report it, start afresh
+                runner = None
+                self.send("failed", id=key.id,
+                          reason=f"worker {self.setup.name} failed: {describe_exception(exc)}")
+                continue
+            self.send("record", id=key.id, record=record.model_dump_json())
+
+
+def _die_with_parent(parent_pid: int) -> None:
+    """Ask Linux to SIGKILL this worker when the runner dies (even by SIGKILL).
+
+    Otherwise an orphan would finish its episodes (or hang in them) with nobody to report to.
+    """
+    if sys.platform.startswith("linux"):
+        ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGKILL)
+    if os.getppid() != parent_pid:  # it died before prctl took effect
+        os._exit(1)
+
+
+def main(fd: int, parent_pid: int) -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the runner's to handle
+    _die_with_parent(parent_pid)
+    conn = Connection(fd)
+    sys.path[:] = conn.recv()  # the runner's path, so its factory unpickles here
+    setup: WorkerSetup = conn.recv()
+    try:
+        from capbench.limits import apply_worker_limits
+
+        apply_worker_limits(setup.memory_bytes)
+        worker = _Worker(conn, setup)
+        first = worker.build()  # a start-up failure is the run's problem, not an episode's
+    except Exception as exc:
+        from capbench.episode import describe_exception
+
+        conn.send_bytes(json.dumps({"kind": "init_error",
+                                    "reason": describe_exception(exc)}).encode())
+        return
+    threads = [threading.Thread(target=worker.slot, args=(first if i == 0 else None,),
+                                name=f"slot-{i}", daemon=True) for i in range(setup.slots)]
+    for thread in threads:
+        thread.start()
+    worker.send("ready")
+    while True:
+        try:
+            key = conn.recv()
+        except EOFError:  # the runner is gone
+            os._exit(0)
+        if key is None:
+            break
+        worker.keys.put(key)
+    for _ in threads:
+        worker.keys.put(None)
+    for thread in threads:
+        thread.join()
+
+
+if __name__ == "__main__":
+    main(int(sys.argv[1]), int(sys.argv[2]))

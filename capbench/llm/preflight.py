@@ -1,0 +1,63 @@
+"""Before any episode starts: can every model of the run be reached?
+
+Each model needs a key in the environment for its provider, or an `api_base` that
+answers. Without this check a run without `OPENAI_API_KEY` would start every episode and
+end each one as `llm_error`. A failure is a `ConfigError` (exit 2) that names the model,
+the variable and the fix. `scripted` and `replay` need nothing; neither does a model
+whose every call the cassette could answer, but preflight cannot know that in advance, so
+a `cache` run needs its key too.
+"""
+
+from __future__ import annotations
+
+import urllib.error
+import urllib.request
+from typing import TYPE_CHECKING
+
+from capbench.errors import ConfigError
+
+if TYPE_CHECKING:
+    from capbench.config import RunConfig
+
+_PROBE_TIMEOUT_S = 5.0
+
+
+def preflight(config: RunConfig) -> None:
+    """Raise `ConfigError` for the first model the run could not reach."""
+    llm = config.llm
+    if llm is None or llm.backend != "litellm":
+        return
+    for model in config.models:
+        if llm.api_base is not None:
+            _probe(model, llm.api_base)
+        else:
+            _need_key(model)
+
+
+def _need_key(model: str) -> None:
+    from capbench.llm.litellm_backend import import_litellm, missing_keys
+
+    missing = missing_keys(import_litellm(), model)
+    if missing:
+        names = " and ".join(missing)
+        raise ConfigError(
+            f"model {model!r} needs {names} in the environment, and it is not set: "
+            f"export {missing[0]}=... (or point llm.api_base at an OpenAI-compatible server, "
+            "or use llm.backend: replay with a recorded cassette)"
+        )
+
+
+def _probe(model: str, api_base: str) -> None:
+    """Any HTTP answer from the server will do (even 401 or 404): it is up."""
+    url = api_base.rstrip("/") + "/models"
+    try:
+        with urllib.request.urlopen(url, timeout=_PROBE_TIMEOUT_S):  # noqa: S310 (user's URL)
+            return
+    except urllib.error.HTTPError:
+        return
+    except (urllib.error.URLError, OSError, ValueError) as exc:
+        reason = getattr(exc, "reason", exc)
+        raise ConfigError(
+            f"model {model!r}: llm.api_base {api_base} does not answer ({reason}); start the "
+            "server, or fix llm.api_base"
+        ) from None

@@ -1,0 +1,67 @@
+"""Prices per token and cost estimates, for the budget and `capbench run --dry-run`.
+
+A price comes from the config's `llm.prices` first (the user's word wins), then from
+litellm's bundled price map. Estimates count about 3 characters per token, which errs
+high for English prompts and code, so a budget stops a little early rather than late.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+from capbench.errors import ConfigError
+
+CHARS_PER_TOKEN = 3
+
+
+@dataclass(frozen=True)
+class Price:
+    """USD per token (not per million) for prompt and completion tokens."""
+
+    prompt: float
+    completion: float
+
+    def cost(self, prompt_tokens: int, completion_tokens: int) -> float:
+        return prompt_tokens * self.prompt + completion_tokens * self.completion
+
+
+def price_of(model: str, prices: Mapping[str, tuple[float, float]]) -> Price | None:
+    """The price of `model`: `prices` (USD per million tokens) first, then litellm's map."""
+    if model in prices:
+        prompt_per_m, completion_per_m = prices[model]
+        return Price(prompt_per_m / 1e6, completion_per_m / 1e6)
+    from capbench.llm.litellm_backend import import_litellm
+
+    litellm = import_litellm()
+    bare = model.split("/", 1)[1] if "/" in model else model
+    for name in (model, bare):
+        entry = litellm.model_cost.get(name)
+        if entry and "input_cost_per_token" in entry and "output_cost_per_token" in entry:
+            return Price(float(entry["input_cost_per_token"]),
+                         float(entry["output_cost_per_token"]))
+    return None
+
+
+def require_prices(models: list[str], prices: Mapping[str, tuple[float, float]]) -> dict[str, Price]:
+    """Every model's price, or a `ConfigError` naming the first unpriced model and the fix."""
+    found: dict[str, Price] = {}
+    for model in models:
+        price = price_of(model, prices)
+        if price is None:
+            raise ConfigError(
+                f"llm.max_cost_usd is set but litellm has no price for model {model!r}, so the "
+                f"budget cannot hold; add it to llm.prices, e.g. --set "
+                f"'llm.prices={{{model}: {{prompt: 1.0, completion: 2.0}}}}' (USD per million "
+                "tokens)"
+            )
+        found[model] = price
+    return found
+
+
+def estimate_tokens(value: Any) -> int:
+    """Tokens of a prompt (messages, tools), estimated from its JSON length."""
+    text = value if isinstance(value, str) else json.dumps(value, ensure_ascii=False)
+    return -(-len(text) // CHARS_PER_TOKEN)

@@ -1,0 +1,177 @@
+"""The run-directory format: file names, the manifest model, append, read and repair.
+
+The one owner of what `capbench run` writes and `capbench report` reads:
+
+- `episodes.jsonl`: one `EpisodeRecord` per finished episode, each appended with a single
+  write, so a killed run leaves at most one torn last line (`repair` cuts it off, `read`
+  skips it);
+- `config.resolved.yaml`: the validated config, paths absolute;
+- `manifest.json`: a `Manifest`, rewritten atomically as records land.
+
+docs/config.md describes the files for users.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Any, BinaryIO, Literal
+
+import yaml
+from pydantic import BaseModel, Field, ValidationError
+
+from capbench.errors import RunError
+from capbench.record import RECORD_VERSION, EpisodeRecord
+
+EPISODES_FILE = "episodes.jsonl"
+CONFIG_FILE = "config.resolved.yaml"
+MANIFEST_FILE = "manifest.json"
+MANIFEST_VERSION = 1
+
+RunStatus = Literal["running", "complete", "interrupted", "failed", "stopped_at_budget"]
+
+
+class Manifest(BaseModel):
+    """What `manifest.json` holds: provenance and progress of one run directory."""
+
+    version: int = MANIFEST_VERSION
+    name: str
+    status: RunStatus
+    planned: int = Field(description="Episodes this run covers (the plan plus any recorded).")
+    done: int = Field(default=0, description="Episodes recorded in episodes.jsonl.")
+    counts: dict[str, int] = Field(description="Recorded episodes per outcome (all outcomes).")
+    cost_usd: float | None = Field(description="Sum of episode costs; None if any is unknown.")
+    llm_spent_usd: float = Field(
+        default=0.0, description="USD the run's gateway spent on new (not replayed) calls, over "
+        "every invocation; what llm.max_cost_usd caps.")
+    started: str = Field(description="UTC ISO time the run first started.")
+    ended: str | None = None
+    resumed: list[str] = Field(default_factory=list, description="UTC times of each resume.")
+    error: str | None = Field(default=None, description="Why the run failed or stopped.")
+    limit: int | None = Field(default=None, description="--limit of the latest invocation.")
+    versions: dict[str, str | None] = Field(description="capbench, pybullet, litellm, python.")
+    git_commit: str | None = None
+    git_dirty: bool | None = None
+    command: list[str] = Field(default_factory=list)
+    host: str = ""
+    executor: str = "local"
+    workers: int = 1
+    in_flight: int = Field(default=1, description="Episodes run at once.")
+
+
+class RunFormatError(RunError):
+    """Raised when a run directory's files cannot be read as a run (damaged, foreign)."""
+
+
+def read_records(path: Path) -> tuple[list[EpisodeRecord], bool]:
+    """The records of an episodes file, and whether a torn last line was skipped."""
+    records, intact = _scan(path)
+    return records, path.exists() and intact < path.stat().st_size
+
+
+def _scan(path: Path) -> tuple[list[EpisodeRecord], int]:
+    """The records and the byte length of the file's intact part (all but a torn tail)."""
+    if not path.exists():
+        return [], 0
+    lines = path.read_bytes().splitlines(keepends=True)
+    records: list[EpisodeRecord] = []
+    intact = 0
+    for number, line in enumerate(lines, start=1):
+        if not line.strip():
+            intact += len(line)
+            continue
+        try:
+            records.append(EpisodeRecord.model_validate_json(line))
+        except ValidationError as exc:
+            if number == len(lines):  # a killed writer's torn line
+                break
+            raise RunFormatError(_damage(path, number, line, exc)) from None
+        intact += len(line)
+    return records, intact
+
+
+def _damage(path: Path, number: int, line: bytes, exc: ValidationError) -> str:
+    version = _version_of(line)
+    if version is not None and version != RECORD_VERSION:
+        return (f"line {number} of {path} has record version {version!r}; this capbench reads "
+                f"version {RECORD_VERSION}: read it with the capbench version that wrote it")
+    if any(e["type"] == "json_invalid" for e in exc.errors()):
+        return (f"line {number} of {path} is not valid JSON; the file is damaged (remove that "
+                "line, then re-run the missing episode with `capbench run --resume`)")
+    return f"line {number} of {path} is not an episode record: {exc}"
+
+
+def _version_of(line: bytes) -> Any:
+    try:
+        value = json.loads(line)
+    except ValueError:
+        return None
+    return value.get("version") if isinstance(value, dict) else None
+
+
+def repair(path: Path) -> list[EpisodeRecord]:
+    """Cut a torn last line off the episodes file (and end a whole one); return its records."""
+    records, intact = _scan(path)
+    if path.exists():
+        with path.open("r+b") as handle:
+            handle.truncate(intact)
+            if intact and not _ends_with_newline(handle, intact):
+                handle.write(b"\n")
+    return records
+
+
+def _ends_with_newline(handle: BinaryIO, size: int) -> bool:
+    handle.seek(size - 1)
+    return handle.read(1) == b"\n"
+
+
+def rewrite_records(path: Path, records: list[EpisodeRecord]) -> None:
+    write_atomic(path, "".join(r.model_dump_json() + "\n" for r in records))
+
+
+class RecordAppender:
+    """Appends records to an episodes file, one `write` each (O_APPEND)."""
+
+    def __init__(self, path: Path) -> None:
+        self._fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+
+    def append(self, record: EpisodeRecord) -> None:
+        data = (record.model_dump_json() + "\n").encode("utf-8")
+        while data:
+            data = data[os.write(self._fd, data):]
+
+    def close(self) -> None:
+        os.close(self._fd)
+
+
+def read_manifest(directory: Path) -> Manifest | None:
+    """The run's manifest; None when there is none yet (or it is not a capbench manifest)."""
+    path = directory / MANIFEST_FILE
+    try:
+        return Manifest.model_validate_json(path.read_text(encoding="utf-8"))
+    except (OSError, ValidationError):
+        return None
+
+
+def write_manifest(directory: Path, manifest: Manifest) -> None:
+    write_atomic(directory / MANIFEST_FILE, manifest.model_dump_json(indent=2))
+
+
+def read_config(directory: Path) -> dict[str, Any] | None:
+    """The resolved config as written; None when absent or unreadable."""
+    try:
+        data = yaml.safe_load((directory / CONFIG_FILE).read_text(encoding="utf-8"))
+    except (OSError, yaml.YAMLError):
+        return None
+    return data if isinstance(data, dict) else None
+
+
+def write_config(directory: Path, resolved: dict[str, Any]) -> None:
+    write_atomic(directory / CONFIG_FILE, yaml.safe_dump(resolved, sort_keys=False))
+
+
+def write_atomic(path: Path, text: str) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text, encoding="utf-8")
+    os.replace(tmp, path)
