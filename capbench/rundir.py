@@ -78,36 +78,32 @@ def _scan(path: Path) -> tuple[list[EpisodeRecord], int]:
     records: list[EpisodeRecord] = []
     intact = 0
     for number, line in enumerate(lines, start=1):
-        if not line.strip():
-            intact += len(line)
-            continue
-        try:
-            records.append(EpisodeRecord.model_validate_json(line))
-        except ValidationError as exc:
-            if number == len(lines):  # a killed writer's torn line
-                break
-            raise RunFormatError(_damage(path, number, line, exc)) from None
+        if line.strip():
+            try:
+                data = json.loads(line)
+            except ValueError:
+                if number == len(lines):  # a killed writer's torn line
+                    break
+                raise RunFormatError(
+                    f"line {number} of {path} is not valid JSON; the file is damaged (remove "
+                    "that line, then re-run the missing episode with `capbench run --resume`)"
+                ) from None
+            records.append(_record(path, number, data))
         intact += len(line)
     return records, intact
 
 
-def _damage(path: Path, number: int, line: bytes, exc: ValidationError) -> str:
-    version = _version_of(line)
-    if version is not None and version != RECORD_VERSION:
-        return (f"line {number} of {path} has record version {version!r}; this capbench reads "
-                f"version {RECORD_VERSION}: read it with the capbench version that wrote it")
-    if any(e["type"] == "json_invalid" for e in exc.errors()):
-        return (f"line {number} of {path} is not valid JSON; the file is damaged (remove that "
-                "line, then re-run the missing episode with `capbench run --resume`)")
-    return f"line {number} of {path} is not an episode record: {exc}"
-
-
-def _version_of(line: bytes) -> Any:
+def _record(path: Path, number: int, data: Any) -> EpisodeRecord:
+    version = data.get("version") if isinstance(data, dict) else None
+    if version != RECORD_VERSION:
+        raise RunFormatError(
+            f"line {number} of {path} has record version {version!r}; this capbench reads "
+            f"version {RECORD_VERSION}: read it with the capbench version that wrote it"
+        )
     try:
-        value = json.loads(line)
-    except ValueError:
-        return None
-    return value.get("version") if isinstance(value, dict) else None
+        return EpisodeRecord.model_validate(data)
+    except ValidationError as exc:
+        raise RunFormatError(f"line {number} of {path} is not an episode record: {exc}") from None
 
 
 def repair(path: Path) -> list[EpisodeRecord]:

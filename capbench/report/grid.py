@@ -170,9 +170,6 @@ def footnotes(report: Report) -> tuple[str, ...]:
             notes.append(f"{c.label}: {run.state_label} ({run.path}); numbers are not final.")
         if run.torn_last_line:
             notes.append(f"{c.label}: the last line of episodes.jsonl was torn and skipped.")
-        if run.superseded_lines:
-            notes.append(f"{c.label}: {run.superseded_lines} re-run episodes; the last record of "
-                         "each counts.")
         errors = c.summary.outcomes["llm_error"] + c.summary.outcomes["infra_error"]
         if errors:
             notes.append(f"{c.label}: {errors} of {len(run.records)} episodes ended in llm_error "

@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from capbench.rundir import Manifest, write_manifest
 from capbench.record import (
     OUTCOMES,
     EpisodeRecord,
@@ -85,9 +86,11 @@ def write_run(directory: Path, records: Sequence[EpisodeRecord], *, name: str, s
               "llm": {"model": model, "backend": "scripted"}}
     (directory / "config.resolved.yaml").write_text(yaml.safe_dump(config), encoding="utf-8")
     if status is not None:
-        manifest = {"status": status, "started": "2026-12-14T10:00:00+00:00",
-                    "ended": "2026-12-14T10:02:05+00:00" if status != "running" else None,
-                    "planned": planned if planned is not None else len(records),
-                    "counts": {"done": len(records)}}
-        (directory / "manifest.json").write_text(json.dumps(manifest), encoding="utf-8")
+        manifest = Manifest(
+            name=name, status=status,  # type: ignore[arg-type]
+            planned=planned if planned is not None else len(records), done=len(records),
+            counts={}, cost_usd=None, started="2026-12-14T10:00:00+00:00",
+            ended="2026-12-14T10:02:05+00:00" if status != "running" else None, versions={},
+        )
+        write_manifest(directory, manifest)
     return directory

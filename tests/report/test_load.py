@@ -71,25 +71,22 @@ def test_without_manifest_or_config_falls_back_to_records(tmp_path: Path) -> Non
     assert run.wall_s is None
 
 
-def test_rerun_episode_last_record_wins(tmp_path: Path) -> None:
+def test_an_episode_recorded_twice_is_damage(tmp_path: Path) -> None:
+    # The runner never writes an episode twice (--retry-errors rewrites the file first).
     records = _records()
-    retried = records[1].model_copy(update={"outcome": "success", "success": True})
-    errored = records[1].model_copy(update={"outcome": "llm_error", "success": False})
-    run = load_run(write_run(tmp_path / "r", [records[0], errored, records[2], retried],
-                             name="r", strategy="cap", model="m", planned=3))
-    assert run.superseded_lines == 1 and len(run.records) == 3
-    assert run.record(records[1].id).outcome == "success"
+    again = records[1].model_copy(update={"outcome": "success", "success": True})
+    path = write_run(tmp_path / "r", [*records, again], name="r", strategy="cap", model="m")
+    with pytest.raises(RunLoadError, match=f"records episode {records[1].id} twice"):
+        load_run(path)
+    run = load_run(write_run(tmp_path / "ok", records, name="r", strategy="cap", model="m"))
     with pytest.raises(RunLoadError, match="is not in"):
         run.record("nope/nope/0")
 
 
-def test_manifest_epoch_times_and_interrupted_status(tmp_path: Path) -> None:
-    path = write_run(tmp_path / "r", _records(), name="r", strategy="cap", model="m")
-    (path / "manifest.json").write_text(json.dumps(
-        {"status": "interrupted", "start": 1000.0, "end": 1061.5, "counts": {"planned": 8}}))
-    run = load_run(path)
-    assert run.wall_s == 61.5 and run.planned == 8
-    assert run.state_label == "interrupted, 3/8 episodes"
+def test_a_run_stopped_at_budget_says_so(tmp_path: Path) -> None:
+    run = load_run(write_run(tmp_path / "r", _records(), name="r", strategy="cap", model="m",
+                             status="stopped_at_budget", planned=8))
+    assert not run.complete and run.state_label == "stopped at budget, 3/8 episodes"
 
 
 def test_a_limited_run_is_not_final(tmp_path: Path) -> None:

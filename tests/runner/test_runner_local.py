@@ -154,7 +154,7 @@ def test_read_records_rejects_a_corrupt_line_in_the_middle(tmp_path: Path) -> No
     episodes = config.output_dir / rundir.EPISODES_FILE
     lines = episodes.read_text().splitlines(keepends=True)
     episodes.write_text("garbage\n" + "".join(lines))
-    with pytest.raises(RunError, match=r"episodes.jsonl:1: not an episode record"):
+    with pytest.raises(RunError, match=r"line 1 of .*episodes.jsonl is not valid JSON"):
         rundir.read_records(episodes)[0]
 
 
