@@ -98,15 +98,12 @@ class LLMConfig(_Section):
 
     @model_validator(mode="after")
     def _cassette_consistent(self) -> LLMConfig:
-        if self.backend == "replay":
-            if self.cassette is None:
-                raise ValueError("backend 'replay' needs llm.cassette (a recorded JSONL file)")
-            if self.cassette_mode is not None:
-                raise ValueError("llm.cassette_mode is for litellm/scripted; replay only reads")
-        elif self.cassette_mode is not None and self.cassette is None:
-            raise ValueError(f"cassette_mode '{self.cassette_mode}' needs llm.cassette (a path)")
-        elif self.cassette is not None and self.cassette_mode is None:
-            raise ValueError("llm.cassette is set: also set llm.cassette_mode to record or cache")
+        from capbench.llm.cassette import check_cassette_rules
+
+        try:
+            check_cassette_rules(self.backend, self.cassette, self.cassette_mode)
+        except ConfigError as exc:  # re-raised as ValueError so pydantic adds the field path
+            raise ValueError(str(exc)) from None
         return self
 
     def backend_spec(self) -> BackendSpec:
@@ -281,9 +278,11 @@ def check_runnable(config: RunConfig) -> None:
 
     settings = None if config.llm is None else config.llm.model_settings()
     build_strategy(config.strategy.name, config.strategy.options, settings)
-    replayed = config.llm.cassette if config.llm and config.llm.backend == "replay" else None
-    if replayed is not None and not replayed.is_file():
-        raise ConfigError(f"llm.cassette = '{replayed}': no such file to replay")
+    if config.llm is not None:
+        from capbench.llm.cassette import check_cassette_rules
+
+        llm = config.llm
+        check_cassette_rules(llm.backend, llm.cassette, llm.cassette_mode, file_must_exist=True)
     if config.execution.executor == "ray" and importlib.util.find_spec("ray") is None:
         raise ConfigError(
             "execution.executor = 'ray' but ray is not installed: pip install -e '.[ray]'"

@@ -1,4 +1,4 @@
-"""LLM backends (DESIGN.md §6): one interface, `LLMRequest` -> `LLMResponse`.
+"""LLM backends (docs/architecture.md): one interface, `LLMRequest` -> `LLMResponse`.
 
 `build_backend` turns a `BackendSpec` into a backend: litellm (any provider), the scripted
 stand-in, or strict replay from a cassette, optionally wrapped to record or cache. Nothing
@@ -7,7 +7,6 @@ here imports litellm; the litellm backend does so on its first call.
 
 from __future__ import annotations
 
-from capbench.errors import ConfigError
 from capbench.llm.base import (
     BackendSpec,
     CallKey,
@@ -28,6 +27,7 @@ from capbench.llm.cassette import (
     RecordingBackend,
     ReplayBackend,
     cassette_key,
+    check_cassette_rules,
 )
 from capbench.llm.litellm_backend import LiteLLMBackend
 from capbench.llm.retry import RetryPolicy
@@ -58,25 +58,13 @@ __all__ = [
 
 def build_backend(spec: BackendSpec) -> LLMBackend:
     """The backend `spec` describes; raises `ConfigError` for a contradictory spec."""
+    check_cassette_rules(spec.kind, spec.cassette, spec.cassette_mode)
     if spec.kind == "replay":
-        if spec.cassette is None:
-            raise ConfigError("backend 'replay' needs a cassette path (backend.cassette)")
-        if spec.cassette_mode is not None:
-            raise ConfigError(
-                f"backend 'replay' only reads its cassette; drop cassette_mode "
-                f"{spec.cassette_mode!r} (record and cache apply to litellm and scripted)"
-            )
+        assert spec.cassette is not None  # checked above
         return ReplayBackend(spec.cassette)
     inner = _model_backend(spec)
-    if spec.cassette_mode is None:
-        if spec.cassette is not None:
-            raise ConfigError(
-                f"backend cassette {spec.cassette} is set but cassette_mode is not; "
-                "choose 'record' or 'cache' (or kind 'replay' to answer from it)"
-            )
+    if spec.cassette_mode is None or spec.cassette is None:
         return inner
-    if spec.cassette is None:
-        raise ConfigError(f"cassette_mode {spec.cassette_mode!r} needs a cassette path")
     if spec.cassette_mode == "record":
         return RecordingBackend(inner, spec.cassette)
     return CachingBackend(inner, spec.cassette)

@@ -2,9 +2,11 @@
 
 One line per exchange (`CassetteEntry`), keyed by a hash of the canonical request plus the
 episode id and the call's ordinal, so a replayed run asks the same questions in the same
-order and gets the same answers. Worker processes append to one cassette concurrently:
-each line is one O_APPEND write under an exclusive `flock`, and a line torn by a crash is
-skipped on load. The format is documented in docs/cassettes.md.
+order and gets the same answers. A run's cassette has one writer, the run's LLM gateway,
+whose threads (one per call in flight) share one `Cassette`: its index is guarded by a
+lock, and each line is one O_APPEND write under an exclusive `flock` (which also keeps two
+runs sharing a cache file apart). A line torn by a crash is skipped on load. The format is
+documented in docs/cassettes.md.
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ import fcntl
 import hashlib
 import json
 import os
+import threading
 import time
 from datetime import datetime, timezone
 from pathlib import Path
@@ -41,6 +44,35 @@ class CassetteEntry(BaseModel):
     response: LLMResponse = Field(description="The answer, with its recorded usage and cost.")
     backend: str = Field(description="The backend that answered ('litellm', 'scripted').")
     recorded_at: str = Field(description="ISO-8601 UTC time of recording.")
+
+
+def check_cassette_rules(kind: str, cassette: Path | None, mode: str | None, *,
+                         file_must_exist: bool = False) -> None:
+    """The one statement of how backend kind, cassette and mode go together.
+
+    Raises `ConfigError` naming the `llm.` fields; the config schema, `build_backend` and
+    the replay backend all call this, so the rules cannot drift apart.
+    """
+    if kind == "replay":
+        if cassette is None:
+            raise ConfigError("backend 'replay' needs llm.cassette (a recorded JSONL file)")
+        if mode is not None:
+            raise ConfigError(
+                f"llm.cassette_mode {mode!r} is for litellm/scripted; backend 'replay' only "
+                "reads its cassette: drop cassette_mode"
+            )
+        if file_must_exist and not Path(cassette).is_file():
+            raise ConfigError(
+                f"llm.cassette = '{cassette}': no such file to replay; record one first "
+                "(llm.cassette_mode: record or cache)"
+            )
+    elif mode is not None and cassette is None:
+        raise ConfigError(f"llm.cassette_mode {mode!r} needs llm.cassette (a path)")
+    elif cassette is not None and mode is None:
+        raise ConfigError(
+            "llm.cassette is set: also set llm.cassette_mode to record or cache (or "
+            "llm.backend to replay, to answer from it)"
+        )
 
 
 def keyed_request(request: LLMRequest) -> dict[str, Any]:
@@ -82,9 +114,14 @@ class Cassette:
         self.torn_lines = 0
         self._offset = 0
         self._line_no = 0
+        self.lock = threading.RLock()
 
     def refresh(self) -> None:
         """Read the lines appended since the last refresh; skip torn ones."""
+        with self.lock:
+            self._refresh()
+
+    def _refresh(self) -> None:
         if not self.path.exists():
             return
         with self.path.open("rb") as handle:
@@ -102,9 +139,10 @@ class Cassette:
             self._offset += len(tail)
 
     def get(self, key: str) -> CassetteEntry | None:
-        if key not in self.entries:
-            self.refresh()
-        return self.entries.get(key)
+        with self.lock:
+            if key not in self.entries:
+                self._refresh()
+            return self.entries.get(key)
 
     def append(self, entry: CassetteEntry) -> None:
         """Append one line with a single O_APPEND write under an exclusive lock."""
@@ -161,11 +199,7 @@ class ReplayBackend:
     name = "replay"
 
     def __init__(self, cassette: Path) -> None:
-        if not Path(cassette).is_file():
-            raise ConfigError(
-                f"replay cassette {cassette} does not exist; record one first "
-                "(backend cassette_mode: record or cache)"
-            )
+        check_cassette_rules("replay", cassette, None, file_must_exist=True)
         self.cassette = Cassette(cassette)
         self.cassette.refresh()
 
@@ -173,7 +207,9 @@ class ReplayBackend:
         started = time.monotonic()
         entry = self.cassette.get(cassette_key(request, key))
         if entry is None:
-            raise ReplayMissError(redact(explain_miss(self.cassette, keyed_request(request), key)))
+            with self.cassette.lock:
+                message = explain_miss(self.cassette, keyed_request(request), key)
+            raise ReplayMissError(redact(message))
         return replayed(entry, time.monotonic() - started)
 
 

@@ -9,6 +9,7 @@ from pathlib import Path
 import pytest
 from llm_fakes import EchoBackend, user_request
 
+from capbench.config import LLMConfig
 from capbench.errors import ConfigError
 from capbench.llm import (
     BackendSpec,
@@ -49,16 +50,21 @@ def test_replay_spec_builds_a_strict_replay(tmp_path: Path) -> None:
 @pytest.mark.parametrize(
     ("spec", "message"),
     [
-        (BackendSpec(kind="replay"), "needs a cassette path"),
+        (BackendSpec(kind="replay"), "'replay' needs llm.cassette"),
         (BackendSpec(kind="replay", cassette=Path("c.jsonl"), cassette_mode="record"),
          "only reads its cassette"),
-        (BackendSpec(kind="litellm", cassette=Path("c.jsonl")), "cassette_mode is not"),
-        (BackendSpec(kind="litellm", cassette_mode="cache"), "needs a cassette path"),
+        (BackendSpec(kind="litellm", cassette=Path("c.jsonl")), "also set llm.cassette_mode"),
+        (BackendSpec(kind="litellm", cassette_mode="cache"), "needs llm.cassette"),
     ],
 )
 def test_contradictory_specs_are_config_errors(spec: BackendSpec, message: str) -> None:
     with pytest.raises(ConfigError, match=message):
         build_backend(spec)
+    # The config schema states the same rule in the same words (one rule, one place).
+    raw = {"backend": spec.kind, "model": "m", "cassette": spec.cassette,
+           "cassette_mode": spec.cassette_mode}
+    with pytest.raises(ValueError, match=message):
+        LLMConfig.model_validate(raw)
 
 
 def test_cli_help_and_backend_building_do_not_import_litellm() -> None:

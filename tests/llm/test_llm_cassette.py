@@ -101,7 +101,7 @@ def test_unknown_episode_miss_says_so(tmp_path: Path) -> None:
 
 
 def test_replay_needs_an_existing_cassette(tmp_path: Path) -> None:
-    with pytest.raises(ConfigError, match="does not exist; record one first"):
+    with pytest.raises(ConfigError, match="no such file to replay; record one first"):
         ReplayBackend(tmp_path / "missing.jsonl")
 
 
