@@ -20,6 +20,8 @@ console = Console()
 # Exit code of a run that finished but has episodes that failed outside the policy
 # (llm_error, infra_error): the table is not final until they are retried.
 EXIT_EPISODE_ERRORS = 3
+# Exit code of a run that stopped at its budget (llm.max_cost_usd / --max-cost): resumable.
+EXIT_BUDGET = 4
 
 ConfigArg = Annotated[Path, typer.Argument(help="Experiment YAML, e.g. configs/demo.yaml.")]
 SetOption = Annotated[
@@ -35,7 +37,20 @@ def register(app: typer.Typer) -> None:
 
 def run_command(
     config: ConfigArg,
-    workers: Annotated[int | None, typer.Option(min=1, help="Worker processes.")] = None,
+    workers: Annotated[
+        int | None, typer.Option(min=1, help="Simulator processes (execution.workers).")
+    ] = None,
+    in_flight: Annotated[
+        int | None, typer.Option("--in-flight", min=1,
+                                 help="Episodes at once (execution.in_flight).")
+    ] = None,
+    max_cost: Annotated[
+        float | None, typer.Option("--max-cost", min=0.0,
+                                   help="Budget in USD (llm.max_cost_usd).")
+    ] = None,
+    dry_run: Annotated[
+        bool, typer.Option("--dry-run", help="Print the plan and its expected cost; call nothing.")
+    ] = False,
     limit: Annotated[
         int | None, typer.Option(min=1, help="Run only the first K episodes of the plan.")
     ] = None,
@@ -59,12 +74,21 @@ def run_command(
     overrides = list(set_ or [])
     if workers is not None:
         overrides.append(f"execution.workers={workers}")
+    if in_flight is not None:
+        overrides.append(f"execution.in_flight={in_flight}")
+    if max_cost is not None:
+        overrides.append(f"llm.max_cost_usd={max_cost}")
     if output is not None:
         overrides.append(f"output.dir={output}")
 
-    def go() -> runner.RunSummary:
+    def go() -> runner.RunSummary | None:
         cfg = load_config(config, overrides)
         check_runnable(cfg)
+        if dry_run:
+            from capbench.dryrun import estimate, print_estimate
+
+            print_estimate(console, estimate(cfg, limit=limit))
+            return None
         return runner.run(cfg, limit=limit, resume=resume, retry_errors=retry_errors,
                           progress=progress)
 
@@ -76,7 +100,16 @@ def run_command(
             f"`capbench run {config} --resume` (same --set/--output)", highlight=False,
         )
         raise typer.Exit(130) from None
+    if summary is None:
+        return
     _print_summary(summary)
+    if summary.manifest.status == "stopped_at_budget":
+        err_console.print(
+            f"[yellow]stopped at budget:[/] {summary.manifest.error}. The episodes cut off are "
+            f"not recorded; continue with `capbench run {config} --resume --max-cost USD` (a "
+            "larger budget; same --set/--output)", highlight=False,
+        )
+        raise typer.Exit(EXIT_BUDGET)
     errored = sum(summary.manifest.counts.get(o, 0) for o in RETRYABLE_OUTCOMES)
     if errored:
         err_console.print(
@@ -100,7 +133,7 @@ def _print_summary(summary: RunSummary) -> None:
     console.print(table)
     cost = "unknown" if manifest.cost_usd is None else f"${manifest.cost_usd:.4f}"
     console.print(
-        f"cost {cost}, wall {summary.stats.wall_s:.1f} s -> {summary.directory}\n"
+        f"cost {cost} (new calls ${manifest.llm_spent_usd:.4f} over the run), wall {summary.stats.wall_s:.1f} s -> {summary.directory}\n"
         f"tables: capbench report {summary.directory}", highlight=False, soft_wrap=True,
     )
 
