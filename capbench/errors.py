@@ -71,3 +71,10 @@ class CodeProcessFailure(CapbenchError):
         self.reason = reason
         self.code: str | None = None  # the code that was running, set by the strategy
         self.trace: list[Any] = []  # the strategy's trace up to the failure
+
+
+class BudgetExhausted(LLMError):
+    """Raised by the LLM gateway instead of a call that would take the run past its budget.
+
+    Not an outcome: the episode it cuts off is left unrecorded, and a resume runs it.
+    """

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import zlib
 from collections.abc import Sequence
 from pathlib import Path
@@ -19,6 +18,7 @@ from capbench.record import (
     Usage,
 )
 from capbench.report.paper import load_paper
+from capbench.rundir import Manifest, write_manifest
 
 FIG2_CELLS = [row.key for row in load_paper("fig2").rows]
 TABLE6_CELLS = [row.key for row in load_paper("table6").rows]
@@ -85,9 +85,11 @@ def write_run(directory: Path, records: Sequence[EpisodeRecord], *, name: str, s
               "llm": {"model": model, "backend": "scripted"}}
     (directory / "config.resolved.yaml").write_text(yaml.safe_dump(config), encoding="utf-8")
     if status is not None:
-        manifest = {"status": status, "started": "2026-12-14T10:00:00+00:00",
-                    "ended": "2026-12-14T10:02:05+00:00" if status != "running" else None,
-                    "planned": planned if planned is not None else len(records),
-                    "counts": {"done": len(records)}}
-        (directory / "manifest.json").write_text(json.dumps(manifest), encoding="utf-8")
+        manifest = Manifest(
+            name=name, status=status,  # type: ignore[arg-type]
+            planned=planned if planned is not None else len(records), done=len(records),
+            counts={}, cost_usd=None, started="2026-12-14T10:00:00+00:00",
+            ended="2026-12-14T10:02:05+00:00" if status != "running" else None, versions={},
+        )
+        write_manifest(directory, manifest)
     return directory
