@@ -235,6 +235,13 @@ class RunConfig(_Section):
         return tuple(dict.fromkeys([self.llm.model, *self.llm.agent_models.values()]))
 
     @property
+    def label(self) -> str:
+        """The run as a report column names it: the strategy, what it is told, the model."""
+        from capbench.policy import strategy_label
+
+        return f"{strategy_label(self.strategy.name, self.strategy.options)} · {self.model_name}"
+
+    @property
     def model_name(self) -> str:
         """The model string an episode record carries."""
         return "oracle" if self.llm is None else self.llm.model

@@ -87,6 +87,7 @@ class EpisodeRunner:
         (`capbench.llm.remote.GatewayClient`). Without one, the configured backend is built
         here, in this process (single episodes run in the foreground).
         """
+        from capbench import standin
         from capbench.llm import build_backend
         from capbench.policy import build_strategy
         from capbench.sim import TabletopEnv
@@ -97,6 +98,7 @@ class EpisodeRunner:
         self._strategy = strategy or build_strategy(
             config.strategy.name, config.strategy.options, settings
         )
+        standin.register()
         if backend is None and config.llm is not None:
             backend = build_backend(config.llm.backend_spec())
         self._backend = backend

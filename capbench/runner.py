@@ -58,7 +58,10 @@ def run(
     factory: RunnerFactory = EpisodeRunner,
 ) -> RunSummary:
     """Run `config` into `config.output_dir`; see the module docstring for the guarantees."""
+    from capbench import standin
     from capbench.llm.preflight import preflight
+
+    standin.register()  # `llm.backend: scripted`, built by the gateway below
 
     if retry_errors and not resume:
         raise RunError("--retry-errors only makes sense with --resume")

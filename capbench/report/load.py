@@ -10,13 +10,14 @@ recorded twice, or records of an unknown schema version.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from datetime import datetime
 from pathlib import Path
+from typing import Any
 
 from capbench import rundir
 from capbench.contamination import Contamination
-from capbench.errors import CapbenchError
+from capbench.errors import CapbenchError, ConfigError
 from capbench.record import EpisodeRecord
 from capbench.rundir import EPISODES_FILE, Manifest
 
@@ -53,6 +54,7 @@ class Run:
             return frozenset()
         return frozenset((split, template) for split, _, template
                          in (key.partition("/") for key in self.contamination.cells))
+    options: dict[str, Any] = field(default_factory=dict)
 
     @property
     def limited(self) -> bool:
@@ -77,6 +79,17 @@ class Run:
         words = {"running": "in progress", "interrupted": "interrupted", "failed": "failed",
                  "stopped_at_budget": "stopped at budget"}
         return f"{words.get(self.status, 'incomplete')}, {progress} episodes"
+
+    @property
+    def label(self) -> str:
+        """"strategy (what it is told) · model"; a run's unreadable options show the name."""
+        from capbench.policy import strategy_label  # the strategy registry, on demand
+
+        try:
+            strategy = strategy_label(self.strategy, self.options)
+        except ConfigError:
+            strategy = self.strategy
+        return f"{strategy} · {self.model}"
 
     @property
     def wall_s(self) -> float | None:
@@ -145,4 +158,5 @@ def load_run(path: Path | str) -> Run:
         end=_time(manifest.ended) if manifest else None,
         torn_last_line=torn,
         contamination=manifest.contamination if manifest else None,
+        options=dict(strategy.get("options") or {}),
     )
