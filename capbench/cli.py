@@ -1,21 +1,41 @@
-"""The `capbench` command: one Typer sub-app per command group.
+"""The `capbench` command: the root app, which gathers every module in `capbench.commands`.
 
-Sub-apps import their heavy machinery inside their commands, so `capbench --help`
-stays fast (and never imports litellm).
+This is the one place a `CapbenchError` becomes a message and an exit code: commands
+raise, the root group catches, prints one line through rich (no traceback) and exits
+with the error's `exit_code`.
 """
 
 from __future__ import annotations
 
-import typer
+from typing import Any
 
-from capbench.commands import COMMAND_GROUPS
+import click
+import typer
+from rich.text import Text
+from typer.core import TyperGroup
+
+from capbench.commands import command_apps, err_console
+from capbench.errors import CapbenchError
+
+
+class _CapbenchGroup(TyperGroup):
+    """The root command; every subcommand runs inside its `invoke`."""
+
+    def invoke(self, ctx: click.Context) -> Any:
+        try:
+            return super().invoke(ctx)
+        except CapbenchError as exc:
+            err_console.print(Text.assemble(("error:", "bold red"), " ", str(exc)))
+            raise typer.Exit(exc.exit_code) from None
+
 
 app = typer.Typer(
     name="capbench",
+    cls=_CapbenchGroup,
     help="Benchmark LLM-written robot code policies on a simulated UR5e tabletop.",
     no_args_is_help=True,
     pretty_exceptions_enable=False,
 )
 
-for _group in COMMAND_GROUPS:
-    _group.register(app)
+for _commands in command_apps():
+    app.add_typer(_commands)

@@ -1,36 +1,34 @@
-"""CLI command groups. Each module exposes `register(app)` that adds its commands.
+"""The CLI's command modules, found by name: each public module here owns one `app`.
 
-Error handling is shared: `run_cli` turns a `CapbenchError` into a rich message and
-its exit code, with no traceback.
+A module `capbench/commands/<name>.py` defines `app = typer.Typer(...)`. With a `name`
+(`typer.Typer(name="render", ...)`) its commands form the group `capbench render ...`;
+without one they sit at the top level (`capbench run`, `capbench validate`). An optional
+module constant `ORDER` (default 50, lower first) places it in `capbench --help`. Modules
+whose name starts with `_` are helpers, not commands. Commands raise `CapbenchError`
+and never catch it: `capbench.cli` turns it into one message and its exit code.
+Modules import their heavy machinery inside the commands, so `capbench --help` stays fast.
 """
 
 from __future__ import annotations
 
 import importlib
-from collections.abc import Callable
-from types import ModuleType
-from typing import TypeVar
+import pkgutil
 
 import typer
 from rich.console import Console
 
-from capbench.errors import CapbenchError
-
-_MODULES = ("run", "report", "tasks", "render", "bench")
-
 err_console = Console(stderr=True)
-T = TypeVar("T")
 
 
-def run_cli(fn: Callable[[], T]) -> T:
-    """Call `fn`; show a `CapbenchError` as a one-line message and exit with its code."""
-    try:
-        return fn()
-    except CapbenchError as exc:
-        err_console.print(f"[bold red]error:[/] {exc}", highlight=False)
-        raise typer.Exit(exc.exit_code) from None
-
-
-COMMAND_GROUPS: list[ModuleType] = [
-    importlib.import_module(f"capbench.commands.{name}") for name in _MODULES
-]
+def command_apps() -> list[typer.Typer]:
+    """Every command module's `app`, by `ORDER` and then by module name."""
+    modules = [importlib.import_module(f"{__name__}.{info.name}")
+               for info in pkgutil.iter_modules(__path__) if not info.name.startswith("_")]
+    modules.sort(key=lambda m: (getattr(m, "ORDER", 50), m.__name__))
+    apps = []
+    for module in modules:
+        app = getattr(module, "app", None)
+        if not isinstance(app, typer.Typer):
+            raise TypeError(f"{module.__name__} is a command module without `app = typer.Typer()`")
+        apps.append(app)
+    return apps

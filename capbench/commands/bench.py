@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import tempfile
 from dataclasses import asdict
+from enum import Enum
 from pathlib import Path
 from typing import Annotated
 
@@ -12,79 +13,74 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
-from capbench.commands import run_cli
+from capbench.commands._options import format_option
 
 console = Console()
-bench_app = typer.Typer(help="Measure how fast capbench runs here.", no_args_is_help=True)
+ORDER = 70
+app = typer.Typer(name="bench", help="Measure how fast capbench runs here.", no_args_is_help=True)
 
 
-@bench_app.command("sim")
+class Format(str, Enum):
+    table = "table"
+    json = "json"
+
+
+@app.command("sim")
 def sim(
     tries: Annotated[int, typer.Option(min=1, help="Pick-and-places to time.")] = 20,
     seed: Annotated[int, typer.Option(help="Seed of the first random scene.")] = 0,
-    as_json: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
+    fmt: Annotated[Format, format_option()] = Format.table,
 ) -> None:
     """Raw stepSimulation rate, steps and wall time per pick-and-place, physics share."""
+    from capbench.media import random_scene
+    from capbench.sim.bench import measure
 
-    def go() -> None:
-        from capbench.commands.render import random_scene
-        from capbench.sim.bench import measure
-
-        result = measure([random_scene(seed + i, 3, 2) for i in range(tries)])
-        if as_json:
-            typer.echo(json.dumps(asdict(result), indent=2))
-            return
-        table = Table(title=f"simulator, {result.pick_places} pick-and-places "
-                            f"(block into bowl), timestep 1/{round(1 / result.timestep)} s")
-        table.add_column("figure")
-        table.add_column("value", justify="right")
-        table.add_row("raw stepSimulation rate", f"{result.raw_steps_per_s:,.0f} steps/s")
-        table.add_row("sim steps per pick-and-place (median)", f"{result.median_steps:.0f}")
-        table.add_row("wall s per pick-and-place (median)", f"{result.median_wall_s:.3f}")
-        table.add_row("CPU s per pick-and-place (median)", f"{result.median_cpu_s:.3f}")
-        table.add_row("share of wall time in stepSimulation", f"{result.physics_share:.1%}")
-        table.add_row("pick-and-places not ok", str(result.failed))
-        console.print(table)
-
-    run_cli(go)
+    result = measure([random_scene(seed + i, 3, 2) for i in range(tries)])
+    if fmt is Format.json:
+        typer.echo(json.dumps(asdict(result), indent=2))
+        return
+    table = Table(title=f"simulator, {result.pick_places} pick-and-places "
+                        f"(block into bowl), timestep 1/{round(1 / result.timestep)} s")
+    table.add_column("figure")
+    table.add_column("value", justify="right")
+    table.add_row("raw stepSimulation rate", f"{result.raw_steps_per_s:,.0f} steps/s")
+    table.add_row("sim steps per pick-and-place (median)", f"{result.median_steps:.0f}")
+    table.add_row("wall s per pick-and-place (median)", f"{result.median_wall_s:.3f}")
+    table.add_row("CPU s per pick-and-place (median)", f"{result.median_cpu_s:.3f}")
+    table.add_row("share of wall time in stepSimulation", f"{result.physics_share:.1%}")
+    table.add_row("pick-and-places not ok", str(result.failed))
+    console.print(table)
 
 
-@bench_app.command("run")
+@app.command("run")
 def run(
     episodes_per_cell: Annotated[
         int, typer.Option(min=1, help="Oracle episodes per table6 cell, per measurement.")
     ] = 2,
 ) -> None:
     """Runner throughput: episodes/s on oracle episodes with 1 and 2 workers."""
+    from capbench.config import parse_config
+    from capbench.runner import measure_throughput
 
-    def go() -> None:
-        from capbench.config import parse_config
-        from capbench.runner import measure_throughput
+    config = parse_config({
+        "name": "bench_run",
+        "strategy": {"name": "oracle"},
+        "tasks": {"suite": "table6", "episodes_per_cell": episodes_per_cell},
+    })
+    with tempfile.TemporaryDirectory(prefix="capbench-bench-") as tmp:
+        results = [measure_throughput(config, n, Path(tmp) / f"w{n}") for n in (1, 2)]
+    table = Table(title="runner throughput, oracle on table6 (worker start-up excluded)")
+    for column in ("workers", "episodes", "ok", "wall s", "start s", "ep/s", "cores",
+                   "load"):
+        table.add_column(column, justify="right")
+    for r in results:
+        table.add_row(str(r.workers), str(r.episodes), str(r.successes), f"{r.wall_s:.1f}",
+                      f"{r.startup_s:.1f}", f"{r.episodes_per_s:.2f}",
+                      f"{r.cores_used:.2f}", f"{r.load_avg:.1f}")
+    console.print(table)
+    speedup = results[1].episodes_per_s / results[0].episodes_per_s
+    console.print(f"2 workers / 1 worker: {speedup:.2f}x. ok: successes; start s: until "
+                  "every worker was up (excluded from ep/s); cores: the workers' CPU s / "
+                  "wall s (below the worker count, other load took the CPU); load: 1-min "
+                  "load average at the start.", highlight=False)
 
-        config = parse_config({
-            "name": "bench_run",
-            "strategy": {"name": "oracle"},
-            "tasks": {"suite": "table6", "episodes_per_cell": episodes_per_cell},
-        })
-        with tempfile.TemporaryDirectory(prefix="capbench-bench-") as tmp:
-            results = [measure_throughput(config, n, Path(tmp) / f"w{n}") for n in (1, 2)]
-        table = Table(title="runner throughput, oracle on table6 (worker start-up excluded)")
-        for column in ("workers", "episodes", "ok", "wall s", "start s", "ep/s", "cores",
-                       "load"):
-            table.add_column(column, justify="right")
-        for r in results:
-            table.add_row(str(r.workers), str(r.episodes), str(r.successes), f"{r.wall_s:.1f}",
-                          f"{r.startup_s:.1f}", f"{r.episodes_per_s:.2f}",
-                          f"{r.cores_used:.2f}", f"{r.load_avg:.1f}")
-        console.print(table)
-        speedup = results[1].episodes_per_s / results[0].episodes_per_s
-        console.print(f"2 workers / 1 worker: {speedup:.2f}x. ok: successes; start s: until "
-                      "every worker was up (excluded from ep/s); cores: the workers' CPU s / "
-                      "wall s (below the worker count, other load took the CPU); load: 1-min "
-                      "load average at the start.", highlight=False)
-
-    run_cli(go)
-
-
-def register(app: typer.Typer) -> None:
-    app.add_typer(bench_app, name="bench")

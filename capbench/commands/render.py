@@ -10,37 +10,27 @@ import json
 from pathlib import Path
 from typing import Annotated, cast
 
-import numpy as np
 import typer
 from rich.console import Console
 
-from capbench.commands import run_cli
+from capbench.commands._options import DEFAULT_IMAGE_SIZE, image_size_option, output_option
 from capbench.errors import SceneError
-from capbench.scene import COLORS, SceneSpec, SceneState
+from capbench.scene import SceneSpec, SceneState
 
 console = Console()
+ORDER = 40
+app = typer.Typer(name="render", help="Pictures of the simulated tabletop.",
+                  no_args_is_help=True)
+
+OutputFolder = Annotated[Path, output_option("Folder for the pictures.")]
+ImageSize = Annotated[int, image_size_option()]
+Every = Annotated[int, typer.Option(min=1, help="Sim steps between GIF frames.")]
 
 
-def random_scene(seed: int, blocks: int, bowls: int) -> SceneSpec:
-    """A scene like the task suite's: distinct colours, spawned apart, from `seed`."""
-    from capbench.tasks.scenes import spawn
-
-    if blocks + bowls > len(COLORS) or blocks < 0 or bowls < 0:
-        raise SceneError(f"ask for 0 to {len(COLORS)} objects of each kind in all")
-    rng = np.random.default_rng(seed)
-    colors = list(COLORS)
-    block_colors = [colors[i] for i in rng.choice(len(colors), size=blocks, replace=False)]
-    bowl_colors = [colors[i] for i in rng.choice(len(colors), size=bowls, replace=False)]
-    scene = spawn(rng, block_colors, bowl_colors)
-    if scene is None:
-        raise SceneError(f"{blocks} blocks and {bowls} bowls do not fit apart on the table")
-    return scene
-
-
-def load_scene(path: Path) -> tuple[SceneSpec, SceneState | None]:
+def load_scene(path: Path) -> tuple[SceneSpec, SceneState | None, str | None]:
     """A scene from JSON: a list of objects, {"objects": [...]}, or an episode record
-    (its "scene", and its "final_state" when there is one); each object has name, kind,
-    color, x, y."""
+    (its "scene", its "final_state" and its "instruction" when it has them); each object
+    has name, kind, color, x, y."""
     from pydantic import ValidationError
 
     from capbench.record import ObjectRecord, PoseRecord
@@ -49,8 +39,9 @@ def load_scene(path: Path) -> tuple[SceneSpec, SceneState | None]:
         data = json.loads(path.read_text())
     except (OSError, json.JSONDecodeError) as exc:
         raise SceneError(f"cannot read scene file {path}: {exc}") from None
-    final = data.get("final_state") if isinstance(data, dict) else None
-    objects = data.get("objects", data.get("scene")) if isinstance(data, dict) else data
+    record = data if isinstance(data, dict) else {}
+    final = record.get("final_state")
+    objects = record.get("objects", record.get("scene")) if record else data
     if not isinstance(objects, list):
         raise SceneError(f"{path}: expected a list of objects, or an object with 'objects'")
     try:
@@ -59,39 +50,17 @@ def load_scene(path: Path) -> tuple[SceneSpec, SceneState | None]:
             objects=tuple(PoseRecord.model_validate(p).to_pose() for p in final))
     except ValidationError as exc:
         raise SceneError(f"{path}: bad object: {exc.errors()[0]['msg']}") from None
-    return scene, state
-
-
-def demo_actions(scene: SceneSpec) -> list[tuple[str, str]]:
-    """What the GIF shows: the first block into the first bowl (or onto the second block),
-    then the next block onto the first."""
-    blocks, bowls = scene.names("block"), scene.names("bowl")
-    if not blocks or len(blocks) + len(bowls) < 2:
-        raise SceneError("a demo needs a block and a bowl or a second block")
-    actions = [(blocks[0], bowls[0] if bowls else blocks[1])]
-    rest = blocks[1:] if bowls else blocks[2:]
-    if rest:
-        actions.append((rest[0], blocks[0]))
-    return actions
-
-
-def save_gif(frames: list[np.ndarray], path: Path, every: int) -> Path:
-    """Frames grabbed every `every` sim steps, played back in simulated time."""
-    from PIL import Image
-
-    from capbench.sim.env import TIMESTEP
-
-    images = [Image.fromarray(f) for f in frames]
-    images[0].save(path, save_all=True, append_images=images[1:], loop=0,
-                   duration=max(20, round(every * TIMESTEP * 1000)))
-    return path
+    instruction = record.get("instruction")
+    return scene, state, instruction if isinstance(instruction, str) else None
 
 
 def render_scene(scene: SceneSpec, out: Path, size: int, *, final: SceneState | None = None,
-                 gif: bool = False, every: int = 12) -> list[Path]:
+                 instruction: str | None = None, gif: bool = False,
+                 every: int = 12) -> list[Path]:
     """Write the scene's pictures into `out` (and a recorded final state's, and a demo)."""
     from PIL import Image
 
+    from capbench.media import demo_actions, picture, save_gif
     from capbench.policy.api import RobotAPI
     from capbench.sim import TabletopEnv
 
@@ -99,10 +68,8 @@ def render_scene(scene: SceneSpec, out: Path, size: int, *, final: SceneState | 
     written: list[Path] = []
 
     def snap(env: TabletopEnv, prefix: str) -> None:
-        for camera in ("top", "front"):
-            path = out / f"{prefix}_{camera}.png"
-            Image.fromarray(env.render(camera)).save(path)
-            written.append(path)
+        written.append(out / f"{prefix}.png")
+        Image.fromarray(picture(env, instruction)).save(written[-1])
 
     with TabletopEnv(image_size=size) as env:
         env.reset(scene)
@@ -121,69 +88,64 @@ def render_scene(scene: SceneSpec, out: Path, size: int, *, final: SceneState | 
     return written
 
 
-def register(app: typer.Typer) -> None:
-    render_app = typer.Typer(help="Pictures of the simulated tabletop.", no_args_is_help=True)
+@app.command("scene")
+def scene(
+    output: OutputFolder = Path("renders"),
+    scene_file: Annotated[Path | None, typer.Option(
+        "--scene", help="JSON scene (objects with name, kind, color, x, y), or an episode "
+        "record: then its final state is drawn too (final.png)."
+    )] = None,
+    seed: Annotated[int, typer.Option(help="Seed of the random scene.")] = 0,
+    blocks: Annotated[int, typer.Option(help="Blocks in the random scene.")] = 3,
+    bowls: Annotated[int, typer.Option(help="Bowls in the random scene.")] = 2,
+    image_size: ImageSize = DEFAULT_IMAGE_SIZE,
+    gif: Annotated[bool, typer.Option(help="Also record a pick-and-place demo GIF.")] = False,
+    every: Every = 12,
+) -> None:
+    """Write a scene's picture, top view beside front view (random from --seed, or --scene)."""
+    from capbench.media import random_scene
 
-    @render_app.command("scene")
-    def scene(
-        out: Annotated[Path, typer.Option(help="Folder for the images.")] = Path("renders"),
-        scene_file: Annotated[Path | None, typer.Option(
-            "--scene", help="JSON scene (objects with name, kind, color, x, y), or an episode "
-            "record: then its final state is drawn too (final_*.png)."
-        )] = None,
-        seed: Annotated[int, typer.Option(help="Seed of the random scene.")] = 0,
-        blocks: Annotated[int, typer.Option(help="Blocks in the random scene.")] = 3,
-        bowls: Annotated[int, typer.Option(help="Bowls in the random scene.")] = 2,
-        size: Annotated[int, typer.Option(min=32, max=2048, help="Image side, pixels.")] = 480,
-        gif: Annotated[bool, typer.Option(help="Also record a pick-and-place demo GIF.")] = False,
-        every: Annotated[int, typer.Option(min=1, help="Sim steps between GIF frames.")] = 12,
-    ) -> None:
-        """Write top and front PNGs of a scene (random from --seed, or --scene FILE)."""
-
-        def go() -> None:
-            spec, final = (load_scene(scene_file) if scene_file
-                           else (random_scene(seed, blocks, bowls), None))
-            for path in render_scene(spec, out, size, final=final, gif=gif, every=every):
-                console.print(f"wrote {path}", highlight=False)
-
-        run_cli(go)
-
-    @render_app.command("episode")
-    def episode(
-        run: Annotated[Path, typer.Argument(help="Run directory (holds episodes.jsonl).")],
-        episode_id: Annotated[str, typer.Argument(help="'<split>/<template>/<index>'.")],
-        out: Annotated[Path, typer.Option(help="Folder for the images.")] = Path("renders"),
-        size: Annotated[int, typer.Option(min=32, max=2048, help="Image side, pixels.")] = 360,
-        every: Annotated[int, typer.Option(min=1, help="Sim steps between GIF frames.")] = 12,
-        camera: Annotated[str, typer.Option(help="top or front.")] = "front",
-    ) -> None:
-        """Replay a recorded episode's robot actions: a GIF and before/after PNGs."""
-        run_cli(lambda: render_episode(run, episode_id, out, size, every, camera))
-
-    app.add_typer(render_app, name="render")
+    if scene_file is not None:
+        spec, final, instruction = load_scene(scene_file)
+    else:
+        spec, final, instruction = random_scene(seed, blocks, bowls), None, None
+    for path in render_scene(spec, output, image_size, final=final, instruction=instruction,
+                             gif=gif, every=every):
+        console.print(f"wrote {path}", highlight=False)
 
 
-def render_episode(run: Path, episode_id: str, out: Path, size: int, every: int,
-                   camera: str) -> None:
+@app.command("episode")
+def episode(
+    run: Annotated[Path, typer.Argument(help="Run directory (holds episodes.jsonl).")],
+    episode_id: Annotated[str, typer.Argument(help="'<split>/<template>/<index>'.")],
+    output: OutputFolder = Path("renders"),
+    image_size: ImageSize = DEFAULT_IMAGE_SIZE,
+    every: Every = 12,
+    camera: Annotated[str, typer.Option(help="The GIF's camera: top or front.")] = "front",
+) -> None:
+    """Replay a recorded episode's robot actions: a GIF and before/after pictures."""
     from PIL import Image
 
+    from capbench.media import picture, save_gif
     from capbench.report import load_run
     from capbench.sim import TabletopEnv
-    from capbench.sim.camera import Camera
+    from capbench.sim.camera import CAMERAS, Camera
     from capbench.sim.replay import replay_episode
 
-    if camera not in ("top", "front"):
+    if camera not in CAMERAS:
         raise SceneError(f"--camera must be 'top' or 'front', not {camera!r}")
     view = cast(Camera, camera)
     record = load_run(run).record(episode_id)
-    out.mkdir(parents=True, exist_ok=True)
+    output.mkdir(parents=True, exist_ok=True)
     stem = episode_id.replace("/", "__")
-    with TabletopEnv(image_size=size) as env:
+    with TabletopEnv(image_size=image_size) as env:
+        env.reset(record.scene_spec())
+        before = picture(env, record.instruction)
         replay = replay_episode(env, record, every_n_steps=every, camera=view)
-        after = env.render(view)
-    paths = [save_gif(replay.frames, out / f"{stem}.gif", every)]
-    for name, image in (("before", replay.frames[0]), ("after", after)):
-        paths.append(out / f"{stem}_{name}.png")
+        after = picture(env, record.instruction)
+    paths = [save_gif(replay.frames, output / f"{stem}.gif", every)]
+    for name, image in (("before", before), ("after", after)):
+        paths.append(output / f"{stem}_{name}.png")
         Image.fromarray(image).save(paths[-1])
     for path in paths:
         console.print(f"wrote {path}", highlight=False)

@@ -10,10 +10,19 @@ from typing import Annotated
 import typer
 from rich.console import Console
 
-from capbench.commands import run_cli
+from capbench.commands._options import (
+    DEFAULT_IMAGE_SIZE,
+    format_option,
+    image_size_option,
+    output_option,
+)
 from capbench.errors import CapbenchError
 
 console = Console()
+app = typer.Typer()
+ORDER = 20
+# Gallery pictures are shown at about 240 px in the page; a smaller side keeps it light.
+HTML_IMAGE_SIZE = 320
 
 
 class PaperChoice(str, Enum):
@@ -114,33 +123,34 @@ def _show(run_dir: Path, episode_id: str, images_dir: Path | None, image_size: i
         console.print(f"wrote {path}", highlight=False)
 
 
-def register(app: typer.Typer) -> None:
-    @app.command("report")
-    def report(
-        runs: Annotated[list[Path], typer.Argument(help="Run directories of `capbench run`.")],
-        paper: Annotated[PaperChoice | None, typer.Option(
-            help="Layout and published columns; default: fig2 when the runs fit in it, "
-            "else table6.")] = None,
-        fmt: Annotated[Format, typer.Option("--format", help="Output format.")] = Format.table,
-        output: Annotated[Path | None, typer.Option(
-            "--output", "-o", help="Write to this file instead of stdout.")] = None,
-        plot: Annotated[Path | None, typer.Option(help="Also write a bar chart PNG.")] = None,
-        images: Annotated[bool, typer.Option(
-            help="HTML: render before/after images in the simulator.")] = True,
-        gallery_max: Annotated[int, typer.Option(
-            min=0, help="HTML: at most this many episodes in the gallery.")] = 60,
-        image_size: Annotated[int, typer.Option(min=32, help="HTML image side, pixels.")] = 200,
-    ) -> None:
-        """Success per template, beside the paper's numbers, with 95 % intervals."""
-        run_cli(lambda: _report(runs, paper, fmt, output, plot, images, gallery_max, image_size))
+@app.command("report")
+def report(
+    runs: Annotated[list[Path], typer.Argument(help="Run directories of `capbench run`.")],
+    paper: Annotated[PaperChoice | None, typer.Option(
+        help="Layout and published columns; default: fig2 when the runs fit in it, "
+        "else table6.")] = None,
+    fmt: Annotated[Format, format_option()] = Format.table,
+    output: Annotated[Path | None, output_option(
+        "Write to this file instead of stdout.")] = None,
+    plot: Annotated[Path | None, typer.Option(help="Also write a bar chart PNG.")] = None,
+    images: Annotated[bool, typer.Option(
+        help="HTML: render before/after images in the simulator.")] = True,
+    gallery_max: Annotated[int, typer.Option(
+        min=0, help="HTML: at most this many episodes in the gallery.")] = 60,
+    image_size: Annotated[int, image_size_option(
+        "HTML: side of each view, pixels.")] = HTML_IMAGE_SIZE,
+) -> None:
+    """Success per template, beside the paper's numbers, with 95 % intervals."""
+    _report(runs, paper, fmt, output, plot, images, gallery_max, image_size)
 
-    @app.command("show")
-    def show(
-        run: Annotated[Path, typer.Argument(help="A run directory.")],
-        episode_id: Annotated[str, typer.Argument(help="'<split>/<template>/<index>'.")],
-        images: Annotated[Path | None, typer.Option(
-            help="Write before/after PNGs into this directory.")] = None,
-        image_size: Annotated[int, typer.Option(min=32, help="Image side, pixels.")] = 240,
-    ) -> None:
-        """One episode: instruction, code, trace and outcome."""
-        run_cli(lambda: _show(run, episode_id, images, image_size))
+
+@app.command("show")
+def show(
+    run: Annotated[Path, typer.Argument(help="A run directory.")],
+    episode_id: Annotated[str, typer.Argument(help="'<split>/<template>/<index>'.")],
+    output: Annotated[Path | None, output_option(
+        "Write before/after pictures (PNG) into this folder.")] = None,
+    image_size: Annotated[int, image_size_option()] = DEFAULT_IMAGE_SIZE,
+) -> None:
+    """One episode: instruction, code, trace and outcome (and pictures with --output)."""
+    _show(run, episode_id, output, image_size)

@@ -10,12 +10,15 @@ import yaml
 from rich.console import Console
 from rich.table import Table
 
-from capbench.commands import err_console, run_cli
+from capbench.commands import err_console
+from capbench.commands._options import limit_option, output_option
 
 if TYPE_CHECKING:
     from capbench.runner import RunSummary
 
 console = Console()
+app = typer.Typer()
+ORDER = 10
 
 # Exit code of a run that finished but has episodes that failed outside the policy
 # (llm_error, infra_error): the table is not final until they are retried.
@@ -28,17 +31,11 @@ SetOption = Annotated[
 ]
 
 
-def register(app: typer.Typer) -> None:
-    app.command("run")(run_command)
-    app.command("validate")(validate_command)
-
-
+@app.command("run")
 def run_command(
     config: ConfigArg,
     workers: Annotated[int | None, typer.Option(min=1, help="Worker processes.")] = None,
-    limit: Annotated[
-        int | None, typer.Option(min=1, help="Run only the first K episodes of the plan.")
-    ] = None,
+    limit: Annotated[int | None, limit_option("Run only the first N episodes of the plan.")] = None,
     resume: Annotated[
         bool, typer.Option("--resume", help="Continue the run in the output dir.")
     ] = False,
@@ -47,7 +44,7 @@ def run_command(
         typer.Option("--retry-errors",
                      help="With --resume, also rerun llm_error and infra_error episodes."),
     ] = False,
-    output: Annotated[Path | None, typer.Option(help="Run directory (output.dir).")] = None,
+    output: Annotated[Path | None, output_option("Run directory (output.dir).")] = None,
     set_: SetOption = None,
     progress: Annotated[bool, typer.Option(help="Show the progress bar.")] = True,
 ) -> None:
@@ -62,14 +59,11 @@ def run_command(
     if output is not None:
         overrides.append(f"output.dir={output}")
 
-    def go() -> runner.RunSummary:
-        cfg = load_config(config, overrides)
-        check_runnable(cfg)
-        return runner.run(cfg, limit=limit, resume=resume, retry_errors=retry_errors,
-                          progress=progress)
-
+    cfg = load_config(config, overrides)
+    check_runnable(cfg)
     try:
-        summary = run_cli(go)
+        summary = runner.run(cfg, limit=limit, resume=resume, retry_errors=retry_errors,
+                             progress=progress)
     except KeyboardInterrupt:
         err_console.print(
             "[yellow]interrupted:[/] finished episodes are kept; continue with "
@@ -105,6 +99,7 @@ def _print_summary(summary: RunSummary) -> None:
     )
 
 
+@app.command("validate")
 def validate_command(
     config: ConfigArg,
     set_: SetOption = None,
@@ -114,19 +109,16 @@ def validate_command(
     from capbench.config import check_runnable, load_config
     from capbench.episode import plan_episodes
 
-    def go() -> None:
-        cfg = load_config(config, list(set_ or []))
-        check_runnable(cfg)
-        episodes = plan_episodes(cfg)
-        cells = len({(ep.split, ep.template) for ep in episodes})
-        console.print(
-            f"{config}: valid; {len(episodes)} episodes ({cells} cells x "
-            f"{cfg.tasks.episodes_per_cell}, suite {cfg.tasks.suite}), strategy "
-            f"{cfg.strategy.name}, model {cfg.model_name}, output {cfg.output_dir}",
-            highlight=False, soft_wrap=True,
-        )
-        if show:
-            console.print(yaml.safe_dump(cfg.resolved(), sort_keys=False), highlight=False,
-                          soft_wrap=True)
-
-    run_cli(go)
+    cfg = load_config(config, list(set_ or []))
+    check_runnable(cfg)
+    episodes = plan_episodes(cfg)
+    cells = len({(ep.split, ep.template) for ep in episodes})
+    console.print(
+        f"{config}: valid; {len(episodes)} episodes ({cells} cells x "
+        f"{cfg.tasks.episodes_per_cell}, suite {cfg.tasks.suite}), strategy "
+        f"{cfg.strategy.name}, model {cfg.model_name}, output {cfg.output_dir}",
+        highlight=False, soft_wrap=True,
+    )
+    if show:
+        console.print(yaml.safe_dump(cfg.resolved(), sort_keys=False), highlight=False,
+                      soft_wrap=True)

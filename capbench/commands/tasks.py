@@ -11,10 +11,16 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
-from capbench.commands import run_cli
+from capbench.commands._options import format_option
 from capbench.errors import ConfigError
 
 console = Console()
+ORDER = 30
+app = typer.Typer(
+    name="tasks",
+    help="The task suite: suites, cells, sampled instructions, single episodes.",
+    invoke_without_command=True,
+)
 
 
 class Format(str, Enum):
@@ -24,7 +30,7 @@ class Format(str, Enum):
 
 SuiteOption = Annotated[str, typer.Option(help="Suite: table6 (CaP Table VI) or fig2.")]
 SeedOption = Annotated[int, typer.Option(help="Suite seed: the same seed, the same episodes.")]
-FormatOption = Annotated[Format, typer.Option("--format", help="Output format.")]
+FormatOption = Annotated[Format, format_option()]
 
 
 def _episode_json(episode: Any) -> dict[str, Any]:
@@ -105,41 +111,30 @@ def _show(episode_id: str, suite: str, seed: int, fmt: Format) -> None:
     console.print(Syntax(program, "python", word_wrap=True))
 
 
-def register(app: typer.Typer) -> None:
-    tasks_app = typer.Typer(
-        help="The task suite: suites, cells, sampled instructions, single episodes.",
-        invoke_without_command=True,
-    )
+@app.callback()
+def tasks(
+    ctx: typer.Context,
+    suite: SuiteOption = "table6",
+    seed: SeedOption = 0,
+    examples: Annotated[int, typer.Option(min=0, help="Sampled episodes per cell.")] = 2,
+    fmt: FormatOption = Format.table,
+) -> None:
+    """Show a suite's cells with a few sampled instructions each."""
+    if ctx.invoked_subcommand is not None:
+        return
+    data = overview(suite, seed, examples)
+    if fmt is Format.json:
+        typer.echo(json.dumps(data, indent=2))
+    else:
+        _print_overview(data)
 
-    @tasks_app.callback()
-    def tasks(
-        ctx: typer.Context,
-        suite: SuiteOption = "table6",
-        seed: SeedOption = 0,
-        examples: Annotated[int, typer.Option(min=0, help="Sampled episodes per cell.")] = 2,
-        fmt: FormatOption = Format.table,
-    ) -> None:
-        """Show a suite's cells with a few sampled instructions each."""
-        if ctx.invoked_subcommand is not None:
-            return
 
-        def show_overview() -> None:
-            data = overview(suite, seed, examples)
-            if fmt is Format.json:
-                typer.echo(json.dumps(data, indent=2))
-            else:
-                _print_overview(data)
-
-        run_cli(show_overview)
-
-    @tasks_app.command("show")
-    def show(
-        episode_id: Annotated[str, typer.Argument(help="'<split>/<template>/<index>'.")],
-        suite: SuiteOption = "table6",
-        seed: SeedOption = 0,
-        fmt: FormatOption = Format.table,
-    ) -> None:
-        """One episode: instruction, scene, ground truth and the oracle's program."""
-        run_cli(lambda: _show(episode_id, suite, seed, fmt))
-
-    app.add_typer(tasks_app, name="tasks")
+@app.command("show")
+def show(
+    episode_id: Annotated[str, typer.Argument(help="'<split>/<template>/<index>'.")],
+    suite: SuiteOption = "table6",
+    seed: SeedOption = 0,
+    fmt: FormatOption = Format.table,
+) -> None:
+    """One episode: instruction, scene, ground truth and the oracle's program."""
+    _show(episode_id, suite, seed, fmt)

@@ -2,18 +2,17 @@
 
 A record keeps the initial scene and the final poses, not images, so pictures cost
 nothing during a run. `SimImager` rebuilds the scene in one simulator, reused for
-every episode of a report (building a PyBullet world is the slow part).
+every episode of a report (building a PyBullet world is the slow part), and draws
+`capbench.media.picture`: the labelled top view beside the front view.
 """
 
 from __future__ import annotations
 
-import io
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Protocol
 
-import numpy as np
-
 from capbench.errors import CapbenchError
+from capbench.media import picture, png_bytes
 from capbench.record import EpisodeRecord
 
 if TYPE_CHECKING:
@@ -34,22 +33,10 @@ class Imager(Protocol):
     def images(self, record: EpisodeRecord) -> EpisodeImages: ...
 
 
-def png_bytes(pixels: np.ndarray) -> bytes:
-    """Encode an HxWx3 (or x4) uint8 array as PNG."""
-    from PIL import Image
-
-    array = np.asarray(pixels, dtype=np.uint8)
-    if array.ndim == 3 and array.shape[2] == 4:
-        array = array[:, :, :3]
-    buffer = io.BytesIO()
-    Image.fromarray(array).save(buffer, format="PNG", optimize=True)
-    return buffer.getvalue()
-
-
 class SimImager:
-    """Renders top-down images with `capbench.sim.TabletopEnv`, created on first use."""
+    """Renders pictures with `capbench.sim.TabletopEnv`, created on first use."""
 
-    def __init__(self, image_size: int = 240) -> None:
+    def __init__(self, image_size: int = 480) -> None:
         self.image_size = image_size
         self._env: TabletopEnv | None = None
 
@@ -68,12 +55,12 @@ class SimImager:
     def images(self, record: EpisodeRecord) -> EpisodeImages:
         env = self._environment()
         env.reset(record.scene_spec())
-        before = png_bytes(env.render("top"))
+        before = png_bytes(picture(env, record.instruction))
         state = record.scene_state()
         if state is None:
             return EpisodeImages(before=before, after=None)
         env.set_state(state)
-        return EpisodeImages(before=before, after=png_bytes(env.render("top")))
+        return EpisodeImages(before=before, after=png_bytes(picture(env, record.instruction)))
 
     def close(self) -> None:
         if self._env is not None:

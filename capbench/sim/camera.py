@@ -50,3 +50,22 @@ def render(client: int, camera: Camera, size: int) -> np.ndarray:
         lightDirection=(0.4, -0.6, 1.0), shadow=0, physicsClientId=client,
     )
     return np.asarray(rgba, dtype=np.uint8).reshape(size, size, 4)[:, :, :3].copy()
+
+
+def project(camera: Camera, size: int, points: np.ndarray) -> np.ndarray:
+    """Pixel (column, row) of each world point (N x 3) in a `size` x `size` image of `camera`.
+
+    The same look-at and perspective as `render`, done in numpy, so pictures can label
+    what they show without a PyBullet client.
+    """
+    spec = _SPECS[camera]
+    eye, target, up = (np.asarray(v, dtype=float) for v in (spec.eye, spec.target, spec.up))
+    forward = (target - eye) / np.linalg.norm(target - eye)
+    right = np.cross(forward, up)
+    right /= np.linalg.norm(right)
+    true_up = np.cross(right, forward)
+    relative = np.atleast_2d(np.asarray(points, dtype=float)) - eye
+    x_cam, y_cam, depth = relative @ right, relative @ true_up, relative @ forward
+    scale = 1.0 / np.tan(np.radians(spec.fov_deg) / 2)
+    ndc_x, ndc_y = scale * x_cam / depth, scale * y_cam / depth
+    return np.stack([(ndc_x + 1) / 2 * size, (1 - ndc_y) / 2 * size], axis=1)

@@ -57,11 +57,11 @@ def test_show_writes_images(run_dir: Path, tmp_path: Path,
             pass
 
     monkeypatch.setattr(capbench.report, "SimImager", Closing)
-    code, out = _show(str(run_dir), f"{SPLIT}/line/0", "--images", str(tmp_path / "img"))
+    code, out = _show(str(run_dir), f"{SPLIT}/line/0", "--output", str(tmp_path / "img"))
     assert code == 0, out
     for name in ("before", "after"):
         assert Image.open(tmp_path / "img" / f"{SPLIT}_line_0_{name}.png").size == (32, 32)
-    code, out = _show(str(run_dir), f"{SPLIT}/line/1", "--images", str(tmp_path / "img2"))
+    code, out = _show(str(run_dir), f"{SPLIT}/line/1", "--output", str(tmp_path / "img2"))
     assert code == 0 and "no final state was recorded" in out
     assert [p.name for p in (tmp_path / "img2").iterdir()] == [f"{SPLIT}_line_1_before.png"]
 
@@ -80,6 +80,6 @@ def test_sim_imager_renders_the_recorded_states() -> None:
         imager.close()
     arrays = [np.asarray(Image.open(io.BytesIO(b)).convert("RGB"), dtype=float)
               for b in (same.before, same.after, changed.after)]  # type: ignore[arg-type]
-    assert all(a.shape == (96, 96, 3) and a.std() > 5 for a in arrays)
+    assert all(a.shape == (96, 2 * 96 + 2, 3) and a.std() > 5 for a in arrays)
     assert np.abs(arrays[0] - arrays[1]).mean() < np.abs(arrays[0] - arrays[2]).mean()
     assert np.abs(arrays[0] - arrays[2]).max() > 100  # the red block left and arrived

@@ -15,17 +15,17 @@ runner = CliRunner()
 
 
 def test_render_scene_writes_pngs_and_a_demo_gif(tmp_path: Path) -> None:
-    result = runner.invoke(app, ["render", "scene", "--out", str(tmp_path), "--seed", "4",
-                                 "--size", "64", "--gif", "--every", "60"])
+    result = runner.invoke(app, ["render", "scene", "--output", str(tmp_path), "--seed", "4",
+                                 "--image-size", "64", "--gif", "--every", "60"])
     assert result.exit_code == 0, result.output
-    for name in ("scene_top", "scene_front", "after_top", "after_front"):
+    for name in ("scene", "after"):
         image = np.asarray(Image.open(tmp_path / f"{name}.png"))
-        assert image.shape == (64, 64, 3)
+        assert image.shape == (64, 2 * 64 + 2, 3)  # top view, a gap, front view
         assert image.std() > 5
     gif = Image.open(tmp_path / "demo.gif")
     assert gif.n_frames > 5
-    before = np.asarray(Image.open(tmp_path / "scene_top.png"), dtype=int)
-    after = np.asarray(Image.open(tmp_path / "after_top.png"), dtype=int)
+    before = np.asarray(Image.open(tmp_path / "scene.png"), dtype=int)
+    after = np.asarray(Image.open(tmp_path / "after.png"), dtype=int)
     assert np.abs(before - after).sum() > 0  # the demo moved something
 
 
@@ -34,10 +34,10 @@ def test_render_scene_from_a_json_file(tmp_path: Path) -> None:
     scene.write_text(json.dumps({"objects": [
         {"name": "red block", "kind": "block", "color": "red", "x": 0.0, "y": -0.5},
     ]}))
-    result = runner.invoke(app, ["render", "scene", "--scene", str(scene), "--out",
-                                 str(tmp_path / "out"), "--size", "48"])
+    result = runner.invoke(app, ["render", "scene", "--scene", str(scene), "--output",
+                                 str(tmp_path / "out"), "--image-size", "48"])
     assert result.exit_code == 0, result.output
-    assert (tmp_path / "out" / "scene_top.png").exists()
+    assert (tmp_path / "out" / "scene.png").exists()
     assert not (tmp_path / "out" / "demo.gif").exists()
 
 
@@ -48,18 +48,18 @@ def test_render_scene_draws_an_episode_records_final_state(tmp_path: Path) -> No
         "final_state": [{"name": "red block", "kind": "block", "position": [0.2, -0.3, 0.02],
                          "orientation": [0.0, 0.0, 0.0, 1.0]}],
     }))
-    result = runner.invoke(app, ["render", "scene", "--scene", str(record), "--out",
-                                 str(tmp_path), "--size", "48"])
+    result = runner.invoke(app, ["render", "scene", "--scene", str(record), "--output",
+                                 str(tmp_path), "--image-size", "48"])
     assert result.exit_code == 0, result.output
-    before = np.asarray(Image.open(tmp_path / "scene_top.png"), dtype=int)
-    after = np.asarray(Image.open(tmp_path / "final_top.png"), dtype=int)
+    before = np.asarray(Image.open(tmp_path / "scene.png"), dtype=int)
+    after = np.asarray(Image.open(tmp_path / "final.png"), dtype=int)
     assert np.abs(before - after).sum() > 0
 
 
 def test_render_scene_reports_bad_input_without_a_traceback(tmp_path: Path) -> None:
     bad = tmp_path / "bad.json"
     bad.write_text("{not json")
-    result = runner.invoke(app, ["render", "scene", "--scene", str(bad), "--out", str(tmp_path)])
+    result = runner.invoke(app, ["render", "scene", "--scene", str(bad), "--output", str(tmp_path)])
     assert result.exit_code == 1
     assert "cannot read scene file" in result.output
     result = runner.invoke(app, ["render", "scene", "--blocks", "9", "--bowls", "3"])
@@ -68,7 +68,7 @@ def test_render_scene_reports_bad_input_without_a_traceback(tmp_path: Path) -> N
 
 
 def test_bench_sim_prints_measured_figures() -> None:
-    result = runner.invoke(app, ["bench", "sim", "--tries", "2", "--json"])
+    result = runner.invoke(app, ["bench", "sim", "--tries", "2", "--format", "json"])
     assert result.exit_code == 0, result.output
     figures = json.loads(result.output)
     assert figures["pick_places"] == 2 and figures["failed"] == 0

@@ -43,8 +43,8 @@ def test_render_episode_writes_a_gif_and_says_it_reproduces_the_run(tmp_path: Pa
                     "--workers", "1", "--output", str(run), "--no-progress"],
                    cwd=REPO, check=True, capture_output=True, timeout=300)
     episode = "seen_attributes_seen_instructions/pick_place/0"
-    shown = subprocess.run(["capbench", "render", "episode", str(run), episode, "--out",
-                            str(tmp_path / "img"), "--size", "64", "--every", "48"],
+    shown = subprocess.run(["capbench", "render", "episode", str(run), episode, "--output",
+                            str(tmp_path / "img"), "--image-size", "64", "--every", "48"],
                            cwd=REPO, capture_output=True, text=True, timeout=300)
     assert shown.returncode == 0, shown.stderr
     assert "reproduces the recorded final state" in " ".join(shown.stdout.split())
