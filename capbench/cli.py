@@ -9,7 +9,6 @@ from __future__ import annotations
 
 from typing import Any
 
-import click
 import typer
 from rich.text import Text
 from typer.core import TyperGroup
@@ -21,7 +20,7 @@ from capbench.errors import CapbenchError
 class _CapbenchGroup(TyperGroup):
     """The root command; every subcommand runs inside its `invoke`."""
 
-    def invoke(self, ctx: click.Context) -> Any:
+    def invoke(self, ctx: typer.Context) -> Any:
         try:
             return super().invoke(ctx)
         except CapbenchError as exc:

@@ -23,7 +23,7 @@ from capbench.limits import DEFAULT_WORKER_MEMORY_BYTES
 from capbench.llm.base import BackendSpec, ModelSettings
 
 # Dotted paths of the fields holding file paths (resolved against the config's directory).
-PATH_FIELDS = ("llm.cassette", "output.dir")
+PATH_FIELDS = ("llm.cassette", "output.dir", "strategy.options.prompt_dir")
 # Fields that change how a run is executed but never its episodes or outcomes: a run may be
 # resumed with different values.
 EXECUTION_ONLY_FIELDS = (
@@ -268,8 +268,10 @@ def check_runnable(config: RunConfig) -> None:
 
 def _resolve_paths(raw: dict[str, Any], base: Path) -> None:
     for dotted in PATH_FIELDS:
-        section, _, key = dotted.partition(".")
-        values = raw.get(section)
+        *sections, key = dotted.split(".")
+        values: Any = raw
+        for section in sections:
+            values = values.get(section) if isinstance(values, dict) else None
         if isinstance(values, dict) and isinstance(values.get(key), str):
             values[key] = str((base / Path(values[key]).expanduser()).resolve())
 

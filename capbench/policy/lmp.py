@@ -23,13 +23,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from capbench.data import data_dir
 from capbench.errors import ConfigError, LLMError
 from capbench.llm.base import EpisodeLLM, LLMResponse, ModelSettings
 from capbench.policy import sandbox
 from capbench.policy.base import PolicyResult, PolicyStatus, llm_call_event
 from capbench.record import TraceEvent, TraceKind
 
-DEFAULT_PROMPT_DIR = Path(__file__).resolve().parents[2] / "prompts"
+DEFAULT_PROMPT_DIR = data_dir("prompts")
 _ROLE_LINE = "Role: {role}\n"
 _INCLUDE = "@include "
 _FENCE = re.compile(r"```[^\n`]*\n(.*?)(?:```|$)", re.DOTALL)
@@ -40,8 +41,9 @@ def prompt_dir_or_default(prompt_dir: Path | None) -> Path:
     folder = prompt_dir if prompt_dir is not None else DEFAULT_PROMPT_DIR
     if not folder.is_dir():
         raise ConfigError(
-            f"prompt folder {folder} does not exist; set strategy.options.prompt_dir to the "
-            "repository's prompts/ folder (or a copy of it)"
+            f"prompt folder {folder} does not exist; set strategy.options.prompt_dir to a "
+            "copy of capbench's prompts/ folder (a path relative to the config file), or "
+            "leave it out to use the prompts capbench ships with"
         )
     return folder
 

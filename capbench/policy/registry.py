@@ -35,7 +35,8 @@ class ModelOptions(OracleOptions):
     """Options shared by the strategies that ask a model."""
 
     prompt_dir: Path | None = Field(
-        default=None, description="Folder of prompt files (default: the repository's prompts/).")
+        default=None, description="Folder of prompt files, relative to the config file "
+        "(default: the prompts capbench ships with).")
 
 
 class CapOptions(ModelOptions):
