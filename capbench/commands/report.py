@@ -54,7 +54,7 @@ def _report(runs: list[Path], paper: PaperChoice | None, fmt: Format, output: Pa
     report = rep.build_report([rep.load_run(path) for path in runs],
                               paper.value if paper else None)
     if fmt is Format.table and output is None:
-        console.print(rep.to_rich(report))
+        console.print(rep.to_rich(report, console.width))
     elif fmt is Format.table:
         _write(rep.to_text(report), output)
     elif fmt is Format.markdown:

@@ -6,12 +6,19 @@ the same in each. Cells are plain strings; a row's `kind` says how to style it.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from decimal import ROUND_HALF_UP, Decimal
 from typing import Literal
 
 from capbench.record import OUTCOMES
-from capbench.report.paper import PAPER_EPISODES_PER_CELL, PAPER_TITLES, SPLIT_TITLES
+from capbench.report.paper import (
+    PAPER_CITATIONS,
+    PAPER_EPISODES_PER_CELL,
+    SPLIT_TITLES,
+    LayoutRow,
+    PaperColumn,
+)
 from capbench.report.tables import CellStat, PairStat, Report, RunColumn, RunSummary
 
 RowKind = Literal["split", "row", "total", "overall"]
@@ -90,14 +97,48 @@ def cost_text(summary: RunSummary) -> str:
     return text
 
 
-def main_grid(report: Report) -> Grid:
+@dataclass(frozen=True)
+class GridStyle:
+    """How `main_grid` words headers, labels and cells. The default is the full form, for
+    files and wide terminals; the terminal renderer passes shorter ones to fit 80 columns.
+    Row labels get their template's 1-based number in `template_order`, headers their
+    column's number."""
+
+    cell: Callable[[CellStat], str] = cell_text
+    pair: Callable[[PairStat], str] = pair_text
+    row_label: Callable[[int, LayoutRow], str] = lambda _, row: row.text
+    run_header: Callable[[int, RunColumn], str] = lambda i, c: f"({i}) {run_header(c)}"
+    paper_header: Callable[[int, PaperColumn], str] = lambda _, p: f"{p.label} (published)"
+    published: bool = True
+    comparisons: bool = True
+
+
+def template_order(report: Report) -> list[str]:
+    """The layout's templates, each once, in the order rows first name them."""
+    return list(dict.fromkeys(row.template for row in report.rows))
+
+
+SHOWN_VERSIONS = ("capbench", "litellm", "pybullet", "python")
+
+
+def versions_text(versions: dict[str, str]) -> str:
+    """`capbench 0.1.0, litellm 1.50.4, ...` from a run's manifest; says when unrecorded."""
+    shown = [f"{name} {versions[name]}" for name in SHOWN_VERSIONS if name in versions]
+    return ", ".join(shown) if shown else "versions: not recorded in the manifest"
+
+
+def main_grid(report: Report, style: GridStyle | None = None) -> Grid:
     """Rows grouped by split in the paper's order, a total per split, then all splits."""
+    style = style or GridStyle()
     number = {c.label: i for i, c in enumerate(report.runs, 1)}
+    papers = report.paper_columns if style.published else ()
+    pairs = report.comparisons if style.comparisons else ()
+    templates = template_order(report)
     headers = (
         "Template",
-        *(f"({i}) {run_header(c)}" for i, c in enumerate(report.runs, 1)),
-        *(f"{c.label} (published)" for c in report.paper_columns),
-        *(f"Δ ({number[c.other]}) − ({number[c.base]})" for c in report.comparisons),
+        *(style.run_header(i, c) for i, c in enumerate(report.runs, 1)),
+        *(style.paper_header(i, p) for i, p in enumerate(papers, 1)),
+        *(f"Δ ({number[c.other]}) − ({number[c.base]})" for c in pairs),
     )
     rows: list[GridRow] = []
     for split in report.splits:
@@ -105,23 +146,23 @@ def main_grid(report: Report) -> Grid:
         rows.append(GridRow("split", (title,) + ("",) * (len(headers) - 1)))
         for row in report.rows_of(split):
             rows.append(GridRow("row", (
-                row.text,
-                *(cell_text(c.cells[row.key]) for c in report.runs),
-                *(published_text(p.values[row.key]) for p in report.paper_columns),
-                *(pair_text(c.cells[row.key]) for c in report.comparisons),
+                style.row_label(templates.index(row.template) + 1, row),
+                *(style.cell(c.cells[row.key]) for c in report.runs),
+                *(published_text(p.values[row.key]) for p in papers),
+                *(style.pair(c.cells[row.key]) for c in pairs),
             ), cell=f"{row.split}/{row.template}"))
-        paper_means = [report.paper_split_mean(p, split) for p in report.paper_columns]
+        paper_means = [report.paper_split_mean(p, split) for p in papers]
         rows.append(GridRow("total", (
             "Total",
-            *(cell_text(c.split_totals[split]) for c in report.runs),
+            *(style.cell(c.split_totals[split]) for c in report.runs),
             *(mean_text(mean, count, len(report.rows_of(split))) for mean, count in paper_means),
-            *(pair_text(c.split_totals[split]) for c in report.comparisons),
+            *(style.pair(c.split_totals[split]) for c in pairs),
         )))
     rows.append(GridRow("overall", (
         "All splits",
-        *(cell_text(c.overall) for c in report.runs),
-        *("" for _ in report.paper_columns),
-        *(pair_text(c.overall) for c in report.comparisons),
+        *(style.cell(c.overall) for c in report.runs),
+        *("" for _ in papers),
+        *(style.pair(c.overall) for c in pairs),
     )))
     return Grid(headers=headers, rows=tuple(rows))
 
@@ -129,7 +170,7 @@ def main_grid(report: Report) -> Grid:
 def summary_grid(report: Report) -> Grid:
     """One line per run: status, outcome counts, LLM usage, cost and time."""
     headers = ("Run", "Status", "Episodes", *OUTCOMES, "LLM calls", "Tokens", "Cost (USD)",
-               "Wall time", "Episode time")
+               "Wall time", "Episode time", "Versions")
     rows = tuple(
         GridRow("row", (
             c.label,
@@ -141,20 +182,29 @@ def summary_grid(report: Report) -> Grid:
             cost_text(c.summary),
             duration_text(c.summary.wall_s),
             duration_text(c.summary.episode_s),
+            versions_text(c.run.versions),
         ))
         for c in report.runs
     )
     return Grid(headers=headers, rows=rows)
 
 
-def footnotes(report: Report) -> tuple[str, ...]:
-    """What a reader needs to read the tables right, including every caveat about a run."""
+CELLS_NOTE = (
+    "Cells: success rate (successes/attempts) [95 % Wilson interval, %]. llm_error and "
+    "infra_error episodes are not the policy's fault: they are left out of n and shown as "
+    "'+k excl.'; code_error, rejected and timeout count as failures."
+)
+
+
+def footnotes(report: Report, cells_note: str = CELLS_NOTE) -> tuple[str, ...]:
+    """What a reader needs to read the tables right, including every caveat about a run.
+
+    `cells_note`, the first, says how to read a cell; a renderer with another cell format
+    passes its own."""
     paper = report.paper.name
     notes = [
-        "Cells: success rate (successes/attempts) [95 % Wilson interval, %]. llm_error and "
-        "infra_error episodes are not the policy's fault: they are left out of n and shown as "
-        "'+k excl.'; code_error, rejected and timeout count as failures.",
-        f"Published columns: {PAPER_TITLES[paper]}, as printed "
+        cells_note,
+        f"Published columns: {PAPER_CITATIONS[paper]}, as printed "
         f"({PAPER_EPISODES_PER_CELL[paper]} episodes per cell); their totals are row means.",
     ]
     if report.comparisons:

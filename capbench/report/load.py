@@ -52,6 +52,7 @@ class Run:
     end: datetime | None
     torn_last_line: bool
     superseded_lines: int
+    versions: dict[str, str]  # package -> version, from the manifest ({} when unrecorded)
 
     @property
     def limited(self) -> bool:
@@ -200,4 +201,11 @@ def load_run(path: Path | str) -> Run:
         end=_time(manifest.get("ended", manifest.get("end"))),
         torn_last_line=torn,
         superseded_lines=len(lines) - len(by_id),
+        versions=_versions(manifest.get("versions")),
     )
+
+
+def _versions(value: Any) -> dict[str, str]:
+    if not isinstance(value, dict):
+        return {}
+    return {str(k): str(v) for k, v in value.items() if isinstance(v, str | int | float)}

@@ -1,4 +1,5 @@
-"""Text renderers of a `Report`: a rich table for the terminal, markdown, CSV and JSON.
+"""Text renderers of a `Report`: the terminal report (`report/terminal.py`), markdown, CSV
+and JSON.
 
 Markdown and CSV are meant to be pasted (into a paper draft, a spreadsheet) as they are;
 JSON carries every number unrounded for scripts.
@@ -11,56 +12,23 @@ import io
 from typing import Any
 
 from rich.console import Console, Group
-from rich.table import Table
-from rich.text import Text
 
 from capbench.report.grid import Grid, footnotes, main_grid, summary_grid
-from capbench.report.paper import PAPER_TITLES, SPLIT_TITLES
+from capbench.report.paper import SPLIT_TITLES
 from capbench.report.tables import CellStat, PairStat, Report, RunColumn
-
-_ROW_STYLES = {"split": "bold cyan", "row": "", "total": "bold", "overall": "bold magenta"}
-
-
-def _rich_cell(text: str, split_interval: bool) -> Text:
-    """Plain text, not markup (cells hold brackets); the interval on its own line, dimmed."""
-    rate, bracket, rest = text.partition(" [")
-    if not bracket or not split_interval:
-        return Text(text)
-    return Text.assemble(rate, "\n", (f"[{rest}", "dim"))
+from capbench.report.terminal import render_terminal
 
 
-def _rich_grid(grid: Grid, title: str, split_interval: bool) -> Table:
-    table = Table(title=title, show_lines=False, header_style="bold")
-    for i, header in enumerate(grid.headers):
-        table.add_column(Text(header), overflow="fold", justify="left" if i == 0 else "right")
-    for row in grid.rows:
-        table.add_row(*(_rich_cell(cell, split_interval) for cell in row.cells),
-                      style=_ROW_STYLES[row.kind],
-                      end_section=row.kind in ("total", "overall"))
-    return table
-
-
-def to_rich(report: Report, *, split_interval: bool = True) -> Group:
-    """The tables and footnotes as rich renderables, for `Console.print`.
-
-    `split_interval` puts each interval under its rate, which keeps columns narrow enough
-    for a terminal.
-    """
-    notes = Text("\n".join(f"{i}. {note}" for i, note in enumerate(footnotes(report), 1)),
-                 style="dim")
-    return Group(
-        _rich_grid(main_grid(report),
-                   f"Success by template, in the layout of {PAPER_TITLES[report.paper.name]}",
-                   split_interval),
-        _rich_grid(summary_grid(report), "Runs", split_interval),
-        notes,
-    )
+def to_rich(report: Report, width: int = 80) -> Group:
+    """The report as rich renderables for a terminal `width` columns wide."""
+    return render_terminal(report, width)
 
 
 def to_text(report: Report, width: int = 1000) -> str:
-    """The terminal table as plain text, unwrapped (what `--format table --output` writes)."""
+    """The terminal report as plain text; by default unwrapped (what `--format table
+    --output` writes)."""
     console = Console(file=io.StringIO(), width=width, color_system=None, record=True)
-    console.print(to_rich(report, split_interval=False))
+    console.print(render_terminal(report, width))
     return console.export_text()
 
 
@@ -163,6 +131,7 @@ def _run_json(report: Report, c: RunColumn) -> dict[str, Any]:
         "cost_usd": summary.cost_usd,
         "cost_complete": summary.cost_unknown_episodes == 0,
         "replayed_calls": summary.replayed_calls,
+        "versions": dict(run.versions),
         "wall_s": summary.wall_s,
         "episode_s": summary.episode_s,
         "outside_layout": [{"split": s, "template": t, "episodes": k}

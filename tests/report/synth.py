@@ -75,9 +75,14 @@ def outcomes_for(cells: Sequence[tuple[str, str]], per_cell: int, seed: int,
     return result
 
 
+SYNTH_VERSIONS = {"python": "3.11.7", "capbench": "0.1.0", "pybullet": "3.2.7",
+                  "litellm": "1.50.4"}
+
+
 def write_run(directory: Path, records: Sequence[EpisodeRecord], *, name: str, strategy: str,
               model: str, status: str | None = "complete", planned: int | None = None,
-              extra_lines: Sequence[str] = ()) -> Path:
+              extra_lines: Sequence[str] = (),
+              versions: dict[str, str] | None = None) -> Path:
     directory.mkdir(parents=True, exist_ok=True)
     lines = [r.model_dump_json() for r in records] + list(extra_lines)
     (directory / "episodes.jsonl").write_text("\n".join(lines) + "\n", encoding="utf-8")
@@ -88,6 +93,7 @@ def write_run(directory: Path, records: Sequence[EpisodeRecord], *, name: str, s
         manifest = {"status": status, "started": "2026-12-14T10:00:00+00:00",
                     "ended": "2026-12-14T10:02:05+00:00" if status != "running" else None,
                     "planned": planned if planned is not None else len(records),
-                    "counts": {"done": len(records)}}
+                    "counts": {"done": len(records)},
+                    "versions": versions if versions is not None else SYNTH_VERSIONS}
         (directory / "manifest.json").write_text(json.dumps(manifest), encoding="utf-8")
     return directory

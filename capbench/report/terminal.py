@@ -1,0 +1,203 @@
+"""The report for a terminal: it fits the terminal's width, one line per cell.
+
+The richest layout that fits wins. Wide: the paper's row texts, full cells and every
+column (what `--format table --output FILE` writes). Narrower: rows keyed T1, T2, ...
+and published columns P1, P2, ... with a legend, then compact cells, then fewer optional
+columns (published first, then paired tests), and a line says what was left out. Runs
+are described in a block each rather than a table, one fact per line (`RUN_FACTS`:
+append a function to add one); footnotes close the report.
+"""
+
+from __future__ import annotations
+
+import textwrap
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+
+from rich.console import Group
+from rich.text import Text
+
+from capbench.report.grid import (
+    CELLS_NOTE,
+    Grid,
+    GridStyle,
+    cost_text,
+    duration_text,
+    footnotes,
+    main_grid,
+    pct,
+    template_order,
+    versions_text,
+)
+from capbench.report.paper import PAPER_TITLES
+from capbench.report.tables import CellStat, PairStat, Report, RunColumn
+
+GAP = 2  # spaces between columns
+_ROW_STYLES = {"split": "bold cyan", "row": "", "total": "bold", "overall": "bold magenta"}
+
+
+def compact_cell(stat: CellStat) -> str:
+    """`80.0% 12/15 55–93`: the rate, k/n and the 95 % interval in whole percent."""
+    if stat.n == 0:
+        text = "— 0/0"
+    else:
+        assert stat.ci_low is not None and stat.ci_high is not None
+        text = (f"{pct(stat.rate)} {stat.successes}/{stat.n} "
+                f"{100 * stat.ci_low:.0f}–{100 * stat.ci_high:.0f}")
+    return f"{text} +{stat.excluded}x" if stat.excluded else text
+
+
+def bare_cell(stat: CellStat) -> str:
+    """`80.0% 12/15`, for many runs side by side."""
+    text = "— 0/0" if stat.n == 0 else f"{pct(stat.rate)} {stat.successes}/{stat.n}"
+    return f"{text} +{stat.excluded}x" if stat.excluded else text
+
+
+def compact_pair(stat: PairStat) -> str:
+    """`+13.3 p=0.50`."""
+    if stat.diff is None or stat.p_value is None:
+        return "—"
+    return f"{100 * stat.diff:+.1f} p={stat.p_value:.2f}"
+
+
+_COMPACT_CELLS = {
+    compact_cell: "Cells: success rate, successes/attempts, 95 % Wilson interval (%).",
+    bare_cell: "Cells: success rate, successes/attempts (intervals: widen the terminal).",
+}
+_EXCLUDED = (" llm_error and infra_error episodes are not the policy's fault: they are left "
+             "out of n and shown as '+kx'; code_error, rejected and timeout count as failures.")
+_KEYED = GridStyle(
+    row_label=lambda i, _: f"T{i}",
+    run_header=lambda i, _: f"({i})",
+    paper_header=lambda i, _: f"P{i}",
+    pair=compact_pair,
+)
+
+
+@dataclass(frozen=True)
+class Fit:
+    """One candidate layout; `keyed` ones print a legend for their short labels."""
+
+    style: GridStyle
+    keyed: bool
+
+
+FITS = (
+    Fit(GridStyle(), keyed=False),
+    Fit(replace(_KEYED, pair=GridStyle().pair), keyed=True),
+    Fit(replace(_KEYED, cell=compact_cell), keyed=True),
+    Fit(replace(_KEYED, cell=compact_cell, published=False), keyed=True),
+    Fit(replace(_KEYED, cell=bare_cell, published=False), keyed=True),
+    Fit(replace(_KEYED, cell=bare_cell, published=False, comparisons=False), keyed=True),
+)
+
+
+def _widths(grid: Grid) -> list[int]:
+    """Column widths; a split row's title spans the whole line, so it does not count."""
+    widths = [len(h) for h in grid.headers]
+    for row in grid.rows:
+        if row.kind != "split":
+            widths = [max(w, len(c)) for w, c in zip(widths, row.cells, strict=True)]
+    return widths
+
+
+def _table(grid: Grid, widths: list[int]) -> list[Text]:
+    def line(cells: tuple[str, ...]) -> str:
+        return (" " * GAP).join(c.ljust(w) if i == 0 else c.rjust(w)
+                                for i, (c, w) in enumerate(zip(cells, widths, strict=True)))
+
+    total = sum(widths) + GAP * (len(widths) - 1)
+    lines = [Text(line(grid.headers), style="bold"), Text("─" * total, style="dim")]
+    for row in grid.rows:
+        text = row.cells[0] if row.kind == "split" else line(row.cells)
+        lines.append(Text(text.rstrip(), style=_ROW_STYLES[row.kind]))
+    return lines
+
+
+def _wrapped(text: str, width: int, first: str, rest: str, style: str = "") -> list[Text]:
+    return [Text(line, style=style) for line in
+            textwrap.wrap(text, width, initial_indent=first, subsequent_indent=rest,
+                          break_on_hyphens=False)]
+
+
+def _legend(report: Report, fit: Fit, width: int) -> list[Text]:
+    lines: list[Text] = []
+    texts = {row.template: row.text for row in reversed(report.rows)}  # the first row's
+    for i, template in enumerate(template_order(report), 1):
+        lines += _wrapped(texts[template], width, f"T{i}".ljust(4), "    ", "dim")
+    if fit.style.published and report.paper_columns:
+        keys = ", ".join(f"P{i} {p.label}" for i, p in enumerate(report.paper_columns, 1))
+        lines += _wrapped(f"Published in {PAPER_TITLES[report.paper.name]}: {keys}.", width,
+                          "", "    ", "dim")
+    return lines
+
+
+def _left_out(report: Report, fit: Fit, width: int) -> list[Text]:
+    missing = []
+    if not fit.style.published and report.paper_columns:
+        missing.append(f"{len(report.paper_columns)} published columns")
+    if not fit.style.comparisons and report.comparisons:
+        missing.append(f"{len(report.comparisons)} paired tests")
+    if not missing:
+        return []
+    return _wrapped(f"Not shown at {width} columns: {' and '.join(missing)}; widen the "
+                    "terminal, or use --format markdown.", width, "", "", "yellow")
+
+
+def _outcomes(_: Report, c: RunColumn) -> str | None:
+    counts = [f"{n} {outcome}" for outcome, n in c.summary.outcomes.items() if n]
+    return ", ".join(counts) if counts else None
+
+
+def _usage(_: Report, c: RunColumn) -> str | None:
+    s = c.summary
+    return (f"{s.llm_calls} LLM calls, {s.tokens:,} tokens, {cost_text(s)}; wall time "
+            f"{duration_text(s.wall_s)}, episode time {duration_text(s.episode_s)}")
+
+
+def _versions(_: Report, c: RunColumn) -> str | None:
+    return versions_text(c.run.versions)
+
+
+RunFact = Callable[[Report, RunColumn], "str | None"]
+RUN_FACTS: list[RunFact] = [_outcomes, _usage, _versions]
+
+
+def _runs(report: Report, width: int) -> list[Text]:
+    lines: list[Text] = []
+    for i, c in enumerate(report.runs, 1):
+        head = (f"Run ({i}) {c.label}: {c.run.state_label}, {len(c.run.records)} episodes, "
+                f"in {c.run.path}")
+        lines += _wrapped(head, width, "", "    ", "bold")
+        for fact in RUN_FACTS:
+            text = fact(report, c)
+            if text:
+                lines += _wrapped(text, width, "    ", "      ")
+    return lines
+
+
+def choose_fit(report: Report, width: int) -> tuple[Fit, Grid, list[int]]:
+    """The first layout of `FITS` whose table fits in `width` (else the sparest)."""
+    for fit in FITS:
+        grid = main_grid(report, fit.style)
+        widths = _widths(grid)
+        if sum(widths) + GAP * (len(widths) - 1) <= width:
+            break
+    return fit, grid, widths
+
+
+def render_terminal(report: Report, width: int) -> Group:
+    """The whole report as lines of at most `width` characters (given the table fits)."""
+    fit, grid, widths = choose_fit(report, width)
+    title = f"Success by template, in the layout of {PAPER_TITLES[report.paper.name]}"
+    lines = _wrapped(title, width, "", "", "bold")
+    lines += _table(grid, widths)
+    if fit.keyed:
+        lines += _legend(report, fit, width)
+    lines += _left_out(report, fit, width)
+    lines += _runs(report, width)
+    cells = _COMPACT_CELLS.get(fit.style.cell)
+    notes = footnotes(report, CELLS_NOTE if cells is None else cells + _EXCLUDED)
+    for i, note in enumerate(notes, 1):
+        lines += _wrapped(note, width, f"{i}. ", "   ", "dim")
+    return Group(*lines)
