@@ -1,6 +1,7 @@
-# The default demo: no API key, no network. The multi-agent chain answered from a cassette
-# recorded from the `scripted` stand-in model (clearly not a real model) on the seed paper's
-# six Fig. 2 cells. Then: capbench report results/demo
+# The default demo: no API key, no network. The multi-agent chain of "Improving LLM code
+# generated policies using Multi-Agent Reasoning Frameworks" (the multi-agent paper) on
+# its six Fig. 2 cells, answered from a cassette recorded from the `scripted` stand-in
+# model (clearly not a real model). Then: capbench report results/demo
 name: demo
 strategy:
   name: multi_agent

@@ -1,5 +1,6 @@
-"""`multi_agent`: the seed paper's chain UI -> ObjectParser -> PositionParser ->
-FunctionGenerator -> Executor, Swarm-style (see `swarm.py`).
+"""`multi_agent`: the chain UI -> ObjectParser -> PositionParser -> FunctionGenerator ->
+Executor of "Improving LLM code generated policies using Multi-Agent Reasoning
+Frameworks" (the multi-agent paper), Swarm-style (see `swarm.py`).
 
 Shared context variables carry the command, the scene's objects, the UI's task summary,
 the parsed objects and the positions (each: description -> Python expression, checked
@@ -252,7 +253,7 @@ def _finished(ctx: ContextVariables) -> bool:
 
 @dataclass(frozen=True)
 class MultiAgentStrategy:
-    """The seed paper's five-agent chain with Swarm-style handoffs."""
+    """The multi-agent paper's five-agent chain with Swarm-style handoffs."""
 
     settings: ModelSettings
     prompts: ChainPrompts

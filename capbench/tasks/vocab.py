@@ -88,7 +88,8 @@ SPLIT_TEMPLATES: dict[str, tuple[str, ...]] = {
 
 SUITES: dict[str, list[Cell]] = {
     "table6": [Cell(split, t) for split in SPLITS for t in SPLIT_TEMPLATES[split]],
-    # The seed paper's Fig. 2: the six cells where CaP did worst.
+    # Fig. 2 of the multi-agent paper ("Improving LLM code generated policies using
+    # Multi-Agent Reasoning Frameworks"): the six cells where CaP did worst.
     "fig2": [
         Cell(SEEN_SEEN, "block_direction_of_bowl"),
         Cell(UNSEEN_SEEN, "block_direction_of_bowl"),
@@ -98,7 +99,7 @@ SUITES: dict[str, list[Cell]] = {
         Cell(UNSEEN_UNSEEN, "mismatched_bowls"),
     ],
 }
-# Episodes per cell in the source papers (CaP: 50; the seed paper: 15).
+# Episodes per cell in the source papers (CaP: 50; the multi-agent paper: 15).
 SUITE_EPISODES_PER_CELL: dict[str, int] = {"table6": 50, "fig2": 15}
 
 # Every value any split may use, for parsing instructions whatever their split.
