@@ -80,3 +80,11 @@ def test_the_instructions_target_place_is_marked_and_nothing_else(env) -> None: 
     elsewhere = picture(env, "Pick up the red block and place it on the bottom right corner")
     assert _near(elsewhere[:, :SIZE], ACCENT, (max(0, u - reach), max(0, v - reach),
                                                u + reach, v + reach)) == 0
+
+
+def test_the_front_view_sees_every_named_corner() -> None:
+    from capbench.scene import CORNERS
+    from capbench.sim.camera import project
+
+    pixels = project("front", SIZE, np.array([[x, y, 0.02] for x, y in CORNERS.values()]))
+    assert ((pixels > 10) & (pixels < SIZE - 10)).all(), pixels

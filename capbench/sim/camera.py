@@ -32,8 +32,9 @@ _SPECS: dict[Camera, CameraSpec] = {
     # 1 m above the table centre; the near plane is 0.172 m above the table.
     "top": CameraSpec(eye=(0.0, -0.5, 1.0), target=(0.0, -0.5, 0.0), up=(0.0, 1.0, 0.0),
                       fov_deg=38.0, near=0.828, far=1.2),
-    "front": CameraSpec(eye=(0.0, -1.12, 0.42), target=(0.0, -0.4, 0.06), up=(0.0, 0.0, 1.0),
-                        fov_deg=52.0, near=0.05, far=3.0),
+    # Far enough back that the near corners (y = -0.75) are in view, with the arm behind.
+    "front": CameraSpec(eye=(0.0, -1.3, 0.62), target=(0.0, -0.42, 0.05), up=(0.0, 0.0, 1.0),
+                        fov_deg=50.0, near=0.05, far=3.0),
 }
 
 
