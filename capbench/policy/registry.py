@@ -36,7 +36,8 @@ class ModelOptions(OracleOptions):
     """Options shared by the strategies that ask a model."""
 
     prompt_dir: Path | None = Field(
-        default=None, description="Folder of prompt files (default: the repository's prompts/).")
+        default=None, description="Folder of prompt files, relative to the config file "
+        "(default: the prompts capbench ships with).")
     api_doc: bool = Field(
         default=True,
         description="Tell the model the robot API and its coordinate conventions "

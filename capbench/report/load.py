@@ -55,6 +55,7 @@ class Run:
         return frozenset((split, template) for split, _, template
                          in (key.partition("/") for key in self.contamination.cells))
     options: dict[str, Any] = field(default_factory=dict)
+    versions: dict[str, str] = field(default_factory=dict)  # from the manifest
 
     @property
     def limited(self) -> bool:
@@ -159,4 +160,6 @@ def load_run(path: Path | str) -> Run:
         torn_last_line=torn,
         contamination=manifest.contamination if manifest else None,
         options=dict(strategy.get("options") or {}),
+        versions={k: v for k, v in manifest.versions.items() if v is not None} if manifest else {},
     )
+

@@ -75,9 +75,14 @@ def outcomes_for(cells: Sequence[tuple[str, str]], per_cell: int, seed: int,
     return result
 
 
+SYNTH_VERSIONS = {"python": "3.11.7", "capbench": "0.1.0", "pybullet": "3.2.7",
+                  "litellm": "1.50.4"}
+
+
 def write_run(directory: Path, records: Sequence[EpisodeRecord], *, name: str, strategy: str,
               model: str, status: str | None = "complete", planned: int | None = None,
-              extra_lines: Sequence[str] = ()) -> Path:
+              extra_lines: Sequence[str] = (),
+              versions: dict[str, str] | None = None) -> Path:
     directory.mkdir(parents=True, exist_ok=True)
     lines = [r.model_dump_json() for r in records] + list(extra_lines)
     (directory / "episodes.jsonl").write_text("\n".join(lines) + "\n", encoding="utf-8")
@@ -89,7 +94,8 @@ def write_run(directory: Path, records: Sequence[EpisodeRecord], *, name: str, s
             name=name, status=status,  # type: ignore[arg-type]
             planned=planned if planned is not None else len(records), done=len(records),
             counts={}, cost_usd=None, started="2026-12-14T10:00:00+00:00",
-            ended="2026-12-14T10:02:05+00:00" if status != "running" else None, versions={},
+            ended="2026-12-14T10:02:05+00:00" if status != "running" else None,
+            versions=versions if versions is not None else SYNTH_VERSIONS,
         )
         write_manifest(directory, manifest)
     return directory
