@@ -44,6 +44,14 @@ class Grid:
     rows: tuple[GridRow, ...]
 
 
+# How outcomes count, said once for every format (the terminal words its cells differently).
+OUTCOMES_NOTE = (
+    " Failures include code_error, rejected and timeout: all the code causes (a crash, kill, "
+    "oversized output, a provider refusing the code's own request). Left out of n, as "
+    "'+k excl.': llm_error (provider fault after retries), infra_error (capbench's fault)."
+)
+
+
 def marked(cell: str, contaminated: bool) -> str:
     """A run's cell text, with the contamination mark after its count when it is one."""
     if not contaminated:
@@ -239,13 +247,7 @@ def grading_grid(report: Report) -> Grid:
 
 
 CELLS_NOTE = (
-    "Cells: success rate (successes/attempts) [95 % Wilson interval, %]. Anything the "
-    "model's code causes counts against the policy: a crash, kill, oversized output or "
-    "exception of its code process, and a provider refusal of a request the code made (an "
-    "oversized prompt, a 400), end as code_error or timeout with the reason, and "
-    "code_error, rejected and timeout count as failures. llm_error is only a provider or "
-    "transport fault after retries and infra_error only a fault of capbench itself: "
-    "neither is the policy's fault, so they are left out of n and shown as '+k excl.'."
+    "Cells: success rate (successes/attempts) [95 % Wilson interval, %]." + OUTCOMES_NOTE
 )
 
 
@@ -259,9 +261,8 @@ def footnotes(report: Report, cells_note: str = CELLS_NOTE) -> tuple[str, ...]:
         cells_note,
         f"Published columns: {PAPER_CITATIONS[paper]}, as printed "
         f"({PAPER_EPISODES_PER_CELL[paper]} episodes per cell); their totals are row means.",
-        "Grading: strict (the goal holds and no object the instruction did not ask to move "
-        f"was displaced by more than {100 * DISTURBED_XY:g} cm; `--grading lenient` for the "
-        "goal only)." if report.grading == "strict" else
+        f"Strict grading: the goal holds and nothing else moved over {100 * DISTURBED_XY:g} cm "
+        "(--grading lenient: the goal only)." if report.grading == "strict" else
         "Grading: lenient (the goal holds; objects moved that the instruction did not ask "
         "for are ignored, as CaP could not check them). The default is strict.",
     ]

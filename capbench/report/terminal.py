@@ -19,6 +19,7 @@ from rich.text import Text
 
 from capbench.report.grid import (
     CELLS_NOTE,
+    OUTCOMES_NOTE,
     Grid,
     GridStyle,
     cost_text,
@@ -64,8 +65,7 @@ _COMPACT_CELLS = {
     compact_cell: "Cells: success rate, successes/attempts, 95 % Wilson interval (%).",
     bare_cell: "Cells: success rate, successes/attempts (intervals: widen the terminal).",
 }
-_EXCLUDED = (" llm_error and infra_error episodes are not the policy's fault: they are left "
-             "out of n and shown as '+kx'; code_error, rejected and timeout count as failures.")
+_EXCLUDED = OUTCOMES_NOTE.replace("'+k excl.'", "'+kx'")
 _KEYED = GridStyle(
     row_label=lambda i, _: f"T{i}",
     run_header=lambda i, _: f"({i})",
@@ -144,9 +144,20 @@ def _left_out(report: Report, fit: Fit, width: int) -> list[Text]:
                     "terminal, or use --format markdown.", width, "", "", "yellow")
 
 
-def _outcomes(_: Report, c: RunColumn) -> str | None:
+def _outcomes(report: Report, c: RunColumn) -> str | None:
+    """Outcomes, then both gradings, failure kinds and contamination: one wrapped line."""
     counts = [f"{n} {outcome}" for outcome, n in c.summary.outcomes.items() if n]
-    return ", ".join(counts) if counts else None
+    o = c.overall
+    text = (f"{', '.join(counts)}; " if counts else "") + (
+        f"strict {o.strict}/{o.n}, lenient {o.lenient}/{o.n}, first attempt "
+        f"{o.first_attempt}/{o.n}")
+    kinds = [f"{n} {kind}" for kind, n in c.summary.failure_kinds.items() if n]
+    if kinds:
+        text += f"; failures ({report.grading}): {', '.join(kinds)}"
+    contaminated = len(c.contaminated & set(c.cells))
+    if contaminated:
+        text += f"; {contaminated}/{len(c.cells)} cells contaminated"
+    return text
 
 
 def _usage(_: Report, c: RunColumn) -> str | None:
@@ -155,25 +166,13 @@ def _usage(_: Report, c: RunColumn) -> str | None:
             f"{duration_text(s.wall_s)}, episode time {duration_text(s.episode_s)}")
 
 
-def _grading(report: Report, c: RunColumn) -> str | None:
-    o = c.overall
-    text = (f"success strict {o.strict}/{o.n}, lenient {o.lenient}/{o.n}, first attempt "
-            f"({report.grading}) {o.first_attempt}/{o.n}")
-    kinds = [f"{n} {kind}" for kind, n in c.summary.failure_kinds.items() if n]
-    if kinds:
-        text += f"; failure kinds ({report.grading}): {', '.join(kinds)}"
-    contaminated = len(c.contaminated & set(c.cells))
-    if contaminated:
-        text += f"; {contaminated}/{len(c.cells)} cells contaminated"
-    return text
-
 
 def _versions(_: Report, c: RunColumn) -> str | None:
     return versions_text(c.run.versions)
 
 
 RunFact = Callable[[Report, RunColumn], "str | None"]
-RUN_FACTS: list[RunFact] = [_outcomes, _grading, _usage, _versions]
+RUN_FACTS: list[RunFact] = [_outcomes, _usage, _versions]
 
 
 def _runs(report: Report, width: int) -> list[Text]:

@@ -187,5 +187,5 @@ def test_runs_without_shared_episodes_get_no_paired_test(make_run: RunFactory) -
     second = make_run("second", "cot", "m2", cells=cells[3:], per_cell=3)
     data = json.loads(cli(str(first), str(second), "--format", "json"))
     assert data["layout"] == "fig2" and data["comparisons"] == []
-    assert data["unpaired"] == ["cot · m2"]
-    assert any("No paired test for cot · m2" in note for note in data["footnotes"])
+    assert data["unpaired"] == ["cot (api_doc) · m2"]
+    assert any("No paired test for cot (api_doc) · m2" in note for note in data["footnotes"])
