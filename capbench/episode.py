@@ -5,7 +5,12 @@ reuses it for every episode it is given; the env is reset fully each episode, so
 outcome never depends on which worker ran it or what ran before. Nothing an episode does
 escapes as an exception: the checker decides success/failure, the policy's own failures
 map to code_error/rejected/timeout, a failed model call to llm_error and anything else to
-infra_error with the exception's last line (DESIGN.md §8).
+infra_error with the exception's last line (docs/architecture.md).
+
+`capbench try` and `chat` use the same runner, with three extras a run never needs: an
+observer that sees each trace event as it happens, an episode that carries on from the
+scene as the previous one left it (no reset), and the session's earlier exchanges for the
+strategy to show its model.
 """
 
 from __future__ import annotations
@@ -17,12 +22,16 @@ from typing import TYPE_CHECKING, Any
 
 from capbench.errors import LLMError
 from capbench.llm.base import EpisodeLLM
-from capbench.policy.base import llm_call_event
+from capbench.observe import TraceObserver, observing
+from capbench.policy.base import Exchange, llm_call_event, with_history
 from capbench.record import EpisodeRecord, ObjectRecord, Outcome, PoseRecord, Timings, Usage
 
 if TYPE_CHECKING:
+    from collections.abc import Sequence
+
     from capbench.config import RunConfig
     from capbench.policy.base import Strategy
+    from capbench.scene import SceneSpec, SceneState
     from capbench.tasks import Episode
 
 ACTION_BUDGET = 20
@@ -86,7 +95,30 @@ class EpisodeRunner:
     def __call__(self, key: EpisodeKey) -> EpisodeRecord:
         return self.run(build_episode_for(self._config, key))
 
-    def run(self, episode: Episode) -> EpisodeRecord:
+    def set_scene(self, scene: SceneSpec, state: SceneState | None = None) -> None:
+        """Reset the env to `scene` (then move objects to `state`), for `run(carry_on=True)`."""
+        self._env.reset(scene)
+        if state is not None:
+            self._env.set_state(state)
+
+    def state(self) -> SceneState:
+        """Where every object is now."""
+        return self._env.state()
+
+    def run(self, episode: Episode, *, carry_on: bool = False, history: Sequence[Exchange] = (),
+            observer: TraceObserver | None = None) -> EpisodeRecord:
+        """Run `episode` and record it.
+
+        `carry_on` starts from the env as it is (as `set_scene` or the previous episode left
+        it) instead of resetting it to `episode.scene`; `history` is the session so far, for
+        the strategy to show its model; `observer` sees each trace event as it is made. An
+        episode without a goal is not judged: its outcome is `unchecked`.
+        """
+        with observing(observer):
+            return self._run(episode, carry_on, tuple(history))
+
+    def _run(self, episode: Episode, carry_on: bool, history: tuple[Exchange, ...]
+             ) -> EpisodeRecord:
         from capbench.policy.api import RobotAPI
         from capbench.tasks import get_template
 
@@ -94,17 +126,24 @@ class EpisodeRunner:
         llm = None if self._backend is None else EpisodeLLM(self._backend, episode.id)
         fields: dict[str, Any] = {}
         api = None
+        # a reset zeroes the env's counters; carrying on, count from where they are
+        steps, physics_s = (self._env.sim_steps, self._env.physics_seconds) if carry_on else (0, 0)
         try:
-            self._env.reset(episode.scene)
+            if carry_on:
+                fields["start_state"] = [PoseRecord.from_pose(p) for p in self._env.state().objects]
+            else:
+                self._env.reset(episode.scene)
             api = RobotAPI(self._env, action_budget=ACTION_BUDGET)
-            result = self._strategy.run(episode, api, llm)
+            result = with_history(self._strategy, history).run(episode, api, llm)
             final = self._env.state()
             fields.update(
                 code=result.code,
                 trace=result.trace + api.trace,
                 final_state=[PoseRecord.from_pose(p) for p in final.objects],
             )
-            if result.status == "completed":
+            if result.status == "completed" and episode.goal is None:
+                outcome, fields["reason"] = "unchecked", "no checker: not a suite episode"
+            elif result.status == "completed":
                 check = get_template(episode.template).check(episode, final)
                 outcome: Outcome = "success" if check.success else "failure"
                 fields.update(reason=check.reason, disturbed=list(check.disturbed))
@@ -119,7 +158,7 @@ class EpisodeRunner:
         usage = episode_usage(llm)
         timings = Timings(
             total_s=time.perf_counter() - start, llm_s=usage.latency_s,
-            sim_s=self._env.physics_seconds,
+            sim_s=self._env.physics_seconds - physics_s,
         )
         return EpisodeRecord(
             **record_identity(episode, self._config),
@@ -127,7 +166,7 @@ class EpisodeRunner:
             success=outcome == "success",
             usage=usage,
             timings=timings,
-            sim_steps=self._env.sim_steps,
+            sim_steps=self._env.sim_steps - steps,
             actions=0 if api is None else api.actions,
             worker=self._worker,
             **fields,

@@ -1,9 +1,11 @@
 """What a run writes to disk: one `EpisodeRecord` per finished episode, a JSON line each.
 
 Pydantic models with a schema `version`, so reports can read old runs and refuse
-incompatible ones. Outcomes are a closed set (DESIGN.md §8): the first five are the
-policy's doing and count as not successful unless `success`; `llm_error` and
+incompatible ones. Outcomes are a closed set (docs/architecture.md): the first five are
+the policy's doing and count as not successful unless `success`; `llm_error` and
 `infra_error` are not the policy's fault, are reported apart and are retryable.
+`unchecked` is only for `capbench try` / `chat`: the code ran to its end, but the
+instruction is not a suite episode, so no checker judges it; a benchmark run never has it.
 """
 
 from __future__ import annotations
@@ -17,8 +19,10 @@ from capbench.scene import ObjectPose, ObjectSpec, SceneSpec, SceneState
 RECORD_VERSION = 1
 
 Outcome = Literal[
-    "success", "failure", "code_error", "rejected", "timeout", "llm_error", "infra_error"
+    "success", "failure", "code_error", "rejected", "timeout", "llm_error", "infra_error",
+    "unchecked",
 ]
+# The outcomes of a benchmark run (`unchecked` is interactive only).
 OUTCOMES: tuple[Outcome, ...] = (
     "success", "failure", "code_error", "rejected", "timeout", "llm_error", "infra_error"
 )
@@ -111,6 +115,9 @@ class EpisodeRecord(BaseModel):
     disturbed: list[str] = Field(
         default_factory=list, description="Non-target objects that moved more than 3 cm."
     )
+    start_state: list[PoseRecord] | None = Field(
+        default=None, description="Poses when the episode began, when that was not a fresh "
+        "reset of `scene` (a later instruction of a `capbench chat` session).")
     final_state: list[PoseRecord] | None = None
     code: str | None = Field(default=None, description="The final code the policy ran.")
     trace: list[TraceEvent] = Field(default_factory=list)
@@ -127,3 +134,8 @@ class EpisodeRecord(BaseModel):
         if self.final_state is None:
             return None
         return SceneState(objects=tuple(p.to_pose() for p in self.final_state))
+
+    def start_scene_state(self) -> SceneState | None:
+        if self.start_state is None:
+            return None
+        return SceneState(objects=tuple(p.to_pose() for p in self.start_state))

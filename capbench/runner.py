@@ -19,7 +19,7 @@ import socket
 import subprocess
 import sys
 import threading
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 from datetime import datetime, timezone
@@ -85,6 +85,25 @@ class RunSummary:
     directory: Path
     manifest: Manifest
     stats: ExecutionStats
+
+
+@contextmanager
+def recording(config: RunConfig) -> Iterator[Callable[[EpisodeRecord], None]]:
+    """A new run directory at `config.output_dir` that appends each record it is given,
+    for episodes nobody planned ahead (`capbench try` / `chat`); same files as `run`."""
+    directory = config.output_dir
+    records = _prepare(directory, config, resume=False, retry_errors=False)
+    manifest = _start_manifest(directory, config, [], set(), None, resuming=False)
+    recorder = _Recorder(directory, config, [], records, manifest)
+    try:
+        yield recorder.record
+    except KeyboardInterrupt:
+        recorder.finish("interrupted")
+        raise
+    except BaseException as exc:
+        recorder.finish("failed", error=str(exc) or type(exc).__name__)
+        raise
+    recorder.finish("complete")
 
 
 def run(
@@ -310,8 +329,9 @@ class _Recorder:
 
     def _count(self, record: EpisodeRecord) -> None:
         manifest = self.manifest
-        manifest.counts[record.outcome] += 1
+        manifest.counts[record.outcome] = manifest.counts.get(record.outcome, 0) + 1
         manifest.done += 1
+        manifest.planned = max(manifest.planned, manifest.done)
         cost = record.usage.cost_usd
         manifest.cost_usd = None if cost is None or manifest.cost_usd is None else (
             manifest.cost_usd + cost

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Annotated, cast
+from typing import TYPE_CHECKING, Annotated, cast
 
 import numpy as np
 import typer
@@ -17,6 +17,11 @@ from rich.console import Console
 from capbench.commands import run_cli
 from capbench.errors import SceneError
 from capbench.scene import COLORS, SceneSpec, SceneState
+
+if TYPE_CHECKING:
+    from capbench.record import EpisodeRecord
+    from capbench.sim.camera import Camera
+    from capbench.sim.replay import Replay
 
 console = Console()
 
@@ -163,28 +168,34 @@ def register(app: typer.Typer) -> None:
     app.add_typer(render_app, name="render")
 
 
-def render_episode(run: Path, episode_id: str, out: Path, size: int, every: int,
-                   camera: str) -> None:
+def write_replay(record: EpisodeRecord, out: Path, stem: str, size: int, every: int,
+                 camera: Camera) -> tuple[list[Path], Replay]:
+    """Replay `record`'s robot actions into `out/<stem>.gif`, `_before.png`, `_after.png`."""
     from PIL import Image
 
-    from capbench.report import load_run
     from capbench.sim import TabletopEnv
-    from capbench.sim.camera import Camera
     from capbench.sim.replay import replay_episode
 
-    if camera not in ("top", "front"):
-        raise SceneError(f"--camera must be 'top' or 'front', not {camera!r}")
-    view = cast(Camera, camera)
-    record = load_run(run).record(episode_id)
     out.mkdir(parents=True, exist_ok=True)
-    stem = episode_id.replace("/", "__")
     with TabletopEnv(image_size=size) as env:
-        replay = replay_episode(env, record, every_n_steps=every, camera=view)
-        after = env.render(view)
+        replay = replay_episode(env, record, every_n_steps=every, camera=camera)
+        after = env.render(camera)
     paths = [save_gif(replay.frames, out / f"{stem}.gif", every)]
     for name, image in (("before", replay.frames[0]), ("after", after)):
         paths.append(out / f"{stem}_{name}.png")
         Image.fromarray(image).save(paths[-1])
+    return paths, replay
+
+
+def render_episode(run: Path, episode_id: str, out: Path, size: int, every: int,
+                   camera: str) -> None:
+    from capbench.report import load_run
+
+    if camera not in ("top", "front"):
+        raise SceneError(f"--camera must be 'top' or 'front', not {camera!r}")
+    record = load_run(run).record(episode_id)
+    paths, replay = write_replay(record, out, episode_id.replace("/", "__"), size, every,
+                                 cast(Camera, camera))
     for path in paths:
         console.print(f"wrote {path}", highlight=False)
     console.print(f"{record.outcome}: {record.instruction} "

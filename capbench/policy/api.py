@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from capbench.errors import ActionBudgetError, UnknownObjectError, WorkspaceError
+from capbench.observe import TraceLog
 from capbench.record import TraceEvent
 from capbench.scene import (
     BLOCK_SIZE,
@@ -48,7 +49,7 @@ class RobotAPI:
         self.actions = 0
         self.said: list[str] = []
         self.action_log: list[ActionResult] = []
-        self.trace: list[TraceEvent] = []
+        self.trace: list[TraceEvent] = TraceLog()
         self._colors = {o.name: o.color for o in env.scene.objects}
         self._kinds = {o.name: o.kind for o in env.scene.objects}
 

@@ -4,10 +4,16 @@ A strategy writes (or, for the oracle, scripts) code, runs it in the sandbox aga
 the robot API and returns what happened. It never judges success: the task's checker
 does that on the final state. `LLMError` propagates to the runner (outcome
 `llm_error`); everything the code does wrong is folded into `PolicyResult`.
+
+In an interactive session (`capbench chat`) a model strategy also gets the session's
+earlier `Exchange`s, as CaP's `maintain_session` appended past code to its prompt, so
+"now put it back" has something to refer to. A benchmark episode has none.
 """
 
 from __future__ import annotations
 
+import dataclasses
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, Literal, Protocol
 
@@ -37,6 +43,44 @@ class Strategy(Protocol):
     name: str
 
     def run(self, episode: Episode, api: RobotAPI, llm: EpisodeLLM | None) -> PolicyResult: ...
+
+
+@dataclass(frozen=True)
+class Exchange:
+    """An earlier instruction of the session: where the objects stood, and the code it ran."""
+
+    instruction: str
+    positions: tuple[tuple[str, float, float], ...]  # (name, x, y) when it was given
+    code: str | None
+
+    def scene_lines(self) -> str:
+        """CaP's `objects = [...]` line, and a comment with where each object stood."""
+        names = [name for name, _, _ in self.positions]
+        where = ", ".join(f"{name} ({x:.3f}, {y:.3f})" for name, x, y in self.positions)
+        return f"objects = {names}\n# where they were: {where}"
+
+    def code_text(self) -> str:
+        return self.code.rstrip() + "\n" if self.code else "# (no code ran)\n"
+
+
+def history_messages(history: Sequence[Exchange]) -> list[dict[str, Any]]:
+    """Earlier exchanges as chat turns: the scene and instruction, then the code."""
+    messages: list[dict[str, Any]] = []
+    for exchange in history:
+        messages.append({"role": "user",
+                         "content": f"{exchange.scene_lines()}\n# {exchange.instruction}."})
+        messages.append({"role": "assistant",
+                         "content": f"```python\n{exchange.code_text()}```"})
+    return messages
+
+
+def with_history(strategy: Strategy, history: Sequence[Exchange]) -> Strategy:
+    """`strategy` showing its model `history`; one that asks no model (the oracle) as is."""
+    keeps = dataclasses.is_dataclass(strategy) and "history" in {
+        f.name for f in dataclasses.fields(strategy)}
+    if not history or not keeps:
+        return strategy
+    return dataclasses.replace(strategy, history=tuple(history))
 
 
 def llm_call_event(call: CallLog) -> TraceEvent:

@@ -4,8 +4,9 @@
 `parse_obj_name`, `parse_position`, `parse_question` and `transform_shape_pts` (each
 writes and runs its own code and returns its `ret_val`), and fgen writes any function
 the code calls that nobody defined. Functions fgen writes are shared by every later LMP
-of the episode, as CaP's `variable_vars`. One instruction per episode, so CaP's
-`maintain_session` (appending past exchanges to the prompt) has nothing to keep.
+of the episode, as CaP's `variable_vars`. In a `capbench chat` session, tabletop_ui's
+prompt also holds the session's earlier exchanges after its examples, as CaP's
+`maintain_session` appended its past code; a benchmark episode has none.
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from capbench.llm.base import EpisodeLLM, ModelSettings
-from capbench.policy.base import PolicyResult
+from capbench.policy.base import Exchange, PolicyResult
 from capbench.policy.lmp import (
     FunctionGenerator,
     LMPFailure,
@@ -82,10 +83,10 @@ class _Hierarchy:
         lmps = {name: _NestedLMP(self, name) for name in NESTED_LMPS}
         return {**self.api_names, **lmps, **self.functions}
 
-    def write(self, name: str, query: str, context: str) -> str:
+    def write(self, name: str, query: str, context: str, history: str = "") -> str:
         """Ask LMP `name` for code, then let fgen define what that code lacks."""
         spec = self.prompts.specs[name]
-        messages = spec.messages(self.prompts.systems[name], query, context)
+        messages = spec.messages(self.prompts.systems[name], query, context, history)
         answer = self.session.ask(name, messages).content or ""
         code = spec.code_from(answer, query, context)
         self.functions.update(self.fgen.new_functions(code, self.scope()))
@@ -116,6 +117,12 @@ class _NestedLMP:
         return None
 
 
+def session_text(history: tuple[Exchange, ...]) -> str:
+    """Earlier exchanges in the few-shot format: scene, `# instruction.`, code."""
+    return "\n".join(f"{ex.scene_lines()}\n# {ex.instruction}.\n{ex.code_text()}"
+                     for ex in history)
+
+
 @dataclass(frozen=True)
 class CapStrategy:
     """CaP's few-shot LMP hierarchy, adapted to chat models."""
@@ -125,6 +132,7 @@ class CapStrategy:
     fgen_depth: int
     time_limit_s: float | None
     name: str = "cap"
+    history: tuple[Exchange, ...] = ()
 
     def run(self, episode: Episode, api: RobotAPI, llm: EpisodeLLM | None) -> PolicyResult:
         session = open_session(self.name, llm, self.settings, self.time_limit_s)
@@ -133,7 +141,8 @@ class CapStrategy:
         hierarchy = _Hierarchy(self.prompts, session, api.namespace(), fgen)
         context = scene_context(hierarchy.api_names)
         try:
-            code = hierarchy.write(TOP_LMP, episode.instruction, context)
+            code = hierarchy.write(TOP_LMP, episode.instruction, context,
+                                   session_text(self.history))
         except LMPFailure as failure:
             session.note("note", TOP_LMP, outcome="fgen failed before the program ran")
             return PolicyResult(status=failure.status, code=None, error=str(failure),

@@ -2,7 +2,8 @@
 
 The answer's last fenced code block is the program; everything before it is the
 reasoning, kept in the trace. There is no repair and no nested LMP: the point of the
-strategy is what a single deliberate answer achieves.
+strategy is what a single deliberate answer achieves. In a `capbench chat` session the
+earlier exchanges come first, as chat turns (instruction, then the code that ran).
 """
 
 from __future__ import annotations
@@ -12,7 +13,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from capbench.llm.base import EpisodeLLM, ModelSettings
-from capbench.policy.base import PolicyResult
+from capbench.policy.base import Exchange, PolicyResult, history_messages
 from capbench.policy.lmp import (
     load_prompt,
     open_session,
@@ -53,6 +54,7 @@ class CotStrategy:
     system: str
     time_limit_s: float | None
     name: str = "cot"
+    history: tuple[Exchange, ...] = ()
 
     @classmethod
     def from_prompts(cls, settings: ModelSettings, prompt_dir: Path,
@@ -65,6 +67,7 @@ class CotStrategy:
         namespace = api.namespace()
         messages = [
             {"role": "system", "content": self.system},
+            *history_messages(self.history),
             {"role": "user", "content": user_message(scene_context(namespace),
                                                      episode.instruction)},
         ]

@@ -25,6 +25,7 @@ from typing import Any
 
 from capbench.errors import ConfigError, LLMError
 from capbench.llm.base import EpisodeLLM, LLMResponse, ModelSettings
+from capbench.observe import TraceLog
 from capbench.policy import sandbox
 from capbench.policy.base import PolicyResult, PolicyStatus, llm_call_event
 from capbench.record import TraceEvent, TraceKind
@@ -126,7 +127,7 @@ class Session:
     llm: EpisodeLLM
     settings: ModelSettings
     time_limit_s: float | None = None
-    trace: list[TraceEvent] = field(default_factory=list)
+    trace: list[TraceEvent] = field(default_factory=TraceLog)
     llm_error: LLMError | None = None
     root_failure: LMPFailure | None = None
 
@@ -192,8 +193,12 @@ class LMPSpec:
     def query_line(self, query: str) -> str:
         return f"{self.query_prefix}{query}{self.query_suffix}"
 
-    def messages(self, system: str, query: str, context: str) -> list[dict[str, Any]]:
+    def messages(self, system: str, query: str, context: str,
+                 history: str = "") -> list[dict[str, Any]]:
+        """System and user message; `history` (earlier exchanges) follows the examples."""
         user = self.prompt.rstrip("\n")
+        if history:
+            user += f"\n\n{history.rstrip()}"
         if self.include_context and context:
             user += f"\n\n{context}"
         user += f"\n{self.query_line(query)}"

@@ -9,7 +9,8 @@ the agent), helper functions, the code and the errors. The Executor runs
 if it fails and repairs are left, the error goes back to the FunctionGenerator. With
 `tool_calling` off, the agents run in that fixed order, each answering with its
 function's arguments as JSON, and the Executor step needs no model: the same functions,
-the same flow.
+the same flow. In a `capbench chat` session the conversation starts with the earlier
+exchanges (instruction, then the code that ran), as a Swarm conversation carries on.
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ import numpy as np
 from capbench.errors import SandboxRejection
 from capbench.llm.base import EpisodeLLM, ModelSettings
 from capbench.policy import swarm
-from capbench.policy.base import PolicyResult
+from capbench.policy.base import Exchange, PolicyResult, history_messages
 from capbench.policy.lmp import Session, load_prompt, open_session, role_header
 from capbench.policy.sandbox import ExecResult, check_code, clean_code
 from capbench.policy.swarm import Agent, ContextVariables, Function, Result
@@ -261,6 +262,7 @@ class MultiAgentStrategy:
     max_turns: int
     time_limit_s: float | None
     name: str = "multi_agent"
+    history: tuple[Exchange, ...] = ()
 
     def run(self, episode: Episode, api: RobotAPI, llm: EpisodeLLM | None) -> PolicyResult:
         session = open_session(self.name, llm, self.settings, self.time_limit_s)
@@ -268,7 +270,8 @@ class MultiAgentStrategy:
         chain = _Chain(self.prompts, self.settings, session, namespace, self.max_repairs)
         ctx: ContextVariables = {"command": episode.instruction,
                                  "objects": list(namespace["get_obj_names"]()), "repairs": 0}
-        messages: list[dict[str, Any]] = [{"role": "user", "content": episode.instruction}]
+        messages: list[dict[str, Any]] = [*history_messages(self.history),
+                                          {"role": "user", "content": episode.instruction}]
         if self.tool_calling:
             swarm.run(session, chain.agents["UI"], messages, ctx, until=_finished,
                       max_turns=self.max_turns)

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 from capbench.llm.base import EpisodeLLM
+from capbench.observe import TraceLog
 from capbench.policy.base import PolicyResult
 from capbench.policy.sandbox import execute
 from capbench.record import TraceEvent
@@ -30,7 +31,7 @@ class OracleStrategy:
 
     def run(self, episode: Episode, api: RobotAPI, llm: EpisodeLLM | None) -> PolicyResult:
         code = get_template(episode.template).program(episode.attributes)
-        trace = [TraceEvent(kind="code", name=self.name, detail={"code": code})]
+        trace = TraceLog([TraceEvent(kind="code", name=self.name, detail={"code": code})])
         result = execute(code, api.namespace(), time_limit_s=self.time_limit_s)
         if result.status != "completed":
             trace.append(TraceEvent(kind="sandbox_error", name=self.name,

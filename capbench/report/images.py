@@ -68,6 +68,9 @@ class SimImager:
     def images(self, record: EpisodeRecord) -> EpisodeImages:
         env = self._environment()
         env.reset(record.scene_spec())
+        start = record.start_scene_state()
+        if start is not None:
+            env.set_state(start)
         before = png_bytes(env.render("top"))
         state = record.scene_state()
         if state is None:

@@ -32,9 +32,13 @@ def replay_episode(env: TabletopEnv, record: EpisodeRecord, *, every_n_steps: in
                    camera: Camera = "front") -> Replay:
     """Reset `env` to the record's scene, command its recorded actions, grab frames.
 
-    The first frame is the settled scene before any action (the episode's "before").
+    The first frame is the settled scene before any action (the episode's "before"). An
+    episode that began where another left off (its `start_state`) begins there again.
     """
     env.reset(record.scene_spec())
+    start = record.start_scene_state()
+    if start is not None:
+        env.set_state(start)
     before = env.render(camera)
     env.start_recording(every_n_steps=every_n_steps, camera=camera)
     actions = 0
