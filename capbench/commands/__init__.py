@@ -16,7 +16,7 @@ from rich.console import Console
 
 from capbench.errors import CapbenchError
 
-_MODULES = ("run", "report", "tasks", "render", "bench")
+_MODULES = ("run", "report", "tasks", "render", "bench", "interactive")
 
 err_console = Console(stderr=True)
 T = TypeVar("T")

@@ -68,9 +68,24 @@ def _last_query(text: str) -> str:
     return queries[-1].strip() if queries else ""
 
 
+# Everyday wordings of a suite instruction (as typed into `capbench try`), and the suite's.
+_REWORDINGS = ((re.compile(r"(?:put|place|move) the (\w+ block) (?:on top of|onto|on|into|in) "
+                           r"the (\w+ (?:block|bowl))\s*\.?", re.IGNORECASE),
+                "Pick up the {} and place it on the {}"),)
+
+
+def _match(instruction: str) -> tuple[Any, dict[str, str]] | None:
+    """The template an instruction is worded after, also in an everyday wording of it."""
+    for pattern, suite_words in _REWORDINGS:
+        found = pattern.fullmatch(instruction.strip())
+        if found:
+            instruction = suite_words.format(*found.groups())
+    return match_instruction(instruction)
+
+
 def program_for(instruction: str) -> str | None:
     """The task suite's program for an instruction in one of its templates' words."""
-    match = match_instruction(instruction)
+    match = _match(instruction)
     return None if match is None else match[0].program(match[1])
 
 
@@ -274,7 +289,7 @@ def sub_lmp_code(program: str, delegation: Delegation) -> str:
 
 def cap_program(instruction: str) -> str:
     """tabletop_ui's answer: the task suite's program, its look-ups asked of sub-LMPs."""
-    match = match_instruction(instruction)
+    match = _match(instruction)
     if match is None:
         return _unknown_instruction(instruction)
     template, attributes = match
@@ -326,7 +341,7 @@ def _fgen(prompt: str, signature: str) -> str:
 def _cot(role: str, request: LLMRequest) -> Answer:
     prompt = _last_user(request)
     instruction, objects = _last_query(prompt), _objects(prompt)
-    match = match_instruction(instruction)
+    match = _match(instruction)
     if match is None:
         fallback = _unknown_instruction(instruction)
         return f"Reasoning:\nPlan: none.\nCode:\n```python\n{fallback}```\n", []
