@@ -105,8 +105,8 @@ def random_scene(seed: int, split: str, blocks: int, bowls: int, instruction: st
         pool = [c for c in SPLIT_VOCAB[split].colors if c not in named[kind]]
         extra = max(0, wanted - len(named[kind]))
         if extra > len(pool):
-            raise SceneError(f"{split} has only {len(SPLIT_VOCAB[split].colors)} colours "
-                             f"of {kind}; ask for fewer {kind}s")
+            raise ConfigError(f"--{kind}s {wanted}: {split} has only "
+                              f"{len(SPLIT_VOCAB[split].colors)} colours; ask for fewer {kind}s")
         colors[kind] = named[kind] + [pool[i] for i in rng.choice(len(pool), extra, False)]
     scene = spawn(rng, colors["block"], colors["bowl"])
     if scene is None:

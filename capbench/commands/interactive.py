@@ -18,7 +18,7 @@ from rich.panel import Panel
 from rich.syntax import Syntax
 
 from capbench.commands import run_cli
-from capbench.errors import CapbenchError
+from capbench.errors import CapbenchError, ConfigError
 
 DEFAULT_SPLIT = "seen_attributes_seen_instructions"
 
@@ -67,7 +67,7 @@ def _start(kind: Kind, instruction: str, config_file: Path | None, strategy: str
     from capbench.commands.render import load_scene
 
     if sum(x is not None for x in (episode, seed, scene)) > 1:
-        raise CapbenchError("choose one scene: --episode, --seed or --scene")
+        raise ConfigError("choose one scene: --episode, --seed or --scene")
     config = it.model_config(kind, config_file=config_file, strategy=strategy, model=model,
                              api_base=api_base, cassette=cassette, output=output)
     if episode is not None:
@@ -147,7 +147,7 @@ def try_(
                                output)
         text = instruction or (start.episode.instruction if start.episode else None)
         if not text:
-            raise CapbenchError("say what to do: capbench try \"put the red block on the "
+            raise ConfigError("say what to do: capbench try \"put the red block on the "
                                 "blue block\" (or give --episode to use its instruction)")
         console.print(f"[bold]{start.label}[/]: {', '.join(start.scene.names())}")
         with recording(config) as record:
@@ -197,7 +197,7 @@ def _loop(session: Session, out: Path, size: int) -> None:
     gifs = 0
     while True:
         try:
-            line = console.input("[bold]> [/]").strip()
+            line = console.input("[bold]chat> [/]").strip()
         except EOFError:
             return
         if not line:
@@ -220,7 +220,7 @@ def _loop(session: Session, out: Path, size: int) -> None:
                     _pictures(combined, out, f"session-{gifs}", size)
             elif command == ":save":
                 if not argument.strip():
-                    raise CapbenchError(":save needs a file name, e.g. :save scene.json")
+                    raise ConfigError(":save needs a file name, e.g. :save scene.json")
                 path = Path(argument.strip())
                 path.write_text(json.dumps(session.snapshot(), indent=1), encoding="utf-8")
                 console.print(f"wrote {path} (start from it with --scene {path})")

@@ -195,7 +195,7 @@ def render_episode(run: Path, episode_id: str, out: Path, size: int, every: int,
         raise SceneError(f"--camera must be 'top' or 'front', not {camera!r}")
     record = load_run(run).record(episode_id)
     paths, replay = write_replay(record, out, episode_id.replace("/", "__"), size, every,
-                                 cast(Camera, camera))
+                                 cast("Camera", camera))
     for path in paths:
         console.print(f"wrote {path}", highlight=False)
     console.print(f"{record.outcome}: {record.instruction} "
