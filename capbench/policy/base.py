@@ -60,7 +60,11 @@ class Exchange:
         return f"objects = {names}\n# where they were: {where}"
 
     def code_text(self) -> str:
-        return self.code.rstrip() + "\n" if self.code else "# (no code ran)\n"
+        """The code, less the `objects = [...]` header `cap` runs it with (shown already)."""
+        lines = (self.code or "").rstrip().splitlines()
+        if lines and lines[0].startswith("objects = ["):
+            lines = lines[1:]
+        return "\n".join(lines) + "\n" if lines else "# (no code ran)\n"
 
 
 def history_messages(history: Sequence[Exchange]) -> list[dict[str, Any]]:
