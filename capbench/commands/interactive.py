@@ -9,6 +9,7 @@ directory that `capbench show` and `capbench render episode` open.
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
 
@@ -17,7 +18,7 @@ from rich.console import Console
 from rich.panel import Panel
 from rich.syntax import Syntax
 
-from capbench.commands import run_cli
+from capbench.commands import err_console, run_cli
 from capbench.errors import CapbenchError, ConfigError
 
 DEFAULT_SPLIT = "seen_attributes_seen_instructions"
@@ -35,7 +36,8 @@ CHAT_HELP = (":scene  where everything is · :reset  back to the first scene, fo
 
 ConfigOpt = Annotated[Path | None, typer.Option("--config", help="A run config: its strategy, "
                                                 "model and backend (and suite seed).")]
-StrategyOpt = Annotated[str, typer.Option(help="oracle, cap, cot or multi_agent.")]
+StrategyOpt = Annotated[str | None, typer.Option(
+    help="oracle, cap (the default), cot or multi_agent.")]
 ModelOpt = Annotated[str | None, typer.Option(
     help="'scripted' (the offline stand-in), or a litellm model string like openai/gpt-4o.")]
 ApiBaseOpt = Annotated[str | None, typer.Option(help="URL of an OpenAI-compatible server.")]
@@ -59,17 +61,23 @@ def register(parent: typer.Typer) -> None:
     parent.add_typer(app)
 
 
-def _start(kind: Kind, instruction: str, config_file: Path | None, strategy: str,
+def _start(kind: Kind, instruction: str, config_file: Path | None, strategy: str | None,
            model: str | None, api_base: str | None, cassette: Path | None,
            episode: str | None, seed: int | None, scene: Path | None, split: str, blocks: int,
            bowls: int, output: Path | None) -> tuple[RunConfig, StartScene]:
     from capbench import interactive as it
     from capbench.commands.render import load_scene
+    from capbench.config import check_runnable
 
     if sum(x is not None for x in (episode, seed, scene)) > 1:
         raise ConfigError("choose one scene: --episode, --seed or --scene")
-    config = it.model_config(kind, config_file=config_file, strategy=strategy, model=model,
-                             api_base=api_base, cassette=cassette, output=output)
+    if config_file is not None and any(x is not None for x in (strategy, model, api_base,
+                                                                cassette)):
+        raise ConfigError("give --config FILE or --strategy/--model/--api-base/--cassette, "
+                          "not both: the config names the strategy and the model")
+    config = it.model_config(kind, config_file=config_file, strategy=strategy or "cap",
+                             model=model, api_base=api_base, cassette=cassette, output=output)
+    check_runnable(config)
     if episode is not None:
         start = it.suite_scene(config, episode)
     elif scene is not None:
@@ -132,7 +140,7 @@ def _pictures(record: EpisodeRecord, out: Path, stem: str, size: int) -> None:
 def try_(
     instruction: Annotated[str | None, typer.Argument(
         help="What the robot should do (default with --episode: that episode's).")] = None,
-    config_file: ConfigOpt = None, strategy: StrategyOpt = "cap", model: ModelOpt = None,
+    config_file: ConfigOpt = None, strategy: StrategyOpt = None, model: ModelOpt = None,
     api_base: ApiBaseOpt = None, cassette: CassetteOpt = None, episode: EpisodeOpt = None,
     seed: SeedOpt = None, scene: SceneOpt = None, split: SplitOpt = DEFAULT_SPLIT,
     blocks: BlocksOpt = 3, bowls: BowlsOpt = 2, output: OutputOpt = None, size: SizeOpt = 320,
@@ -162,12 +170,12 @@ def try_(
         console.print(f"run directory {config.output_dir} (capbench show {config.output_dir} "
                       f"{result.id})")
 
-    run_cli(go)
+    _interruptible(go)
 
 
 @app.command("chat")
 def chat(
-    config_file: ConfigOpt = None, strategy: StrategyOpt = "cap", model: ModelOpt = None,
+    config_file: ConfigOpt = None, strategy: StrategyOpt = None, model: ModelOpt = None,
     api_base: ApiBaseOpt = None, cassette: CassetteOpt = None, episode: EpisodeOpt = None,
     seed: SeedOpt = None, scene: SceneOpt = None, split: SplitOpt = DEFAULT_SPLIT,
     blocks: BlocksOpt = 3, bowls: BowlsOpt = 2, output: OutputOpt = None, size: SizeOpt = 320,
@@ -190,7 +198,17 @@ def chat(
         console.print(f"run directory {config.output_dir} ({session.count} instruction(s); "
                       f"capbench show {config.output_dir} ID)")
 
-    run_cli(go)
+    _interruptible(go)
+
+
+def _interruptible(go: Callable[[], None]) -> None:
+    """`go` under `run_cli`; Ctrl-C exits 130, the run directory keeping what finished."""
+    try:
+        run_cli(go)
+    except KeyboardInterrupt:
+        err_console.print("[yellow]interrupted:[/] the instructions that finished are kept "
+                          "in the run directory (marked interrupted)", highlight=False)
+        raise typer.Exit(130) from None
 
 
 def _loop(session: Session, out: Path, size: int) -> None:

@@ -162,3 +162,17 @@ def test_the_third_instruction_refers_back_to_the_first_through_a_real_provider(
     assert np.linalg.norm(xy(turn3, "green block") - START["yellow bowl"]) < 0.06
     assert "put the red block" not in sent[3] and control.actions == 0
     assert control.trace[-1].detail == {"message": "which block do you mean?"}
+
+
+@pytest.mark.slow
+def test_ctrl_c_ends_the_session_keeping_what_finished(tmp_path: Path, scene_file: Path) -> None:
+    out = tmp_path / "run"
+    chat = Chat("--strategy", "cap", "--model", "scripted", "--scene", str(scene_file),
+                "--output", str(out))
+    chat.say("Pick up the red block and place it on the blue bowl")
+    chat.child.sendintr()
+    chat.child.expect(pexpect.EOF)
+    chat.child.close()
+    assert chat.child.exitstatus == 130
+    run = load_run(out)
+    assert run.status == "interrupted" and len(run.records) == 1

@@ -96,6 +96,7 @@ def test_the_oracle_refuses_an_instruction_outside_the_suite(tmp_path: Path) -> 
     (["--model", "scripted", "--seed", "1", "--episode", "a/b/0"], "choose one scene"),
     (["--model", "scripted", "--episode", "pick_place/0"], "write SPLIT/TEMPLATE/INDEX"),
     (["--strategy", "cap"], "needs --model"),
+    (["--config", "configs/demo.yaml", "--model", "scripted"], "not both"),
     (["--model", "scripted", "--split", "nowhere"], "--split 'nowhere'"),
     (["--model", "scripted", "--blocks", "9"], "ask for fewer blocks"),
 ])
