@@ -158,6 +158,9 @@ def try_(
             raise ConfigError("say what to do: capbench try \"put the red block on the "
                                 "blue block\" (or give --episode to use its instruction)")
         console.print(f"[bold]{start.label}[/]: {', '.join(start.scene.names())}")
+        if start.episode is not None and text.lower() != start.episode.instruction.lower():
+            console.print(f"[yellow]note:[/] only the episode's own instruction is judged "
+                          f"({start.episode.instruction!r})")
         with recording(config) as record:
             session = it.Session(config, start, record)
             try:
