@@ -126,6 +126,7 @@ class EpisodeRunner:
         llm = None if self._backend is None else EpisodeLLM(self._backend, episode.id)
         fields: dict[str, Any] = {}
         api = None
+        outcome: Outcome
         # a reset zeroes the env's counters; carrying on, count from where they are
         steps, physics_s = (self._env.sim_steps, self._env.physics_seconds) if carry_on else (0, 0)
         try:
@@ -145,7 +146,7 @@ class EpisodeRunner:
                 outcome, fields["reason"] = "unchecked", "no checker: not a suite episode"
             elif result.status == "completed":
                 check = get_template(episode.template).check(episode, final)
-                outcome: Outcome = "success" if check.success else "failure"
+                outcome = "success" if check.success else "failure"
                 fields.update(reason=check.reason, disturbed=list(check.disturbed))
             else:
                 outcome = result.status

@@ -1,4 +1,4 @@
-"""The robot API that model-written code sees: CaP's names and conventions (DESIGN.md §4).
+"""The robot API that model-written code sees: CaP's names and conventions.
 
 Keeping CaP's names (`get_obj_pos` returns xy, `put_first_on_second` takes names or
 points, corners ordered TL, TR, BL, BR) lets CaP-style prompts transfer unchanged.
