@@ -47,7 +47,7 @@ def model_config(kind: Kind, *, config_file: Path | None, strategy: str, model: 
         config = load_config(config_file)
         return config.model_copy(update={"output": config.output.model_copy(
             update={"dir": out})})
-    raw: dict = {"name": f"{kind}-{stamp}", "strategy": {"name": strategy},
+    raw: dict[str, Any] = {"name": f"{kind}-{stamp}", "strategy": {"name": strategy},
                  "tasks": {"suite": "table6", "episodes_per_cell": 1, "seed": 0},
                  "output": {"dir": str(out)}}
     if strategy != "oracle":
@@ -96,11 +96,11 @@ def random_scene(seed: int, split: str, blocks: int, bowls: int, instruction: st
     from capbench.tasks.scenes import spawn
 
     rng = np.random.default_rng(seed)
-    named = {kind: [] for kind in ("block", "bowl")}
+    named: dict[str, list[str]] = {"block": [], "bowl": []}
     for color, kind in _NAMED.findall(instruction):
         if color.lower() not in named[kind.lower()]:
             named[kind.lower()].append(color.lower())
-    colors = {}
+    colors: dict[str, list[str]] = {}
     for kind, wanted in (("block", blocks), ("bowl", bowls)):
         pool = [c for c in SPLIT_VOCAB[split].colors if c not in named[kind]]
         extra = max(0, wanted - len(named[kind]))
@@ -122,7 +122,7 @@ def positions(state: SceneState) -> tuple[tuple[str, float, float], ...]:
 
 
 @dataclass
-class Session:
+class InteractiveSession:
     """A scene that persists across instructions, and everything said and done on it."""
 
     config: RunConfig

@@ -25,7 +25,7 @@ DEFAULT_SPLIT = "seen_attributes_seen_instructions"
 
 if TYPE_CHECKING:
     from capbench.config import RunConfig
-    from capbench.interactive import Kind, Session, StartScene
+    from capbench.interactive import InteractiveSession, Kind, StartScene
     from capbench.record import EpisodeRecord, TraceEvent
 
 app = typer.Typer()
@@ -162,7 +162,7 @@ def try_(
             console.print(f"[yellow]note:[/] only the episode's own instruction is judged "
                           f"({start.episode.instruction!r})")
         with recording(config) as record:
-            session = it.Session(config, start, record)
+            session = it.InteractiveSession(config, start, record)
             try:
                 console.print(f"[bold]>[/] {text}")
                 result = session.ask(text, _show_event)
@@ -193,7 +193,7 @@ def chat(
         console.print(f"[bold]{start.label}[/]: {', '.join(start.scene.names())}")
         console.print(f"[dim]{CHAT_HELP}[/]")
         with recording(config) as record:
-            session = it.Session(config, start, record)
+            session = it.InteractiveSession(config, start, record)
             try:
                 _loop(session, config.output_dir, size)
             finally:
@@ -214,7 +214,7 @@ def _interruptible(go: Callable[[], None]) -> None:
         raise typer.Exit(130) from None
 
 
-def _loop(session: Session, out: Path, size: int) -> None:
+def _loop(session: InteractiveSession, out: Path, size: int) -> None:
     gifs = 0
     while True:
         try:
@@ -255,7 +255,7 @@ def _loop(session: Session, out: Path, size: int) -> None:
             console.print(f"[bold red]error:[/] {exc}")
 
 
-def _print_scene(session: Session) -> None:
+def _print_scene(session: InteractiveSession) -> None:
     for pose in session.state().objects:
         x, y, z = pose.position
         console.print(f"{pose.name:>14}  x {x:+.3f}  y {y:+.3f}  z {z:.3f}")

@@ -27,7 +27,7 @@ from typing import Any
 
 from capbench.llm.base import CallKey, LLMRequest, LLMResponse, ToolCall, Usage
 from capbench.policy.cap import NESTED_LMPS
-from capbench.tasks import get_template, match_instruction
+from capbench.tasks import Template, get_template, match_instruction
 from capbench.tasks.base import SLOT_VALUES
 from capbench.tasks.vocab import PLACE_NORMALIZED
 
@@ -74,7 +74,7 @@ _REWORDINGS = ((re.compile(r"(?:put|place|move) the (\w+ block) (?:on top of|ont
                 "Pick up the {} and place it on the {}"),)
 
 
-def _match(instruction: str) -> tuple[Any, dict[str, str]] | None:
+def _match(instruction: str) -> tuple[Template, dict[str, str]] | None:
     """The template an instruction is worded after, also in an everyday wording of it."""
     for pattern, suite_words in _REWORDINGS:
         found = pattern.fullmatch(instruction.strip())

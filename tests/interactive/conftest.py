@@ -1,28 +1,12 @@
-"""Fixtures for `capbench try` / `chat` tests: a fixed scene file and the CLI's environment.
-
-The fake OpenAI server lives with the LLM tests (tests/llm/llm_fakes.py); its folder is put
-on the path so that these tests start the same server rather than a copy of it.
-"""
+"""Fixtures of the `capbench try` / `chat` tests."""
 
 from __future__ import annotations
 
 import json
-import os
-import sys
 from pathlib import Path
 
 import pytest
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "llm"))
-
-REPO = Path(__file__).resolve().parents[2]
-# Four objects well apart, and a red block far from the bowls, so that "put it back" is visible.
-SCENE = [
-    {"name": "red block", "kind": "block", "color": "red", "x": -0.15, "y": -0.35},
-    {"name": "green block", "kind": "block", "color": "green", "x": 0.15, "y": -0.35},
-    {"name": "blue bowl", "kind": "bowl", "color": "blue", "x": -0.1, "y": -0.62},
-    {"name": "yellow bowl", "kind": "bowl", "color": "yellow", "x": 0.12, "y": -0.6},
-]
+from session_helpers import SCENE
 
 
 @pytest.fixture
@@ -30,11 +14,3 @@ def scene_file(tmp_path: Path) -> Path:
     path = tmp_path / "scene.json"
     path.write_text(json.dumps({"objects": SCENE}), encoding="utf-8")
     return path
-
-
-def cli_env() -> dict[str, str]:
-    """This checkout first on the path, no API keys, plain wide output."""
-    env = {k: v for k, v in os.environ.items() if not k.endswith("_API_KEY")}
-    env.update(PYTHONPATH=str(REPO), NO_COLOR="1", COLUMNS="200", TERM="dumb",
-               LITELLM_LOCAL_MODEL_COST_MAP="True")
-    return env

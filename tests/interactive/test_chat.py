@@ -17,8 +17,8 @@ from typing import Any
 import numpy as np
 import pexpect
 import pytest
-from conftest import REPO, SCENE, cli_env
 from llm_fakes import Reply, chat_body, fake_openai
+from session_helpers import REPO, SCENE, cli_env
 
 from capbench.report import load_run
 

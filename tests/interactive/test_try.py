@@ -7,8 +7,8 @@ import sys
 from pathlib import Path
 
 import pytest
-from conftest import REPO, cli_env
 from PIL import Image
+from session_helpers import REPO, cli_env
 
 from capbench.config import parse_config
 from capbench.episode import EpisodeRunner
