@@ -22,7 +22,10 @@ from capbench.scene import BLOCK_SIZE, BOWL_DIAMETER, COLORS, CORNERS, MIDDLE, S
 if TYPE_CHECKING:
     from PIL import ImageDraw, ImageFont
 
+    from capbench.record import EpisodeRecord
     from capbench.sim import TabletopEnv
+    from capbench.sim.camera import Camera
+    from capbench.sim.replay import Replay
 
 PLACES: dict[str, tuple[float, float]] = {**CORNERS, **SIDES, "middle": MIDDLE}
 # How far a named place reaches when a checker judges "at the place" (docs/tasks.md).
@@ -69,6 +72,31 @@ def save_gif(frames: list[np.ndarray], path: Path, every: int) -> Path:
     images[0].save(path, save_all=True, append_images=images[1:], loop=0,
                    duration=max(20, round(every * TIMESTEP * 1000)))
     return path
+
+
+def write_replay(record: EpisodeRecord, output: Path, stem: str, image_size: int, every: int,
+                 camera: Camera) -> tuple[list[Path], Replay]:
+    """Replay `record`'s robot actions into `output/<stem>.gif`, with labelled pictures of
+    the scene before (where the episode began) and after, `<stem>_before.png`/`_after.png`."""
+    from PIL import Image
+
+    from capbench.sim import TabletopEnv
+    from capbench.sim.replay import replay_episode
+
+    output.mkdir(parents=True, exist_ok=True)
+    with TabletopEnv(image_size=image_size) as env:
+        env.reset(record.scene_spec())
+        start = record.start_scene_state()
+        if start is not None:
+            env.set_state(start)
+        before = picture(env, record.instruction)
+        replay = replay_episode(env, record, every_n_steps=every, camera=camera)
+        after = picture(env, record.instruction)
+    paths = [save_gif(replay.frames, output / f"{stem}.gif", every)]
+    for name, image in (("before", before), ("after", after)):
+        paths.append(output / f"{stem}_{name}.png")
+        Image.fromarray(image).save(paths[-1])
+    return paths, replay
 
 
 def png_bytes(pixels: np.ndarray) -> bytes:

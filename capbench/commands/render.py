@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Annotated, cast
+from typing import TYPE_CHECKING, Annotated, cast
 
 import typer
 from rich.console import Console
@@ -16,6 +16,9 @@ from rich.console import Console
 from capbench.commands._options import DEFAULT_IMAGE_SIZE, image_size_option, output_option
 from capbench.errors import SceneError
 from capbench.scene import SceneSpec, SceneState
+
+if TYPE_CHECKING:
+    pass
 
 console = Console()
 ORDER = 40
@@ -124,29 +127,15 @@ def episode(
     camera: Annotated[str, typer.Option(help="The GIF's camera: top or front.")] = "front",
 ) -> None:
     """Replay a recorded episode's robot actions: a GIF and before/after pictures."""
-    from PIL import Image
-
-    from capbench.media import picture, save_gif
+    from capbench.media import write_replay
     from capbench.report import load_run
-    from capbench.sim import TabletopEnv
     from capbench.sim.camera import CAMERAS, Camera
-    from capbench.sim.replay import replay_episode
 
     if camera not in CAMERAS:
         raise SceneError(f"--camera must be 'top' or 'front', not {camera!r}")
-    view = cast(Camera, camera)
     record = load_run(run).record(episode_id)
-    output.mkdir(parents=True, exist_ok=True)
-    stem = episode_id.replace("/", "__")
-    with TabletopEnv(image_size=image_size) as env:
-        env.reset(record.scene_spec())
-        before = picture(env, record.instruction)
-        replay = replay_episode(env, record, every_n_steps=every, camera=view)
-        after = picture(env, record.instruction)
-    paths = [save_gif(replay.frames, output / f"{stem}.gif", every)]
-    for name, image in (("before", before), ("after", after)):
-        paths.append(output / f"{stem}_{name}.png")
-        Image.fromarray(image).save(paths[-1])
+    paths, replay = write_replay(record, output, episode_id.replace("/", "__"), image_size,
+                                 every, cast(Camera, camera))
     for path in paths:
         console.print(f"wrote {path}", highlight=False)
     console.print(f"{record.outcome}: {record.instruction} "

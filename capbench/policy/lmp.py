@@ -27,6 +27,7 @@ from typing import Any, Literal
 from capbench.data import data_dir
 from capbench.errors import CodeProcessFailure, ConfigError, LLMError, LLMRequestRefused
 from capbench.llm.base import EpisodeLLM, LLMResponse, ModelSettings
+from capbench.observe import TraceLog
 from capbench.policy.answers import continuation_code
 from capbench.policy.base import PolicyResult, PolicyStatus, llm_call_event
 from capbench.policy.code_process import CodeRunner, open_code
@@ -120,7 +121,7 @@ class Session:
     llm: EpisodeLLM
     settings: ModelSettings
     code: CodeRunner
-    trace: list[TraceEvent] = field(default_factory=list)
+    trace: list[TraceEvent] = field(default_factory=TraceLog)
     llm_error: LLMError | None = None
     root_failure: LMPFailure | None = None
     refusal: LMPFailure | None = None  # a request of the code refused: the episode's verdict
@@ -214,16 +215,20 @@ class LMPSpec:
     def query_line(self, query: str) -> str:
         return f"{self.query_prefix}{query}{self.query_suffix}"
 
-    def messages(self, system: str, query: str, context: str) -> list[dict[str, Any]]:
+    def messages(self, system: str, query: str, context: str,
+                 history: str = "") -> list[dict[str, Any]]:
         """`script`: the whole few-shot script and the query as one user message to
         continue, as CaP's completion prompts were. `turns`: each example as a user /
         assistant pair, then the query (the usual chat port); the script's import lines
-        go to the system message, where `{imports}` marks their place."""
+        go to the system message, where `{imports}` marks their place. `history`, the
+        session's earlier exchanges (`capbench chat`), comes after the examples."""
         ask = self.query_line(query)
         if self.include_context and context:
             ask = f"{context}\n{ask}"
+        if history:
+            ask = f"{history.rstrip()}\n\n{ask}"
         if self.fewshot == "script":
-            gap = "\n\n" if self.include_context and context else "\n"
+            gap = "\n\n" if (self.include_context and context) or history else "\n"
             user = self.prompt.rstrip("\n") + gap + ask
             return [{"role": "system", "content": system}, {"role": "user", "content": user}]
         header, examples = split_examples(self.prompt, include_context=self.include_context,

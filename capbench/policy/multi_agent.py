@@ -14,7 +14,9 @@ the same flow. With tool calling on, an agent that answers in text without makin
 handoff is not the end of the chain: what its text carries (the UI's summary, a parser's
 mapping, the FunctionGenerator's program) is recorded as its function would have, and the
 next agent of the paper's order takes over (an implicit handoff in the trace), so that a
-model's tool-calling skill is not what the benchmark measures.
+model's tool-calling skill is not what the benchmark measures. In a `capbench chat`
+session the conversation starts with the earlier exchanges (instruction, then the code
+that ran), as a Swarm conversation carries on.
 """
 
 from __future__ import annotations
@@ -32,7 +34,7 @@ from capbench.errors import SandboxRejection
 from capbench.llm.base import EpisodeLLM, ModelSettings
 from capbench.policy import swarm
 from capbench.policy.answers import clean_code
-from capbench.policy.base import PolicyResult
+from capbench.policy.base import Exchange, PolicyResult, history_messages
 from capbench.policy.lmp import Session, load_prompt, open_session, role_header
 from capbench.policy.sandbox import ExecResult, check_code
 from capbench.policy.swarm import Agent, ContextVariables, Function, Result
@@ -304,6 +306,7 @@ class MultiAgentStrategy:
     max_turns: int
     time_limit_s: float | None
     name: str = "multi_agent"
+    history: tuple[Exchange, ...] = ()
 
     def run(self, episode: Episode, api: RobotAPI, llm: EpisodeLLM | None) -> PolicyResult:
         namespace = api.namespace()
@@ -311,7 +314,8 @@ class MultiAgentStrategy:
         chain = _Chain(self.prompts, self.settings, session, namespace, self.max_repairs)
         ctx: ContextVariables = {"command": episode.instruction,
                                  "objects": list(namespace["get_obj_names"]()), "repairs": 0}
-        messages: list[dict[str, Any]] = [{"role": "user", "content": episode.instruction}]
+        messages: list[dict[str, Any]] = [*history_messages(self.history),
+                                          {"role": "user", "content": episode.instruction}]
         if self.tool_calling:
             swarm.run(session, chain.agents["UI"], messages, ctx, until=_finished,
                       max_turns=self.max_turns, on_text=chain.implicit_handoff)

@@ -55,6 +55,9 @@ class SimImager:
     def images(self, record: EpisodeRecord) -> EpisodeImages:
         env = self._environment()
         env.reset(record.scene_spec())
+        start = record.start_scene_state()
+        if start is not None:
+            env.set_state(start)
         before = png_bytes(picture(env, record.instruction))
         state = record.scene_state()
         if state is None:

@@ -19,9 +19,9 @@ from string import Formatter
 
 from capbench.llm.base import LLMRequest
 from capbench.policy.cap import NESTED_LMPS
-from capbench.standin.programs import unknown_instruction
+from capbench.standin.programs import match_wording, unknown_instruction
 from capbench.standin.reading import conversation, last_query, last_user
-from capbench.tasks import get_template, match_instruction
+from capbench.tasks import get_template
 from capbench.tasks.base import SLOT_VALUES
 
 _DEFINE = re.compile(r"^# define function: (.+?)\.?\s*$", re.MULTILINE)
@@ -190,7 +190,7 @@ def sub_lmp_code(program: str, delegation: Delegation) -> str:
 
 def cap_program(instruction: str) -> str:
     """tabletop_ui's answer: the task suite's program, its look-ups asked of sub-LMPs."""
-    match = match_instruction(instruction)
+    match = match_wording(instruction)
     if match is None:
         return unknown_instruction(instruction)
     template, attributes = match
