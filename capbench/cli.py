@@ -10,10 +10,9 @@ from __future__ import annotations
 from typing import Any
 
 import typer
-from rich.text import Text
 from typer.core import TyperGroup
 
-from capbench.commands import command_apps, err_console
+from capbench.commands import command_apps, print_error
 from capbench.errors import CapbenchError
 
 
@@ -24,7 +23,7 @@ class _CapbenchGroup(TyperGroup):
         try:
             return super().invoke(ctx)
         except CapbenchError as exc:
-            err_console.print(Text.assemble(("error:", "bold red"), " ", str(exc)))
+            print_error(exc)
             raise typer.Exit(exc.exit_code) from None
 
 

@@ -81,12 +81,18 @@ def test_every_limit_takes_at_least_one() -> None:
         assert param.type_descriptor.annotation in (int, int | None) and param.min == 1, path
 
 
-def test_no_command_module_catches_capbench_errors_itself() -> None:
+def test_no_command_module_turns_capbench_errors_into_exits_itself() -> None:
+    """Only the root group maps a `CapbenchError` to an exit code. A command that must go
+    on after one (chat's session) shows it through `print_error` and exits nothing."""
     for path in COMMANDS.glob("*.py"):
         for node in ast.walk(ast.parse(path.read_text())):
             if isinstance(node, ast.ExceptHandler) and node.type is not None:
                 caught = ast.unparse(node.type)
-                assert "CapbenchError" not in caught, f"{path.name} catches {caught}"
+                if "CapbenchError" not in caught:
+                    continue
+                body = ast.unparse(ast.Module(body=node.body, type_ignores=[]))
+                assert "print_error(" in body and "Exit" not in body and "raise" not in body, (
+                    f"{path.name} handles {caught} itself")
 
 
 def test_a_capbench_error_is_one_line_and_its_exit_code(tmp_path: Path) -> None:

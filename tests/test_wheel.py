@@ -18,10 +18,10 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from capbench.llm.scripted import ScriptedBackend
 from llm.llm_fakes import Reply, chat_body, fake_openai
 
 from capbench.llm.base import CallKey, LLMRequest
+from capbench.standin import ScriptedBackend
 
 REPO = Path(__file__).resolve().parents[1]
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(900)]

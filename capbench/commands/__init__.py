@@ -16,8 +16,14 @@ import pkgutil
 
 import typer
 from rich.console import Console
+from rich.text import Text
 
 err_console = Console(stderr=True)
+
+
+def print_error(exc: BaseException) -> None:
+    """A user error as capbench shows it: one line on stderr, no traceback."""
+    err_console.print(Text.assemble(("error:", "bold red"), " ", str(exc)))
 
 
 def command_apps() -> list[typer.Typer]:

@@ -18,7 +18,7 @@ from rich.console import Console
 from rich.panel import Panel
 from rich.syntax import Syntax
 
-from capbench.commands import err_console
+from capbench.commands import err_console, print_error
 from capbench.commands._options import image_size_option, output_option
 from capbench.errors import CapbenchError, ConfigError
 
@@ -251,8 +251,8 @@ def _loop(session: InteractiveSession, out: Path, size: int) -> None:
                 result = session.ask(line, _show_event)
                 _verdict(result)
                 console.print(f"[dim]recorded as {result.id}[/]")
-        except (CapbenchError, OSError) as exc:
-            console.print(f"[bold red]error:[/] {exc}")
+        except (CapbenchError, OSError) as exc:  # the session goes on after a mistake
+            print_error(exc)
 
 
 def _print_scene(session: InteractiveSession) -> None:
