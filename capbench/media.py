@@ -9,6 +9,7 @@ sampled here too, like the task suite's, and GIFs are written here.
 from __future__ import annotations
 
 import io
+import json
 import re
 from dataclasses import dataclass
 from pathlib import Path
@@ -17,7 +18,16 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from capbench.errors import SceneError
-from capbench.scene import BLOCK_SIZE, BOWL_DIAMETER, COLORS, CORNERS, MIDDLE, SIDES, SceneSpec
+from capbench.scene import (
+    BLOCK_SIZE,
+    BOWL_DIAMETER,
+    COLORS,
+    CORNERS,
+    MIDDLE,
+    SIDES,
+    SceneSpec,
+    SceneState,
+)
 
 if TYPE_CHECKING:
     from PIL import ImageDraw, ImageFont
@@ -31,6 +41,33 @@ PLACES: dict[str, tuple[float, float]] = {**CORNERS, **SIDES, "middle": MIDDLE}
 # How far a named place reaches when a checker judges "at the place" (docs/tasks.md).
 PLACE_RADIUS_M = 0.08
 _INK, _PAPER, _ACCENT = (20, 20, 20), (255, 255, 255), (214, 39, 40)
+
+
+def load_scene(path: Path) -> tuple[SceneSpec, SceneState | None, str | None]:
+    """A scene from JSON: a list of objects, {"objects": [...]}, or an episode record
+    (its "scene", its "final_state" and its "instruction" when it has them); each object
+    has name, kind, color, x, y."""
+    from pydantic import ValidationError
+
+    from capbench.record import ObjectRecord, PoseRecord
+
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise SceneError(f"cannot read scene file {path}: {exc}") from None
+    record = data if isinstance(data, dict) else {}
+    final = record.get("final_state")
+    objects = record.get("objects", record.get("scene")) if record else data
+    if not isinstance(objects, list):
+        raise SceneError(f"{path}: expected a list of objects, or an object with 'objects'")
+    try:
+        scene = SceneSpec(objects=tuple(ObjectRecord.model_validate(o).to_spec() for o in objects))
+        state = None if final is None else SceneState(
+            objects=tuple(PoseRecord.model_validate(p).to_pose() for p in final))
+    except ValidationError as exc:
+        raise SceneError(f"{path}: bad object: {exc.errors()[0]['msg']}") from None
+    instruction = record.get("instruction")
+    return scene, state, instruction if isinstance(instruction, str) else None
 
 
 def random_scene(seed: int, blocks: int, bowls: int) -> SceneSpec:

@@ -54,8 +54,8 @@ def recording(config: RunConfig) -> Iterator[Callable[[EpisodeRecord], None]]:
     for episodes nobody planned ahead (`capbench try` / `chat`); same files as `run`."""
     directory = config.output_dir
     records = _prepare(directory, config, resume=False, retry_errors=False)
-    manifest = _start_manifest(directory, config, [], set(), None, resuming=False)
-    recorder = _Recorder(directory, config, [], records, manifest)
+    manifest = _start_manifest(config, [], set(), None, None)
+    recorder = _Recorder(directory, config, [], records, manifest, executor=None)
     try:
         yield recorder.record
     except KeyboardInterrupt:
@@ -212,7 +212,8 @@ class _Recorder:
     """The executors' sink: appends each record with one write and keeps the manifest current."""
 
     def __init__(self, directory: Path, config: RunConfig, plan: list[Episode],
-                 records: list[EpisodeRecord], manifest: Manifest, executor: Executor) -> None:
+                 records: list[EpisodeRecord], manifest: Manifest,
+                 executor: Executor | None) -> None:
         self._directory = directory
         self._config = config
         self._executor = executor
@@ -262,7 +263,7 @@ class _Recorder:
         )
 
     def _save(self) -> None:
-        stats = self._executor.llm_stats()
+        stats = None if self._executor is None else self._executor.llm_stats()
         if stats is not None:
             self.manifest.llm_spent_usd = stats.spent_usd
         rundir.write_manifest(self._directory, self.manifest)

@@ -64,8 +64,8 @@ def _start(kind: Kind, instruction: str, config_file: Path | None, strategy: str
            episode: str | None, seed: int | None, scene: Path | None, split: str, blocks: int,
            bowls: int, output: Path | None) -> tuple[RunConfig, StartScene]:
     from capbench import interactive as it
-    from capbench.commands.render import load_scene
     from capbench.config import check_runnable
+    from capbench.media import load_scene
 
     if sum(x is not None for x in (episode, seed, scene)) > 1:
         raise ConfigError("choose one scene: --episode, --seed or --scene")
@@ -79,7 +79,7 @@ def _start(kind: Kind, instruction: str, config_file: Path | None, strategy: str
     if episode is not None:
         start = it.suite_scene(config, episode)
     elif scene is not None:
-        spec, state = load_scene(scene)
+        spec, state, _ = load_scene(scene)
         start = it.StartScene(scene=spec, split="custom", seed=0, label=f"scene from {scene}",
                               state=state)
     else:

@@ -6,7 +6,6 @@ replays a recorded episode's robot actions into a GIF with before/after pictures
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, cast
 
@@ -28,33 +27,6 @@ app = typer.Typer(name="render", help="Pictures of the simulated tabletop.",
 OutputFolder = Annotated[Path, output_option("Folder for the pictures.")]
 ImageSize = Annotated[int, image_size_option()]
 Every = Annotated[int, typer.Option(min=1, help="Sim steps between GIF frames.")]
-
-
-def load_scene(path: Path) -> tuple[SceneSpec, SceneState | None, str | None]:
-    """A scene from JSON: a list of objects, {"objects": [...]}, or an episode record
-    (its "scene", its "final_state" and its "instruction" when it has them); each object
-    has name, kind, color, x, y."""
-    from pydantic import ValidationError
-
-    from capbench.record import ObjectRecord, PoseRecord
-
-    try:
-        data = json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError) as exc:
-        raise SceneError(f"cannot read scene file {path}: {exc}") from None
-    record = data if isinstance(data, dict) else {}
-    final = record.get("final_state")
-    objects = record.get("objects", record.get("scene")) if record else data
-    if not isinstance(objects, list):
-        raise SceneError(f"{path}: expected a list of objects, or an object with 'objects'")
-    try:
-        scene = SceneSpec(objects=tuple(ObjectRecord.model_validate(o).to_spec() for o in objects))
-        state = None if final is None else SceneState(
-            objects=tuple(PoseRecord.model_validate(p).to_pose() for p in final))
-    except ValidationError as exc:
-        raise SceneError(f"{path}: bad object: {exc.errors()[0]['msg']}") from None
-    instruction = record.get("instruction")
-    return scene, state, instruction if isinstance(instruction, str) else None
 
 
 def render_scene(scene: SceneSpec, out: Path, size: int, *, final: SceneState | None = None,
@@ -106,7 +78,7 @@ def scene(
     every: Every = 12,
 ) -> None:
     """Write a scene's picture, top view beside front view (random from --seed, or --scene)."""
-    from capbench.media import random_scene
+    from capbench.media import load_scene, random_scene
 
     if scene_file is not None:
         spec, final, instruction = load_scene(scene_file)

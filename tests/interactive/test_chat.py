@@ -111,7 +111,7 @@ def test_a_scripted_session_keeps_its_scene_and_shows_the_model_what_came_before
                            cwd=REPO, env=env, capture_output=True, text=True, timeout=120)
     assert shown.returncode == 0 and turn3.instruction in shown.stdout, shown.stderr
     rendered = subprocess.run([sys.executable, "-m", "capbench", "render", "episode", str(out),
-                               second, "--out", str(tmp_path / "pics")], cwd=REPO, env=env,
+                               second, "--output", str(tmp_path / "pics")], cwd=REPO, env=env,
                               capture_output=True, text=True, timeout=120)
     assert rendered.returncode == 0, rendered.stderr
     assert "the replay reproduces the recorded final state" in rendered.stdout
