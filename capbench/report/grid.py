@@ -251,6 +251,13 @@ CELLS_NOTE = (
 )
 
 
+def published_note(report: Report) -> str:
+    """Where the published columns come from and how their totals are made."""
+    paper = report.paper.name
+    return (f"{PAPER_CITATIONS[paper]}, as printed ({PAPER_EPISODES_PER_CELL[paper]} episodes "
+            "per cell); their totals are row means")
+
+
 def footnotes(report: Report, cells_note: str = CELLS_NOTE) -> tuple[str, ...]:
     """What a reader needs to read the tables right, including every caveat about a run.
 
@@ -259,10 +266,9 @@ def footnotes(report: Report, cells_note: str = CELLS_NOTE) -> tuple[str, ...]:
     paper = report.paper.name
     notes = [
         cells_note,
-        f"Published columns: {PAPER_CITATIONS[paper]}, as printed "
-        f"({PAPER_EPISODES_PER_CELL[paper]} episodes per cell); their totals are row means.",
-        f"Strict grading: the goal holds and nothing else moved over {100 * DISTURBED_XY:g} cm "
-        "(--grading lenient: the goal only)." if report.grading == "strict" else
+        f"Published columns: {published_note(report)}.",
+        f"Strict grading: goal met and nothing else moved over {100 * DISTURBED_XY:g} cm "
+        "(--grading lenient: goal only)." if report.grading == "strict" else
         "Grading: lenient (the goal holds; objects moved that the instruction did not ask "
         "for are ignored, as CaP could not check them). The default is strict.",
     ]

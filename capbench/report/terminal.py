@@ -18,8 +18,6 @@ from rich.console import Group
 from rich.text import Text
 
 from capbench.report.grid import (
-    CELLS_NOTE,
-    OUTCOMES_NOTE,
     Grid,
     GridStyle,
     cost_text,
@@ -65,7 +63,10 @@ _COMPACT_CELLS = {
     compact_cell: "Cells: success rate, successes/attempts, 95 % Wilson interval (%).",
     bare_cell: "Cells: success rate, successes/attempts (intervals: widen the terminal).",
 }
-_EXCLUDED = OUTCOMES_NOTE.replace("'+k excl.'", "'+kx'")
+_FULL_CELLS = "Cells: success rate (successes/attempts) [95 % Wilson interval, %]."
+# The terminal's short form of OUTCOMES_NOTE (every other format gives the whole of it).
+_EXCLUDED = (" Failures include all the code causes (code_error, rejected, timeout); llm_error "
+             "and infra_error are not the policy's: left out of n, shown as {mark}.")
 _KEYED = GridStyle(
     row_label=lambda i, _: f"T{i}",
     run_header=lambda i, _: f"({i})",
@@ -209,7 +210,8 @@ def render_terminal(report: Report, width: int) -> Group:
     lines += _left_out(report, fit, width)
     lines += _runs(report, width)
     cells = _COMPACT_CELLS.get(fit.style.cell)
-    notes = footnotes(report, CELLS_NOTE if cells is None else cells + _EXCLUDED)
+    mark = "'+k excl.'" if cells is None else "'+kx'"
+    notes = footnotes(report, (cells or _FULL_CELLS) + _EXCLUDED.format(mark=mark))
     for i, note in enumerate(notes, 1):
         lines += _wrapped(note, width, f"{i}. ", "   ", "dim")
     return Group(*lines)
