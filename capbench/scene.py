@@ -2,7 +2,7 @@
 
 Shared by the simulator (which builds and reads scenes) and the task suite (which samples
 scenes and judges final states). Pure data, no PyBullet: anything may import it.
-Facts are CaP's demo conventions (DESIGN.md §2, §10).
+Facts are CaP's demo conventions (docs/tasks.md, docs/sim.md).
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""The PyBullet tabletop: a UR5e with a parallel gripper, blocks and bowls (DESIGN.md §3)."""
+"""The PyBullet tabletop: a UR5e with a parallel gripper, blocks and bowls (docs/sim.md)."""
 
 import os
 import sys

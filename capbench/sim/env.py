@@ -55,7 +55,7 @@ class ActionResult:
 
 
 class TabletopEnv:
-    """The tabletop scene with a UR5e; see DESIGN.md §3 and docs/sim.md."""
+    """The tabletop scene with a UR5e; see docs/sim.md."""
 
     def __init__(self, *, image_size: int = 240, params: MotionParams | None = None) -> None:
         self.image_size = image_size

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-# Standard DH (theta offsets 0), DESIGN.md §10.
+# Standard DH (theta offsets 0), from Universal Robots' published table (docs/sim.md).
 DH_A = np.array([0.0, -0.425, -0.3922, 0.0, 0.0, 0.0])
 DH_D = np.array([0.1625, 0.0, 0.0, 0.1333, 0.0997, 0.0996])
 DH_ALPHA = np.array([np.pi / 2, 0.0, 0.0, np.pi / 2, -np.pi / 2, 0.0])

@@ -15,7 +15,7 @@ from capbench.policy.cap import PROMPT_FILES, CapPrompts
 from capbench.policy.lmp import DEFAULT_PROMPT_DIR, load_prompt
 from capbench.policy.multi_agent import TOOLS, ChainPrompts
 
-# Unseen attribute words (DESIGN.md §2), matched as whole words.
+# Unseen attribute words (docs/tasks.md), matched as whole words.
 UNSEEN_WORDS = frozenset({
     "pink", "cyan", "brown", "gray", "grey", "purple",  # colours ("grey" too, to be safe)
     "bottom",  # bottom side/left corner/right corner, and the direction

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import json
 import zlib
+from collections import Counter
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -99,3 +101,28 @@ def write_run(directory: Path, records: Sequence[EpisodeRecord], *, name: str, s
         )
         write_manifest(directory, manifest)
     return directory
+
+
+NOT_POLICY = {"llm_error", "infra_error"}
+
+
+def direct_counts(run_dir: Path) -> dict[str, dict]:
+    """Count straight from the JSON lines: last line per id, errors out of n."""
+    by_id = {}
+    for line in (run_dir / "episodes.jsonl").read_text().splitlines():
+        try:
+            data = json.loads(line)
+        except json.JSONDecodeError:
+            continue
+        by_id[data["id"]] = data
+    cells: dict[tuple[str, str], list[int]] = {}
+    for data in by_id.values():
+        n_k = cells.setdefault((data["split"], data["template"]), [0, 0])
+        if data["outcome"] not in NOT_POLICY:
+            n_k[0] += 1
+            n_k[1] += data["outcome"] == "success"
+    return {"cells": cells, "by_id": by_id,
+            "outcomes": Counter(d["outcome"] for d in by_id.values()),
+            "tokens": sum(d["usage"]["prompt_tokens"] + d["usage"]["completion_tokens"]
+                          for d in by_id.values()),
+            "cost": sum(d["usage"]["cost_usd"] or 0.0 for d in by_id.values())}

@@ -6,7 +6,6 @@ import csv
 import io
 import json
 import re
-from collections import Counter
 from pathlib import Path
 
 import pytest
@@ -16,31 +15,9 @@ from capbench.cli import app
 from capbench.report import build_report, load_run, mcnemar_exact, to_text, wilson_interval
 from capbench.report.paper import SPLIT_TITLES, load_paper
 from report.conftest import RunFactory
+from report.synth import NOT_POLICY, direct_counts
 
-NOT_POLICY = {"llm_error", "infra_error"}
 CELL = re.compile(r"(\d+\.\d)% \((\d+)/(\d+)\)")
-
-
-def direct_counts(run_dir: Path) -> dict[str, dict]:
-    """Count straight from the JSON lines: last line per id, errors out of n."""
-    by_id = {}
-    for line in (run_dir / "episodes.jsonl").read_text().splitlines():
-        try:
-            data = json.loads(line)
-        except json.JSONDecodeError:
-            continue
-        by_id[data["id"]] = data
-    cells: dict[tuple[str, str], list[int]] = {}
-    for data in by_id.values():
-        n_k = cells.setdefault((data["split"], data["template"]), [0, 0])
-        if data["outcome"] not in NOT_POLICY:
-            n_k[0] += 1
-            n_k[1] += data["outcome"] == "success"
-    return {"cells": cells, "by_id": by_id,
-            "outcomes": Counter(d["outcome"] for d in by_id.values()),
-            "tokens": sum(d["usage"]["prompt_tokens"] + d["usage"]["completion_tokens"]
-                          for d in by_id.values()),
-            "cost": sum(d["usage"]["cost_usd"] or 0.0 for d in by_id.values())}
 
 
 def markdown_rows(markdown: str) -> dict[tuple[str, str], str]:
