@@ -96,3 +96,29 @@ def test_a_random_scene_holds_what_the_instruction_names_in_the_split_colours() 
     assert {o.color for o in scene.scene.objects} <= {"blue", "red", "green", "orange", "yellow"}
     assert random_scene(1, "seen_attributes_seen_instructions", 3, 2, "").scene == \
         random_scene(1, "seen_attributes_seen_instructions", 3, 2, "").scene
+
+
+def test_a_session_on_a_suite_episode_judges_only_its_first_fresh_instruction(
+        tmp_path: Path) -> None:
+    from capbench.commands.render import write_replay
+    from capbench.interactive import InteractiveSession, suite_scene
+
+    config = parse_config({"name": "s", "strategy": {"name": "cap"},
+                           "llm": {"backend": "scripted", "model": "scripted"},
+                           "tasks": {"suite": "table6", "episodes_per_cell": 1}})
+    start = suite_scene(config, "seen_attributes_seen_instructions/stack_all/0")
+    records: list = []
+    session = InteractiveSession(config, start, records.append)
+    try:
+        first = session.ask(start.episode.instruction)
+        again = session.ask(start.episode.instruction)
+        combined = session.replayable()
+    finally:
+        session.close()
+    assert records == [first, again]
+    assert first.id == start.episode.id and first.outcome == "success"
+    assert again.id == "seen_attributes_seen_instructions/stack_all/2"
+    assert again.outcome == "unchecked" and again.start_state == first.final_state
+    _, replay = write_replay(combined, tmp_path, "session", 64, 50, "top")
+    assert replay.actions == first.actions + again.actions
+    assert replay.deviation_m is not None and replay.deviation_m < 1e-6  # the same commands
