@@ -116,6 +116,13 @@ def random_scene(seed: int, split: str, blocks: int, bowls: int, instruction: st
                       label=f"random scene, seed {seed}, {split} colours")
 
 
+def check_instruction(config: RunConfig, instruction: str) -> None:
+    """Refuse what the configured strategy cannot attempt (the oracle: any new wording)."""
+    if config.strategy.name == "oracle" and match_instruction(instruction) is None:
+        raise ConfigError("the oracle knows only the suite's instructions, in their words "
+                          "(see `capbench tasks`); use a model strategy for others")
+
+
 def positions(state: SceneState) -> tuple[tuple[str, float, float], ...]:
     return tuple((p.name, round(p.position[0], 4), round(p.position[1], 4))
                  for p in state.objects)
@@ -150,10 +157,8 @@ class InteractiveSession:
         instruction = " ".join(instruction.split())
         fresh = not self.turns and self.start.state is None
         before = positions(self.state())
+        check_instruction(self.config, instruction)
         episode = self._episode(instruction, fresh, self.count + 1)
-        if self.config.strategy.name == "oracle" and episode.template == FREE_TEMPLATE:
-            raise ConfigError("the oracle knows only the suite's instructions, in their words "
-                              "(see `capbench tasks`); use a model strategy for others")
         self.count += 1
         result = self.runner.run(episode, carry_on=not fresh, history=self.history,
                                  observer=observer)

@@ -157,6 +157,7 @@ def try_(
         if not text:
             raise ConfigError("say what to do: capbench try \"put the red block on the "
                                 "blue block\" (or give --episode to use its instruction)")
+        it.check_instruction(config, text)
         console.print(f"[bold]{start.label}[/]: {', '.join(start.scene.names())}")
         if start.episode is not None and text.lower() != start.episode.instruction.lower():
             console.print(f"[yellow]note:[/] only the episode's own instruction is judged "
