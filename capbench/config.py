@@ -23,14 +23,16 @@ from capbench.limits import DEFAULT_WORKER_MEMORY_BYTES
 from capbench.llm.base import BackendSpec, ModelSettings
 
 # Dotted paths of the fields holding file paths (resolved against the config's directory).
-PATH_FIELDS = ("llm.cassette", "output.dir")
+PATH_FIELDS = ("llm.cassette", "output.dir", "strategy.options.prompt_dir")
 # Fields that change how a run is executed but never its episodes or outcomes: a run may be
 # resumed with different values.
 EXECUTION_ONLY_FIELDS = (
     "execution.workers",
+    "execution.in_flight",
     "execution.executor",
     "execution.ray_address",
     "llm.max_concurrency",
+    "llm.max_cost_usd",
     "output.dir",
 )
 
@@ -87,19 +89,21 @@ class LLMConfig(_Section):
     prices: dict[str, Price] = Field(default_factory=dict, description="model -> Price.")
     timeout_s: float = Field(default=60.0, gt=0, description="Per-request timeout.")
     max_retries: int = Field(default=5, ge=0, description="Retries on rate limits, 5xx, timeouts.")
-    max_concurrency: int = Field(default=4, ge=1, description="Concurrent requests per model.")
+    max_concurrency: int | None = Field(
+        default=None, ge=1, description="Cap on concurrent requests per model across the run; "
+        "default: no cap beyond execution.in_flight.")
+    max_cost_usd: float | None = Field(
+        default=None, gt=0, description="Budget of the run (all invocations) in USD: no new "
+        "model call once spent plus in-flight cost would pass it. Needs a price per model.")
 
     @model_validator(mode="after")
     def _cassette_consistent(self) -> LLMConfig:
-        if self.backend == "replay":
-            if self.cassette is None:
-                raise ValueError("backend 'replay' needs llm.cassette (a recorded JSONL file)")
-            if self.cassette_mode is not None:
-                raise ValueError("llm.cassette_mode is for litellm/scripted; replay only reads")
-        elif self.cassette_mode is not None and self.cassette is None:
-            raise ValueError(f"cassette_mode '{self.cassette_mode}' needs llm.cassette (a path)")
-        elif self.cassette is not None and self.cassette_mode is None:
-            raise ValueError("llm.cassette is set: also set llm.cassette_mode to record or cache")
+        from capbench.llm.cassette import check_cassette_rules
+
+        try:
+            check_cassette_rules(self.backend, self.cassette, self.cassette_mode)
+        except ConfigError as exc:  # re-raised as ValueError so pydantic adds the field path
+            raise ValueError(str(exc)) from None
         return self
 
     def backend_spec(self) -> BackendSpec:
@@ -175,7 +179,12 @@ class TasksConfig(_Section):
 class ExecutionConfig(_Section):
     """Where and how episodes run; none of it changes outcomes (but the time limit)."""
 
-    workers: int = Field(default=1, ge=1, description="Worker processes (or Ray tasks in flight).")
+    workers: int = Field(
+        default=1, ge=1, description="Simulator processes (about one per core); Ray actors "
+        "under Ray.")
+    in_flight: int | None = Field(
+        default=None, ge=1, description="Episodes run at once, spread over the workers as "
+        "threads; default: workers. Raise it for latency-bound (model) runs.")
     executor: Literal["local", "ray"] = "local"
     ray_address: str = Field(
         default="local", description="ray.init address, or 'local' to start a local Ray instance."
@@ -187,6 +196,11 @@ class ExecutionConfig(_Section):
         default=DEFAULT_WORKER_MEMORY_BYTES // 2**20, ge=256,
         description="Address-space limit per local worker (capbench.limits); null for none.",
     )
+
+
+    @property
+    def in_flight_episodes(self) -> int:
+        return self.workers if self.in_flight is None else self.in_flight
 
 
 class OutputConfig(_Section):
@@ -212,6 +226,13 @@ class RunConfig(_Section):
     @property
     def output_dir(self) -> Path:
         return self.output.dir if self.output.dir is not None else Path("results") / self.name
+
+    @property
+    def models(self) -> tuple[str, ...]:
+        """Every model the run may call: the main one and the per-agent ones."""
+        if self.llm is None:
+            return ()
+        return tuple(dict.fromkeys([self.llm.model, *self.llm.agent_models.values()]))
 
     @property
     def label(self) -> str:
@@ -264,9 +285,11 @@ def check_runnable(config: RunConfig) -> None:
 
     settings = None if config.llm is None else config.llm.model_settings()
     build_strategy(config.strategy.name, config.strategy.options, settings)
-    replayed = config.llm.cassette if config.llm and config.llm.backend == "replay" else None
-    if replayed is not None and not replayed.is_file():
-        raise ConfigError(f"llm.cassette = '{replayed}': no such file to replay")
+    if config.llm is not None:
+        from capbench.llm.cassette import check_cassette_rules
+
+        llm = config.llm
+        check_cassette_rules(llm.backend, llm.cassette, llm.cassette_mode, file_must_exist=True)
     if config.execution.executor == "ray" and importlib.util.find_spec("ray") is None:
         raise ConfigError(
             "execution.executor = 'ray' but ray is not installed: pip install -e '.[ray]'"
@@ -275,8 +298,10 @@ def check_runnable(config: RunConfig) -> None:
 
 def _resolve_paths(raw: dict[str, Any], base: Path) -> None:
     for dotted in PATH_FIELDS:
-        section, _, key = dotted.partition(".")
-        values = raw.get(section)
+        *sections, key = dotted.split(".")
+        values: Any = raw
+        for section in sections:
+            values = values.get(section) if isinstance(values, dict) else None
         if isinstance(values, dict) and isinstance(values.get(key), str):
             values[key] = str((base / Path(values[key]).expanduser()).resolve())
 

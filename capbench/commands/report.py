@@ -5,20 +5,37 @@ from __future__ import annotations
 import json
 from enum import Enum
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 from rich.console import Console
 
-from capbench.commands import run_cli
+from capbench.commands._options import (
+    DEFAULT_IMAGE_SIZE,
+    format_option,
+    image_size_option,
+    output_option,
+)
 from capbench.errors import CapbenchError
 
+if TYPE_CHECKING:
+    from capbench.record import EpisodeRecord
+
 console = Console()
+app = typer.Typer()
+ORDER = 20
+# Gallery pictures are shown at about 240 px in the page; a smaller side keeps it light.
+HTML_IMAGE_SIZE = 320
 
 
 class PaperChoice(str, Enum):
     fig2 = "fig2"
     table6 = "table6"
+
+
+class GradingChoice(str, Enum):
+    strict = "strict"
+    lenient = "lenient"
 
 
 class Format(str, Enum):
@@ -39,13 +56,14 @@ def _write(text: str, output: Path | None) -> None:
 
 
 def _report(runs: list[Path], paper: PaperChoice | None, fmt: Format, output: Path | None,
-            plot: Path | None, images: bool, gallery_max: int, image_size: int) -> None:
+            plot: Path | None, images: bool, gallery_max: int, image_size: int,
+            grading: GradingChoice) -> None:
     from capbench import report as rep
 
     report = rep.build_report([rep.load_run(path) for path in runs],
-                              paper.value if paper else None)
+                              paper.value if paper else None, grading.value)
     if fmt is Format.table and output is None:
-        console.print(rep.to_rich(report))
+        console.print(rep.to_rich(report, console.width))
     elif fmt is Format.table:
         _write(rep.to_text(report), output)
     elif fmt is Format.markdown:
@@ -84,6 +102,7 @@ def _show(run_dir: Path, episode_id: str, images_dir: Path | None, image_size: i
         f"[bold]{record.instruction}[/]\n"
         f"strategy {record.strategy} · model {record.model} · seed {record.seed}\n"
         f"outcome [bold]{record.outcome}[/]: {record.reason}\n"
+        + _grading_line(record) +
         f"{usage.calls} LLM calls, {usage.prompt_tokens}+{usage.completion_tokens} tokens, "
         f"cost {cost}{f', {usage.replayed_calls} replayed' if usage.replayed_calls else ''}; "
         f"{record.actions} actions, {record.sim_steps} sim steps, {record.timings.total_s:.1f} s"
@@ -114,33 +133,48 @@ def _show(run_dir: Path, episode_id: str, images_dir: Path | None, image_size: i
         console.print(f"wrote {path}", highlight=False)
 
 
-def register(app: typer.Typer) -> None:
-    @app.command("report")
-    def report(
-        runs: Annotated[list[Path], typer.Argument(help="Run directories of `capbench run`.")],
-        paper: Annotated[PaperChoice | None, typer.Option(
-            help="Layout and published columns; default: fig2 when the runs fit in it, "
-            "else table6.")] = None,
-        fmt: Annotated[Format, typer.Option("--format", help="Output format.")] = Format.table,
-        output: Annotated[Path | None, typer.Option(
-            "--output", "-o", help="Write to this file instead of stdout.")] = None,
-        plot: Annotated[Path | None, typer.Option(help="Also write a bar chart PNG.")] = None,
-        images: Annotated[bool, typer.Option(
-            help="HTML: render before/after images in the simulator.")] = True,
-        gallery_max: Annotated[int, typer.Option(
-            min=0, help="HTML: at most this many episodes in the gallery.")] = 60,
-        image_size: Annotated[int, typer.Option(min=32, help="HTML image side, pixels.")] = 200,
-    ) -> None:
-        """Success per template, beside the paper's numbers, with 95 % intervals."""
-        run_cli(lambda: _report(runs, paper, fmt, output, plot, images, gallery_max, image_size))
+@app.command("report")
+def report(
+    runs: Annotated[list[Path], typer.Argument(help="Run directories of `capbench run`.")],
+    paper: Annotated[PaperChoice | None, typer.Option(
+        help="Layout and published columns; default: fig2 when the runs fit in it, "
+        "else table6.")] = None,
+    fmt: Annotated[Format, format_option()] = Format.table,
+    grading: Annotated[GradingChoice, typer.Option(
+        help="strict: the goal holds and nothing else moved; lenient: the goal only "
+        "(closest to CaP's check).")] = GradingChoice.strict,
+    output: Annotated[Path | None, output_option(
+        "Write to this file instead of stdout.")] = None,
+    plot: Annotated[Path | None, typer.Option(help="Also write a bar chart PNG.")] = None,
+    images: Annotated[bool, typer.Option(
+        help="HTML: render before/after images in the simulator.")] = True,
+    gallery_max: Annotated[int, typer.Option(
+        min=0, help="HTML: at most this many episodes in the gallery.")] = 60,
+    image_size: Annotated[int, image_size_option(
+        "HTML: side of each view, pixels.")] = HTML_IMAGE_SIZE,
+) -> None:
+    """Success per template, beside the paper's numbers, with 95 % intervals."""
+    _report(runs, paper, fmt, output, plot, images, gallery_max, image_size, grading)
 
-    @app.command("show")
-    def show(
-        run: Annotated[Path, typer.Argument(help="A run directory.")],
-        episode_id: Annotated[str, typer.Argument(help="'<split>/<template>/<index>'.")],
-        images: Annotated[Path | None, typer.Option(
-            help="Write before/after PNGs into this directory.")] = None,
-        image_size: Annotated[int, typer.Option(min=32, help="Image side, pixels.")] = 240,
-    ) -> None:
-        """One episode: instruction, code, trace and outcome."""
-        run_cli(lambda: _show(run, episode_id, images, image_size))
+
+@app.command("show")
+def show(
+    run: Annotated[Path, typer.Argument(help="A run directory.")],
+    episode_id: Annotated[str, typer.Argument(help="'<split>/<template>/<index>'.")],
+    output: Annotated[Path | None, output_option(
+        "Write before/after pictures (PNG) into this folder.")] = None,
+    image_size: Annotated[int, image_size_option()] = DEFAULT_IMAGE_SIZE,
+) -> None:
+    """One episode: instruction, code, trace and outcome (and pictures with --output)."""
+    _show(run, episode_id, output, image_size)
+
+
+def _grading_line(record: EpisodeRecord) -> str:
+    """Strict and lenient verdicts, the failure kind and repairs, for `capbench show`."""
+    from capbench.tasks.grading import FAILURE_KIND_TEXT
+
+    kind = "" if record.failure_kind is None else (
+        f"; failure kind: {FAILURE_KIND_TEXT[record.failure_kind]}"
+        + (f" ({record.error_type})" if record.error_type else ""))
+    return (f"strict {'pass' if record.success else 'fail'}, lenient "
+            f"{'pass' if record.lenient else 'fail'}{kind}; {record.repairs} repairs\n")

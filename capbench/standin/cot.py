@@ -4,15 +4,14 @@ reasoning in the prompt's format, then the task suite's program in a fenced bloc
 from __future__ import annotations
 
 from capbench.llm.base import LLMRequest
-from capbench.standin.programs import mentioned, unknown_instruction
+from capbench.standin.programs import match_wording, mentioned, unknown_instruction
 from capbench.standin.reading import last_query, last_user, objects
-from capbench.tasks import match_instruction
 
 
 def answer(request: LLMRequest) -> str:
     prompt = last_user(request)
     instruction, names = last_query(prompt), objects(prompt)
-    match = match_instruction(instruction)
+    match = match_wording(instruction)
     if match is None:
         fallback = unknown_instruction(instruction)
         return f"Reasoning:\nPlan: none.\nCode:\n```python\n{fallback}```\n"

@@ -17,8 +17,9 @@ FIXTURES = Path(__file__).resolve().parents[2] / "fixtures" / "real_answers"
 MODEL = "qwen2.5-coder-0.5b-instruct"
 FILES = sorted((FIXTURES / MODEL).glob("*.jsonl"))
 
-# file stem -> episode id -> outcome: the strategy's status, then the checker's verdict
-# for code that ran to its end ("success" or "failure").
+# file stem -> episode id -> outcome: the checker's verdict for code that ran to its end
+# ("success" or "failure"), else the strategy's status (with the error's type for a code
+# error).
 EXPECTED: dict[str, dict[str, str]] = {}
 
 
@@ -50,6 +51,8 @@ def outcomes(answers: list[RecordedAnswer]) -> dict[str, str]:
             if outcome == "completed":
                 check = get_template(template).check(episode, env.state())
                 outcome = "success" if check.success else "failure"
+            elif outcome == "code_error":
+                outcome += f": {(result.error or '').split(':')[0]}"
             found[episode_id] = outcome
     finally:
         env.close()
