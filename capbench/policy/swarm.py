@@ -5,7 +5,9 @@ model and functions. The active agent is asked with the shared history; each too
 it makes runs the named function, whose `Result(value, agent, context_variables)`
 answers the call, updates the context and, when `agent` is set, hands off. An agent that
 answers in text instead is passed to `on_text`, which may hand off implicitly (the
-multi-agent chain follows its fixed order); otherwise the loop ends there. It also ends
+multi-agent chain follows its fixed order); otherwise the loop ends there. Tool calls the
+model wrote into its text (`{"name": ..., "arguments": ...}`, as chat templates teach) are
+run as calls first. It also ends
 when `until(context)` holds, or after `max_turns` model calls. `answer_with_arguments`
 drives the same functions without tool calling: the agent answers with its function's
 arguments instead, which `arguments_from_text` reads out of the answer.
@@ -108,7 +110,24 @@ def run(session: Session, agent: Agent, messages: list[dict[str, Any]],
         response = session.ask(agent.name, [system, *messages], tools=tools)
         messages.append(_assistant_message(response.content, response.tool_calls))
         if not response.tool_calls:
-            passed = on_text(agent, response.content or "", context) if on_text else None
+            text = response.content or ""
+            written = tool_calls_in_text(text, agent)
+            if written:  # run them as the calls they are; what they record is kept
+                results = [call_function(session, agent, c.name, c.arguments, context)
+                           for c in written]
+                for result in results:
+                    context.update(result.context_variables)
+                replies = "\n".join(f"{c.name} returned: {r.value}"
+                                     for c, r in zip(written, results, strict=True))
+                handed = next((r.agent for r in results if r.agent is not None), None)
+                if handed is not None:
+                    if until(context):
+                        return handed
+                    messages.append({"role": "user", "content": replies})
+                    agent = handed
+                    continue
+                text = ""  # the text was those calls; there is nothing else to read
+            passed = on_text(agent, text, context) if on_text else None
             if passed is None:
                 return agent
             context.update(passed.context_variables)
@@ -128,6 +147,30 @@ def run(session: Session, agent: Agent, messages: list[dict[str, Any]],
             return agent
     session.note("note", agent.name, outcome=f"stopped after {max_turns} turns")
     return agent
+
+
+def tool_calls_in_text(answer: str, agent: Agent) -> list[ToolCall]:
+    """Tool calls a model wrote as text, `{"name": ..., "arguments": {...}}` (bare, fenced
+    or in `<tool_call>` tags), for functions `agent` has: the form chat templates teach,
+    when the server does not turn it into a tool call."""
+    decoder = json.JSONDecoder()
+    found: list[ToolCall] = []
+    at = answer.find("{")
+    while at >= 0:
+        try:
+            value, end = decoder.raw_decode(answer, at)
+        except json.JSONDecodeError:
+            at = answer.find("{", at + 1)
+            continue
+        arguments = value.get("arguments") if isinstance(value, dict) else None
+        if isinstance(arguments, str):
+            arguments = _object_in(arguments)
+        if (isinstance(value, dict) and agent.function(str(value.get("name"))) is not None
+                and isinstance(arguments, dict)):
+            found.append(ToolCall(id=f"text_{len(found)}", name=str(value["name"]),
+                                  arguments=json.dumps(arguments)))
+        at = answer.find("{", end)
+    return found
 
 
 def _object_in(answer: str) -> dict[str, Any] | None:
@@ -165,6 +208,10 @@ def arguments_from_text(function: Function, answer: str) -> dict[str, Any] | Non
     """
     properties = function.parameters.get("properties", {})
     found = _object_in(answer)
+    if found is not None and found.get("name") == function.name:  # a call written out
+        found = found.get("arguments")
+        found = _object_in(found) if isinstance(found, str) else found
+        return found if isinstance(found, dict) and set(found) <= set(properties) else None
     if found is not None and found and set(found) <= set(properties):
         return found
     if len(properties) != 1:

@@ -158,3 +158,36 @@ def test_the_no_tools_chain_takes_the_same_text_forms(fake_api, make_episode, ro
     assert result.status == "completed", result.error
     assert fake_api.moves == [("blue block", "green bowl")]
     assert "Task: Put the blue block in the green bowl." in request_log[0].messages[0]["content"]
+
+
+def test_tool_calls_written_as_text_are_run_as_calls(fake_api, make_episode, role_backend,
+                                                     episode_llm):
+    """Real small models write their call as JSON text (the chat template's form) when the
+    server does not parse it: the UI's hands off through its own function, the
+    ObjectParser's records (in `<tool_call>` tags, two at once), the PositionParser's names a
+    function it lacks and is not run."""
+    ui = json.dumps({"name": "transfer_to_object_parser", "arguments": {"task": "Move it."}})
+    parser = ('<tool_call>\n{"name": "parse_objects", "arguments": {"objects": '
+              '{"the red block": "\'red block\'"}}}\n</tool_call>\n'
+              '<tool_call>{"name": "parse_objects", "arguments": '
+              '"{\\"objects\\": {\\"the bowl\\": \\"\'green bowl\'\\"}}"}</tool_call>')
+    wrong = json.dumps({"name": "transfer_to_object_parser", "arguments": {"task": "again"}})
+    llm = episode_llm(role_backend({"UI": ui, "ObjectParser": parser, "PositionParser": wrong}))
+    result = chain().run(make_episode("Pick up the red block and place it on the green bowl"),
+                         fake_api, llm)
+    assert result.status == "completed", result.error
+    assert handoffs(result)[:3] == [
+        ("UI", "ObjectParser", "transfer_to_object_parser"),
+        ("ObjectParser", "PositionParser", "implicit"),
+        ("PositionParser", "FunctionGenerator", "implicit")]
+    assert "Task: Move it." in llm.calls[1].request.messages[0]["content"]
+    assert (result.code or "").startswith(
+        "parsed_objects = {'the bowl': 'green bowl'}")  # the later record wins, as with tools
+    assert [c.caller for c in llm.calls].count("ObjectParser") == 1
+
+
+def test_a_call_written_out_also_serves_the_no_tools_form():
+    written = json.dumps({"name": "write_code", "arguments": {"code": "say('hi')"}})
+    assert arguments_from_text(function("write_code"), written) == {"code": "say('hi')"}
+    other = json.dumps({"name": "write_code", "arguments": {"task": "x"}})
+    assert arguments_from_text(function("write_code"), other) is None
