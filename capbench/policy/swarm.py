@@ -208,8 +208,10 @@ def arguments_from_text(function: Function, answer: str) -> dict[str, Any] | Non
     """
     properties = function.parameters.get("properties", {})
     found = _object_in(answer)
-    if found is not None and found.get("name") == function.name:  # a call written out
-        found = found.get("arguments")
+    if found is not None and {"name", "arguments"} <= set(found):  # a call written out
+        if found["name"] != function.name:
+            return None  # a call of another function carries none of this one's arguments
+        found = found["arguments"]
         found = _object_in(found) if isinstance(found, str) else found
         return found if isinstance(found, dict) and set(found) <= set(properties) else None
     if found is not None and found and set(found) <= set(properties):

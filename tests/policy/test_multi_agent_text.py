@@ -191,3 +191,6 @@ def test_a_call_written_out_also_serves_the_no_tools_form():
     assert arguments_from_text(function("write_code"), written) == {"code": "say('hi')"}
     other = json.dumps({"name": "write_code", "arguments": {"task": "x"}})
     assert arguments_from_text(function("write_code"), other) is None
+    # A call of another function is not this one's mapping (a real answer's confusion).
+    elsewhere = json.dumps({"name": "transfer_to_object_parser", "arguments": {"task": "x"}})
+    assert arguments_from_text(function("parse_objects"), elsewhere) is None
