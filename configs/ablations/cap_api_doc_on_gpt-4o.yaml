@@ -9,7 +9,9 @@ strategy:
   name: cap
   options:
     api_doc: true
-    time_limit_s: 300
+    # Seconds all of an episode's model code may run together; waiting on the model
+    # does not count.
+    time_limit_s: 20
 llm:
   backend: litellm
   model: openai/gpt-4o
