@@ -315,6 +315,7 @@ def run_cells(strategy_name: str, options: dict[str, Any], backend: Any,
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(900)  # 22 episodes on the simulator; minutes on a loaded 2-core machine
 @pytest.mark.parametrize(("strategy", "options", "tool_calls"), [
     ("cap", {}, True), ("cap", {"fewshot": "turns", "api_doc": True}, True), ("cot", {}, True),
     ("multi_agent", {}, True), ("multi_agent", {"tool_calling": False}, True),
