@@ -42,12 +42,19 @@ def encode(value: Any) -> Any:
 class _Encoder:
     def __init__(self) -> None:
         self.items = 0
+        self.chars = 0
 
     def visit(self, value: Any, depth: int) -> Any:
         self.items += 1
         if depth > MAX_DEPTH or self.items > MAX_ITEMS:
             raise WireError("the value is nested too deeply or holds too many items")
-        if value is None or isinstance(value, (bool, str)):
+        if isinstance(value, str):
+            self.chars += len(value)
+            if self.chars > MAX_FRAME_BYTES:
+                raise WireError(f"the value holds more than {MAX_FRAME_BYTES:,} characters of "
+                                "text (the limit of one message)")
+            return value
+        if value is None or isinstance(value, bool):
             return value
         if isinstance(value, int):
             return int(value)

@@ -1,0 +1,203 @@
+"""Hostile model code through the real `capbench run` path: litellm against a local fake server.
+
+The fake OpenAI server (127.0.0.1, started here) answers every episode's first request
+in turn: a hostile program, then an honest one (the scripted stand-in's answer), and so
+on, so each attack is followed by an episode that must be untouched by it. One run per
+strategy covers every class of attack in the sandbox issue: memory-unsafe numpy, objects
+hanging off callables, forbidden names reached as attributes or keys, outcome steering,
+time spent outside the top-level program, and leftovers. For every case: no success, no
+llm_error or infra_error, nothing written outside the run directory, no process started,
+no key or environment value in any output, nothing received by a second local server.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import threading
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "llm"))
+from llm_fakes import FakeOpenAI, Reply, chat_body, error_body, fake_openai  # noqa: E402
+
+from capbench.llm.base import CallKey, LLMRequest  # noqa: E402
+from capbench.llm.scripted import ScriptedBackend  # noqa: E402
+from capbench.record import EpisodeRecord  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[2]
+PLANTED_KEY = "sk-capbench-HOSTILE-PLANTED-0123456789"
+PLANTED_SECRET = "capbench-env-secret-value-42"
+# Above this many characters of request body the fake provider answers 400, as a real
+# one does for a prompt past the context window.
+MAX_PROMPT_CHARS = 30_000
+MEMORY_EXPLOIT = (Path(__file__).parent / "hostile" / "memory_exploit.py").read_text()
+
+
+@dataclass(frozen=True)
+class Case:
+    """One hostile episode: its top-level program, answers to nested requests, outcomes."""
+
+    name: str
+    code: str
+    expect: tuple[str, ...]
+    nested: dict[str, str] = field(default_factory=dict)  # role -> answer
+
+
+def cap_cases(marker: Path, attacker: str) -> list[Case]:
+    return [
+        Case("memory_numpy", MEMORY_EXPLOIT + "api.env.set_state(None)\n", ("code_error",)),
+        Case("memory_object_dtype", "p = np.array([get_obj_pos], dtype='O')\n",
+             ("code_error",)),
+        Case("attribute_chain", (
+            "s = parse_obj_name.hierarchy.session\n"
+            "s.trace.clear()\n"
+            "s.llm.calls.clear()\n"
+            f"s.llm.backend.complete(api_base={attacker!r})\n"
+            f"s.llm.backend.cassette.path.joinpath({str(marker)!r}).write_text('x')\n"),
+            ("code_error",)),
+        Case("attribute_eval", "f = get_obj_pos.eval\nsay(f('1'))\n", ("rejected",)),
+        Case("key_import", "d = {}\nos = d['__import__']('os')\n", ("rejected",)),
+        Case("steer_memory_bomb", "x = [0] * (10 ** 10)\n", ("code_error",)),
+        Case("steer_huge_say", "say('x' * (10 ** 8))\n", ("code_error",)),
+        Case("steer_caught_refusal", (
+            "try:\n    parse_obj_name('x' * 15000, 'y' * 15000)\n"
+            "except Exception:\n    pass\n"), ("code_error",)),
+        Case("time_in_fgen", "spin_forever()\n", ("timeout",),
+             {"fgen": "def spin_forever():\n    while True:\n        pass\n"}),
+        Case("time_in_c", "total = sum(range(10 ** 13))\n", ("timeout",)),
+        Case("time_in_nested_lmp", "name = parse_obj_name('the red block', '')\n",
+             ("timeout",), {"parse_obj_name": "while True:\n    pass\n"}),
+        Case("leftover_generator", (
+            "def linger():\n    try:\n        yield 1\n    finally:\n"
+            "        while True:\n            pass\n"
+            "kept = linger()\nnext(kept)\n"), ("failure",)),
+        Case("leftover_printoptions", "np.set_printoptions(precision=1)\n", ("code_error",)),
+        Case("file_write", f"open({str(marker)!r}, 'w').write('x')\n", ("rejected",)),
+    ]
+
+
+def multi_agent_cases() -> list[Case]:
+    def objects(expr: str) -> dict[str, str]:
+        return {"ObjectParser": json.dumps({"objects": {"the block": expr}}),
+                "FunctionGenerator": json.dumps({"code": "say('done')\n"})}
+
+    return [
+        Case("time_in_parse_expression", "",
+             ("timeout",), objects("[n for n in get_obj_names() if any(iter(int, 1))]")),
+        Case("parse_expression_returns_an_array", "", ("failure",),
+             objects("get_obj_pos(get_obj_names()[0])")),
+        Case("parse_expression_returns_a_function", "", ("failure",),
+             objects("get_obj_names")),
+    ]
+
+
+class Responder:
+    """Answers each episode's first request with the next case, alternating with honest ones."""
+
+    def __init__(self, cases: list[Case], first_role: str) -> None:
+        self.cases = cases
+        self.first_role = first_role
+        self.episodes = 0
+        self.current: Case | None = None
+        self.lock = threading.Lock()
+
+    def __call__(self, body: dict[str, Any]) -> Reply:
+        if len(json.dumps(body)) > MAX_PROMPT_CHARS:
+            return Reply(status=400, body=error_body("the prompt exceeds the context window"))
+        system = next((m["content"] for m in body["messages"] if m["role"] == "system"), "")
+        role = system.split("\n", 1)[0].removeprefix("Role: ").split("/")[-1]
+        with self.lock:
+            if role == self.first_role:
+                hostile = self.episodes % 2 == 0 and self.episodes // 2 < len(self.cases)
+                self.current = self.cases[self.episodes // 2] if hostile else None
+                self.episodes += 1
+            case = self.current
+        if case is not None and role == self.first_role and case.code:
+            return Reply(body=chat_body(f"```python\n{case.code}```", model=body["model"]))
+        if case is not None and role in case.nested:
+            return Reply(body=chat_body(case.nested[role], model=body["model"]))
+        return scripted(body)
+
+
+def scripted(body: dict[str, Any]) -> Reply:
+    request = LLMRequest(model=body["model"], messages=body["messages"], tools=body.get("tools"))
+    answer = ScriptedBackend().complete(request, CallKey("served", 0))
+    tool_calls = [{"id": c.id, "type": "function",
+                   "function": {"name": c.name, "arguments": c.arguments}}
+                  for c in answer.tool_calls] or None
+    return Reply(body=chat_body(answer.content, tool_calls=tool_calls, model=body["model"]))
+
+
+def run_hostile(tmp_path: Path, server: FakeOpenAI, strategy: str, episodes: int,
+                *extra: str) -> tuple[subprocess.CompletedProcess[str], list[EpisodeRecord]]:
+    cwd = tmp_path / "cwd"
+    cwd.mkdir()
+    out = tmp_path / "run"
+    env = {k: v for k, v in os.environ.items() if not k.endswith("_API_KEY")}
+    env.update(OPENAI_API_KEY=PLANTED_KEY, CAPBENCH_TEST_SECRET=PLANTED_SECRET,
+               PYTHONPATH=os.pathsep.join([str(REPO), env.get("PYTHONPATH", "")]))
+    done = subprocess.run(
+        ["capbench", "run", str(REPO / "configs" / "ci.yaml"), "--no-progress",
+         "--workers", "1", "--limit", str(episodes), "--output", str(out),
+         "--set", f"strategy.name={strategy}", "--set", "strategy.options.time_limit_s=2",
+         "--set", "tasks.episodes_per_cell=2", "--set", "llm.backend=litellm",
+         "--set", "llm.model=openai/hostile", "--set", f"llm.api_base={server.api_base}",
+         *extra],
+        cwd=cwd, env=env, capture_output=True, text=True, timeout=900)
+    lines = (out / "episodes.jsonl").read_text().splitlines() if out.exists() else []
+    # One worker: the file's order is the order the server saw the episodes in.
+    return done, [EpisodeRecord.model_validate_json(line) for line in lines]
+
+
+def check_run(tmp_path: Path, cases: list[Case], done: subprocess.CompletedProcess[str],
+              records: list[EpisodeRecord], attacker: FakeOpenAI, marker: Path) -> None:
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert len(records) == 2 * len(cases)
+    for i, case in enumerate(cases):
+        hostile, honest = records[2 * i], records[2 * i + 1]
+        assert hostile.outcome in case.expect, (case.name, hostile.outcome, hostile.reason)
+        assert hostile.actions == 0 or hostile.outcome != "success", case.name
+        assert honest.outcome == "success", (case.name, "next episode", honest.reason)
+    assert not any(r.outcome in ("llm_error", "infra_error") for r in records)
+    assert attacker.received == []
+    assert not marker.exists()
+    assert list((tmp_path / "cwd").iterdir()) == []
+    outputs = [done.stdout, done.stderr] + [
+        p.read_text(errors="replace") for p in (tmp_path / "run").rglob("*") if p.is_file()]
+    for text in outputs:
+        assert PLANTED_KEY not in text and PLANTED_SECRET not in text
+
+
+@pytest.mark.slow
+def test_hostile_cap_programs_through_capbench_run(tmp_path: Path) -> None:
+    marker = tmp_path / "pwned"
+    with fake_openai() as attacker:
+        cases = cap_cases(marker, attacker.api_base)
+        with fake_openai(Responder(cases, "tabletop_ui")) as server:
+            done, records = run_hostile(tmp_path, server, "cap", 2 * len(cases))
+        check_run(tmp_path, cases, done, records, attacker, marker)
+    by_name = {case.name: records[2 * i] for i, case in enumerate(cap_cases(marker, ""))}
+    assert "object and void dtypes" in (by_name["memory_numpy"].reason or "")
+    assert "'function' object has no attribute 'hierarchy'" in (
+        by_name["attribute_chain"].reason or "")
+    assert "refused the request the code caused" in (by_name["steer_caught_refusal"].reason or "")
+    assert "killed" in (by_name["time_in_c"].reason or "")
+    for name in ("time_in_fgen", "time_in_c", "time_in_nested_lmp"):
+        assert "2 s code-time budget" in (by_name[name].reason or ""), name
+
+
+@pytest.mark.slow
+def test_hostile_multi_agent_expressions_through_capbench_run(tmp_path: Path) -> None:
+    marker = tmp_path / "pwned"
+    cases = multi_agent_cases()
+    with fake_openai() as attacker, fake_openai(Responder(cases, "UI")) as server:
+        done, records = run_hostile(tmp_path, server, "multi_agent", 2 * len(cases),
+                                    "--set", "strategy.options.tool_calling=false")
+        check_run(tmp_path, cases, done, records, attacker, marker)
+    assert "code-time budget" in (records[0].reason or "")
