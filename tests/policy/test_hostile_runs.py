@@ -36,7 +36,7 @@ PLANTED_SECRET = "capbench-env-secret-value-42"
 # Above this many characters of request body the fake provider answers 400, as a real
 # one does for a prompt past the context window.
 MAX_PROMPT_CHARS = 30_000
-MEMORY_EXPLOIT = (Path(__file__).parent / "hostile" / "memory_exploit.py").read_text()
+MEMORY_EXPLOIT = (Path(__file__).parent / "hostile" / "memory_exploit.txt").read_text()
 
 
 @dataclass(frozen=True)
