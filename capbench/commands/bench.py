@@ -1,4 +1,5 @@
-"""`capbench bench`: measured speed figures. `bench sim` times the simulator."""
+"""`capbench bench`: measured speed figures. `bench sim` times the simulator; `bench run`
+the runner and what isolating model code costs per episode."""
 
 from __future__ import annotations
 
@@ -55,10 +56,11 @@ def run(
         int, typer.Option(min=1, help="Oracle episodes per table6 cell, per measurement.")
     ] = 2,
 ) -> None:
-    """Runner throughput: episodes/s on oracle episodes with 1 and 2 workers."""
+    """Runner throughput (oracle episodes, 1 and 2 workers) and the isolation overhead."""
 
     def go() -> None:
         from capbench.config import parse_config
+        from capbench.policy.isolation_bench import measure
         from capbench.runner import measure_throughput
 
         config = parse_config({
@@ -82,6 +84,14 @@ def run(
                       "every worker was up (excluded from ep/s); cores: the workers' CPU s / "
                       "wall s (below the worker count, other load took the CPU); load: 1-min "
                       "load average at the start.", highlight=False)
+        iso = measure()
+        held = ", ".join(k for k, v in iso.layers.items() if v is True) or "none"
+        console.print(
+            f"isolation overhead per episode (median of {iso.episodes}): "
+            f"{iso.median_overhead_ms:.1f} ms = {iso.median_isolated_ms:.1f} ms in a code "
+            f"process (start {iso.median_start_ms:.1f} ms) - {iso.median_in_process_ms:.1f} ms "
+            f"in-process; zygote start {iso.zygote_start_s:.2f} s once per worker; layers: "
+            f"{held}.", highlight=False)
 
     run_cli(go)
 

@@ -31,6 +31,10 @@ _CLONE_NEWUSER = 0x10000000
 _CLONE_NEWNET = 0x40000000
 _CLONE_THREAD = 0x00010000
 _TIOCSTI = 0x5412
+_PR_SET_NO_NEW_PRIVS = 38
+_PR_SET_SECCOMP = 22
+_SECCOMP_MODE_FILTER = 2
+_BPF_INSTRUCTION_BYTES = 8
 _O_WRITE_FLAGS = os.O_WRONLY | os.O_RDWR | os.O_CREAT | os.O_TRUNC | os.O_APPEND
 MAX_OPEN_FILES = 32
 # Room above what the warmed zygote already maps (numpy, capbench's child modules).
@@ -93,10 +97,14 @@ def child_environment(source: Mapping[str, str], python_path: str) -> dict[str, 
 
 
 class SeccompFilter:
-    """The filter, built once in the zygote; `load` applies it to the calling process."""
+    """The filter, compiled once in the zygote to BPF; `load` installs it in the caller.
+
+    Installing the compiled program with prctl costs microseconds, where libseccomp would
+    recompile it for every code process (milliseconds).
+    """
 
     def __init__(self) -> None:
-        self._filter: Any = None
+        self._program: bytes | None = None
         self.error = ""
         if not sys.platform.startswith("linux"):
             self.error = f"seccomp is Linux-only (this is {sys.platform})"
@@ -107,19 +115,41 @@ class SeccompFilter:
             self.error = f"pyseccomp is unavailable ({type(exc).__name__}: {exc})"
             return
         try:
-            self._filter = _build(sc)
+            read, write = os.pipe()
+            try:
+                with os.fdopen(write, "wb") as sink:  # small: fits the pipe's buffer
+                    _build(sc).export_bpf(sink)
+                self._program = _read_all(read)
+            finally:
+                os.close(read)
         except Exception as exc:
             self.error = f"the seccomp filter could not be built ({exc})"
 
     def load(self) -> bool:
-        if self._filter is None:
+        """Install the filter for good (no new privileges first, as the kernel requires)."""
+        if not self._program:
             return False
-        try:
-            self._filter.load()
-        except Exception as exc:
-            self.error = f"the seccomp filter could not be loaded ({exc})"
+        libc = ctypes.CDLL(None, use_errno=True)
+        program = ctypes.create_string_buffer(self._program, len(self._program))
+        fprog = _SockFprog(len(self._program) // _BPF_INSTRUCTION_BYTES,
+                           ctypes.cast(program, ctypes.c_void_p))
+        if libc.prctl(_PR_SET_NO_NEW_PRIVS, 1, 0, 0, 0) != 0 or libc.prctl(
+                _PR_SET_SECCOMP, _SECCOMP_MODE_FILTER, ctypes.byref(fprog), 0, 0) != 0:
+            self.error = f"the seccomp filter could not be loaded: " \
+                         f"{os.strerror(ctypes.get_errno())}"
             return False
         return True
+
+
+class _SockFprog(ctypes.Structure):
+    _fields_ = [("len", ctypes.c_ushort), ("filter", ctypes.c_void_p)]
+
+
+def _read_all(fd: int) -> bytes:
+    chunks = []
+    while chunk := os.read(fd, 65536):
+        chunks.append(chunk)
+    return b"".join(chunks)
 
 
 def _build(sc: Any) -> Any:
