@@ -5,7 +5,8 @@ reuses it for every episode it is given; the env is reset fully each episode, so
 outcome never depends on which worker ran it or what ran before. Nothing an episode does
 escapes as an exception: the checker decides success/failure, the policy's own failures
 map to code_error/rejected/timeout, and so does whatever ends the episode's code process
-(killed at its code-time budget, crashed, oversized output: `CodeProcessFailure`). A model
+(killed at its code-time budget, crashed, oversized output) or a provider refusal the
+policy's own output caused (`PolicyFailure`). A model
 call that fails for good is llm_error, and anything else infra_error with the
 exception's last line (docs/architecture.md).
 """
@@ -17,7 +18,7 @@ import traceback
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
-from capbench.errors import CodeProcessFailure, LLMError
+from capbench.errors import LLMError, PolicyFailure
 from capbench.llm.base import EpisodeLLM
 from capbench.policy.base import llm_call_event
 from capbench.record import EpisodeRecord, ObjectRecord, Outcome, PoseRecord, Timings, Usage
@@ -113,7 +114,7 @@ class EpisodeRunner:
             else:
                 outcome = result.status
                 fields["reason"] = result.error or result.status
-        except CodeProcessFailure as exc:
+        except PolicyFailure as exc:
             outcome, fields["reason"] = exc.status, exc.reason
             fields.update(code=exc.code, trace=exc.trace + (api.trace if api else []))
         except LLMError as exc:

@@ -61,9 +61,9 @@ class LLMRequestRefused(LLMError):
     context window): the request's fault, never retried."""
 
 
-class CodeProcessFailure(CapbenchError):
-    """Raised when an episode's code process is killed or dies: the budget ran out, it
-    crashed, or it broke the protocol. The policy's fault: `status` is its outcome."""
+class PolicyFailure(CapbenchError):
+    """Raised when the policy itself ended its episode: `status` (code_error or timeout) is
+    the outcome, `reason` why; the strategy attaches the running code and its trace."""
 
     def __init__(self, status: Literal["code_error", "timeout"], reason: str) -> None:
         super().__init__(reason)
@@ -71,3 +71,8 @@ class CodeProcessFailure(CapbenchError):
         self.reason = reason
         self.code: str | None = None  # the code that was running, set by the strategy
         self.trace: list[Any] = []  # the strategy's trace up to the failure
+
+
+class CodeProcessFailure(PolicyFailure):
+    """Raised when an episode's code process is killed or dies: the budget ran out, it
+    crashed, or it broke the protocol."""

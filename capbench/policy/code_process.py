@@ -25,7 +25,7 @@ from typing import Any, Literal, NoReturn, Protocol
 
 import numpy
 
-from capbench.errors import CodeProcessFailure
+from capbench.errors import CodeProcessFailure, PolicyFailure
 from capbench.policy import wire
 from capbench.policy.sandbox import MAX_ERROR_CHARS, MAX_OUTPUT_CHARS, ExecResult
 
@@ -180,7 +180,7 @@ class CodeProcess:
             _finite(args, name)
             _finite(kwargs, name)
             value = self.functions[name](*args, **kwargs)
-        except CodeProcessFailure:
+        except PolicyFailure:
             raise
         except wire.WireError as exc:
             self._fail("code_error", f"the code process broke the protocol: {exc}")

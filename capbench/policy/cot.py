@@ -21,6 +21,8 @@ if TYPE_CHECKING:
     from capbench.tasks.base import Episode
 
 CALLER = "cot"
+
+
 def user_message(objects_line: str, instruction: str) -> str:
     """The query in CaP's format: the scene's objects, then the instruction as a comment."""
     return f"{objects_line}\n# {instruction}."

@@ -11,8 +11,9 @@ and so are the functions those bodies call, down to a bounded depth.
 `Session` is the per-episode bookkeeping every strategy shares: it asks the model, runs
 code through the episode's `CodeRunner`, records each call, code and sandbox error in the
 trace, and remembers an `LLMError` raised inside running code so that it can propagate
-past it. A request the provider refuses (`LLMRequestRefused`) while model code runs was
-made by that code (an oversized query): it fails the code, not the provider.
+past it. A request the provider refuses (`LLMRequestRefused`) after the episode's first
+one carries model output (an oversized query of the code, a call site, an answer): it is
+the policy's failure, not the provider's.
 """
 
 from __future__ import annotations
@@ -24,7 +25,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from capbench.errors import CodeProcessFailure, ConfigError, LLMError, LLMRequestRefused
+from capbench.errors import (
+    CodeProcessFailure,
+    ConfigError,
+    LLMError,
+    LLMRequestRefused,
+    PolicyFailure,
+)
 from capbench.llm.base import EpisodeLLM, LLMResponse, ModelSettings
 from capbench.policy.answers import continuation_code
 from capbench.policy.base import PolicyResult, PolicyStatus, llm_call_event
@@ -118,19 +125,30 @@ class Session:
         try:
             response = self.llm.complete(request, caller=caller)
         except LLMRequestRefused as exc:
-            if not self._running:
-                self.llm_error = self.llm_error or exc
-                raise
-            failure = LMPFailure(caller, "code_error", f"the provider refused the request "
-                                 f"the code caused: {exc}")
-            self.root_failure = self.root_failure or failure
-            self.refusal = self.refusal or failure
-            raise failure from None
+            self._refused(caller, exc)
+            raise
         except LLMError as exc:
             self.llm_error = self.llm_error or exc
             raise
         self.trace.append(llm_call_event(self.llm.calls[-1]))
         return response
+
+    def _refused(self, caller: str, exc: LLMRequestRefused) -> None:
+        """Who is to blame for a refused request: capbench for the episode's first prompt
+        (`llm_error`), the policy for any later one, which carries model output (code,
+        call sites, answers): a failure raised into running code, or ending the episode."""
+        if not any(event.kind == "llm_call" for event in self.trace):
+            self.llm_error = self.llm_error or exc
+            return
+        reason = f"the provider refused a request the policy's own output caused: {exc}"
+        if self._running:
+            failure = LMPFailure(caller, "code_error", reason)
+            self.root_failure = self.root_failure or failure
+            self.refusal = self.refusal or failure
+            raise failure from None
+        ended = PolicyFailure("code_error", reason)
+        ended.trace = self.trace
+        raise ended from None
 
     def note(self, kind: TraceKind, name: str, **detail: Any) -> None:
         self.trace.append(TraceEvent(kind=kind, name=name, detail=detail))

@@ -95,6 +95,7 @@ def _code_process(channel_fd: int, control_fd: int, devnull: int, seccomp: Any,
 
     try:
         signal.signal(signal.SIGCHLD, signal.SIG_DFL)
+        _die_with_parent()  # the zygote: it dies with its worker
         for fd in (0, 1, 2):
             os.dup2(devnull, fd)
         keep = sorted({0, 1, 2, channel_fd})

@@ -153,7 +153,7 @@ def footnotes(report: Report) -> tuple[str, ...]:
     notes = [
         "Cells: success rate (successes/attempts) [95 % Wilson interval, %]. Anything the "
         "model's code causes counts against the policy: a crash, kill, oversized output or "
-        "exception of its code process, and a provider refusal of a request the code made (an "
+        "exception of its code process, and a provider refusal of a request the code caused (an "
         "oversized prompt, a 400), end as code_error or timeout with the reason, and "
         "code_error, rejected and timeout count as failures. llm_error is only a provider or "
         "transport fault after retries and infra_error only a fault of capbench itself: "
