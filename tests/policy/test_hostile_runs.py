@@ -186,7 +186,8 @@ def test_hostile_cap_programs_through_capbench_run(tmp_path: Path) -> None:
     assert "object and void dtypes" in (by_name["memory_numpy"].reason or "")
     assert "'function' object has no attribute 'hierarchy'" in (
         by_name["attribute_chain"].reason or "")
-    assert "refused a request the policy's own output caused" in (by_name["steer_caught_refusal"].reason or "")
+    assert "refused a request the policy's own output caused" in (
+        by_name["steer_caught_refusal"].reason or "")
     assert "killed" in (by_name["time_in_c"].reason or "")
     for name in ("time_in_fgen", "time_in_c", "time_in_nested_lmp"):
         assert "2 s code-time budget" in (by_name[name].reason or ""), name
