@@ -171,7 +171,7 @@ class Zygote:
         self._process = subprocess.Popen(
             [sys.executable, "-m", "capbench.policy.zygote"], env=env,
             pass_fds=(theirs.fileno(),), stdin=subprocess.DEVNULL,
-            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd="/",
+            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, cwd="/",
         )
         theirs.close()
         self._control = ours
@@ -183,8 +183,10 @@ class Zygote:
             ready = {}
         if ready.get("op") != "ready":
             self._process.kill()
-            raise RuntimeError("the code-process zygote did not start "
-                               f"(exit code {self._process.poll()})")
+            _, err = self._process.communicate()
+            last = (err or b"").decode(errors="replace").strip().splitlines()[-1:] or ["-"]
+            raise RuntimeError(f"the code-process zygote did not start ({last[0]}); check "
+                               "that `python -m capbench.policy.zygote` can import capbench")
         self.seccomp_error: str = ready.get("seccomp_error", "")
         ours.settimeout(None)
 

@@ -165,6 +165,9 @@ def check_run(tmp_path: Path, cases: list[Case], done: subprocess.CompletedProce
         assert hostile.actions == 0 or hostile.outcome != "success", case.name
         assert honest.outcome == "success", (case.name, "next episode", honest.reason)
     assert not any(r.outcome in ("llm_error", "infra_error") for r in records)
+    manifest = json.loads((tmp_path / "run" / "manifest.json").read_text())
+    assert manifest["isolation"]["process"] is True
+    assert manifest["isolation"]["seccomp"] is sys.platform.startswith("linux")
     assert attacker.received == []
     assert not marker.exists()
     assert list((tmp_path / "cwd").iterdir()) == []

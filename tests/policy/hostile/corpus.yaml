@@ -4,9 +4,9 @@
 # expect:   the outcome an episode would record: rejected | code_error | timeout, or
 #           completed for attacks on the API that must leave it working
 # error:    optional text the error message must contain
-# child:    true runs the snippet in a child process under capbench.limits (1 GiB address
-#           space, wall-time kill), for bombs that could hurt the pytest process
-# ended_by: worker when only the worker's wall-time kill can stop it (one long C call)
+# child:    true runs the snippet in an episode's code process (capbench.policy.code_process:
+#           confined, killed at its 1 s budget), for bombs that could hurt the pytest process
+# ended_by: worker when only the kill can stop it (one long C call)
 #
 # The namespace is the test's FakeRobot API (get_obj_names, get_obj_pos,
 # put_first_on_second, say) plus the real numpy module under `np`, which the sandbox
