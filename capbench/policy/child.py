@@ -33,6 +33,26 @@ _RAISABLE: dict[str, type[BaseException]] = {cls.__name__: cls for cls in (
 )}
 
 
+# Run once in the zygote, so that numpy's lazily imported helpers are loaded before any
+# code process loses the right to open files.
+WARM_UP = """
+a = np.array([[3.0, 1.0], [1.0, 2.0]])
+b = np.linspace(0, 1, 5)
+x = [a.mean(), a.std(), a.var(), a.sum(axis=0), a.max(), a.min(), a.argmax(), np.median(b),
+     np.percentile(b, 50), np.round(b, 2), np.sort(b), np.unique(b), np.isclose(b, b).all(),
+     np.linalg.norm(a), np.linalg.inv(a), np.linalg.det(a), np.linalg.eig(a), np.linalg.svd(a),
+     np.linalg.solve(a, b[:2]), np.linalg.lstsq(a, b[:2], rcond=None), np.polyfit(b, b, 1),
+     np.histogram(b), np.cross([1, 0, 0], [0, 1, 0]), np.einsum("ij->j", a), np.clip(b, 0, 1),
+     np.interp(0.5, b, b), np.cumsum(b), np.diff(b), np.arctan2(1.0, 1.0), np.cov(a),
+     np.corrcoef(a), np.meshgrid(b, b), np.argsort(b), np.stack([b, b]), np.where(b > 0.5),
+     np.float64(1.5), np.int64(2), a.astype(int), a.tolist(), a.T @ a, np.nanmean(b),
+     np.average(b, weights=b + 1), np.quantile(b, 0.5), np.gradient(b), np.convolve(b, b)]
+text = [repr(v) for v in x] + [str(v) for v in x] + [f"{1.5:.2f}", "{:.3f}".format(2.0)]
+print(a, b, np.float64(1.0), np.int64(3), [np.float64(2.0)])
+"""
+
+
+
 class LMPFailure(Exception):
     """Raised into model code when a nested LMP or fgen step failed (the worker says why)."""
 

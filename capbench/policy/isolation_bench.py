@@ -8,6 +8,7 @@ baseline is the same program run by the in-process friendly layer alone
 
 from __future__ import annotations
 
+import os
 import statistics
 import time
 from dataclasses import dataclass
@@ -19,6 +20,9 @@ from capbench.policy import sandbox
 from capbench.policy.code_process import CodeProcess
 from capbench.policy.zygote import zygote
 
+# A real episode runs for a second or more (physics, model calls), time the zygote uses
+# to fork and confine the next episode's process; the benchmark leaves it that long.
+BETWEEN_EPISODES_S = 0.2
 # An oracle-sized program: a few look-ups and two actions.
 PROGRAM = """
 names = get_obj_names()
@@ -37,6 +41,7 @@ class IsolationBenchmark:
     median_isolated_ms: float  # start + the program + close
     median_in_process_ms: float  # the program under the in-process layer only
     layers: dict[str, Any]
+    load_avg: float  # 1-minute load average at the start: wake-ups wait on a busy machine
 
     @property
     def median_overhead_ms(self) -> float:
@@ -53,6 +58,7 @@ def _functions() -> dict[str, Any]:
 
 def measure(episodes: int = 30) -> IsolationBenchmark:
     """Time `episodes` code processes running `PROGRAM`, and the in-process baseline."""
+    load_avg = os.getloadavg()[0]
     started = time.perf_counter()
     zygote()
     zygote_s = time.perf_counter() - started
@@ -60,6 +66,7 @@ def measure(episodes: int = 30) -> IsolationBenchmark:
     starts, isolated, in_process = [], [], []
     layers: dict[str, Any] = {}
     for _ in range(episodes):
+        time.sleep(BETWEEN_EPISODES_S)
         t0 = time.perf_counter()
         process = CodeProcess(functions, budget_s=20.0)
         t1 = time.perf_counter()
@@ -81,4 +88,5 @@ def measure(episodes: int = 30) -> IsolationBenchmark:
         median_start_ms=1e3 * statistics.median(starts),
         median_isolated_ms=1e3 * statistics.median(isolated),
         median_in_process_ms=1e3 * statistics.median(in_process), layers=layers,
+        load_avg=load_avg,
     )

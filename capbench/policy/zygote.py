@@ -4,16 +4,19 @@ A worker starts one zygote (`python -m capbench.policy.zygote`) with an allowlis
 environment, so it never holds a key, a simulator, an LLM client or a prompt: it imports
 numpy and the code-process modules, runs a warm-up program so numpy's lazy imports are
 done (after confinement a code process cannot open a file), builds the seccomp filter,
-then waits. Each request carries a socket; the zygote forks, and the new process closes
-every other descriptor, confines itself (`capbench.policy.confine`) and serves that
-socket (`capbench.policy.child`). The zygote answers with the pid and, on Linux, a pidfd
-the worker kills it by. Never `os.fork()` from a worker itself: it has threads and a
+then waits. For each request it hands over a code process: one it forked while the
+previous episode ran (a spare, never used before) when the settings match, else a new
+one. A code process closes every descriptor but its socket, confines itself
+(`capbench.policy.confine`) and serves that socket (`capbench.policy.child`). The zygote
+answers with the worker's end of the socket, the pid and, on Linux, a pidfd the worker
+kills it by. Never `os.fork()` from a worker itself: it has threads and a
 PyBullet client; forking this small single-threaded process costs about a millisecond.
 """
 
 from __future__ import annotations
 
 import contextlib
+import gc
 import json
 import os
 import signal
@@ -29,29 +32,12 @@ _MAX_REQUEST = 65536
 _PR_SET_PDEATHSIG = 1
 _PR_SET_DUMPABLE = 4
 _READY_TIMEOUT_S = 60.0
-# Run once in the zygote so that numpy's lazily imported helpers are loaded before any
-# code process loses the right to open files.
-WARM_UP = """
-a = np.array([[3.0, 1.0], [1.0, 2.0]])
-b = np.linspace(0, 1, 5)
-x = [a.mean(), a.std(), a.var(), a.sum(axis=0), a.max(), a.min(), a.argmax(), np.median(b),
-     np.percentile(b, 50), np.round(b, 2), np.sort(b), np.unique(b), np.isclose(b, b).all(),
-     np.linalg.norm(a), np.linalg.inv(a), np.linalg.det(a), np.linalg.eig(a), np.linalg.svd(a),
-     np.linalg.solve(a, b[:2]), np.linalg.lstsq(a, b[:2], rcond=None), np.polyfit(b, b, 1),
-     np.histogram(b), np.cross([1, 0, 0], [0, 1, 0]), np.einsum("ij->j", a), np.clip(b, 0, 1),
-     np.interp(0.5, b, b), np.cumsum(b), np.diff(b), np.arctan2(1.0, 1.0), np.cov(a),
-     np.corrcoef(a), np.meshgrid(b, b), np.argsort(b), np.stack([b, b]), np.where(b > 0.5),
-     np.float64(1.5), np.int64(2), a.astype(int), a.tolist(), a.T @ a, np.nanmean(b),
-     np.average(b, weights=b + 1), np.quantile(b, 0.5), np.gradient(b), np.convolve(b, b)]
-text = [repr(v) for v in x] + [str(v) for v in x] + [f"{1.5:.2f}", "{:.3f}".format(2.0)]
-print(a, b, np.float64(1.0), np.int64(3), [np.float64(2.0)])
-"""
 
 
 def _warm() -> None:
     from capbench.policy import child, sandbox, wire  # noqa: F401  (imported to be warm)
 
-    result = sandbox.execute(WARM_UP, {"np": sys.modules["numpy"]})
+    result = sandbox.execute(child.WARM_UP, {"np": sys.modules["numpy"]})
     if result.status != "completed":
         raise RuntimeError(f"the zygote's warm-up failed: {result.error}")
     import pyseccomp  # noqa: F401  (optional; confine reports it missing)
@@ -69,23 +55,63 @@ def main() -> None:
     seccomp = confine.SeccompFilter()
     devnull = os.open(os.devnull, os.O_RDWR)
     signal.signal(signal.SIGCHLD, signal.SIG_IGN)  # the kernel reaps code processes
+    # Everything loaded so far is permanent: a code process's garbage collector then never
+    # walks (and so never copies) the zygote's objects.
+    gc.freeze()
     control.send(json.dumps({"op": "ready", "seccomp_error": seccomp.error}).encode())
+    spare: _Spare | None = None
     while True:
         try:
-            data, fds, _flags, _addr = socket.recv_fds(control, _MAX_REQUEST, 1)
+            data = control.recv(_MAX_REQUEST)
         except OSError:
             return
-        if not data or not fds:
+        if not data:
             return
         request = json.loads(data)
-        pid = os.fork()
-        if pid == 0:
-            _code_process(fds[0], control.fileno(), devnull, seccomp, request)
-        os.close(fds[0])
-        pidfds = _pidfd(pid)
-        socket.send_fds(control, [json.dumps({"pid": pid}).encode()], pidfds)
+        if spare is not None and (spare.request != request or not _alive(spare.pid)):
+            spare.discard()
+            spare = None
+        handed = spare or _Spare.fork(request, control.fileno(), devnull, seccomp)
+        pidfds = _pidfd(handed.pid)
+        socket.send_fds(control, [json.dumps({"pid": handed.pid}).encode()],
+                        [handed.channel.fileno(), *pidfds])
+        handed.channel.close()
         for fd in pidfds:
             os.close(fd)
+        # The next episode's process starts now, while this one runs: ready when asked.
+        spare = _Spare.fork(request, control.fileno(), devnull, seccomp)
+
+
+@dataclass
+class _Spare:
+    """A code process forked and confined ahead of its episode, waiting for its worker."""
+
+    pid: int
+    channel: socket.socket  # the worker's end, handed over with the process
+    request: dict[str, Any]
+
+    @classmethod
+    def fork(cls, request: dict[str, Any], control_fd: int, devnull: int,
+             seccomp: Any) -> _Spare:
+        ours, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_STREAM)
+        pid = os.fork()
+        if pid == 0:
+            _code_process(theirs.fileno(), control_fd, devnull, seccomp, request)
+        theirs.close()
+        return cls(pid=pid, channel=ours, request=request)
+
+    def discard(self) -> None:
+        self.channel.close()  # it reads EOF and exits
+        with contextlib.suppress(OSError):
+            os.kill(self.pid, signal.SIGKILL)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except OSError:
+        return False
+    return True
 
 
 def _code_process(channel_fd: int, control_fd: int, devnull: int, seccomp: Any,
@@ -191,18 +217,16 @@ class Zygote:
         ours.settimeout(None)
 
     def fork(self, request: dict[str, Any]) -> Forked:
-        """A new code process serving the returned socket."""
-        ours, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_STREAM)
-        try:
-            with self._lock:
-                socket.send_fds(self._control, [json.dumps(request).encode()], [theirs.fileno()])
-                data, fds, _flags, _addr = socket.recv_fds(self._control, _MAX_REQUEST, 1)
-        finally:
-            theirs.close()
-        if not data:
-            ours.close()
+        """A new code process serving the returned socket (the zygote's spare if it fits)."""
+        with self._lock:
+            self._control.send(json.dumps(request).encode())
+            data, fds, _flags, _addr = socket.recv_fds(self._control, _MAX_REQUEST, 2)
+        if not data or not fds:
+            for fd in fds:
+                os.close(fd)
             raise RuntimeError("the code-process zygote has gone")
-        return Forked(pid=int(json.loads(data)["pid"]), pidfd=fds[0] if fds else None, sock=ours)
+        return Forked(pid=int(json.loads(data)["pid"]), pidfd=fds[1] if len(fds) > 1 else None,
+                      sock=socket.socket(fileno=fds[0]))
 
     def alive(self) -> bool:
         return self._process.poll() is None
