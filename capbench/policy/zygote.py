@@ -71,7 +71,7 @@ def main() -> None:
         if spare is not None and (spare.request != request or not _alive(spare.pid)):
             spare.discard()
             spare = None
-        handed = spare or _Spare.fork(request, control.fileno(), devnull, seccomp)
+        handed = spare or _Spare.fork(request, devnull, seccomp)
         pidfds = _pidfd(handed.pid)
         socket.send_fds(control, [json.dumps({"pid": handed.pid}).encode()],
                         [handed.channel.fileno(), *pidfds])
@@ -79,7 +79,7 @@ def main() -> None:
         for fd in pidfds:
             os.close(fd)
         # The next episode's process starts now, while this one runs: ready when asked.
-        spare = _Spare.fork(request, control.fileno(), devnull, seccomp)
+        spare = _Spare.fork(request, devnull, seccomp)
 
 
 @dataclass
@@ -91,12 +91,11 @@ class _Spare:
     request: dict[str, Any]
 
     @classmethod
-    def fork(cls, request: dict[str, Any], control_fd: int, devnull: int,
-             seccomp: Any) -> _Spare:
+    def fork(cls, request: dict[str, Any], devnull: int, seccomp: Any) -> _Spare:
         ours, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_STREAM)
         pid = os.fork()
         if pid == 0:
-            _code_process(theirs.fileno(), control_fd, devnull, seccomp, request)
+            _code_process(theirs.fileno(), devnull, seccomp, request)
         theirs.close()
         return cls(pid=pid, channel=ours, request=request)
 
@@ -114,7 +113,7 @@ def _alive(pid: int) -> bool:
     return True
 
 
-def _code_process(channel_fd: int, control_fd: int, devnull: int, seccomp: Any,
+def _code_process(channel_fd: int, devnull: int, seccomp: Any,
                   request: dict[str, Any]) -> None:
     """In the forked process: drop every descriptor, confine, serve. Never returns."""
     from capbench.policy import child, confine
@@ -127,7 +126,6 @@ def _code_process(channel_fd: int, control_fd: int, devnull: int, seccomp: Any,
         keep = sorted({0, 1, 2, channel_fd})
         for low, high in zip(keep, [*keep[1:], 1 << 16], strict=False):
             os.closerange(low + 1, high)
-        del control_fd
         channel = socket.socket(fileno=channel_fd)
         namespaces, note = (confine.enter_namespaces() if request.get("namespaces", True)
                             else (False, "namespaces off"))
