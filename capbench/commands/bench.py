@@ -86,12 +86,14 @@ def run(
                       "load average at the start.", highlight=False)
         iso = measure()
         held = ", ".join(k for k, v in iso.layers.items() if v is True) or "none"
+        zygote = ("zygote already running" if iso.zygote_start_s is None
+                  else f"zygote start {iso.zygote_start_s:.2f} s once per worker")
         console.print(
             f"isolation overhead per episode (median of {iso.episodes}): "
             f"{iso.median_overhead_ms:.1f} ms = {iso.median_isolated_ms:.1f} ms in a code "
             f"process (start {iso.median_start_ms:.1f} ms) - {iso.median_in_process_ms:.1f} ms "
-            f"in-process; zygote start {iso.zygote_start_s:.2f} s once per worker; load "
-            f"{iso.load_avg:.1f}; layers: {held}.", highlight=False)
+            f"in-process; {zygote}; load {iso.load_avg:.1f}; layers: {held}.",
+            highlight=False)
 
     run_cli(go)
 

@@ -18,7 +18,7 @@ import numpy as np
 
 from capbench.policy import sandbox
 from capbench.policy.code_process import CodeProcess
-from capbench.policy.zygote import zygote
+from capbench.policy.zygote import zygote, zygote_running
 
 # A real episode runs for a second or more (physics, model calls), time the zygote uses
 # to fork and confine the next episode's process; the benchmark leaves it that long.
@@ -36,7 +36,7 @@ put_first_on_second(names[2], centre)
 @dataclass(frozen=True)
 class IsolationBenchmark:
     episodes: int
-    zygote_start_s: float  # once per worker
+    zygote_start_s: float | None  # once per worker; None: it was already running
     median_start_ms: float  # fork, confine, first message
     median_isolated_ms: float  # start + the program + close
     median_in_process_ms: float  # the program under the in-process layer only
@@ -59,9 +59,10 @@ def _functions() -> dict[str, Any]:
 def measure(episodes: int = 30) -> IsolationBenchmark:
     """Time `episodes` code processes running `PROGRAM`, and the in-process baseline."""
     load_avg = os.getloadavg()[0]
+    fresh = not zygote_running()
     started = time.perf_counter()
     zygote()
-    zygote_s = time.perf_counter() - started
+    zygote_s = time.perf_counter() - started if fresh else None
     functions = _functions()
     starts, isolated, in_process = [], [], []
     layers: dict[str, Any] = {}

@@ -249,6 +249,11 @@ def zygote() -> Zygote:
         return _ZYGOTE
 
 
+def zygote_running() -> bool:
+    """Whether this process has a live zygote already."""
+    return _ZYGOTE is not None and _ZYGOTE.alive()
+
+
 def _make_undumpable() -> None:
     """Mark the process that hosts the simulator non-dumpable (Linux).
 
