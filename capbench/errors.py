@@ -76,3 +76,10 @@ class PolicyFailure(CapbenchError):
 class CodeProcessFailure(PolicyFailure):
     """Raised when an episode's code process is killed or dies: the budget ran out, it
     crashed, or it broke the protocol."""
+
+
+class BudgetExhausted(LLMError):
+    """Raised by the LLM gateway instead of a call that would take the run past its budget.
+
+    Not an outcome: the episode it cuts off is left unrecorded, and a resume runs it.
+    """

@@ -10,16 +10,22 @@ import yaml
 from rich.console import Console
 from rich.table import Table
 
-from capbench.commands import err_console, run_cli
+from capbench.commands import err_console
+from capbench.commands._options import limit_option, output_option
 
 if TYPE_CHECKING:
+    from capbench.config import RunConfig
     from capbench.runner import RunSummary
 
 console = Console()
+app = typer.Typer()
+ORDER = 10
 
 # Exit code of a run that finished but has episodes that failed outside the policy
 # (llm_error, infra_error): the table is not final until they are retried.
 EXIT_EPISODE_ERRORS = 3
+# Exit code of a run that stopped at its budget (llm.max_cost_usd / --max-cost): resumable.
+EXIT_BUDGET = 4
 
 ConfigArg = Annotated[Path, typer.Argument(help="Experiment YAML, e.g. configs/demo.yaml.")]
 SetOption = Annotated[
@@ -28,17 +34,24 @@ SetOption = Annotated[
 ]
 
 
-def register(app: typer.Typer) -> None:
-    app.command("run")(run_command)
-    app.command("validate")(validate_command)
-
-
+@app.command("run")
 def run_command(
     config: ConfigArg,
-    workers: Annotated[int | None, typer.Option(min=1, help="Worker processes.")] = None,
-    limit: Annotated[
-        int | None, typer.Option(min=1, help="Run only the first K episodes of the plan.")
+    workers: Annotated[
+        int | None, typer.Option(min=1, help="Simulator processes (execution.workers).")
     ] = None,
+    in_flight: Annotated[
+        int | None, typer.Option("--in-flight", min=1,
+                                 help="Episodes at once (execution.in_flight).")
+    ] = None,
+    max_cost: Annotated[
+        float | None, typer.Option("--max-cost", min=0.0,
+                                   help="Budget in USD (llm.max_cost_usd).")
+    ] = None,
+    dry_run: Annotated[
+        bool, typer.Option("--dry-run", help="Print the plan and its expected cost; call nothing.")
+    ] = False,
+    limit: Annotated[int | None, limit_option("Run only the first N episodes of the plan.")] = None,
     resume: Annotated[
         bool, typer.Option("--resume", help="Continue the run in the output dir.")
     ] = False,
@@ -47,7 +60,7 @@ def run_command(
         typer.Option("--retry-errors",
                      help="With --resume, also rerun llm_error and infra_error episodes."),
     ] = False,
-    output: Annotated[Path | None, typer.Option(help="Run directory (output.dir).")] = None,
+    output: Annotated[Path | None, output_option("Run directory (output.dir).")] = None,
     set_: SetOption = None,
     progress: Annotated[bool, typer.Option(help="Show the progress bar.")] = True,
 ) -> None:
@@ -59,17 +72,24 @@ def run_command(
     overrides = list(set_ or [])
     if workers is not None:
         overrides.append(f"execution.workers={workers}")
+    if in_flight is not None:
+        overrides.append(f"execution.in_flight={in_flight}")
+    if max_cost is not None:
+        overrides.append(f"llm.max_cost_usd={max_cost}")
     if output is not None:
         overrides.append(f"output.dir={output}")
 
-    def go() -> runner.RunSummary:
-        cfg = load_config(config, overrides)
-        check_runnable(cfg)
-        return runner.run(cfg, limit=limit, resume=resume, retry_errors=retry_errors,
-                          progress=progress)
+    cfg = load_config(config, overrides)
+    check_runnable(cfg)
+    _warn_contamination(cfg)
+    if dry_run:
+        from capbench.dryrun import estimate, print_estimate
 
+        print_estimate(console, estimate(cfg, limit=limit))
+        return
     try:
-        summary = run_cli(go)
+        summary = runner.run(cfg, limit=limit, resume=resume, retry_errors=retry_errors,
+                             progress=progress)
     except KeyboardInterrupt:
         err_console.print(
             "[yellow]interrupted:[/] finished episodes are kept; continue with "
@@ -77,6 +97,13 @@ def run_command(
         )
         raise typer.Exit(130) from None
     _print_summary(summary)
+    if summary.manifest.status == "stopped_at_budget":
+        err_console.print(
+            f"[yellow]stopped at budget:[/] {summary.manifest.error}. The episodes cut off are "
+            f"not recorded; continue with `capbench run {config} --resume --max-cost USD` (a "
+            "larger budget; same --set/--output)", highlight=False,
+        )
+        raise typer.Exit(EXIT_BUDGET)
     errored = sum(summary.manifest.counts.get(o, 0) for o in RETRYABLE_OUTCOMES)
     if errored:
         err_console.print(
@@ -100,11 +127,12 @@ def _print_summary(summary: RunSummary) -> None:
     console.print(table)
     cost = "unknown" if manifest.cost_usd is None else f"${manifest.cost_usd:.4f}"
     console.print(
-        f"cost {cost}, wall {summary.stats.wall_s:.1f} s -> {summary.directory}\n"
+        f"cost {cost} (new calls ${manifest.llm_spent_usd:.4f} over the run), wall {summary.stats.wall_s:.1f} s -> {summary.directory}\n"
         f"tables: capbench report {summary.directory}", highlight=False, soft_wrap=True,
     )
 
 
+@app.command("validate")
 def validate_command(
     config: ConfigArg,
     set_: SetOption = None,
@@ -114,19 +142,32 @@ def validate_command(
     from capbench.config import check_runnable, load_config
     from capbench.episode import plan_episodes
 
-    def go() -> None:
-        cfg = load_config(config, list(set_ or []))
-        check_runnable(cfg)
-        episodes = plan_episodes(cfg)
-        cells = len({(ep.split, ep.template) for ep in episodes})
-        console.print(
-            f"{config}: valid; {len(episodes)} episodes ({cells} cells x "
-            f"{cfg.tasks.episodes_per_cell}, suite {cfg.tasks.suite}), strategy "
-            f"{cfg.strategy.name}, model {cfg.model_name}, output {cfg.output_dir}",
-            highlight=False, soft_wrap=True,
-        )
-        if show:
-            console.print(yaml.safe_dump(cfg.resolved(), sort_keys=False), highlight=False,
-                          soft_wrap=True)
+    cfg = load_config(config, list(set_ or []))
+    check_runnable(cfg)
+    episodes = plan_episodes(cfg)
+    cells = len({(ep.split, ep.template) for ep in episodes})
+    console.print(
+        f"{config}: valid; {len(episodes)} episodes ({cells} cells x "
+        f"{cfg.tasks.episodes_per_cell}, suite {cfg.tasks.suite}), {cfg.label}, "
+        f"output {cfg.output_dir}",
+        highlight=False, soft_wrap=True,
+    )
+    _warn_contamination(cfg)
+    if show:
+        console.print(yaml.safe_dump(cfg.resolved(), sort_keys=False), highlight=False,
+                      soft_wrap=True)
 
-    run_cli(go)
+
+def _warn_contamination(cfg: RunConfig) -> None:
+    """Name each unseen-split word in the prompts in use; a warning, never a failure."""
+    from capbench.contamination import scan_config
+
+    found = scan_config(cfg)
+    if found is None or not found.hits:
+        return
+    err_console.print(
+        f"[yellow]contamination:[/] the prompts in use show {len(found.hits)} unseen-split "
+        f"word(s); {len(found.cells)} cell(s) are marked contaminated in the manifest and the "
+        "report: " + ", ".join(found.cells), highlight=False, soft_wrap=True)
+    for line in found.lines():
+        err_console.print(f"  {line}", highlight=False, markup=False, soft_wrap=True)

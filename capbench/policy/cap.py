@@ -4,8 +4,9 @@
 `parse_obj_name`, `parse_position`, `parse_question` and `transform_shape_pts` (each
 writes and runs its own code and returns its `ret_val`), and fgen writes any function
 the code calls that nobody defined. Functions fgen writes are shared by every later LMP
-of the episode, as CaP's `variable_vars`. One instruction per episode, so CaP's
-`maintain_session` (appending past exchanges to the prompt) has nothing to keep.
+of the episode, as CaP's `variable_vars`. In a `capbench chat` session, tabletop_ui's
+prompt also holds the session's earlier exchanges after its examples, as CaP's
+`maintain_session` appended its past code; a benchmark episode has none.
 """
 
 from __future__ import annotations
@@ -15,8 +16,9 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from capbench.llm.base import EpisodeLLM, ModelSettings
-from capbench.policy.base import PolicyResult
+from capbench.policy.base import Exchange, PolicyResult
 from capbench.policy.lmp import (
+    FewShot,
     FunctionGenerator,
     LMPFailure,
     LMPSpec,
@@ -52,17 +54,23 @@ class CapPrompts:
     systems: dict[str, str]
 
     @classmethod
-    def load(cls, prompt_dir: Path) -> CapPrompts:
-        template = load_prompt(prompt_dir, "cap/system.txt")
-        text = {name: load_prompt(prompt_dir, f"cap/{name}.txt") for name in PROMPT_FILES}
+    def load(cls, prompt_dir: Path, *, api_doc: bool = False,
+             fewshot: FewShot = "script") -> CapPrompts:
+        """`api_doc` adds the robot API description to every system message (CaP had
+        none); `fewshot` is how the examples are sent (see `LMPSpec.messages`)."""
+        system_file = "cap/system.txt" if fewshot == "script" else "cap/system_turns.txt"
+        template = load_prompt(prompt_dir, system_file, api_doc=api_doc)
+        text = {name: load_prompt(prompt_dir, f"cap/{name}.txt", api_doc=api_doc)
+                for name in PROMPT_FILES}
         specs = {TOP_LMP: LMPSpec(TOP_LMP, text[TOP_LMP], include_context=True,
-                                  has_return=False)}
+                                  has_return=False, fewshot=fewshot)}
         for name, (context, returns, ret_name) in NESTED_LMPS.items():
             specs[name] = LMPSpec(name, text[name], include_context=context,
-                                  has_return=returns, return_val_name=ret_name)
+                                  has_return=returns, return_val_name=ret_name,
+                                  fewshot=fewshot)
         specs[FGEN] = LMPSpec(FGEN, text[FGEN], include_context=False, has_return=False,
                               query_prefix="# define function: ",
-                              stops=("# define function:", "objects = ["))
+                              stops=("# define function:", "objects = ["), fewshot=fewshot)
         systems = {name: role_header(f"cap/{name}") + template.replace("{name}", name)
                    for name in PROMPT_FILES}
         return cls(specs=specs, systems=systems)
@@ -83,10 +91,10 @@ class _Hierarchy:
     def known(self) -> set[str]:
         return {*self.session.code.functions, *self.functions}
 
-    def write(self, name: str, query: str, context: str) -> str:
+    def write(self, name: str, query: str, context: str, history: str = "") -> str:
         """Ask LMP `name` for code, then let fgen define what that code lacks."""
         spec = self.prompts.specs[name]
-        messages = spec.messages(self.prompts.systems[name], query, context)
+        messages = spec.messages(self.prompts.systems[name], query, context, history)
         answer = self.session.ask(name, messages).content or ""
         code = spec.code_from(answer, query, context)
         self.functions |= self.fgen.new_functions(code, self.known())
@@ -117,6 +125,12 @@ class _NestedLMP:
         return None
 
 
+def session_text(history: tuple[Exchange, ...]) -> str:
+    """Earlier exchanges in the few-shot format: scene, `# instruction.`, code."""
+    return "\n".join(f"{ex.scene_lines()}\n# {ex.instruction}.\n{ex.code_text()}"
+                     for ex in history)
+
+
 @dataclass(frozen=True)
 class CapStrategy:
     """CaP's few-shot LMP hierarchy, adapted to chat models."""
@@ -126,6 +140,7 @@ class CapStrategy:
     fgen_depth: int
     time_limit_s: float | None
     name: str = "cap"
+    history: tuple[Exchange, ...] = ()
 
     def run(self, episode: Episode, api: RobotAPI, llm: EpisodeLLM | None) -> PolicyResult:
         namespace = api.namespace()
@@ -136,7 +151,8 @@ class CapStrategy:
         session.code.functions.update({name: _NestedLMP(hierarchy, name) for name in NESTED_LMPS})
         context = scene_context(namespace)
         try:
-            code = hierarchy.write(TOP_LMP, episode.instruction, context)
+            code = hierarchy.write(TOP_LMP, episode.instruction, context,
+                                   session_text(self.history))
         except LMPFailure as failure:
             session.note("note", TOP_LMP, outcome="fgen failed before the program ran")
             return PolicyResult(status=failure.status, code=None, error=str(failure),

@@ -2,7 +2,8 @@
 
 The answer's last fenced code block is the program; everything before it is the
 reasoning, kept in the trace. There is no repair and no nested LMP: the point of the
-strategy is what a single deliberate answer achieves.
+strategy is what a single deliberate answer achieves. In a `capbench chat` session the
+earlier exchanges come first, as chat turns (instruction, then the code that ran).
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ from typing import TYPE_CHECKING
 
 from capbench.llm.base import EpisodeLLM, ModelSettings
 from capbench.policy.answers import split_reasoning
-from capbench.policy.base import PolicyResult
+from capbench.policy.base import Exchange, PolicyResult, history_messages
 from capbench.policy.lmp import load_prompt, open_session, role_header, scene_context
 
 if TYPE_CHECKING:
@@ -36,11 +37,13 @@ class CotStrategy:
     system: str
     time_limit_s: float | None
     name: str = "cot"
+    history: tuple[Exchange, ...] = ()
 
     @classmethod
     def from_prompts(cls, settings: ModelSettings, prompt_dir: Path,
-                     time_limit_s: float | None) -> CotStrategy:
-        system = role_header(f"cot/{CALLER}") + load_prompt(prompt_dir, "cot/system.txt")
+                     time_limit_s: float | None, *, api_doc: bool = True) -> CotStrategy:
+        system = role_header(f"cot/{CALLER}") + load_prompt(prompt_dir, "cot/system.txt",
+                                                             api_doc=api_doc)
         return cls(settings=settings, system=system, time_limit_s=time_limit_s)
 
     def run(self, episode: Episode, api: RobotAPI, llm: EpisodeLLM | None) -> PolicyResult:
@@ -48,6 +51,7 @@ class CotStrategy:
         session = open_session(self.name, llm, self.settings, self.time_limit_s, namespace)
         messages = [
             {"role": "system", "content": self.system},
+            *history_messages(self.history),
             {"role": "user", "content": user_message(scene_context(namespace),
                                                      episode.instruction)},
         ]

@@ -12,6 +12,7 @@ from typing import TYPE_CHECKING
 
 from capbench.errors import CodeProcessFailure
 from capbench.llm.base import EpisodeLLM
+from capbench.observe import TraceLog
 from capbench.policy.base import PolicyResult
 from capbench.policy.code_process import open_code
 from capbench.record import TraceEvent
@@ -31,7 +32,7 @@ class OracleStrategy:
 
     def run(self, episode: Episode, api: RobotAPI, llm: EpisodeLLM | None) -> PolicyResult:
         code = get_template(episode.template).program(episode.attributes)
-        trace = [TraceEvent(kind="code", name=self.name, detail={"code": code})]
+        trace = TraceLog([TraceEvent(kind="code", name=self.name, detail={"code": code})])
         runner = open_code(api.namespace(), self.time_limit_s)
         try:
             result = runner.run(code, names=runner.functions)

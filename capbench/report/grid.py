@@ -6,13 +6,25 @@ the same in each. Cells are plain strings; a row's `kind` says how to style it.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from decimal import ROUND_HALF_UP, Decimal
 from typing import Literal
 
 from capbench.record import OUTCOMES
-from capbench.report.paper import PAPER_EPISODES_PER_CELL, PAPER_TITLES, SPLIT_TITLES
+from capbench.report.paper import (
+    PAPER_CITATIONS,
+    PAPER_EPISODES_PER_CELL,
+    SPLIT_TITLES,
+    LayoutRow,
+    PaperColumn,
+)
 from capbench.report.tables import CellStat, PairStat, Report, RunColumn, RunSummary
+from capbench.tasks.grading import FAILURE_KIND_TEXT, FAILURE_KINDS
+from capbench.tasks.tolerances import DISTURBED_XY
+
+# Marks a run's cell whose prompts showed the cell's unseen words (see the footnote).
+CONTAMINATED = "†"
 
 RowKind = Literal["split", "row", "total", "overall"]
 
@@ -30,6 +42,22 @@ class GridRow:
 class Grid:
     headers: tuple[str, ...]
     rows: tuple[GridRow, ...]
+
+
+# How outcomes count, said once for every format (the terminal words its cells differently).
+OUTCOMES_NOTE = (
+    " Failures include code_error, rejected and timeout: all the code causes (a crash, kill, "
+    "oversized output, a provider refusing the code's own request). Left out of n, as "
+    "'+k excl.': llm_error (provider fault after retries), infra_error (capbench's fault)."
+)
+
+
+def marked(cell: str, contaminated: bool) -> str:
+    """A run's cell text, with the contamination mark after its count when it is one."""
+    if not contaminated:
+        return cell
+    head, paren, rest = cell.partition(")")
+    return f"{head}){CONTAMINATED}{rest}" if paren else f"{cell}{CONTAMINATED}"
 
 
 def pct(rate: float | None) -> str:
@@ -90,14 +118,48 @@ def cost_text(summary: RunSummary) -> str:
     return text
 
 
-def main_grid(report: Report) -> Grid:
+@dataclass(frozen=True)
+class GridStyle:
+    """How `main_grid` words headers, labels and cells. The default is the full form, for
+    files and wide terminals; the terminal renderer passes shorter ones to fit 80 columns.
+    Row labels get their template's 1-based number in `template_order`, headers their
+    column's number."""
+
+    cell: Callable[[CellStat], str] = cell_text
+    pair: Callable[[PairStat], str] = pair_text
+    row_label: Callable[[int, LayoutRow], str] = lambda _, row: row.text
+    run_header: Callable[[int, RunColumn], str] = lambda i, c: f"({i}) {run_header(c)}"
+    paper_header: Callable[[int, PaperColumn], str] = lambda _, p: f"{p.label} (published)"
+    published: bool = True
+    comparisons: bool = True
+
+
+def template_order(report: Report) -> list[str]:
+    """The layout's templates, each once, in the order rows first name them."""
+    return list(dict.fromkeys(row.template for row in report.rows))
+
+
+SHOWN_VERSIONS = ("capbench", "litellm", "pybullet", "python")
+
+
+def versions_text(versions: dict[str, str]) -> str:
+    """`capbench 0.1.0, litellm 1.50.4, ...` from a run's manifest; says when unrecorded."""
+    shown = [f"{name} {versions[name]}" for name in SHOWN_VERSIONS if name in versions]
+    return ", ".join(shown) if shown else "versions: not recorded in the manifest"
+
+
+def main_grid(report: Report, style: GridStyle | None = None) -> Grid:
     """Rows grouped by split in the paper's order, a total per split, then all splits."""
+    style = style or GridStyle()
     number = {c.label: i for i, c in enumerate(report.runs, 1)}
+    papers = report.paper_columns if style.published else ()
+    pairs = report.comparisons if style.comparisons else ()
+    templates = template_order(report)
     headers = (
         "Template",
-        *(f"({i}) {run_header(c)}" for i, c in enumerate(report.runs, 1)),
-        *(f"{c.label} (published)" for c in report.paper_columns),
-        *(f"Δ ({number[c.other]}) − ({number[c.base]})" for c in report.comparisons),
+        *(style.run_header(i, c) for i, c in enumerate(report.runs, 1)),
+        *(style.paper_header(i, p) for i, p in enumerate(papers, 1)),
+        *(f"Δ ({number[c.other]}) − ({number[c.base]})" for c in pairs),
     )
     rows: list[GridRow] = []
     for split in report.splits:
@@ -105,23 +167,24 @@ def main_grid(report: Report) -> Grid:
         rows.append(GridRow("split", (title,) + ("",) * (len(headers) - 1)))
         for row in report.rows_of(split):
             rows.append(GridRow("row", (
-                row.text,
-                *(cell_text(c.cells[row.key]) for c in report.runs),
-                *(published_text(p.values[row.key]) for p in report.paper_columns),
-                *(pair_text(c.cells[row.key]) for c in report.comparisons),
+                style.row_label(templates.index(row.template) + 1, row),
+                *(marked(style.cell(c.cells[row.key]), row.key in c.contaminated)
+                  for c in report.runs),
+                *(published_text(p.values[row.key]) for p in papers),
+                *(style.pair(c.cells[row.key]) for c in pairs),
             ), cell=f"{row.split}/{row.template}"))
-        paper_means = [report.paper_split_mean(p, split) for p in report.paper_columns]
+        paper_means = [report.paper_split_mean(p, split) for p in papers]
         rows.append(GridRow("total", (
             "Total",
-            *(cell_text(c.split_totals[split]) for c in report.runs),
+            *(style.cell(c.split_totals[split]) for c in report.runs),
             *(mean_text(mean, count, len(report.rows_of(split))) for mean, count in paper_means),
-            *(pair_text(c.split_totals[split]) for c in report.comparisons),
+            *(style.pair(c.split_totals[split]) for c in pairs),
         )))
     rows.append(GridRow("overall", (
         "All splits",
-        *(cell_text(c.overall) for c in report.runs),
-        *("" for _ in report.paper_columns),
-        *(pair_text(c.overall) for c in report.comparisons),
+        *(style.cell(c.overall) for c in report.runs),
+        *("" for _ in papers),
+        *(style.pair(c.overall) for c in pairs),
     )))
     return Grid(headers=headers, rows=tuple(rows))
 
@@ -129,7 +192,7 @@ def main_grid(report: Report) -> Grid:
 def summary_grid(report: Report) -> Grid:
     """One line per run: status, outcome counts, LLM usage, cost and time."""
     headers = ("Run", "Status", "Episodes", *OUTCOMES, "LLM calls", "Tokens", "Cost (USD)",
-               "Wall time", "Episode time")
+               "Wall time", "Episode time", "Versions")
     rows = tuple(
         GridRow("row", (
             c.label,
@@ -141,25 +204,73 @@ def summary_grid(report: Report) -> Grid:
             cost_text(c.summary),
             duration_text(c.summary.wall_s),
             duration_text(c.summary.episode_s),
+            versions_text(c.run.versions),
         ))
         for c in report.runs
     )
     return Grid(headers=headers, rows=rows)
 
 
-def footnotes(report: Report) -> tuple[str, ...]:
-    """What a reader needs to read the tables right, including every caveat about a run."""
+def _fraction(k: int, n: int) -> str:
+    return f"{pct(k / n if n else None)} ({k}/{n})"
+
+
+def grading_grid(report: Report) -> Grid:
+    """Per run: strict, lenient and first-attempt success, contamination, and failure kinds.
+
+    Runs are columns and measures are rows, so the grid stays narrow however many kinds.
+    """
+    headers = ("Grading", *(c.label for c in report.runs))
+    rows: list[GridRow] = [
+        GridRow("row", ("success, strict", *(_fraction(c.overall.strict, c.overall.n)
+                                              for c in report.runs))),
+        GridRow("row", ("success, lenient", *(_fraction(c.overall.lenient, c.overall.n)
+                                               for c in report.runs))),
+        GridRow("row", (f"first-attempt success ({report.grading})",
+                        *(_fraction(c.overall.first_attempt, c.overall.n) for c in report.runs))),
+        GridRow("row", ("contaminated cells", *(
+            f"{len(c.contaminated & set(c.cells))}/{len(c.cells)}" for c in report.runs))),
+        GridRow("split", (f"Failure kinds ({report.grading})",) + ("",) * len(report.runs)),
+    ]
+    for kind in FAILURE_KINDS:
+        rows.append(GridRow("row", (FAILURE_KIND_TEXT[kind],
+                                    *(str(c.summary.failure_kinds[kind]) for c in report.runs))))
+        if kind == "code_error":
+            types = dict.fromkeys(t for c in report.runs for t in c.summary.error_types)
+            rows += [GridRow("row", (f"  {t or 'no exception named'}",
+                                     *(str(c.summary.error_types.get(t, 0)) for c in report.runs)))
+                     for t in types]
+    if any(c.summary.unclassified for c in report.runs):
+        rows.append(GridRow("row", ("not classified (version-1 records)",
+                                    *(str(c.summary.unclassified) for c in report.runs))))
+    return Grid(headers=headers, rows=tuple(rows))
+
+
+CELLS_NOTE = (
+    "Cells: success rate (successes/attempts) [95 % Wilson interval, %]." + OUTCOMES_NOTE
+)
+
+
+def published_note(report: Report) -> str:
+    """Where the published columns come from and how their totals are made."""
+    paper = report.paper.name
+    return (f"{PAPER_CITATIONS[paper]}, as printed ({PAPER_EPISODES_PER_CELL[paper]} episodes "
+            "per cell); their totals are row means")
+
+
+def footnotes(report: Report, cells_note: str = CELLS_NOTE) -> tuple[str, ...]:
+    """What a reader needs to read the tables right, including every caveat about a run.
+
+    `cells_note`, the first, says how to read a cell; a renderer with another cell format
+    passes its own."""
     paper = report.paper.name
     notes = [
-        "Cells: success rate (successes/attempts) [95 % Wilson interval, %]. Anything the "
-        "model's code causes counts against the policy: a crash, kill, oversized output or "
-        "exception of its code process, and a provider refusal of a request the code caused (an "
-        "oversized prompt, a 400), end as code_error or timeout with the reason, and "
-        "code_error, rejected and timeout count as failures. llm_error is only a provider or "
-        "transport fault after retries and infra_error only a fault of capbench itself: "
-        "neither is the policy's fault, so they are left out of n and shown as '+k excl.'.",
-        f"Published columns: {PAPER_TITLES[paper]}, as printed "
-        f"({PAPER_EPISODES_PER_CELL[paper]} episodes per cell); their totals are row means.",
+        cells_note,
+        f"Published columns: {published_note(report)}.",
+        f"Strict grading: goal met and nothing else moved over {100 * DISTURBED_XY:g} cm "
+        "(--grading lenient: goal only)." if report.grading == "strict" else
+        "Grading: lenient (the goal holds; objects moved that the instruction did not ask "
+        "for are ignored, as CaP could not check them). The default is strict.",
     ]
     if report.comparisons:
         notes.append("Δ (j) − (i): paired difference in success rate of run j over run i "
@@ -174,9 +285,6 @@ def footnotes(report: Report) -> tuple[str, ...]:
             notes.append(f"{c.label}: {run.state_label} ({run.path}); numbers are not final.")
         if run.torn_last_line:
             notes.append(f"{c.label}: the last line of episodes.jsonl was torn and skipped.")
-        if run.superseded_lines:
-            notes.append(f"{c.label}: {run.superseded_lines} re-run episodes; the last record of "
-                         "each counts.")
         errors = c.summary.outcomes["llm_error"] + c.summary.outcomes["infra_error"]
         if errors:
             notes.append(f"{c.label}: {errors} of {len(run.records)} episodes ended in llm_error "
@@ -189,6 +297,12 @@ def footnotes(report: Report) -> tuple[str, ...]:
                 f"{len(c.outside_layout)} cells outside this layout are not shown "
                 f"(try --paper {other})."
             )
+        if c.contaminated & set(c.cells) and c.run.contamination is not None:
+            found = c.run.contamination
+            notes.append(
+                f"{c.label}: {CONTAMINATED} contaminated: the prompts in use show unseen-split "
+                f"words of these cells, so they are not unseen ({len(found.hits)} hits: "
+                + "; ".join(found.lines(limit=5)) + ").")
         if c.summary.cost_unknown_episodes:
             notes.append(f"{c.label}: some calls had no known price, so the cost is a lower "
                          "bound.")

@@ -1,4 +1,5 @@
-"""Text renderers of a `Report`: a rich table for the terminal, markdown, CSV and JSON.
+"""Text renderers of a `Report`: the terminal report (`report/terminal.py`), markdown, CSV
+and JSON.
 
 Markdown and CSV are meant to be pasted (into a paper draft, a spreadsheet) as they are;
 JSON carries every number unrounded for scripts.
@@ -11,56 +12,23 @@ import io
 from typing import Any
 
 from rich.console import Console, Group
-from rich.table import Table
-from rich.text import Text
 
-from capbench.report.grid import Grid, footnotes, main_grid, summary_grid
-from capbench.report.paper import PAPER_TITLES, SPLIT_TITLES
+from capbench.report.grid import Grid, footnotes, grading_grid, main_grid, summary_grid
+from capbench.report.paper import SPLIT_TITLES
 from capbench.report.tables import CellStat, PairStat, Report, RunColumn
-
-_ROW_STYLES = {"split": "bold cyan", "row": "", "total": "bold", "overall": "bold magenta"}
-
-
-def _rich_cell(text: str, split_interval: bool) -> Text:
-    """Plain text, not markup (cells hold brackets); the interval on its own line, dimmed."""
-    rate, bracket, rest = text.partition(" [")
-    if not bracket or not split_interval:
-        return Text(text)
-    return Text.assemble(rate, "\n", (f"[{rest}", "dim"))
+from capbench.report.terminal import render_terminal
 
 
-def _rich_grid(grid: Grid, title: str, split_interval: bool) -> Table:
-    table = Table(title=title, show_lines=False, header_style="bold")
-    for i, header in enumerate(grid.headers):
-        table.add_column(Text(header), overflow="fold", justify="left" if i == 0 else "right")
-    for row in grid.rows:
-        table.add_row(*(_rich_cell(cell, split_interval) for cell in row.cells),
-                      style=_ROW_STYLES[row.kind],
-                      end_section=row.kind in ("total", "overall"))
-    return table
-
-
-def to_rich(report: Report, *, split_interval: bool = True) -> Group:
-    """The tables and footnotes as rich renderables, for `Console.print`.
-
-    `split_interval` puts each interval under its rate, which keeps columns narrow enough
-    for a terminal.
-    """
-    notes = Text("\n".join(f"{i}. {note}" for i, note in enumerate(footnotes(report), 1)),
-                 style="dim")
-    return Group(
-        _rich_grid(main_grid(report),
-                   f"Success by template, in the layout of {PAPER_TITLES[report.paper.name]}",
-                   split_interval),
-        _rich_grid(summary_grid(report), "Runs", split_interval),
-        notes,
-    )
+def to_rich(report: Report, width: int = 80) -> Group:
+    """The report as rich renderables for a terminal `width` columns wide."""
+    return render_terminal(report, width)
 
 
 def to_text(report: Report, width: int = 1000) -> str:
-    """The terminal table as plain text, unwrapped (what `--format table --output` writes)."""
+    """The terminal report as plain text; by default unwrapped (what `--format table
+    --output` writes)."""
     console = Console(file=io.StringIO(), width=width, color_system=None, record=True)
-    console.print(to_rich(report, split_interval=False))
+    console.print(render_terminal(report, width))
     return console.export_text()
 
 
@@ -84,6 +52,7 @@ def _md_grid(grid: Grid) -> list[str]:
 def to_markdown(report: Report) -> str:
     """Both tables and the footnotes, as GitHub-flavoured markdown."""
     lines = _md_grid(main_grid(report)) + [""] + _md_grid(summary_grid(report)) + [""]
+    lines += _md_grid(grading_grid(report)) + [""]
     lines += [f"{i}. {note}" for i, note in enumerate(footnotes(report), 1)]
     return "\n".join(lines) + "\n"
 
@@ -92,9 +61,16 @@ def _num(value: float | None, digits: int = 4) -> str:
     return "" if value is None else f"{value:.{digits}f}"
 
 
-def _stat_fields(stat: CellStat) -> list[str]:
+def _stat_fields(stat: CellStat, contaminated: bool = False) -> list[str]:
     return [_num(None if stat.rate is None else 100 * stat.rate, 1), str(stat.successes),
-            str(stat.n), _num(stat.ci_low), _num(stat.ci_high), str(stat.excluded)]
+            str(stat.n), _num(stat.ci_low), _num(stat.ci_high), str(stat.excluded),
+            str(stat.strict), str(stat.lenient), str(stat.first_attempt),
+            "yes" if contaminated else ""]
+
+
+_STAT_COLUMNS = ("success %", "successes", "n", "ci95 low", "ci95 high", "excluded",
+                 "strict successes", "lenient successes", "first-attempt successes",
+                 "contaminated")
 
 
 def _pair_fields(stat: PairStat) -> list[str]:
@@ -106,8 +82,7 @@ def to_csv(report: Report) -> str:
     """One line per template (and per split total), one group of columns per run."""
     header = ["split", "template", "text"]
     for c in report.runs:
-        header += [f"{c.label} {field}" for field in
-                   ("success %", "successes", "n", "ci95 low", "ci95 high", "excluded")]
+        header += [f"{c.label} {field}" for field in _STAT_COLUMNS]
     header += [f"{p.label} (published) %" for p in report.paper_columns]
     for c in report.comparisons:
         header += [f"{c.other} vs {c.base} {field}" for field in ("diff pts", "p", "pairs")]
@@ -118,7 +93,7 @@ def to_csv(report: Report) -> str:
         for row in report.rows_of(split):
             line = [split, row.template, row.text]
             for c in report.runs:
-                line += _stat_fields(c.cells[row.key])
+                line += _stat_fields(c.cells[row.key], row.key in c.contaminated)
             line += [_num(p.values[row.key], 1) for p in report.paper_columns]
             for comparison in report.comparisons:
                 line += _pair_fields(comparison.cells[row.key])
@@ -133,10 +108,16 @@ def to_csv(report: Report) -> str:
     return out.getvalue()
 
 
-def _cell_json(split: str, template: str, stat: CellStat) -> dict[str, Any]:
-    return {"split": split, "template": template, "n": stat.n, "successes": stat.successes,
+def _cell_json(split: str, template: str, stat: CellStat,
+               contaminated: bool | None = None) -> dict[str, Any]:
+    """A cell (or a total): `successes` under the report's grading, and both gradings."""
+    data = {"split": split, "template": template, "n": stat.n, "successes": stat.successes,
             "success_rate": stat.rate, "ci_low": stat.ci_low, "ci_high": stat.ci_high,
-            "excluded": stat.excluded}
+            "excluded": stat.excluded, "strict_successes": stat.strict,
+            "lenient_successes": stat.lenient, "first_attempt_successes": stat.first_attempt}
+    if contaminated is not None:
+        data["contaminated"] = contaminated
+    return data
 
 
 def _pair_json(stat: PairStat) -> dict[str, Any]:
@@ -152,10 +133,15 @@ def _run_json(report: Report, c: RunColumn) -> dict[str, Any]:
         "model": run.model, "backend": run.backend, "status": run.status,
         "complete": run.complete, "planned": run.planned, "limit": run.limit,
         "episodes": len(run.records),
-        "cells": [_cell_json(row.split, row.template, c.cells[row.key]) for row in report.rows],
+        "cells": [_cell_json(row.split, row.template, c.cells[row.key], row.key in c.contaminated)
+                  for row in report.rows],
         "totals": [_cell_json(split, "total", c.split_totals[split]) for split in report.splits],
         "overall": _cell_json("all", "total", c.overall),
         "outcomes": dict(summary.outcomes),
+        "failure_kinds": dict(summary.failure_kinds),
+        "error_types": dict(summary.error_types),
+        "unclassified_failures": summary.unclassified,
+        "contamination": None if run.contamination is None else run.contamination.model_dump(),
         "llm_calls": summary.llm_calls,
         "tokens": summary.tokens,
         "prompt_tokens": summary.prompt_tokens,
@@ -163,6 +149,7 @@ def _run_json(report: Report, c: RunColumn) -> dict[str, Any]:
         "cost_usd": summary.cost_usd,
         "cost_complete": summary.cost_unknown_episodes == 0,
         "replayed_calls": summary.replayed_calls,
+        "versions": dict(run.versions),
         "wall_s": summary.wall_s,
         "episode_s": summary.episode_s,
         "outside_layout": [{"split": s, "template": t, "episodes": k}
@@ -174,6 +161,7 @@ def to_json(report: Report) -> dict[str, Any]:
     """The report as plain data (`runs`, `paper`, `comparisons`, `footnotes`)."""
     return {
         "layout": report.paper.name,
+        "grading": report.grading,
         "runs": [_run_json(report, c) for c in report.runs],
         "paper": [
             {"column": p.column, "label": p.label, "published": True,

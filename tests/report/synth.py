@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import zlib
+from collections import Counter
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -19,6 +20,7 @@ from capbench.record import (
     Usage,
 )
 from capbench.report.paper import load_paper
+from capbench.rundir import Manifest, write_manifest
 
 FIG2_CELLS = [row.key for row in load_paper("fig2").rows]
 TABLE6_CELLS = [row.key for row in load_paper("table6").rows]
@@ -75,9 +77,14 @@ def outcomes_for(cells: Sequence[tuple[str, str]], per_cell: int, seed: int,
     return result
 
 
+SYNTH_VERSIONS = {"python": "3.11.7", "capbench": "0.1.0", "pybullet": "3.2.7",
+                  "litellm": "1.50.4"}
+
+
 def write_run(directory: Path, records: Sequence[EpisodeRecord], *, name: str, strategy: str,
               model: str, status: str | None = "complete", planned: int | None = None,
-              extra_lines: Sequence[str] = ()) -> Path:
+              extra_lines: Sequence[str] = (),
+              versions: dict[str, str] | None = None) -> Path:
     directory.mkdir(parents=True, exist_ok=True)
     lines = [r.model_dump_json() for r in records] + list(extra_lines)
     (directory / "episodes.jsonl").write_text("\n".join(lines) + "\n", encoding="utf-8")
@@ -85,9 +92,37 @@ def write_run(directory: Path, records: Sequence[EpisodeRecord], *, name: str, s
               "llm": {"model": model, "backend": "scripted"}}
     (directory / "config.resolved.yaml").write_text(yaml.safe_dump(config), encoding="utf-8")
     if status is not None:
-        manifest = {"status": status, "started": "2026-12-14T10:00:00+00:00",
-                    "ended": "2026-12-14T10:02:05+00:00" if status != "running" else None,
-                    "planned": planned if planned is not None else len(records),
-                    "counts": {"done": len(records)}}
-        (directory / "manifest.json").write_text(json.dumps(manifest), encoding="utf-8")
+        manifest = Manifest(
+            name=name, status=status,  # type: ignore[arg-type]
+            planned=planned if planned is not None else len(records), done=len(records),
+            counts={}, cost_usd=None, started="2026-12-14T10:00:00+00:00",
+            ended="2026-12-14T10:02:05+00:00" if status != "running" else None,
+            versions=versions if versions is not None else SYNTH_VERSIONS,
+        )
+        write_manifest(directory, manifest)
     return directory
+
+
+NOT_POLICY = {"llm_error", "infra_error"}
+
+
+def direct_counts(run_dir: Path) -> dict[str, dict]:
+    """Count straight from the JSON lines: last line per id, errors out of n."""
+    by_id = {}
+    for line in (run_dir / "episodes.jsonl").read_text().splitlines():
+        try:
+            data = json.loads(line)
+        except json.JSONDecodeError:
+            continue
+        by_id[data["id"]] = data
+    cells: dict[tuple[str, str], list[int]] = {}
+    for data in by_id.values():
+        n_k = cells.setdefault((data["split"], data["template"]), [0, 0])
+        if data["outcome"] not in NOT_POLICY:
+            n_k[0] += 1
+            n_k[1] += data["outcome"] == "success"
+    return {"cells": cells, "by_id": by_id,
+            "outcomes": Counter(d["outcome"] for d in by_id.values()),
+            "tokens": sum(d["usage"]["prompt_tokens"] + d["usage"]["completion_tokens"]
+                          for d in by_id.values()),
+            "cost": sum(d["usage"]["cost_usd"] or 0.0 for d in by_id.values())}
