@@ -27,8 +27,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "llm"))
 from llm_fakes import FakeOpenAI, Reply, chat_body, error_body, fake_openai  # noqa: E402
 
 from capbench.llm.base import CallKey, LLMRequest  # noqa: E402
-from capbench.llm.scripted import ScriptedBackend  # noqa: E402
 from capbench.record import EpisodeRecord  # noqa: E402
+from capbench.standin import ScriptedBackend  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[2]
 PLANTED_KEY = "sk-capbench-HOSTILE-PLANTED-0123456789"
