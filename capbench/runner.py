@@ -66,6 +66,7 @@ def run(
     previous = rundir.read_manifest(directory) if resume else None
     gateway = gateway_plan(config, previous)
     if gateway is not None:
+        gateway.warm_up()
         gateway.budget()  # an unpriced model under a budget: refuse before anything runs
         preflight(config)
     records = _prepare(directory, config, resume=resume, retry_errors=retry_errors)

@@ -1,8 +1,9 @@
-"""`capbench bench`: measured speed figures. `bench sim` times the simulator."""
+"""`capbench bench`: measured speed figures: the simulator, the runner, the LLM path."""
 
 from __future__ import annotations
 
 import json
+import os
 import tempfile
 from dataclasses import asdict
 from pathlib import Path
@@ -82,6 +83,42 @@ def run(
                       "every worker was up (excluded from ep/s); cores: the workers' CPU s / "
                       "wall s (below the worker count, other load took the CPU); load: 1-min "
                       "load average at the start.", highlight=False)
+
+    run_cli(go)
+
+
+@bench_app.command("llm")
+def llm(
+    latency: Annotated[float, typer.Option(min=0.01, help="Fake provider latency, s.")] = 1.0,
+    in_flight: Annotated[
+        list[int] | None, typer.Option("--in-flight", min=1, help="Levels to run (repeatable).")
+    ] = None,
+    workers: Annotated[int, typer.Option(min=1, help="Simulator processes.")] = 2,
+) -> None:
+    """Latency-bound throughput: one-call cot episodes against a local fake provider."""
+
+    def go() -> None:
+        from capbench.llmbench import bench
+
+        levels = in_flight or [1, 16, 64]
+        results = bench(levels, workers, latency)
+        table = Table(title=f"one-call cot episodes, fake provider at {latency:g} s latency, "
+                            f"{workers} workers")
+        for column in ("in flight", "episodes", "ep/s", "ideal", "ratio", "first s", "wall s",
+                       "peak RSS GB", "CPU s/ep"):
+            table.add_column(column, justify="right")
+        for r in results:
+            table.add_row(str(r.in_flight), str(r.episodes), f"{r.steady_per_s:.2f}",
+                          f"{r.ideal_per_s:.2f}", f"{r.steady_per_s / r.ideal_per_s:.2f}",
+                          f"{r.first_s:.1f}", f"{r.wall_s:.1f}", f"{r.peak_rss_bytes / 1e9:.2f}",
+                          f"{r.cpu_per_episode_s:.3f}")
+        console.print(table)
+        console.print(
+            "ep/s: steady state (after the first in-flight episodes finished); ideal: in flight "
+            "/ latency; first s: start of the run to its first finished episode; peak RSS: the "
+            "runner and its workers together (not the fake provider); CPU s/ep: their CPU "
+            f"seconds per episode (with {os.cpu_count()} cores the CPU caps ep/s near "
+            "cores / CPU s/ep).", highlight=False)
 
     run_cli(go)
 

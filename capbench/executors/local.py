@@ -78,8 +78,9 @@ class LocalExecutor:
         self._gateway = gateway
         execution = config.execution
         self._limit_s = execution.episode_time_limit_s
-        self._workers = execution.workers
-        self._slots = slots_per_worker(execution.workers, execution.in_flight_episodes)
+        self._in_flight = execution.in_flight_episodes
+        self._workers = min(execution.workers, self._in_flight)
+        self._slots = slots_per_worker(self._workers, self._in_flight)
         mb = execution.memory_limit_mb
         self._memory_bytes = None if mb is None else mb * 1024 * 1024
         self._spawned = 0
@@ -138,9 +139,10 @@ class LocalExecutor:
 
     def _dispatch(self, workers: list[_Worker], pending: deque[EpisodeKey],
                   sink: ResultSink) -> None:
-        for worker in workers:
+        running = sum(len(w.running) for w in workers)
+        for worker in sorted(workers, key=lambda w: len(w.running)):  # spread the load
             while (worker.ready and not worker.draining and pending and not sink.stopped
-                   and len(worker.running) < self._slots):
+                   and len(worker.running) < self._slots and running < self._in_flight):
                 key = pending.popleft()
                 try:
                     worker.conn.send(key)
@@ -148,6 +150,7 @@ class LocalExecutor:
                     pending.appendleft(key)
                     break
                 worker.running[key.id] = (key, time.monotonic() + self._limit_s)
+                running += 1
 
     def _collect(
         self, workers: list[_Worker], pending: deque[EpisodeKey], sink: ResultSink

@@ -143,6 +143,14 @@ class GatewayPlan:
                   else dict.fromkeys(models, Price(0.0, 0.0)))
         return Budget(self.max_cost_usd, prices)
 
+    def warm_up(self) -> None:
+        """Start importing litellm in the background (seconds of CPU), so that it overlaps
+        the workers' start-up instead of delaying the first call."""
+        if self.spec.kind == "litellm":
+            from capbench.llm.litellm_backend import import_litellm
+
+            threading.Thread(target=import_litellm, name="import-litellm", daemon=True).start()
+
     def build(self) -> Gateway:
         from capbench.llm import build_backend
 

@@ -36,10 +36,16 @@ _QUIET_LOGGERS = (
 _LITELLM_PREFIX = re.compile(r"^litellm\.\w+:\s*(?:\w+:\s*)?(?:\w+(?:Exception|Error)\s*-\s*)?")
 
 _litellm: ModuleType | None = None
+_import_lock = threading.Lock()
 
 
 def import_litellm() -> ModuleType:
-    """litellm, imported once, offline-safe and quiet."""
+    """litellm, imported once (thread-safe), offline-safe and quiet."""
+    with _import_lock:
+        return _litellm or _import()
+
+
+def _import() -> ModuleType:
     global _litellm
     if _litellm is None:
         os.environ.setdefault("LITELLM_LOCAL_MODEL_COST_MAP", "True")

@@ -1,0 +1,192 @@
+"""`capbench bench llm`: how a latency-bound run scales with episodes in flight.
+
+A local fake provider (`capbench.fake_provider`, its own process, 127.0.0.1) answers
+every call after a set latency. For each in-flight level, `cot` episodes (one call each,
+no robot action) run through the real runner, gateway and litellm. Figures:
+
+- steady-state episodes/s: episodes finished after the first `in_flight` of them, over the
+  time they took (start-up and the first wave excluded), beside the ideal in-flight ÷
+  latency;
+- the time from the start of the run to its first finished episode;
+- peak resident memory of all capbench processes together (the runner and its workers;
+  not the fake provider), sampled every 0.25 s from /proc;
+- CPU seconds per episode of those processes: with C cores, C ÷ that is the ceiling the
+  CPU puts on episodes/s, whatever the latency.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+from capbench.config import parse_config
+from capbench.runner import run
+
+_SAMPLE_S = 0.25
+_PAGE = os.sysconf("SC_PAGE_SIZE")
+_TICKS = os.sysconf("SC_CLK_TCK")
+
+
+@dataclass(frozen=True)
+class LLMBench:
+    in_flight: int
+    workers: int
+    episodes: int
+    latency_s: float
+    steady_per_s: float
+    first_s: float
+    wall_s: float
+    peak_rss_bytes: int
+    cpu_s: float
+
+    @property
+    def ideal_per_s(self) -> float:
+        return self.in_flight / self.latency_s
+
+    @property
+    def cpu_per_episode_s(self) -> float:
+        return self.cpu_s / max(self.episodes, 1)
+
+
+@contextlib.contextmanager
+def fake_provider(latency_s: float) -> Iterator[str]:
+    """Start the fake provider; yields its api_base. Always stopped on the way out."""
+    process = subprocess.Popen([sys.executable, "-m", "capbench.fake_provider", str(latency_s)],
+                               stdout=subprocess.PIPE, text=True)
+    try:
+        assert process.stdout is not None
+        port = int(process.stdout.readline())
+        yield f"http://127.0.0.1:{port}/v1"
+    finally:
+        process.kill()
+        process.wait()
+
+
+def _tree(root: int, skip: int) -> list[int]:
+    """`root` and its descendants, without `skip` and its own."""
+    children: dict[int, list[int]] = {}
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            with contextlib.suppress(OSError, IndexError, ValueError):
+                stat = Path(f"/proc/{entry}/stat").read_text()
+                ppid = int(stat.rsplit(")", 1)[1].split()[1])
+                children.setdefault(ppid, []).append(int(entry))
+    found, todo = [], [root]
+    while todo:
+        pid = todo.pop()
+        if pid == skip:
+            continue
+        found.append(pid)
+        todo.extend(children.get(pid, []))
+    return found
+
+
+def _rss_and_cpu(pids: list[int]) -> tuple[int, dict[int, float]]:
+    rss, cpu = 0, {}
+    for pid in pids:
+        with contextlib.suppress(OSError, IndexError, ValueError):
+            rss += int(Path(f"/proc/{pid}/statm").read_text().split()[1]) * _PAGE
+            fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+            cpu[pid] = (int(fields[11]) + int(fields[12])) / _TICKS
+    return rss, cpu
+
+
+class _Watch:
+    """Samples finished episodes (lines of episodes.jsonl), memory and CPU of the tree."""
+
+    def __init__(self, episodes: Path, skip_pid: int) -> None:
+        self.episodes = episodes
+        self.skip_pid = skip_pid
+        self.times: list[float] = []
+        self.peak_rss = 0
+        self.cpu: dict[int, float] = {}
+        self.own_cpu_s = 0.0  # the watch's own CPU, not the run's
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._loop, daemon=True)
+
+    def _loop(self) -> None:
+        last_sample, offset = 0.0, 0
+        while not self._stop.wait(0.01):
+            now = time.monotonic()
+            with contextlib.suppress(OSError), self.episodes.open("rb") as handle:
+                handle.seek(offset)
+                new = handle.read()
+                offset += len(new)
+                self.times.extend([now] * new.count(b"\n"))
+            if now - last_sample >= _SAMPLE_S:
+                last_sample = now
+                rss, cpu = _rss_and_cpu(_tree(os.getpid(), self.skip_pid))
+                self.peak_rss = max(self.peak_rss, rss)
+                self.cpu.update(cpu)  # dead workers keep their last reading
+        self.own_cpu_s = time.thread_time()
+
+    def __enter__(self) -> _Watch:
+        self._thread.start()
+        return self
+
+    def __exit__(self, *_: object) -> None:
+        self._stop.set()
+        self._thread.join()
+
+
+def measure(api_base: str, provider_pid: int, in_flight: int, workers: int, latency_s: float,
+            directory: Path, waves: int = 4) -> LLMBench:
+    """One run of `waves * in_flight` one-call episodes (at least 8) at `in_flight`."""
+    episodes = max(8, waves * in_flight)
+    config = parse_config({
+        "name": f"bench_llm_{in_flight}",
+        "strategy": {"name": "cot"},
+        "llm": {"backend": "litellm", "model": "openai/bench-fake", "api_base": api_base,
+                "prices": {"openai/bench-fake": {"prompt": 0.0, "completion": 0.0}}},
+        "tasks": {"suite": "table6", "episodes_per_cell": -(-episodes // 22)},
+        "execution": {"workers": workers, "in_flight": in_flight},
+        "output": {"dir": str(directory)},
+    })
+    from capbench import rundir
+
+    start = time.monotonic()
+    cpu_before = os.times()
+    with _Watch(directory / rundir.EPISODES_FILE, provider_pid) as watch:
+        summary = run(config, limit=episodes, progress=False)
+    cpu_after = os.times()
+    own_cpu = ((cpu_after.user - cpu_before.user) + (cpu_after.system - cpu_before.system)
+               - watch.own_cpu_s)
+    workers_cpu = sum(c for pid, c in watch.cpu.items() if pid != os.getpid())
+    times = watch.times
+    wave_end = times[min(in_flight, len(times)) - 1]
+    later = len(times) - min(in_flight, len(times))
+    steady = later / max(times[-1] - wave_end, 1e-9) if later else 0.0
+    return LLMBench(
+        in_flight=in_flight, workers=workers, episodes=summary.manifest.done,
+        latency_s=latency_s, steady_per_s=steady, first_s=times[0] - start,
+        wall_s=time.monotonic() - start, peak_rss_bytes=watch.peak_rss,
+        cpu_s=own_cpu + workers_cpu,
+    )
+
+
+def bench(levels: list[int], workers: int, latency_s: float) -> list[LLMBench]:
+    results = []
+    with fake_provider(latency_s) as api_base, \
+            tempfile.TemporaryDirectory(prefix="capbench-bench-llm-") as tmp:
+        provider_pid = _provider_pid()
+        for level in levels:
+            results.append(measure(api_base, provider_pid, level, workers, latency_s,
+                                   Path(tmp) / f"f{level}"))
+    return results
+
+
+def _provider_pid() -> int:
+    """The fake provider: this process's child running capbench.fake_provider."""
+    for pid in _tree(os.getpid(), -1):
+        with contextlib.suppress(OSError):
+            if b"capbench.fake_provider" in Path(f"/proc/{pid}/cmdline").read_bytes():
+                return pid
+    return -1
