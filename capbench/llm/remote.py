@@ -22,6 +22,7 @@ import shutil
 import tempfile
 import threading
 from dataclasses import dataclass
+from multiprocessing import AuthenticationError
 from multiprocessing.connection import Client, Connection, Listener
 from pathlib import Path
 from typing import Any
@@ -69,7 +70,7 @@ class GatewayServer:
         while not self._closed:
             try:
                 conn = self._listener.accept()
-            except (OSError, EOFError):  # closed, or a client that failed the key check
+            except (OSError, EOFError, AuthenticationError):  # closed, or a wrong key
                 continue
             with self._lock:
                 if self._closed:
@@ -132,7 +133,7 @@ class GatewayClient:
         if conn is None:
             try:
                 conn = Client(self.address.path, family="AF_UNIX", authkey=self.address.authkey)
-            except OSError as exc:
+            except (OSError, EOFError, AuthenticationError) as exc:
                 raise LLMError(f"cannot reach the run's LLM gateway: {exc}") from None
             self._local.conn = conn
         return conn

@@ -1,4 +1,4 @@
-"""Test fakes for the LLM layer: an OpenAI-compatible HTTP server and a counting backend.
+"""Test fakes for the LLM layer: an OpenAI-compatible HTTP server, backends, a probing runner.
 
 The server runs on 127.0.0.1 in a thread, for real-HTTP tests of the litellm backend. Each
 test scripts the replies (`Reply`) the server gives to successive requests; once the
@@ -9,15 +9,21 @@ arrival times) so tests can assert what was sent and how long retries waited.
 from __future__ import annotations
 
 import json
+import os
+import sys
 import threading
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
+from pathlib import Path
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from typing import Any
 
+from capbench.episode import EpisodeKey, EpisodeRunner
 from capbench.llm.base import CallKey, LLMRequest, LLMResponse, Usage
+from capbench.llm.scripted import ScriptedBackend
+from capbench.record import EpisodeRecord
 
 
 @dataclass(frozen=True)
@@ -175,3 +181,34 @@ def user_request(text: str, *, system: str = "You write robot code.", **params: 
     """A two-message chat request."""
     messages = [{"role": "system", "content": system}, {"role": "user", "content": text}]
     return LLMRequest(model=params.pop("model", "echo-1"), messages=messages, **params)
+
+
+def answer_as_scripted_model(body: dict[str, Any]) -> Reply:
+    """The scripted stand-in's answer to an OpenAI chat-completions request body."""
+    request = LLMRequest(model=body["model"], messages=body["messages"], tools=body.get("tools"))
+    answer = ScriptedBackend().complete(request, CallKey("served", 0))
+    tool_calls = [{"id": call.id, "type": "function",
+                   "function": {"name": call.name, "arguments": call.arguments}}
+                  for call in answer.tool_calls] or None
+    return Reply(body=chat_body(answer.content, tool_calls=tool_calls, model=body["model"],
+                                prompt_tokens=answer.usage.prompt_tokens,
+                                completion_tokens=answer.usage.completion_tokens))
+
+
+PROBE_DIR_VAR = "CAPBENCH_TEST_PROBE_DIR"
+PROBED_PACKAGES = ("litellm", "openai", "httpx")
+
+
+class ProbingRunner(EpisodeRunner):
+    """`EpisodeRunner` that notes, per worker process, which provider clients it imported.
+
+    It writes `<pid>.json` into the directory named by `CAPBENCH_TEST_PROBE_DIR` (a
+    CAPBENCH_ variable, so it survives the workers' scrubbed environment).
+    """
+
+    def __call__(self, key: EpisodeKey) -> EpisodeRecord:
+        record = super().__call__(key)
+        loaded = sorted({m.split(".")[0] for m in sys.modules} & set(PROBED_PACKAGES))
+        probe = Path(os.environ[PROBE_DIR_VAR]) / f"{os.getpid()}.json"
+        probe.write_text(json.dumps({"modules": loaded}), encoding="utf-8")
+        return record

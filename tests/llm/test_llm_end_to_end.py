@@ -12,28 +12,13 @@ from __future__ import annotations
 import os
 import subprocess
 from pathlib import Path
-from typing import Any
 
 import pytest
-from llm_fakes import Reply, chat_body, fake_openai
+from llm_fakes import answer_as_scripted_model, fake_openai
 
-from capbench.llm.base import CallKey, LLMRequest
-from capbench.llm.scripted import ScriptedBackend
 from capbench.record import EpisodeRecord
 
 REPO = Path(__file__).resolve().parents[2]
-
-
-def answer_as_scripted_model(body: dict[str, Any]) -> Reply:
-    """The scripted stand-in's answer to an OpenAI chat-completions request body."""
-    request = LLMRequest(model=body["model"], messages=body["messages"], tools=body.get("tools"))
-    answer = ScriptedBackend().complete(request, CallKey("served", 0))
-    tool_calls = [{"id": call.id, "type": "function",
-                   "function": {"name": call.name, "arguments": call.arguments}}
-                  for call in answer.tool_calls] or None
-    return Reply(body=chat_body(answer.content, tool_calls=tool_calls, model=body["model"],
-                                prompt_tokens=answer.usage.prompt_tokens,
-                                completion_tokens=answer.usage.completion_tokens))
 
 
 def run_cli(*args: str) -> subprocess.CompletedProcess[str]:
