@@ -3,8 +3,9 @@
 `FakeRunner` runs in real worker processes (it is imported there by name, so it lives in
 this module, not in a test file) and misbehaves on request: the episode ids listed in the
 `CAPBENCH_FAKE_BEHAVIOUR` environment variable (JSON, inherited by spawned workers, and not
-part of the config so a resumed run sees the same config) hang, crash their worker or
-raise, so timeouts and deaths can be provoked on purpose. Every other episode gets a
+part of the config so a resumed run sees the same config) hang, run slowly (1 s), crash
+their worker or raise, so timeouts and deaths can be provoked on purpose. Every other
+episode gets a
 deterministic outcome from its index.
 """
 
@@ -74,6 +75,8 @@ class FakeRunner:
         action = self._behaviour.get(key.id)
         if action == "hang":
             time.sleep(600)
+        elif action == "slow":
+            time.sleep(1.0)
         elif action == "crash":
             os._exit(3)
         elif action == "raise":

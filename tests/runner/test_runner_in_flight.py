@@ -1,0 +1,103 @@
+"""Several episodes per worker: timeouts spare siblings, outcomes do not depend on in-flight,
+and workers start without the provider's key."""
+
+from __future__ import annotations
+
+import os
+import threading
+import time
+from pathlib import Path
+
+import pytest
+from runner_fakes import BEHAVIOUR_VAR, FakeRunner, base_config, behaviour_env, fake_config
+
+from capbench import rundir, runner
+from capbench.config import parse_config
+from capbench.episode import plan_episodes
+from capbench.executors import local
+
+PLANTED = "sk-capbench-PLANTED-worker-env-0123456789"
+
+
+def by_id(directory: Path) -> dict:
+    return {r.id: r for r in rundir.read_records(directory / rundir.EPISODES_FILE)[0]}
+
+
+def test_a_timeout_spares_the_episodes_beside_it(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # One worker, three slots: the hung episode holds one; the other two run 1 s episodes in
+    # pairs (dispatched at about 0, 1 and 2 s), so the third pair is mid-run when the hung
+    # episode passes its 2.5 s limit. Killing the worker then would lose that pair.
+    raw = base_config(tmp_path, tasks={"episodes_per_cell": 2},
+                      execution={"workers": 1, "in_flight": 3, "episode_time_limit_s": 2.5})
+    config = parse_config(raw)
+    plan = plan_episodes(config)
+    hung, slow = plan[0].id, [ep.id for ep in plan[1:]]
+    monkeypatch.setenv(BEHAVIOUR_VAR, behaviour_env({hung: "hang", **dict.fromkeys(slow,
+                                                                                  "slow")}))
+    summary = runner.run(config, progress=False, factory=FakeRunner)
+    records = by_id(config.output_dir)
+    assert len(records) == len(plan) and summary.manifest.status == "complete"
+    assert records[hung].outcome == "timeout" and records[hung].worker == "local-0"
+    assert all(records[i].outcome != "infra_error" for i in slow)
+    assert all(records[i].reason == "fake" for i in slow)  # every sibling ran to its end
+    # The pairs running at the deadline finished on the hung episode's worker.
+    assert sum(records[i].worker == "local-0" for i in slow) >= 6
+    assert summary.stats.wall_s < 60
+
+
+@pytest.mark.slow
+def test_outcomes_do_not_depend_on_workers_or_episodes_in_flight(tmp_path: Path) -> None:
+    """cot on the scripted stand-in through the gateway: threads change nothing."""
+    outcomes = []
+    for workers, in_flight in ((1, 1), (2, 6), (1, 6)):
+        raw = base_config(tmp_path / f"w{workers}f{in_flight}",
+                          strategy={"name": "cot"},
+                          llm={"backend": "scripted", "model": "scripted"},
+                          execution={"workers": workers, "in_flight": in_flight})
+        config = parse_config(raw)
+        runner.run(config, progress=False)
+        outcomes.append({i: (r.outcome, r.sim_steps, r.code, r.final_state)
+                         for i, r in by_id(config.output_dir).items()})
+    assert outcomes[0] == outcomes[1] == outcomes[2] and len(outcomes[0]) == 6
+    assert all(outcome == "success" for outcome, *_ in outcomes[0].values())
+
+
+def live_worker_environ(stop: threading.Event, found: dict[int, bytes]) -> None:
+    while not stop.wait(0.05):
+        for entry in os.listdir("/proc"):
+            if not entry.isdigit() or int(entry) in found:
+                continue
+            try:
+                if b"capbench.executors.worker" in Path(f"/proc/{entry}/cmdline").read_bytes():
+                    found[int(entry)] = Path(f"/proc/{entry}/environ").read_bytes()
+            except OSError:
+                continue
+
+
+@pytest.mark.parametrize("scrubbed", [True, False])
+def test_workers_start_without_provider_variables(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, scrubbed: bool
+) -> None:
+    monkeypatch.setenv("OPENAI_API_KEY", PLANTED)
+    monkeypatch.setenv("ANTHROPIC_BASE_URL", "https://example.invalid")
+    if not scrubbed:  # the attack without the layer: the key is there for the taking
+        monkeypatch.setattr(local, "worker_environment", lambda: dict(os.environ))
+    config = fake_config(tmp_path, workers=2, episode_time_limit_s=2.0)
+    monkeypatch.setenv(BEHAVIOUR_VAR, behaviour_env({plan_episodes(config)[0].id: "hang"}))
+    stop, found = threading.Event(), {}
+    watcher = threading.Thread(target=live_worker_environ, args=(stop, found))
+    watcher.start()
+    try:
+        runner.run(config, progress=False, factory=FakeRunner)
+        time.sleep(0.1)
+    finally:
+        stop.set()
+        watcher.join()
+    assert found, "no live worker was seen"
+    for environ in found.values():
+        names = {entry.split(b"=", 1)[0] for entry in environ.split(b"\0") if entry}
+        assert (PLANTED.encode() in environ) is not scrubbed
+        assert (b"ANTHROPIC_BASE_URL" in names) is not scrubbed
+        assert BEHAVIOUR_VAR.encode() in names and b"PATH" in names
