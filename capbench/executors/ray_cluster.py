@@ -1,45 +1,45 @@
-"""Episodes as Ray tasks, for runs that outgrow one machine (`execution.executor: ray`).
+"""Episodes on Ray, for runs that outgrow one machine (`execution.executor: ray`).
 
-`ray.init(address=...)` joins an existing cluster (or starts a local instance when the
-address is "local"); at most `execution.workers` tasks are in flight and each finished
-record streams back to the runner's writer as it lands. Every Ray worker process keeps
-one `EpisodeRunner` (one PyBullet client) across the tasks it runs. A task past the time
-limit is cancelled with force (its worker process is killed) and reported as `timeout`; a
-task whose worker died is reported as `infra_error`. The cluster's nodes need capbench
-installed, and any cassette path must be readable on them. `memory_limit_mb` is not
-applied: Ray's workers map shared memory far beyond their real use, so an address-space
-limit would break them; Ray's own memory monitor guards the nodes instead.
+Two kinds of actor. One `_GatewayActor` holds the run's LLM gateway (the key, litellm,
+the concurrency cap, the cassette and the budget): it is the only Ray process given the
+provider's variables, through its own `runtime_env`. `execution.workers` `_EpisodeHost`
+actors (one CPU each) run episodes, several at once in threads (`execution.in_flight`
+in all), each thread with its own `EpisodeRunner`; their model calls go to the gateway
+actor. When this process starts the Ray instance (`ray_address: local`), it starts it
+with the provider variables removed from the environment, so the Ray workers that host
+episodes never inherit them. On an existing cluster the nodes' own environments apply.
+
+A task past the time limit is reported as `timeout` and its host is drained like a local
+worker: no new episodes, then killed and replaced once its other episodes are done. A
+host that dies has its episodes reported as `infra_error`. The cluster's nodes need
+capbench installed, and any cassette path must be readable where the gateway actor runs.
+`memory_limit_mb` is not applied: Ray's workers map shared memory far beyond their real
+use, so an address-space limit would break them; Ray's own memory monitor guards them.
 """
 
 from __future__ import annotations
 
+import contextlib
+import json
+import math
+import os
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 from capbench.episode import EpisodeKey, describe_exception
 from capbench.errors import RunError
 from capbench.executors import ExecutionStats, ResultSink, RunnerFactory
+from capbench.llm.secrets import is_provider_variable
 from capbench.record import EpisodeRecord
 
 if TYPE_CHECKING:
-    from collections.abc import Callable
-
     from capbench.config import RunConfig
+    from capbench.llm.base import CallKey, LLMRequest, LLMResponse
+    from capbench.llm.gateway import GatewayPlan, GatewayStats
 
 _POLL_S = 0.5
-# One runner per Ray worker process, keyed by the run's config (a worker may serve two runs).
-_RUNNERS: dict[str, Callable[[EpisodeKey], EpisodeRecord]] = {}
-
-
-def _run_task(config: RunConfig, factory: RunnerFactory, key: EpisodeKey) -> str:
-    """Body of the Ray task: run one episode on this worker's cached runner."""
-    import os
-
-    cache_key = config.model_dump_json()
-    if cache_key not in _RUNNERS:
-        _RUNNERS[cache_key] = factory(config, f"ray-{os.getpid()}")
-    return _RUNNERS[cache_key](key).model_dump_json()
 
 
 def import_ray() -> Any:
@@ -52,60 +52,187 @@ def import_ray() -> Any:
     return ray
 
 
-class RayExecutor:
-    """Streams episodes through Ray tasks, `execution.workers` in flight at a time."""
+class _GatewayActor:
+    """The run's gateway as a threaded Ray actor."""
 
-    def __init__(self, config: RunConfig, factory: RunnerFactory) -> None:
+    def __init__(self, plan: GatewayPlan) -> None:
+        self.gateway = plan.build()
+
+    def complete(self, message: dict[str, Any]) -> dict[str, Any]:
+        from capbench.llm.remote import answer
+
+        return answer(self.gateway, message)
+
+    def stats(self) -> GatewayStats:
+        return self.gateway.stats()
+
+
+class _RayGatewayClient:
+    """The `LLMBackend` of episodes on Ray: each call is a call of the gateway actor."""
+
+    def __init__(self, actor: Any, name: str) -> None:
+        self.actor = actor
+        self.name = name
+
+    def complete(self, request: LLMRequest, key: CallKey) -> LLMResponse:
+        import ray
+
+        from capbench.errors import LLMError
+        from capbench.llm.remote import decode_reply, request_message
+
+        try:
+            reply = ray.get(self.actor.complete.remote(request_message(request, key)))
+        except ray.exceptions.RayError as exc:
+            raise LLMError(f"the run's LLM gateway actor failed: {exc}") from None
+        return decode_reply(reply)
+
+
+class _EpisodeHost:
+    """Runs episodes in its threads (a threaded actor), one runner per thread."""
+
+    def __init__(self, config: RunConfig, factory: RunnerFactory, gateway: Any,
+                 backend_name: str) -> None:
+        from capbench.executors.worker import EpisodeSlots
+
+        backend = None if gateway is None else _RayGatewayClient(gateway, backend_name)
+        self.slots = EpisodeSlots(config, factory, f"ray-{os.getpid()}", backend)
+
+    def run(self, key: EpisodeKey) -> str:
+        return json.dumps(self.slots.run(key))
+
+
+@dataclass
+class _Host:
+    actor: Any
+    draining: bool = False
+    running: dict[Any, tuple[EpisodeKey, float]] = field(default_factory=dict)
+
+
+@contextlib.contextmanager
+def _without_provider_variables() -> Iterator[dict[str, str]]:
+    """Remove the provider variables from os.environ for a moment; yields what was removed."""
+    removed = {name: value for name, value in os.environ.items() if is_provider_variable(name)}
+    for name in removed:
+        del os.environ[name]
+    try:
+        yield removed
+    finally:
+        os.environ.update(removed)
+
+
+class RayExecutor:
+    """Streams episodes through Ray actors, `execution.in_flight` at a time."""
+
+    def __init__(self, config: RunConfig, factory: RunnerFactory,
+                 gateway: GatewayPlan | None = None) -> None:
         self._config = config
         self._factory = factory
-        self._limit_s = config.execution.episode_time_limit_s
+        self._plan = gateway
+        execution = config.execution
+        self._limit_s = execution.episode_time_limit_s
+        self._in_flight = execution.in_flight_episodes
+        self._hosts = min(execution.workers, self._in_flight)
+        self._slots = math.ceil(self._in_flight / self._hosts)
+        self._stats: GatewayStats | None = None
+        self._gateway: Any = None
+
+    def llm_stats(self) -> GatewayStats | None:
+        if self._gateway is not None:
+            import ray
+
+            with contextlib.suppress(ray.exceptions.RayError):
+                self._stats = ray.get(self._gateway.stats.remote(), timeout=10)
+        return self._stats
 
     def run(self, keys: Sequence[EpisodeKey], sink: ResultSink) -> ExecutionStats:
         ray = import_ray()
         start = time.monotonic()
         address = self._config.execution.ray_address
         started_here = not ray.is_initialized()
-        if started_here:
-            ray.init(
-                address=None if address == "local" else address,
-                include_dashboard=False,
-                log_to_driver=False,
-                configure_logging=False,
-            )
-        task = ray.remote(num_cpus=1, max_retries=0)(_run_task)
-        config_ref = ray.put(self._config)
-        pending = list(reversed(keys))
-        in_flight: dict[Any, tuple[EpisodeKey, float]] = {}
+        with _without_provider_variables() as secrets:
+            if started_here:
+                ray.init(address=None if address == "local" else address,
+                         include_dashboard=False, log_to_driver=False, configure_logging=False)
+        hosts: list[_Host] = []
         try:
-            while pending or in_flight:
-                while pending and len(in_flight) < self._config.execution.workers:
-                    key = pending.pop()
-                    ref = task.remote(config_ref, self._factory, key)
-                    in_flight[ref] = (key, time.monotonic() + self._limit_s)
-                self._collect(ray, in_flight, sink)
+            if self._plan is not None:
+                self._gateway = ray.remote(_GatewayActor).options(
+                    num_cpus=0, max_concurrency=self._in_flight + 4,
+                    runtime_env={"env_vars": secrets},
+                ).remote(self._plan)
+            pending = list(reversed(keys))
+            hosts.extend(self._new_host(ray) for _ in range(min(self._hosts, len(keys))))
+            while any(h.running for h in hosts) or (pending and not sink.stopped):
+                self._dispatch(hosts, pending, sink)
+                self._collect(ray, hosts, pending, sink)
         except BaseException:
-            for ref in in_flight:
-                ray.cancel(ref, force=True)
+            for host in hosts:
+                ray.kill(host.actor)
             raise
         finally:
+            self.llm_stats()  # keep the last figures: the actor goes with the instance
+            self._gateway = None
             if started_here:
                 ray.shutdown()
         return ExecutionStats(wall_s=time.monotonic() - start, ready_s=0.0)
 
-    def _collect(self, ray: Any, in_flight: dict[Any, tuple[EpisodeKey, float]],
+    def _new_host(self, ray: Any) -> _Host:
+        name = "" if self._plan is None else self._plan.spec.kind
+        actor = ray.remote(_EpisodeHost).options(
+            num_cpus=1, max_concurrency=self._slots, max_restarts=0,
+        ).remote(self._config, self._factory, self._gateway, name)
+        return _Host(actor=actor)
+
+    def _dispatch(self, hosts: list[_Host], pending: list[EpisodeKey], sink: ResultSink) -> None:
+        running = sum(len(h.running) for h in hosts)
+        for host in sorted(hosts, key=lambda h: len(h.running)):
+            while (not host.draining and pending and not sink.stopped
+                   and len(host.running) < self._slots and running < self._in_flight):
+                key = pending.pop()
+                host.running[host.actor.run.remote(key)] = (key, time.monotonic() + self._limit_s)
+                running += 1
+
+    def _collect(self, ray: Any, hosts: list[_Host], pending: list[EpisodeKey],
                  sink: ResultSink) -> None:
-        timeout = min([_POLL_S, *(d - time.monotonic() for _, d in in_flight.values())])
-        done, _ = ray.wait(list(in_flight), num_returns=1, timeout=max(timeout, 0.0))
-        for ref in done:
-            key, _ = in_flight.pop(ref)
-            try:
-                sink.record(EpisodeRecord.model_validate_json(ray.get(ref)))
-            except (ray.exceptions.RayError, ValueError) as exc:
-                sink.failed(key, "infra_error", f"ray task failed: {describe_exception(exc)}", None)
-        now = time.monotonic()
-        for ref, (key, deadline) in list(in_flight.items()):
-            if now > deadline:
-                ray.cancel(ref, force=True)
-                del in_flight[ref]
-                reason = f"episode exceeded the {self._limit_s:g} s time limit; task cancelled"
-                sink.failed(key, "timeout", reason, None)
+        refs = [ref for h in hosts for ref in h.running]
+        deadlines = [d for h in hosts for _, d in h.running.values()]
+        timeout = min([_POLL_S, *(d - time.monotonic() for d in deadlines)])
+        done, _ = ray.wait(refs, num_returns=1, timeout=max(timeout, 0.0)) if refs else ([], [])
+        done_set = set(done)
+        for host in list(hosts):
+            dead = False
+            for ref in [r for r in host.running if r in done_set]:
+                key, _ = host.running.pop(ref)
+                dead = self._report(ray, ref, key, sink) or dead
+            now = time.monotonic()
+            for ref, (key, deadline) in list(host.running.items()):
+                if now > deadline:
+                    del host.running[ref]
+                    host.draining = True
+                    reason = (f"episode exceeded the {self._limit_s:g} s time limit; its Ray "
+                              "host is retired once its other episodes finish")
+                    sink.failed(key, "timeout", reason, None)
+            if dead or (host.draining and not host.running):
+                for key, _ in host.running.values():
+                    sink.failed(key, "infra_error", "its Ray host died", None)
+                ray.kill(host.actor)
+                hosts.remove(host)
+                if pending and not sink.stopped:
+                    hosts.append(self._new_host(ray))
+
+    @staticmethod
+    def _report(ray: Any, ref: Any, key: EpisodeKey, sink: ResultSink) -> bool:
+        """Report one finished task; True when its host died."""
+        try:
+            message = json.loads(ray.get(ref))
+        except ray.exceptions.RayError as exc:
+            sink.failed(key, "infra_error", f"ray task failed: {describe_exception(exc)}", None)
+            return isinstance(exc, ray.exceptions.RayActorError)
+        kind = message["kind"]
+        if kind == "record":
+            sink.record(EpisodeRecord.model_validate_json(message["record"]))
+        elif kind == "cutoff":
+            sink.cut_off(key, str(message["reason"]))
+        else:
+            sink.failed(key, "infra_error", str(message["reason"]), None)
+        return False

@@ -30,6 +30,7 @@ from capbench.errors import BudgetExhausted
 
 if TYPE_CHECKING:
     from capbench.config import RunConfig
+    from capbench.llm.base import LLMBackend
     from capbench.episode import EpisodeKey
     from capbench.executors import RunnerFactory
     from capbench.llm.remote import GatewayAddress
@@ -49,43 +50,66 @@ class WorkerSetup:
     gateway: GatewayAddress | None
 
 
+class EpisodeSlots:
+    """Runs episode keys on per-thread runners; shared by local workers and Ray hosts.
+
+    Each thread that calls `run` gets its own runner (its own simulator and strategy),
+    built on first use; a runner that raised is dropped and rebuilt for the next key.
+    """
+
+    def __init__(self, config: RunConfig, factory: RunnerFactory, name: str,
+                 backend: LLMBackend | None) -> None:
+        self.config = config
+        self.factory = factory
+        self.name = name
+        self.backend = backend
+        self._local = threading.local()
+
+    def build(self) -> Any:
+        return self.factory(self.config, self.name, self.backend)
+
+    def adopt(self, runner: Any) -> None:
+        """Make `runner` (built on another thread, to fail fast) this thread's."""
+        self._local.runner = runner
+
+    def run(self, key: EpisodeKey) -> dict[str, Any]:
+        """The message that reports `key`: a record, a cut-off or a runner failure."""
+        from capbench.episode import describe_exception
+
+        try:
+            if getattr(self._local, "runner", None) is None:
+                self._local.runner = self.build()
+            record = self._local.runner(key)
+        except BudgetExhausted as exc:
+            return {"kind": "cutoff", "id": key.id, "reason": str(exc)}
+        except Exception as exc:  # the runner itself failed: report it, start afresh
+            self._local.runner = None
+            return {"kind": "failed", "id": key.id,
+                    "reason": f"worker {self.name} failed: {describe_exception(exc)}"}
+        return {"kind": "record", "id": key.id, "record": record.model_dump_json()}
+
+
 class _Worker:
     def __init__(self, conn: Connection, setup: WorkerSetup) -> None:
         from capbench.llm.remote import GatewayClient
 
         self.conn = conn
-        self.setup = setup
-        self.backend = None if setup.gateway is None else GatewayClient(setup.gateway)
+        backend = None if setup.gateway is None else GatewayClient(setup.gateway)
+        self.slots = EpisodeSlots(setup.config, setup.factory, setup.name, backend)
         self.keys: queue.Queue[EpisodeKey | None] = queue.Queue()
         self._send_lock = threading.Lock()
 
-    def send(self, kind: str, **fields: Any) -> None:
-        data = json.dumps({"kind": kind, **fields}).encode()
+    def send(self, message: dict[str, Any]) -> None:
+        data = json.dumps(message).encode()
         with self._send_lock:
             self.conn.send_bytes(data)
 
-    def build(self) -> Any:
-        setup = self.setup
-        return setup.factory(setup.config, setup.name, self.backend)
-
     def slot(self, runner: Any) -> None:
         """One slot's life: run keys from the queue until told to stop."""
-        from capbench.episode import describe_exception
-
+        if runner is not None:
+            self.slots.adopt(runner)
         while (key := self.keys.get()) is not None:
-            try:
-                if runner is None:
-                    runner = self.build()
-                record = runner(key)
-            except BudgetExhausted as exc:
-                self.send("cutoff", id=key.id, reason=str(exc))
-                continue
-            except Exception as exc:  # the runner itself failed: report it, start afresh
-                runner = None
-                self.send("failed", id=key.id,
-                          reason=f"worker {self.setup.name} failed: {describe_exception(exc)}")
-                continue
-            self.send("record", id=key.id, record=record.model_dump_json())
+            self.send(self.slots.run(key))
 
 
 def _die_with_parent(parent_pid: int) -> None:
@@ -110,7 +134,7 @@ def main(fd: int, parent_pid: int) -> None:
 
         apply_worker_limits(setup.memory_bytes)
         worker = _Worker(conn, setup)
-        first = worker.build()  # a start-up failure is the run's problem, not an episode's
+        first = worker.slots.build()  # a start-up failure is the run's, not an episode's
     except Exception as exc:
         from capbench.episode import describe_exception
 
@@ -121,7 +145,7 @@ def main(fd: int, parent_pid: int) -> None:
                                 name=f"slot-{i}", daemon=True) for i in range(setup.slots)]
     for thread in threads:
         thread.start()
-    worker.send("ready")
+    worker.send({"kind": "ready"})
     while True:
         try:
             key = conn.recv()

@@ -6,7 +6,8 @@ directory (mode 0700) and checks every connection with a random key (HMAC challe
 (`send_bytes`), never pickles: a worker runs model-written code, and nothing it sends
 should be able to run code in the process that holds the provider key.
 
-`GatewayClient` is the `LLMBackend` a worker's episodes use. Each thread keeps its own
+`GatewayClient` is the `LLMBackend` a local worker's episodes use (under Ray, the same
+messages go to the gateway actor instead: `capbench.executors.ray_cluster`). Each thread keeps its own
 connection, so the episodes of one worker wait on the model side by side. A failure
 comes back as the same `LLMError` subclass it was in the gateway (`BudgetExhausted`,
 `ReplayMissError`, ...); its message was redacted there.
@@ -47,6 +48,37 @@ def _error_class(name: str) -> type[LLMError]:
     if isinstance(found, type) and issubclass(found, LLMError):
         return found
     return LLMError
+
+
+def request_message(request: LLMRequest, key: CallKey) -> dict[str, Any]:
+    """A call as it travels to the gateway (plain JSON)."""
+    return {"request": request.model_dump(mode="json"), "episode_id": key.episode_id,
+            "ordinal": key.ordinal}
+
+
+def answer(backend: LLMBackend, message: Any) -> dict[str, Any]:
+    """The gateway's reply to one `request_message`: the response, or the error's class
+    name and (redacted) message. Never raises."""
+    try:
+        request = LLMRequest.model_validate(message["request"])
+        key = CallKey(str(message["episode_id"]), int(message["ordinal"]))
+    except (KeyError, TypeError, ValueError) as exc:
+        return {"error": "LLMError", "message": f"malformed gateway request: {exc}"}
+    try:
+        response = backend.complete(request, key)
+    except LLMError as exc:
+        return {"error": type(exc).__name__, "message": redact(str(exc))}
+    except Exception as exc:  # noqa: BLE001 (a gateway bug must reach the episode's record)
+        return {"error": "LLMError",
+                "message": redact(f"the LLM gateway failed: {type(exc).__name__}: {exc}")}
+    return {"response": response.model_dump(mode="json")}
+
+
+def decode_reply(reply: dict[str, Any]) -> LLMResponse:
+    """The response in a gateway reply, or its error raised as the same `LLMError` class."""
+    if "error" in reply:
+        raise _error_class(str(reply["error"]))(str(reply["message"]))
+    return LLMResponse.model_validate(reply["response"])
 
 
 class GatewayServer:
@@ -94,19 +126,7 @@ class GatewayServer:
                     return
 
     def _answer(self, message: Any) -> dict[str, Any]:
-        try:
-            request = LLMRequest.model_validate(message["request"])
-            key = CallKey(str(message["episode_id"]), int(message["ordinal"]))
-        except (KeyError, TypeError, ValueError) as exc:
-            return {"error": "LLMError", "message": f"malformed gateway request: {exc}"}
-        try:
-            response = self.backend.complete(request, key)
-        except LLMError as exc:
-            return {"error": type(exc).__name__, "message": redact(str(exc))}
-        except Exception as exc:  # noqa: BLE001 (a gateway bug must reach the episode's record)
-            return {"error": "LLMError",
-                    "message": redact(f"the LLM gateway failed: {type(exc).__name__}: {exc}")}
-        return {"response": response.model_dump(mode="json")}
+        return answer(self.backend, message)
 
     def close(self) -> None:
         with self._lock:
@@ -140,14 +160,10 @@ class GatewayClient:
 
     def complete(self, request: LLMRequest, key: CallKey) -> LLMResponse:
         conn = self._connection()
-        message = {"request": request.model_dump(mode="json"), "episode_id": key.episode_id,
-                   "ordinal": key.ordinal}
         try:
-            conn.send_bytes(json.dumps(message).encode())
+            conn.send_bytes(json.dumps(request_message(request, key)).encode())
             reply = json.loads(conn.recv_bytes())
         except (EOFError, OSError) as exc:
             self._local.conn = None
             raise LLMError(f"lost the connection to the run's LLM gateway: {exc}") from None
-        if "error" in reply:
-            raise _error_class(reply["error"])(reply["message"])
-        return LLMResponse.model_validate(reply["response"])
+        return decode_reply(reply)

@@ -4,7 +4,7 @@
 this module, not in a test file) and misbehaves on request: the episode ids listed in the
 `CAPBENCH_FAKE_BEHAVIOUR` environment variable (JSON, inherited by spawned workers, and not
 part of the config so a resumed run sees the same config) hang, run slowly (1 s), crash
-their worker or raise, so timeouts and deaths can be provoked on purpose. Every other
+their worker, raise, or report the provider variables they see, so timeouts and deaths can be provoked on purpose. Every other
 episode gets a
 deterministic outcome from its index.
 """
@@ -22,6 +22,7 @@ import yaml
 from capbench.config import RunConfig, parse_config
 from capbench.episode import EpisodeKey, build_episode_for, record_identity
 from capbench.llm.base import LLMBackend
+from capbench.llm.secrets import is_provider_variable
 from capbench.record import EpisodeRecord
 
 
@@ -82,7 +83,10 @@ class FakeRunner:
         elif action == "raise":
             raise RuntimeError("fake runner bug")
         outcome = fake_outcome(key.index)
+        reason = "fake"
+        if action == "report_env":  # which provider variables this worker can see
+            reason = json.dumps(sorted(n for n in os.environ if is_provider_variable(n)))
         return EpisodeRecord(
             **record_identity(episode, self._config), outcome=outcome,
-            success=outcome == "success", reason="fake", worker=self._worker,
+            success=outcome == "success", reason=reason, worker=self._worker,
         )

@@ -6,9 +6,10 @@ import os
 from pathlib import Path
 
 import pytest
-from runner_fakes import BEHAVIOUR_VAR, FakeRunner, behaviour_env, fake_config
+from runner_fakes import BEHAVIOUR_VAR, FakeRunner, base_config, behaviour_env, fake_config
 
 from capbench import rundir, runner
+from capbench.config import parse_config
 from capbench.episode import plan_episodes
 
 pytest.importorskip("ray", reason="ray is not installed (optional extra: pip install -e '.[ray]')")
@@ -23,15 +24,20 @@ def test_ray_streams_records_cancels_a_hung_task_and_survives_a_dead_worker(
     # Ray's workers inherit the environment of the local instance: let them import the fake.
     monkeypatch.setenv("PYTHONPATH", os.pathsep.join(filter(None, [
         str(HERE), os.environ.get("PYTHONPATH")])))
+    monkeypatch.setenv("OPENAI_API_KEY", "sk-capbench-PLANTED-ray-0123456789")
+    # One episode per host, so the crash (which takes its host's episodes with it) and the
+    # hang land on different hosts.
     config = fake_config(tmp_path, executor="ray", workers=2, episode_time_limit_s=5.0)
     plan = plan_episodes(config)
-    hung, crashed = plan[0].id, plan[1].id
-    monkeypatch.setenv(BEHAVIOUR_VAR, behaviour_env({hung: "hang", crashed: "crash"}))
+    hung, crashed, probe = plan[0].id, plan[1].id, plan[2].id
+    monkeypatch.setenv(BEHAVIOUR_VAR, behaviour_env({hung: "hang", crashed: "crash",
+                                                     probe: "report_env"}))
     summary = runner.run(config, progress=False, factory=FakeRunner)
     by_id = {r.id: r for r in rundir.read_records(config.output_dir / rundir.EPISODES_FILE)[0]}
     assert len(by_id) == len(plan)
     assert by_id[hung].outcome == "timeout"
     assert by_id[crashed].outcome == "infra_error" and "ray task failed" in by_id[crashed].reason
+    assert by_id[probe].reason == "[]"  # the episode hosts never see the provider's key
     assert all(r.outcome == "success" for i, r in by_id.items() if i not in {hung, crashed})
     assert all(r.worker.startswith("ray-") for r in by_id.values() if r.outcome == "success")
     assert summary.manifest.status == "complete"
@@ -39,12 +45,21 @@ def test_ray_streams_records_cancels_a_hung_task_and_survives_a_dead_worker(
 
 
 @pytest.mark.slow
-def test_ray_runs_real_oracle_episodes_like_the_local_pool(tmp_path: Path) -> None:
-    on_ray = fake_config(tmp_path / "ray", executor="ray", workers=2)
-    local = fake_config(tmp_path / "local", workers=2)
+def test_ray_with_the_gateway_actor_runs_episodes_like_the_local_pool(tmp_path: Path) -> None:
+    """cot on the scripted stand-in: calls go to the gateway actor; outcomes match local."""
     outcomes = []
-    for config in (on_ray, local):
-        runner.run(config, limit=4, progress=False)
+    for executor in ("ray", "local"):
+        raw = base_config(tmp_path / executor, strategy={"name": "cot"},
+                          llm={"backend": "scripted", "model": "scripted",
+                               "cassette": str(tmp_path / f"{executor}.jsonl"),
+                               "cassette_mode": "record"},
+                          execution={"executor": executor, "workers": 2, "in_flight": 4})
+        config = parse_config(raw)
+        summary = runner.run(config, limit=4, progress=False)
         records = rundir.read_records(config.output_dir / rundir.EPISODES_FILE)[0]
-        outcomes.append({r.id: (r.outcome, r.sim_steps) for r in records})
+        outcomes.append({r.id: (r.outcome, r.sim_steps, r.code) for r in records})
+        assert all(r.usage.calls == 1 for r in records)
+        assert len((tmp_path / f"{executor}.jsonl").read_text().splitlines()) == 4
+        assert summary.manifest.status == "complete"
     assert outcomes[0] == outcomes[1] and len(outcomes[0]) == 4
+    assert all(outcome == "success" for outcome, *_ in outcomes[0].values())
