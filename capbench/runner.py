@@ -68,7 +68,8 @@ def run(
     if gateway is not None:
         gateway.warm_up()
         gateway.budget()  # an unpriced model under a budget: refuse before anything runs
-        preflight(config)
+        assert config.llm is not None
+        preflight(config.llm.backend, config.models, config.llm.api_base)
     records = _prepare(directory, config, resume=resume, retry_errors=retry_errors)
     done = {r.id for r in records}
     todo = [ep for ep in plan if ep.id not in done]

@@ -133,7 +133,8 @@ def _print_summary(summary: RunSummary) -> None:
     console.print(table)
     cost = "unknown" if manifest.cost_usd is None else f"${manifest.cost_usd:.4f}"
     console.print(
-        f"cost {cost} (new calls ${manifest.llm_spent_usd:.4f} over the run), wall {summary.stats.wall_s:.1f} s -> {summary.directory}\n"
+        f"cost {cost} (new calls ${manifest.llm_spent_usd:.4f} over the run), wall "
+        f"{summary.stats.wall_s:.1f} s -> {summary.directory}\n"
         f"tables: capbench report {summary.directory}", highlight=False, soft_wrap=True,
     )
 

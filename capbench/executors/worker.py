@@ -30,9 +30,9 @@ from capbench.errors import BudgetExhausted
 
 if TYPE_CHECKING:
     from capbench.config import RunConfig
-    from capbench.llm.base import LLMBackend
     from capbench.episode import EpisodeKey
     from capbench.executors import RunnerFactory
+    from capbench.llm.base import LLMBackend
     from capbench.llm.remote import GatewayAddress
 
 _PR_SET_PDEATHSIG = 1  # from <sys/prctl.h>

@@ -12,24 +12,19 @@ from __future__ import annotations
 
 import urllib.error
 import urllib.request
-from typing import TYPE_CHECKING
 
 from capbench.errors import ConfigError
-
-if TYPE_CHECKING:
-    from capbench.config import RunConfig
 
 _PROBE_TIMEOUT_S = 5.0
 
 
-def preflight(config: RunConfig) -> None:
-    """Raise `ConfigError` for the first model the run could not reach."""
-    llm = config.llm
-    if llm is None or llm.backend != "litellm":
+def preflight(backend: str, models: tuple[str, ...], api_base: str | None) -> None:
+    """Raise `ConfigError` for the first of `models` the run could not reach."""
+    if backend != "litellm":
         return
-    for model in config.models:
-        if llm.api_base is not None:
-            _probe(model, llm.api_base)
+    for model in models:
+        if api_base is not None:
+            _probe(model, api_base)
         else:
             _need_key(model)
 

@@ -45,7 +45,9 @@ def price_of(model: str, prices: Mapping[str, tuple[float, float]]) -> Price | N
     return None
 
 
-def require_prices(models: list[str], prices: Mapping[str, tuple[float, float]]) -> dict[str, Price]:
+def require_prices(
+    models: list[str], prices: Mapping[str, tuple[float, float]]
+) -> dict[str, Price]:
     """Every model's price, or a `ConfigError` naming the first unpriced model and the fix."""
     found: dict[str, Price] = {}
     for model in models:

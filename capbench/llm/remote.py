@@ -7,8 +7,8 @@ directory (mode 0700) and checks every connection with a random key (HMAC challe
 should be able to run code in the process that holds the provider key.
 
 `GatewayClient` is the `LLMBackend` a local worker's episodes use (under Ray, the same
-messages go to the gateway actor instead: `capbench.executors.ray_cluster`). Each thread keeps its own
-connection, so the episodes of one worker wait on the model side by side. A failure
+messages go to the gateway actor instead: `capbench.executors.ray_cluster`). Each thread
+keeps its own connection, so the episodes of one worker wait on the model side by side. A failure
 comes back as the same `LLMError` subclass it was in the gateway (`BudgetExhausted`,
 `ReplayMissError`, ...); its message was redacted there.
 """

@@ -19,6 +19,7 @@ from capbench.errors import CapbenchError
 from capbench.record import EpisodeRecord
 from capbench.rundir import EPISODES_FILE, Manifest
 
+
 class RunLoadError(CapbenchError):
     """Raised when a run directory cannot be read as a run (missing, empty or damaged)."""
 

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import zlib
 from collections.abc import Sequence
 from pathlib import Path
@@ -10,7 +9,6 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from capbench.rundir import Manifest, write_manifest
 from capbench.record import (
     OUTCOMES,
     EpisodeRecord,
@@ -20,6 +18,7 @@ from capbench.record import (
     Usage,
 )
 from capbench.report.paper import load_paper
+from capbench.rundir import Manifest, write_manifest
 
 FIG2_CELLS = [row.key for row in load_paper("fig2").rows]
 TABLE6_CELLS = [row.key for row in load_paper("table6").rows]

@@ -2,11 +2,11 @@
 
 `FakeRunner` runs in real worker processes (it is imported there by name, so it lives in
 this module, not in a test file) and misbehaves on request: the episode ids listed in the
-`CAPBENCH_FAKE_BEHAVIOUR` environment variable (JSON, inherited by spawned workers, and not
+`CAPBENCH_FAKE_BEHAVIOUR` environment variable (JSON, inherited by the workers, and not
 part of the config so a resumed run sees the same config) hang, run slowly (1 s), crash
-their worker, raise, or report the provider variables they see, so timeouts and deaths can be provoked on purpose. Every other
-episode gets a
-deterministic outcome from its index.
+their worker, raise, or report the provider variables their worker can see, so timeouts,
+deaths and leaks can be provoked on purpose. Every other episode gets a deterministic
+outcome from its index.
 """
 
 from __future__ import annotations
