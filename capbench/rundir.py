@@ -21,8 +21,9 @@ from typing import Any, BinaryIO, Literal
 import yaml
 from pydantic import BaseModel, Field, ValidationError
 
+from capbench.contamination import Contamination
 from capbench.errors import RunError
-from capbench.record import RECORD_VERSION, EpisodeRecord
+from capbench.record import READABLE_VERSIONS, RECORD_VERSION, EpisodeRecord
 
 EPISODES_FILE = "episodes.jsonl"
 CONFIG_FILE = "config.resolved.yaml"
@@ -58,6 +59,12 @@ class Manifest(BaseModel):
     executor: str = "local"
     workers: int = 1
     in_flight: int = Field(default=1, description="Episodes run at once.")
+    isolation: dict[str, bool | str] | None = Field(
+        default=None, description="Which layers around model code held on this machine "
+                                  "(process, seccomp, rlimits, namespaces), probed at start.")
+    contamination: Contamination | None = Field(
+        default=None, description="Unseen-split words in the prompts in use and the cells they "
+        "affect (None: the strategy shows no prompt).")
 
 
 class RunFormatError(RunError):
@@ -95,10 +102,11 @@ def _scan(path: Path) -> tuple[list[EpisodeRecord], int]:
 
 def _record(path: Path, number: int, data: Any) -> EpisodeRecord:
     version = data.get("version") if isinstance(data, dict) else None
-    if version != RECORD_VERSION:
+    if version not in READABLE_VERSIONS:
         raise RunFormatError(
             f"line {number} of {path} has record version {version!r}; this capbench reads "
-            f"version {RECORD_VERSION}: read it with the capbench version that wrote it"
+            f"versions {sorted(READABLE_VERSIONS)} (it writes {RECORD_VERSION}): read it with "
+            "the capbench version that wrote it"
         )
     try:
         return EpisodeRecord.model_validate(data)

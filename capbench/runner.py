@@ -16,7 +16,7 @@ import signal
 import socket
 import sys
 import threading
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 from datetime import datetime, timezone
@@ -25,6 +25,7 @@ from typing import TYPE_CHECKING
 
 from capbench import rundir
 from capbench.config import RunConfig, config_diff
+from capbench.contamination import scan_config
 from capbench.episode import EpisodeKey, EpisodeRunner, failed_record, key_of, plan_episodes
 from capbench.errors import RunError
 from capbench.executors import ExecutionStats, Executor, RunnerFactory, build_executor
@@ -47,6 +48,25 @@ class RunSummary:
     stats: ExecutionStats
 
 
+@contextmanager
+def recording(config: RunConfig) -> Iterator[Callable[[EpisodeRecord], None]]:
+    """A new run directory at `config.output_dir` that appends each record it is given,
+    for episodes nobody planned ahead (`capbench try` / `chat`); same files as `run`."""
+    directory = config.output_dir
+    records = _prepare(directory, config, resume=False, retry_errors=False)
+    manifest = _start_manifest(config, [], set(), None, None)
+    recorder = _Recorder(directory, config, [], records, manifest, executor=None)
+    try:
+        yield recorder.record
+    except KeyboardInterrupt:
+        recorder.finish("interrupted")
+        raise
+    except BaseException as exc:
+        recorder.finish("failed", error=str(exc) or type(exc).__name__)
+        raise
+    recorder.finish("complete")
+
+
 def run(
     config: RunConfig,
     *,
@@ -57,7 +77,10 @@ def run(
     factory: RunnerFactory = EpisodeRunner,
 ) -> RunSummary:
     """Run `config` into `config.output_dir`; see the module docstring for the guarantees."""
+    from capbench import standin
     from capbench.llm.preflight import preflight
+
+    standin.register()  # `llm.backend: scripted`, built by the gateway below
 
     if retry_errors and not resume:
         raise RunError("--retry-errors only makes sense with --resume")
@@ -165,15 +188,34 @@ def _start_manifest(
         host=socket.gethostname(),
         executor=config.execution.executor,
         workers=config.execution.workers,
+        isolation=_isolation(),
+        contamination=scan_config(config),
         in_flight=config.execution.in_flight_episodes,
     )
+
+
+def _isolation() -> dict[str, bool | str]:
+    """The code process's layers here; a missing one is said once, never fatal."""
+    from rich.console import Console
+
+    from capbench.policy.code_process import probe_layers
+
+    layers = probe_layers()
+    missing = [name for name, held in layers.items() if held is False]
+    if missing:
+        Console(stderr=True).print(
+            f"[yellow]capbench: model code runs in its own process, but without "
+            f"{', '.join(missing)} here ({layers.get('note') or 'unavailable'}); the "
+            "manifest records it.[/yellow]", highlight=False)
+    return layers
 
 
 class _Recorder:
     """The executors' sink: appends each record with one write and keeps the manifest current."""
 
     def __init__(self, directory: Path, config: RunConfig, plan: list[Episode],
-                 records: list[EpisodeRecord], manifest: Manifest, executor: Executor) -> None:
+                 records: list[EpisodeRecord], manifest: Manifest,
+                 executor: Executor | None) -> None:
         self._directory = directory
         self._config = config
         self._executor = executor
@@ -214,15 +256,16 @@ class _Recorder:
 
     def _count(self, record: EpisodeRecord) -> None:
         manifest = self.manifest
-        manifest.counts[record.outcome] += 1
+        manifest.counts[record.outcome] = manifest.counts.get(record.outcome, 0) + 1
         manifest.done += 1
+        manifest.planned = max(manifest.planned, manifest.done)
         cost = record.usage.cost_usd
         manifest.cost_usd = None if cost is None or manifest.cost_usd is None else (
             manifest.cost_usd + cost
         )
 
     def _save(self) -> None:
-        stats = self._executor.llm_stats()
+        stats = None if self._executor is None else self._executor.llm_stats()
         if stats is not None:
             self.manifest.llm_spent_usd = stats.spent_usd
         rundir.write_manifest(self._directory, self.manifest)

@@ -6,6 +6,7 @@ import json
 import os
 import tempfile
 from dataclasses import asdict
+from enum import Enum
 from pathlib import Path
 from typing import Annotated
 
@@ -13,81 +14,79 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
-from capbench.commands import run_cli
+from capbench.commands._options import format_option
 
 console = Console()
-bench_app = typer.Typer(help="Measure how fast capbench runs here.", no_args_is_help=True)
+ORDER = 70
+app = typer.Typer(name="bench", help="Measure how fast capbench runs here.", no_args_is_help=True)
 
 
-@bench_app.command("sim")
+class Format(str, Enum):
+    table = "table"
+    json = "json"
+
+
+@app.command("sim")
 def sim(
     tries: Annotated[int, typer.Option(min=1, help="Pick-and-places to time.")] = 20,
     seed: Annotated[int, typer.Option(help="Seed of the first random scene.")] = 0,
-    as_json: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
+    fmt: Annotated[Format, format_option()] = Format.table,
 ) -> None:
     """Raw stepSimulation rate, steps and wall time per pick-and-place, physics share."""
+    from capbench.media import random_scene
+    from capbench.sim.bench import measure
 
-    def go() -> None:
-        from capbench.commands.render import random_scene
-        from capbench.sim.bench import measure
-
-        result = measure([random_scene(seed + i, 3, 2) for i in range(tries)])
-        if as_json:
-            typer.echo(json.dumps(asdict(result), indent=2))
-            return
-        table = Table(title=f"simulator, {result.pick_places} pick-and-places "
-                            f"(block into bowl), timestep 1/{round(1 / result.timestep)} s")
-        table.add_column("figure")
-        table.add_column("value", justify="right")
-        table.add_row("raw stepSimulation rate", f"{result.raw_steps_per_s:,.0f} steps/s")
-        table.add_row("sim steps per pick-and-place (median)", f"{result.median_steps:.0f}")
-        table.add_row("wall s per pick-and-place (median)", f"{result.median_wall_s:.3f}")
-        table.add_row("CPU s per pick-and-place (median)", f"{result.median_cpu_s:.3f}")
-        table.add_row("share of wall time in stepSimulation", f"{result.physics_share:.1%}")
-        table.add_row("pick-and-places not ok", str(result.failed))
-        console.print(table)
-
-    run_cli(go)
+    result = measure([random_scene(seed + i, 3, 2) for i in range(tries)])
+    if fmt is Format.json:
+        typer.echo(json.dumps(asdict(result), indent=2))
+        return
+    table = Table(title=f"simulator, {result.pick_places} pick-and-places "
+                        f"(block into bowl), timestep 1/{round(1 / result.timestep)} s")
+    table.add_column("figure")
+    table.add_column("value", justify="right")
+    table.add_row("raw stepSimulation rate", f"{result.raw_steps_per_s:,.0f} steps/s")
+    table.add_row("sim steps per pick-and-place (median)", f"{result.median_steps:.0f}")
+    table.add_row("wall s per pick-and-place (median)", f"{result.median_wall_s:.3f}")
+    table.add_row("CPU s per pick-and-place (median)", f"{result.median_cpu_s:.3f}")
+    table.add_row("share of wall time in stepSimulation", f"{result.physics_share:.1%}")
+    table.add_row("pick-and-places not ok", str(result.failed))
+    console.print(table)
 
 
-@bench_app.command("run")
+@app.command("run")
 def run(
     episodes_per_cell: Annotated[
         int, typer.Option(min=1, help="Oracle episodes per table6 cell, per measurement.")
     ] = 2,
 ) -> None:
     """Runner throughput: episodes/s on oracle episodes with 1 and 2 workers."""
+    from capbench.config import parse_config
+    from capbench.throughput import measure_throughput
 
-    def go() -> None:
-        from capbench.config import parse_config
-        from capbench.throughput import measure_throughput
-
-        config = parse_config({
-            "name": "bench_run",
-            "strategy": {"name": "oracle"},
-            "tasks": {"suite": "table6", "episodes_per_cell": episodes_per_cell},
-        })
-        with tempfile.TemporaryDirectory(prefix="capbench-bench-") as tmp:
-            results = [measure_throughput(config, n, Path(tmp) / f"w{n}") for n in (1, 2)]
-        table = Table(title="runner throughput, oracle on table6 (worker start-up excluded)")
-        for column in ("workers", "episodes", "ok", "wall s", "start s", "ep/s", "cores",
-                       "load"):
-            table.add_column(column, justify="right")
-        for r in results:
-            table.add_row(str(r.workers), str(r.episodes), str(r.successes), f"{r.wall_s:.1f}",
-                          f"{r.startup_s:.1f}", f"{r.episodes_per_s:.2f}",
-                          f"{r.cores_used:.2f}", f"{r.load_avg:.1f}")
-        console.print(table)
-        speedup = results[1].episodes_per_s / results[0].episodes_per_s
-        console.print(f"2 workers / 1 worker: {speedup:.2f}x. ok: successes; start s: until "
-                      "every worker was up (excluded from ep/s); cores: the workers' CPU s / "
-                      "wall s (below the worker count, other load took the CPU); load: 1-min "
-                      "load average at the start.", highlight=False)
-
-    run_cli(go)
+    config = parse_config({
+        "name": "bench_run",
+        "strategy": {"name": "oracle"},
+        "tasks": {"suite": "table6", "episodes_per_cell": episodes_per_cell},
+    })
+    with tempfile.TemporaryDirectory(prefix="capbench-bench-") as tmp:
+        results = [measure_throughput(config, n, Path(tmp) / f"w{n}") for n in (1, 2)]
+    table = Table(title="runner throughput, oracle on table6 (worker start-up excluded)")
+    for column in ("workers", "episodes", "ok", "wall s", "start s", "ep/s", "cores",
+                   "load"):
+        table.add_column(column, justify="right")
+    for r in results:
+        table.add_row(str(r.workers), str(r.episodes), str(r.successes), f"{r.wall_s:.1f}",
+                      f"{r.startup_s:.1f}", f"{r.episodes_per_s:.2f}",
+                      f"{r.cores_used:.2f}", f"{r.load_avg:.1f}")
+    console.print(table)
+    speedup = results[1].episodes_per_s / results[0].episodes_per_s
+    console.print(f"2 workers / 1 worker: {speedup:.2f}x. ok: successes; start s: until "
+                  "every worker was up (excluded from ep/s); cores: the workers' CPU s / "
+                  "wall s (below the worker count, other load took the CPU); load: 1-min "
+                  "load average at the start.", highlight=False)
 
 
-@bench_app.command("llm")
+@app.command("llm")
 def llm(
     latency: Annotated[float, typer.Option(min=0.01, help="Fake provider latency, s.")] = 1.0,
     in_flight: Annotated[
@@ -96,32 +95,24 @@ def llm(
     workers: Annotated[int, typer.Option(min=1, help="Simulator processes.")] = 2,
 ) -> None:
     """Latency-bound throughput: one-call cot episodes against a local fake provider."""
+    from capbench.llmbench import bench
 
-    def go() -> None:
-        from capbench.llmbench import bench
-
-        levels = in_flight or [1, 16, 64]
-        results = bench(levels, workers, latency)
-        table = Table(title=f"one-call cot episodes, fake provider at {latency:g} s latency, "
-                            f"{workers} workers")
-        for column in ("in flight", "episodes", "ep/s", "ideal", "ratio", "first s", "wall s",
-                       "peak RSS GB", "CPU s/ep"):
-            table.add_column(column, justify="right")
-        for r in results:
-            table.add_row(str(r.in_flight), str(r.episodes), f"{r.steady_per_s:.2f}",
-                          f"{r.ideal_per_s:.2f}", f"{r.steady_per_s / r.ideal_per_s:.2f}",
-                          f"{r.first_s:.1f}", f"{r.wall_s:.1f}", f"{r.peak_rss_bytes / 1e9:.2f}",
-                          f"{r.cpu_per_episode_s:.3f}")
-        console.print(table)
-        console.print(
-            "ep/s: steady state (after the first in-flight episodes finished); ideal: in flight "
-            "/ latency; first s: start of the run to its first finished episode; peak RSS: the "
-            "runner and its workers together (not the fake provider); CPU s/ep: their CPU "
-            f"seconds per episode (with {os.cpu_count()} cores the CPU caps ep/s near "
-            "cores / CPU s/ep).", highlight=False)
-
-    run_cli(go)
-
-
-def register(app: typer.Typer) -> None:
-    app.add_typer(bench_app, name="bench")
+    levels = in_flight or [1, 16, 64]
+    results = bench(levels, workers, latency)
+    table = Table(title=f"one-call cot episodes, fake provider at {latency:g} s latency, "
+                        f"{workers} workers")
+    for column in ("in flight", "episodes", "ep/s", "ideal", "ratio", "first s", "wall s",
+                   "peak RSS GB", "CPU s/ep"):
+        table.add_column(column, justify="right")
+    for r in results:
+        table.add_row(str(r.in_flight), str(r.episodes), f"{r.steady_per_s:.2f}",
+                      f"{r.ideal_per_s:.2f}", f"{r.steady_per_s / r.ideal_per_s:.2f}",
+                      f"{r.first_s:.1f}", f"{r.wall_s:.1f}", f"{r.peak_rss_bytes / 1e9:.2f}",
+                      f"{r.cpu_per_episode_s:.3f}")
+    console.print(table)
+    console.print(
+        "ep/s: steady state (after the first in-flight episodes finished); ideal: in flight "
+        "/ latency; first s: start of the run to its first finished episode; peak RSS: the "
+        "runner and its workers together (not the fake provider); CPU s/ep: their CPU "
+        f"seconds per episode (with {os.cpu_count()} cores the CPU caps ep/s near "
+        "cores / CPU s/ep).", highlight=False)

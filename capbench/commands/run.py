@@ -10,12 +10,16 @@ import yaml
 from rich.console import Console
 from rich.table import Table
 
-from capbench.commands import err_console, run_cli
+from capbench.commands import err_console
+from capbench.commands._options import limit_option, output_option
 
 if TYPE_CHECKING:
+    from capbench.config import RunConfig
     from capbench.runner import RunSummary
 
 console = Console()
+app = typer.Typer()
+ORDER = 10
 
 # Exit code of a run that finished but has episodes that failed outside the policy
 # (llm_error, infra_error): the table is not final until they are retried.
@@ -30,11 +34,7 @@ SetOption = Annotated[
 ]
 
 
-def register(app: typer.Typer) -> None:
-    app.command("run")(run_command)
-    app.command("validate")(validate_command)
-
-
+@app.command("run")
 def run_command(
     config: ConfigArg,
     workers: Annotated[
@@ -51,9 +51,7 @@ def run_command(
     dry_run: Annotated[
         bool, typer.Option("--dry-run", help="Print the plan and its expected cost; call nothing.")
     ] = False,
-    limit: Annotated[
-        int | None, typer.Option(min=1, help="Run only the first K episodes of the plan.")
-    ] = None,
+    limit: Annotated[int | None, limit_option("Run only the first N episodes of the plan.")] = None,
     resume: Annotated[
         bool, typer.Option("--resume", help="Continue the run in the output dir.")
     ] = False,
@@ -62,7 +60,7 @@ def run_command(
         typer.Option("--retry-errors",
                      help="With --resume, also rerun llm_error and infra_error episodes."),
     ] = False,
-    output: Annotated[Path | None, typer.Option(help="Run directory (output.dir).")] = None,
+    output: Annotated[Path | None, output_option("Run directory (output.dir).")] = None,
     set_: SetOption = None,
     progress: Annotated[bool, typer.Option(help="Show the progress bar.")] = True,
 ) -> None:
@@ -81,27 +79,23 @@ def run_command(
     if output is not None:
         overrides.append(f"output.dir={output}")
 
-    def go() -> runner.RunSummary | None:
-        cfg = load_config(config, overrides)
-        check_runnable(cfg)
-        if dry_run:
-            from capbench.dryrun import estimate, print_estimate
+    cfg = load_config(config, overrides)
+    check_runnable(cfg)
+    _warn_contamination(cfg)
+    if dry_run:
+        from capbench.dryrun import estimate, print_estimate
 
-            print_estimate(console, estimate(cfg, limit=limit))
-            return None
-        return runner.run(cfg, limit=limit, resume=resume, retry_errors=retry_errors,
-                          progress=progress)
-
+        print_estimate(console, estimate(cfg, limit=limit))
+        return
     try:
-        summary = run_cli(go)
+        summary = runner.run(cfg, limit=limit, resume=resume, retry_errors=retry_errors,
+                             progress=progress)
     except KeyboardInterrupt:
         err_console.print(
             "[yellow]interrupted:[/] finished episodes are kept; continue with "
             f"`capbench run {config} --resume` (same --set/--output)", highlight=False,
         )
         raise typer.Exit(130) from None
-    if summary is None:
-        return
     _print_summary(summary)
     if summary.manifest.status == "stopped_at_budget":
         err_console.print(
@@ -139,6 +133,7 @@ def _print_summary(summary: RunSummary) -> None:
     )
 
 
+@app.command("validate")
 def validate_command(
     config: ConfigArg,
     set_: SetOption = None,
@@ -148,19 +143,32 @@ def validate_command(
     from capbench.config import check_runnable, load_config
     from capbench.episode import plan_episodes
 
-    def go() -> None:
-        cfg = load_config(config, list(set_ or []))
-        check_runnable(cfg)
-        episodes = plan_episodes(cfg)
-        cells = len({(ep.split, ep.template) for ep in episodes})
-        console.print(
-            f"{config}: valid; {len(episodes)} episodes ({cells} cells x "
-            f"{cfg.tasks.episodes_per_cell}, suite {cfg.tasks.suite}), strategy "
-            f"{cfg.strategy.name}, model {cfg.model_name}, output {cfg.output_dir}",
-            highlight=False, soft_wrap=True,
-        )
-        if show:
-            console.print(yaml.safe_dump(cfg.resolved(), sort_keys=False), highlight=False,
-                          soft_wrap=True)
+    cfg = load_config(config, list(set_ or []))
+    check_runnable(cfg)
+    episodes = plan_episodes(cfg)
+    cells = len({(ep.split, ep.template) for ep in episodes})
+    console.print(
+        f"{config}: valid; {len(episodes)} episodes ({cells} cells x "
+        f"{cfg.tasks.episodes_per_cell}, suite {cfg.tasks.suite}), {cfg.label}, "
+        f"output {cfg.output_dir}",
+        highlight=False, soft_wrap=True,
+    )
+    _warn_contamination(cfg)
+    if show:
+        console.print(yaml.safe_dump(cfg.resolved(), sort_keys=False), highlight=False,
+                      soft_wrap=True)
 
-    run_cli(go)
+
+def _warn_contamination(cfg: RunConfig) -> None:
+    """Name each unseen-split word in the prompts in use; a warning, never a failure."""
+    from capbench.contamination import scan_config
+
+    found = scan_config(cfg)
+    if found is None or not found.hits:
+        return
+    err_console.print(
+        f"[yellow]contamination:[/] the prompts in use show {len(found.hits)} unseen-split "
+        f"word(s); {len(found.cells)} cell(s) are marked contaminated in the manifest and the "
+        "report: " + ", ".join(found.cells), highlight=False, soft_wrap=True)
+    for line in found.lines():
+        err_console.print(f"  {line}", highlight=False, markup=False, soft_wrap=True)

@@ -1,4 +1,4 @@
-"""The robot API that model-written code sees: CaP's names and conventions (DESIGN.md §4).
+"""The robot API that model-written code sees: CaP's names and conventions.
 
 Keeping CaP's names (`get_obj_pos` returns xy, `put_first_on_second` takes names or
 points, corners ordered TL, TR, BL, BR) lets CaP-style prompts transfer unchanged.
@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from capbench.errors import ActionBudgetError, UnknownObjectError, WorkspaceError
+from capbench.observe import TraceLog
 from capbench.record import TraceEvent
 from capbench.scene import (
     BLOCK_SIZE,
@@ -29,7 +30,10 @@ from capbench.scene import (
 from capbench.sim import ActionResult, TabletopEnv
 from capbench.sim.env import BOWL_FLOOR, check_workspace
 
-DEFAULT_ACTION_BUDGET = 20
+ACTION_BUDGET = 20  # robot actions per episode, the one definition
+# What `say` keeps of one episode, in UTF-8 bytes, so that a record can always be written.
+MAX_SAY_BYTES = 64 * 1024
+_SAY_CUT = "[say output truncated]"
 # Corners and sides in CaP's order, from normalized coordinates.
 _CORNER_ORDER = (("top left corner", (0, 1)), ("top right corner", (1, 1)),
                  ("bottom left corner", (0, 0)), ("bottom right corner", (1, 0)))
@@ -42,13 +46,13 @@ Point = Sequence[float] | np.ndarray
 class RobotAPI:
     """CaP's perception and action primitives over one `TabletopEnv` episode."""
 
-    def __init__(self, env: TabletopEnv, *, action_budget: int = DEFAULT_ACTION_BUDGET) -> None:
+    def __init__(self, env: TabletopEnv, *, action_budget: int = ACTION_BUDGET) -> None:
         self.env = env
         self.action_budget = action_budget
         self.actions = 0
         self.said: list[str] = []
         self.action_log: list[ActionResult] = []
-        self.trace: list[TraceEvent] = []
+        self.trace: list[TraceEvent] = TraceLog()
         self._colors = {o.name: o.color for o in env.scene.objects}
         self._kinds = {o.name: o.kind for o in env.scene.objects}
 
@@ -133,8 +137,15 @@ class RobotAPI:
         self._log("goto_pos", {"target": target.tolist()}, self.env.move_to(target))
 
     def say(self, msg: str) -> None:
-        self.said.append(str(msg))
-        self.trace.append(TraceEvent(kind="say", name="say", detail={"message": str(msg)}))
+        """Speak `msg`; past `MAX_SAY_BYTES` in an episode the rest is dropped, marked once."""
+        room = MAX_SAY_BYTES - sum(len(m.encode()) for m in self.said)
+        if room <= 0:
+            return
+        text = str(msg)
+        if len(text.encode()) > room:
+            text = text.encode()[:room].decode(errors="ignore") + _SAY_CUT
+        self.said.append(text)
+        self.trace.append(TraceEvent(kind="say", name="say", detail={"message": text}))
 
     # --- helpers -----------------------------------------------------------------------
     def _resolve(self, name: str) -> str:

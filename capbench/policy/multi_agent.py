@@ -1,4 +1,5 @@
-"""`multi_agent`: the seed paper's chain UI -> ObjectParser -> PositionParser ->
+"""`multi_agent`: the chain of *Improving LLM code generated policies using Multi-Agent
+Reasoning Frameworks* (the multi-agent paper), UI -> ObjectParser -> PositionParser ->
 FunctionGenerator -> Executor, Swarm-style (see `swarm.py`).
 
 Shared context variables carry the command, the scene's objects, the UI's task summary,
@@ -9,14 +10,21 @@ the agent), helper functions, the code and the errors. The Executor runs
 if it fails and repairs are left, the error goes back to the FunctionGenerator. With
 `tool_calling` off, the agents run in that fixed order, each answering with its
 function's arguments as JSON, and the Executor step needs no model: the same functions,
-the same flow.
+the same flow. With tool calling on, an agent that answers in text without making its
+handoff is not the end of the chain: what its text carries (the UI's summary, a parser's
+mapping, the FunctionGenerator's program) is recorded as its function would have, and the
+next agent of the paper's order takes over (an implicit handoff in the trace), so that a
+model's tool-calling skill is not what the benchmark measures. In a `capbench chat`
+session the conversation starts with the earlier exchanges (instruction, then the code
+that ran), as a Swarm conversation carries on.
 """
 
 from __future__ import annotations
 
 import ast
+import json
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -25,9 +33,10 @@ import numpy as np
 from capbench.errors import SandboxRejection
 from capbench.llm.base import EpisodeLLM, ModelSettings
 from capbench.policy import swarm
-from capbench.policy.base import PolicyResult
+from capbench.policy.answers import clean_code
+from capbench.policy.base import Exchange, PolicyResult, history_messages
 from capbench.policy.lmp import Session, load_prompt, open_session, role_header
-from capbench.policy.sandbox import ExecResult, check_code, clean_code
+from capbench.policy.sandbox import ExecResult, check_code
 from capbench.policy.swarm import Agent, ContextVariables, Function, Result
 
 if TYPE_CHECKING:
@@ -39,6 +48,8 @@ AGENT_FILES = {"UI": "ui", "ObjectParser": "object_parser",
                "Executor": "executor"}
 CHAIN = tuple(AGENT_FILES)
 _NONE = "(none yet)"
+# What an agent is shown of an evaluated expression's value, at most.
+MAX_SHOWN_CHARS = 300
 
 _STR = {"type": "string"}
 _NO_ARGS: dict[str, Any] = {"type": "object", "properties": {}}
@@ -92,13 +103,14 @@ class ChainPrompts:
     no_tools: str
 
     @classmethod
-    def load(cls, prompt_dir: Path) -> ChainPrompts:
+    def load(cls, prompt_dir: Path, *, api_doc: bool = True) -> ChainPrompts:
+        """`api_doc` keeps the robot API description in the agents that write code."""
         return cls(
             instructions={name: role_header(f"multi_agent/{name}")
-                          + load_prompt(prompt_dir, f"multi_agent/{stem}.txt")
+                          + load_prompt(prompt_dir, f"multi_agent/{stem}.txt", api_doc=api_doc)
                           for name, stem in AGENT_FILES.items()},
-            context=load_prompt(prompt_dir, "multi_agent/context.txt"),
-            no_tools=load_prompt(prompt_dir, "multi_agent/no_tools.txt"),
+            context=load_prompt(prompt_dir, "multi_agent/context.txt", api_doc=api_doc),
+            no_tools=load_prompt(prompt_dir, "multi_agent/no_tools.txt", api_doc=api_doc),
         )
 
 
@@ -161,6 +173,31 @@ class _Chain:
     def handoff(self, name: str, value: str | None = None, **updates: Any) -> Result:
         return Result(value or f"{name} takes over.", self.agents[name], updates)
 
+    def implicit_handoff(self, agent: Agent, answer: str, ctx: ContextVariables) -> Result:
+        """An agent answered in text without its handoff: keep what the text carries and
+        pass on in the paper's order; the Executor runs the code (which may send it back
+        for repair)."""
+        if agent.name == "Executor":
+            result = self.execute_code(ctx)
+            via = "implicit (execute_code)"
+        else:
+            following = self.agents[CHAIN[CHAIN.index(agent.name) + 1]]
+            function = agent.function(FIXED_FUNCTIONS[agent.name])
+            assert function is not None  # FIXED_FUNCTIONS names one of the agent's tools
+            found = swarm.arguments_from_text(function, answer)
+            if found is None:
+                result = Result(f"{following.name} takes over.", following)
+            else:
+                recorded = swarm.call_function(self.session, agent, function.name,
+                                               json.dumps(found), ctx, note_handoff=False)
+                result = Result(f"{function.name} returned: {recorded.value}", following,
+                                recorded.context_variables)
+            via = "implicit"
+        if result.agent is not None:
+            self.session.note("handoff", agent.name, to=result.agent.name, via=via,
+                              context_keys=sorted(result.context_variables))
+        return result
+
     def transfer_to_object_parser(self, ctx: ContextVariables, task: str) -> Result:
         return self.handoff("ObjectParser", task=str(task))
 
@@ -181,20 +218,24 @@ class _Chain:
                 ast.parse(str(expr), mode="eval")
             except SyntaxError as exc:
                 return Result(f"error: {name!r}: {expr!r} is not a Python expression ({exc})")
-            namespace = {k: v for k, v in self.namespace.items() if k not in _ACTIONS}
-            result = self.session.run_code(agent, f"ret_val = {expr}\n", namespace)
+            perception = [k for k in self.session.code.functions if k not in _ACTIONS]
+            result = self.session.run_code(agent, f"ret_val = {expr}\n", names=perception,
+                                           returns=("ret_val",))
+            value = result.values.get("ret_val")
             trouble = (f"{result.status}: {result.error}" if result.status != "completed"
-                       else problem(namespace.get("ret_val")))
+                       else problem(value))
             if trouble:
                 return Result(f"error: {name!r} = {expr}: {trouble}")
-            shown.append(f"{name}: {expr} -> {_value(namespace['ret_val'])}")
+            shown.append(f"{name}: {expr} -> {_value(value)}")
         found = {str(k): str(v) for k, v in entries.items()}
         return Result("Recorded:\n" + "\n".join(shown), None, {var: found})
 
     def _object_problem(self, value: Any) -> str | None:
         names = value if isinstance(value, list | tuple) else [value]
+        if not all(isinstance(n, str) for n in names):
+            return "not an object name or a list of names"
         unknown = [n for n in names if n not in self.namespace["get_obj_names"]()]
-        return f"not objects of the scene: {unknown}" if unknown else None
+        return _capped(f"not objects of the scene: {unknown}") if unknown else None
 
     def define_helper(self, ctx: ContextVariables, name: str, code: str) -> Result:
         source = clean_code(str(code))
@@ -213,8 +254,7 @@ class _Chain:
 
     def execute_code(self, ctx: ContextVariables) -> Result:
         if ctx.get("code", "").strip():
-            self.last = self.session.run_code("Executor", program(ctx), dict(self.namespace),
-                                              top_level=True)
+            self.last = self.session.run_code("Executor", program(ctx))
             if self.last.status == "completed":
                 return Result("The code ran to its end.", None, {"finished": True})
             error = f"{self.last.status}: {self.last.error}"
@@ -232,7 +272,7 @@ def _position_problem(value: Any) -> str | None:
     try:
         points = np.asarray(value, dtype=float)
     except (TypeError, ValueError):
-        return f"{value!r} is not a position"
+        return _capped(f"{value!r} is not a position")
     if points.shape == (2,) or (points.ndim == 2 and points.shape[1] == 2):
         return None
     return f"a position is [x, y] (or a list of them), not an array of shape {points.shape}"
@@ -242,8 +282,13 @@ def _value(value: Any) -> str:
     """An evaluated object or position, short, for the agent to read."""
     if isinstance(value, str) or (isinstance(value, list | tuple)
                                   and all(isinstance(v, str) for v in value)):
-        return repr(value)
-    return repr(np.round(np.asarray(value, dtype=float), 3).tolist())
+        return _capped(repr(value))
+    return _capped(repr(np.round(np.asarray(value, dtype=float), 3).tolist()))
+
+
+def _capped(text: str) -> str:
+    """Values and errors the code produced, cut so that they cannot swell a prompt."""
+    return text if len(text) <= MAX_SHOWN_CHARS else text[:MAX_SHOWN_CHARS] + "..."
 
 
 def _finished(ctx: ContextVariables) -> bool:
@@ -252,7 +297,7 @@ def _finished(ctx: ContextVariables) -> bool:
 
 @dataclass(frozen=True)
 class MultiAgentStrategy:
-    """The seed paper's five-agent chain with Swarm-style handoffs."""
+    """The multi-agent paper's five-agent chain with Swarm-style handoffs."""
 
     settings: ModelSettings
     prompts: ChainPrompts
@@ -261,28 +306,31 @@ class MultiAgentStrategy:
     max_turns: int
     time_limit_s: float | None
     name: str = "multi_agent"
+    history: tuple[Exchange, ...] = ()
 
     def run(self, episode: Episode, api: RobotAPI, llm: EpisodeLLM | None) -> PolicyResult:
-        session = open_session(self.name, llm, self.settings, self.time_limit_s)
         namespace = api.namespace()
+        session = open_session(self.name, llm, self.settings, self.time_limit_s, namespace)
         chain = _Chain(self.prompts, self.settings, session, namespace, self.max_repairs)
         ctx: ContextVariables = {"command": episode.instruction,
                                  "objects": list(namespace["get_obj_names"]()), "repairs": 0}
-        messages: list[dict[str, Any]] = [{"role": "user", "content": episode.instruction}]
+        messages: list[dict[str, Any]] = [*history_messages(self.history),
+                                          {"role": "user", "content": episode.instruction}]
         if self.tool_calling:
             swarm.run(session, chain.agents["UI"], messages, ctx, until=_finished,
-                      max_turns=self.max_turns)
+                      max_turns=self.max_turns, on_text=chain.implicit_handoff)
         else:
             self._fixed_chain(chain, messages, ctx)
         if chain.last is None and ctx.get("code", "").strip():
             session.note("note", "Executor", outcome="the agents stopped before running "
                          "their code; the Executor runs it")
             chain.execute_code({**ctx, "repairs": self.max_repairs})
+        repairs = int(ctx.get("repairs", 0))
         if chain.last is None:
             session.note("note", "Executor", outcome="the agents wrote no code")
-            return PolicyResult(status="completed", code=None,
-                                error="the agents wrote no code", trace=session.trace)
-        return session.policy_result(program(ctx), chain.last)
+            return PolicyResult(status="completed", code=None, error="the agents wrote no code",
+                                trace=session.trace, repairs=repairs)
+        return replace(session.policy_result(program(ctx), chain.last), repairs=repairs)
 
     def _fixed_chain(self, chain: _Chain, messages: list[dict[str, Any]],
                      ctx: ContextVariables) -> None:

@@ -10,12 +10,14 @@ recorded twice, or records of an unknown schema version.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from datetime import datetime
 from pathlib import Path
+from typing import Any
 
 from capbench import rundir
-from capbench.errors import CapbenchError
+from capbench.contamination import Contamination
+from capbench.errors import CapbenchError, ConfigError
 from capbench.record import EpisodeRecord
 from capbench.rundir import EPISODES_FILE, Manifest
 
@@ -43,6 +45,17 @@ class Run:
     start: datetime | None
     end: datetime | None
     torn_last_line: bool
+    contamination: Contamination | None = None
+
+    @property
+    def contaminated_cells(self) -> frozenset[tuple[str, str]]:
+        """(split, template) of every cell whose prompts showed its unseen words."""
+        if self.contamination is None:
+            return frozenset()
+        return frozenset((split, template) for split, _, template
+                         in (key.partition("/") for key in self.contamination.cells))
+    options: dict[str, Any] = field(default_factory=dict)
+    versions: dict[str, str] = field(default_factory=dict)  # from the manifest
 
     @property
     def limited(self) -> bool:
@@ -69,6 +82,17 @@ class Run:
         return f"{words.get(self.status, 'incomplete')}, {progress} episodes"
 
     @property
+    def label(self) -> str:
+        """"strategy (what it is told) · model"; a run's unreadable options show the name."""
+        from capbench.policy import strategy_label  # the strategy registry, on demand
+
+        try:
+            strategy = strategy_label(self.strategy, self.options)
+        except ConfigError:
+            strategy = self.strategy
+        return f"{strategy} · {self.model}"
+
+    @property
     def wall_s(self) -> float | None:
         """Seconds from the run's first start to its end (pauses between resumes included)."""
         if self.start is None or self.end is None:
@@ -87,6 +111,7 @@ class Run:
 
 def _time(value: str | None) -> datetime | None:
     return None if value is None else datetime.fromisoformat(value)
+
 
 
 def load_run(path: Path | str) -> Run:
@@ -133,4 +158,8 @@ def load_run(path: Path | str) -> Run:
         start=_time(manifest.started) if manifest else None,
         end=_time(manifest.ended) if manifest else None,
         torn_last_line=torn,
+        contamination=manifest.contamination if manifest else None,
+        options=dict(strategy.get("options") or {}),
+        versions={k: v for k, v in manifest.versions.items() if v is not None} if manifest else {},
     )
+

@@ -22,8 +22,8 @@ from typing import Any
 
 from capbench.episode import EpisodeKey, EpisodeRunner
 from capbench.llm.base import CallKey, LLMRequest, LLMResponse, Usage
-from capbench.llm.scripted import ScriptedBackend
 from capbench.record import EpisodeRecord
+from capbench.standin import ScriptedBackend
 
 
 @dataclass(frozen=True)
