@@ -53,5 +53,5 @@ def test_a_tool_less_server_drives_the_chain_through_all_five_agents(tmp_path: P
         assert calls == AGENTS
         handoffs = [(e.name, e.detail["to"], e.detail["via"]) for e in record.trace
                     if e.kind == "handoff"]
-        assert handoffs == [(a, b, "implicit") for a, b in zip(AGENTS, AGENTS[1:])]
+        assert handoffs == [(a, b, "implicit") for a, b in zip(AGENTS, AGENTS[1:], strict=False)]
         assert record.code and "put_first_on_second" in record.code

@@ -65,14 +65,19 @@ def test_outcomes_do_not_depend_on_workers_or_episodes_in_flight(tmp_path: Path)
 
 
 def live_worker_environ(stop: threading.Event, found: dict[int, bytes]) -> None:
+    """Read the environment of each worker this test process starts (its children only: the
+    machine may run other capbench runs, and a worker's own children are the sandbox's)."""
     while not stop.wait(0.05):
         for entry in os.listdir("/proc"):
             if not entry.isdigit() or int(entry) in found:
                 continue
             try:
+                stat = Path(f"/proc/{entry}/stat").read_text()
+                if int(stat.rsplit(")", 1)[1].split()[1]) != os.getpid():
+                    continue
                 if b"capbench.executors.worker" in Path(f"/proc/{entry}/cmdline").read_bytes():
                     found[int(entry)] = Path(f"/proc/{entry}/environ").read_bytes()
-            except OSError:
+            except (OSError, ValueError, IndexError):
                 continue
 
 
