@@ -2,10 +2,11 @@
 
 `FakeRunner` runs in real worker processes (it is imported there by name, so it lives in
 this module, not in a test file) and misbehaves on request: the episode ids listed in the
-`CAPBENCH_FAKE_BEHAVIOUR` environment variable (JSON, inherited by spawned workers, and not
-part of the config so a resumed run sees the same config) hang, crash their worker or
-raise, so timeouts and deaths can be provoked on purpose. Every other episode gets a
-deterministic outcome from its index.
+`CAPBENCH_FAKE_BEHAVIOUR` environment variable (JSON, inherited by the workers, and not
+part of the config so a resumed run sees the same config) hang, run slowly (1 s), crash
+their worker, raise, or report the provider variables their worker can see, so timeouts,
+deaths and leaks can be provoked on purpose. Every other episode gets a deterministic
+outcome from its index.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ import yaml
 from capbench.config import RunConfig, parse_config
 from capbench.episode import EpisodeKey, build_episode_for, record_identity
 from capbench.llm.base import LLMBackend
+from capbench.llm.secrets import is_provider_variable
 from capbench.record import EpisodeRecord
 
 
@@ -74,12 +76,17 @@ class FakeRunner:
         action = self._behaviour.get(key.id)
         if action == "hang":
             time.sleep(600)
+        elif action == "slow":
+            time.sleep(1.0)
         elif action == "crash":
             os._exit(3)
         elif action == "raise":
             raise RuntimeError("fake runner bug")
         outcome = fake_outcome(key.index)
+        reason = "fake"
+        if action == "report_env":  # which provider variables this worker can see
+            reason = json.dumps(sorted(n for n in os.environ if is_provider_variable(n)))
         return EpisodeRecord(
             **record_identity(episode, self._config), outcome=outcome,
-            success=outcome == "success", reason="fake", worker=self._worker,
+            success=outcome == "success", reason=reason, worker=self._worker,
         )
