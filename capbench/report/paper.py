@@ -1,7 +1,7 @@
 """The published numbers a report sets beside measured runs, read from package data.
 
 `paper/table6.csv` and `paper/fig2.csv` are verbatim copies of CaP's Table VI and the
-seed paper's Fig. 2; `paper/rows.csv` maps each paper row text to our template id and
+multi-agent paper's Fig. 2; `paper/rows.csv` maps each paper row text to our template id and
 `paper/columns.csv` names each published column. Keeping the row text as printed lets
 a reader find every row of ours in the paper.
 """
@@ -23,11 +23,11 @@ SPLIT_TITLES: dict[str, str] = {
     "unseen_attributes_seen_instructions": "Unseen attributes, seen instructions",
     "unseen_attributes_unseen_instructions": "Unseen attributes, unseen instructions",
 }
-# Episodes per cell behind each paper's percentages (DESIGN.md §2).
+# Episodes per cell behind each paper's percentages.
 PAPER_EPISODES_PER_CELL: dict[PaperName, int] = {"table6": 50, "fig2": 15}
 PAPER_TITLES: dict[PaperName, str] = {
     "table6": "CaP (Liang et al. 2022) Table VI",
-    "fig2": "seed paper Fig. 2",
+    "fig2": "multi-agent paper Fig. 2",
 }
 
 CellKey = tuple[str, str]  # (split, template)

@@ -1,7 +1,7 @@
 """Attribute vocabularies, splits and suites: the words an instruction may use, and where.
 
 Seen attributes are the ones CaP's prompts show; unseen ones test generalisation. The
-split decides the vocabulary (DESIGN.md §2, CaP Table VI); the suite decides the cells.
+split decides the vocabulary (CaP Table VI); the suite decides the cells.
 """
 
 from __future__ import annotations
@@ -88,7 +88,7 @@ SPLIT_TEMPLATES: dict[str, tuple[str, ...]] = {
 
 SUITES: dict[str, list[Cell]] = {
     "table6": [Cell(split, t) for split in SPLITS for t in SPLIT_TEMPLATES[split]],
-    # The seed paper's Fig. 2: the six cells where CaP did worst.
+    # The multi-agent paper's Fig. 2: the six cells where CaP did worst.
     "fig2": [
         Cell(SEEN_SEEN, "block_direction_of_bowl"),
         Cell(UNSEEN_SEEN, "block_direction_of_bowl"),
@@ -98,7 +98,7 @@ SUITES: dict[str, list[Cell]] = {
         Cell(UNSEEN_UNSEEN, "mismatched_bowls"),
     ],
 }
-# Episodes per cell in the source papers (CaP: 50; the seed paper: 15).
+# Episodes per cell in the source papers (CaP: 50; the multi-agent paper: 15).
 SUITE_EPISODES_PER_CELL: dict[str, int] = {"table6": 50, "fig2": 15}
 
 # Every value any split may use, for parsing instructions whatever their split.

@@ -19,6 +19,7 @@ from capbench.record import (
     Usage,
 )
 from capbench.report.paper import load_paper
+from capbench.tasks.grading import POLICY_STATUS_KINDS
 
 FIG2_CELLS = [row.key for row in load_paper("fig2").rows]
 TABLE6_CELLS = [row.key for row in load_paper("table6").rows]
@@ -32,8 +33,19 @@ if pos[0] < 0.1 and True:
 
 
 def make_record(split: str, template: str, index: int, outcome: str, *, strategy: str,
-                model: str, cost: float | None = 0.001, replayed: int = 0) -> EpisodeRecord:
-    """One plausible record: two blocks and a bowl, code, a short trace, a final state."""
+                model: str, cost: float | None = 0.001, replayed: int = 0,
+                **grading: object) -> EpisodeRecord:
+    """One plausible record: two blocks and a bowl, code, a short trace, a final state.
+
+    Its grading follows the outcome (a plain failure is "wrong_place") unless `grading`
+    sets `lenient`, `failure_kind`, `error_type` or `repairs`.
+    """
+    verdict: dict[str, object] = {
+        "lenient": outcome == "success",
+        "failure_kind": {"failure": "wrong_place", **POLICY_STATUS_KINDS}.get(outcome),
+        "error_type": "NameError" if outcome == "code_error" else None,
+    }
+    verdict.update(grading)
     rng = np.random.default_rng(zlib.crc32(f"{split}/{template}/{index}".encode()))
     scene = [
         ObjectRecord(name="red block", kind="block", color="red",
@@ -59,6 +71,7 @@ def make_record(split: str, template: str, index: int, outcome: str, *, strategy
         code=CODE, trace=trace,
         usage=Usage(calls=1, prompt_tokens=500, completion_tokens=40, cost_usd=cost,
                     replayed_calls=replayed, latency_s=0.2),
+        **verdict,  # type: ignore[arg-type]
     )
 
 
@@ -77,7 +90,7 @@ def outcomes_for(cells: Sequence[tuple[str, str]], per_cell: int, seed: int,
 
 def write_run(directory: Path, records: Sequence[EpisodeRecord], *, name: str, strategy: str,
               model: str, status: str | None = "complete", planned: int | None = None,
-              extra_lines: Sequence[str] = ()) -> Path:
+              extra_lines: Sequence[str] = (), contamination: dict | None = None) -> Path:
     directory.mkdir(parents=True, exist_ok=True)
     lines = [r.model_dump_json() for r in records] + list(extra_lines)
     (directory / "episodes.jsonl").write_text("\n".join(lines) + "\n", encoding="utf-8")
@@ -88,6 +101,6 @@ def write_run(directory: Path, records: Sequence[EpisodeRecord], *, name: str, s
         manifest = {"status": status, "started": "2026-12-14T10:00:00+00:00",
                     "ended": "2026-12-14T10:02:05+00:00" if status != "running" else None,
                     "planned": planned if planned is not None else len(records),
-                    "counts": {"done": len(records)}}
+                    "counts": {"done": len(records)}, "contamination": contamination}
         (directory / "manifest.json").write_text(json.dumps(manifest), encoding="utf-8")
     return directory

@@ -164,7 +164,7 @@ def test_table6_layout_and_cells_outside_it(make_run: RunFactory) -> None:
 def test_output_file_and_plot(two_runs: tuple[Path, Path], tmp_path: Path) -> None:
     terminal = CliRunner().invoke(app, ["report", *map(str, two_runs)],
                                   env={"COLUMNS": "250"}).output
-    assert "Success by template, in the layout of seed paper Fig. 2" in terminal
+    assert "Success by template, in the layout of multi-agent paper Fig. 2" in terminal
     assert "All splits" in terminal and "in progress" in terminal
     out, plot = tmp_path / "out" / "table.txt", tmp_path / "chart.png"
     cli(*map(str, two_runs), "--output", str(out), "--plot", str(plot))

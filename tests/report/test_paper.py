@@ -9,7 +9,7 @@ from capbench.report.paper import load_paper
 from capbench.report.tables import build_report
 
 # CaP Table VI's printed "Total" rows (CLIPort oracle termination, CLIPort no oracle,
-# NL Planner, CaP), as reproduced in the seed paper's appendix.
+# NL Planner, CaP), as reproduced in the multi-agent paper's appendix.
 TABLE6_PRINTED_TOTALS = {
     "seen_attributes_seen_instructions": ("85.8%", "33.0%", "86.4%", "94.3%"),
     "unseen_attributes_seen_instructions": ("23.0%", "5.5%", "88.0%", "88.5%"),
