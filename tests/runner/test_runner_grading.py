@@ -5,7 +5,6 @@ that never got to the checker."""
 from __future__ import annotations
 
 from dataclasses import dataclass
-from pathlib import Path
 
 import pytest
 from runner_fakes import base_config
