@@ -116,6 +116,7 @@ def test_page_in_headless_chromium(runs: list[Path], tmp_path: Path) -> None:
         f"&outcome={outcome}": sum(v for k, v in counts.items() if k[2] == outcome),
         f"&run={run}&cell={cell}": sum(v for k, v in counts.items() if k[:2] == (run, cell)),
         f"&run={run}&cell={cell}&outcome={outcome}": counts[(run, cell, outcome)],
+        "&kind=wrong_place": sum(r.failure_kind == "wrong_place" for _, r in chosen),
     }
     for query, visible in cases.items():
         done = _chromium(tmp_path, f"{page_path.as_uri()}#selftest{query}", "--dump-dom")
