@@ -13,7 +13,7 @@ from __future__ import annotations
 import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Literal
+from typing import Literal, get_args
 
 import numpy as np
 
@@ -24,10 +24,7 @@ FailureKind = Literal[
     "no_action", "wrong_object", "wrong_place", "collateral", "partial",
     "code_error", "refused", "timeout",
 ]
-FAILURE_KINDS: tuple[FailureKind, ...] = (
-    "no_action", "wrong_object", "wrong_place", "collateral", "partial",
-    "code_error", "refused", "timeout",
-)
+FAILURE_KINDS: tuple[FailureKind, ...] = get_args(FailureKind)
 # What each kind means, for reports and docs.
 FAILURE_KIND_TEXT: dict[FailureKind, str] = {
     "no_action": "no code, no robot action, or nothing moved",
