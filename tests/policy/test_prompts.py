@@ -1,74 +1,19 @@
-"""The prompt files: they load, their few-shot code is Python in CaP's format, and nothing a
-model sees mentions an unseen attribute."""
+"""The prompt files: they load and their few-shot code is Python in CaP's format."""
 
 from __future__ import annotations
 
 import ast
-import json
-import re
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from capbench.policy.cap import PROMPT_FILES, CapPrompts
 from capbench.policy.lmp import DEFAULT_PROMPT_DIR, load_prompt
-from capbench.policy.multi_agent import TOOLS, ChainPrompts
+from capbench.policy.multi_agent import ChainPrompts
 
-# Unseen attribute words (DESIGN.md §2), matched as whole words.
-UNSEEN_WORDS = frozenset({
-    "pink", "cyan", "brown", "gray", "grey", "purple",  # colours ("grey" too, to be safe)
-    "bottom",  # bottom side/left corner/right corner, and the direction
-    "farthest", "third", "fourth", "diagonal",
-})
-
-
-def unseen_mentions(text: str) -> list[str]:
-    """The unseen attribute words in `text`.
-
-    Text is split into lowercase runs of letters, so identifiers count too
-    (`get_pt_to_the_bottom` holds "bottom"). Forbidden: each word of `UNSEEN_WORDS`; the
-    phrase "a lot" (two consecutive words, so "a little" and "lots" are fine); and "right"
-    unless the word before it is "top", because "top right corner" is a seen place
-    while "right" alone is the unseen direction and is part of the unseen "right side" and
-    "bottom right corner".
-    """
-    words = re.findall(r"[a-z]+", text.lower())
-    found = [w for w in words if w in UNSEEN_WORDS]
-    found += ["a lot" for a, b in zip(words, words[1:], strict=False) if (a, b) == ("a", "lot")]
-    found += ["right" for i, w in enumerate(words)
-              if w == "right" and (i == 0 or words[i - 1] != "top")]
-    return found
-
-
-def prompt_files() -> list[Path]:
-    """Every prompt text a model may see (the folder's README is for people)."""
-    return sorted(DEFAULT_PROMPT_DIR.rglob("*.txt"))
-
-
-@pytest.mark.parametrize(("text", "expected"), [
-    ("put it on the top right corner", []),
-    ("the top_right corner, a little to the left", []),
-    ("the right side", ["right"]),
-    ("bottom right corner", ["bottom", "right"]),
-    ("def get_pt_to_the_right(pt):", ["right"]),
-    ("move it a lot", ["a lot"]),
-    ("lots of blocks, allotted", []),
-    ("the Third block from the Farthest PINK bowl", ["third", "farthest", "pink"]),
-])
-def test_the_vocabulary_check_is_precise(text, expected):
-    assert sorted(unseen_mentions(text)) == sorted(expected)
-
-
-@pytest.mark.parametrize("path", prompt_files(),
-                         ids=lambda p: str(p.relative_to(DEFAULT_PROMPT_DIR)))
-def test_no_prompt_file_mentions_an_unseen_attribute(path: Path):
-    assert unseen_mentions(path.read_text(encoding="utf-8")) == []
-
-
-def test_no_tool_a_model_sees_mentions_an_unseen_attribute():
-    text = json.dumps({name: list(spec) for name, spec in TOOLS.items()})
-    assert unseen_mentions(text) == []
+# That no prompt or tool a model sees mentions an unseen attribute is checked by the
+# contamination scan's own tests (tests/test_contamination.py), with the same rules
+# `capbench validate` applies to a user's prompt folder.
 
 
 def test_every_prompt_loads_with_its_includes_resolved():
