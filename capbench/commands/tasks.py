@@ -93,14 +93,19 @@ def _show(episode_id: str, suite: str, seed: int, fmt: Format) -> None:
     if len(parts) != 3 or not parts[2].isdigit():
         raise ConfigError(f"episode id {episode_id!r} is not '<split>/<template>/<index>'")
     episode = build_episode(suite, seed, Cell(parts[0], parts[1]), int(parts[2]))
-    program = get_template(episode.template).program(episode.attributes)
+    template = get_template(episode.template)
+    program = template.program(episode.attributes)
+    movers = list(template.movers(episode.goal))
     if fmt is Format.json:
-        typer.echo(json.dumps({**_episode_json(episode), "oracle_program": program}, indent=2))
+        typer.echo(json.dumps({**_episode_json(episode), "may_move": movers,
+                               "oracle_program": program}, indent=2))
         return
     console.print(f"[bold]{episode.instruction}[/]  ({episode.id}, seed {episode.seed})")
     for o in episode.scene.objects:
         console.print(f"  {o.name:14} x {o.x:+.4f}  y {o.y:+.4f}", highlight=False)
     console.print(f"goal: {episode.goal}", highlight=False)
+    console.print(f"may move: {', '.join(movers)} (anything else moved fails strict success)",
+                  highlight=False)
     console.print("oracle program:")
     console.print(Syntax(program, "python", word_wrap=True))
 

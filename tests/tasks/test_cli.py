@@ -38,6 +38,9 @@ def test_show_prints_episode_and_oracle_program():
     data = json.loads(result.output)
     assert data["id"] == episode_id and "farthest" in data["instruction"]
     assert "put_first_on_second" in data["oracle_program"]
+    assert data["may_move"] == [data["goal"]["block"]]  # only the named block
+    text = runner.invoke(app, ["tasks", "show", episode_id]).output
+    assert f"may move: {data['goal']['block']} (anything else" in text
 
 
 def test_user_errors_exit_2_without_traceback():
