@@ -18,14 +18,7 @@ from typing import TYPE_CHECKING, Any
 from capbench.errors import LLMError
 from capbench.llm.base import EpisodeLLM
 from capbench.policy.base import llm_call_event
-from capbench.record import (
-    EpisodeRecord,
-    ObjectRecord,
-    Outcome,
-    PoseRecord,
-    Timings,
-    Usage,
-)
+from capbench.record import EpisodeRecord, ObjectRecord, Outcome, PoseRecord, Timings, Usage
 from capbench.tasks.grading import classify_policy
 
 if TYPE_CHECKING:

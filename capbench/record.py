@@ -142,15 +142,17 @@ class EpisodeRecord(BaseModel):
     @model_validator(mode="before")
     @classmethod
     def _upgrade(cls, data: Any) -> Any:
-        """Read a version-1 record: its `success` was goal-only, so it becomes `lenient`.
+        """Read a version-1 record as version 2: its goal-only `success` becomes `lenient`.
 
-        Strict success is that and nothing disturbed (version 1 recorded disturbance at the
-        same 3 cm). A failure kind follows from the outcome where it can: version 1 did not
-        record which goal failed, so a plain `failure` stays unclassified (None).
+        Strict success is that and nothing `disturbed` (version 1 listed objects moved more
+        than 3 cm, coarser than today's 1 cm). A failure kind follows from the outcome where
+        it can: version 1 did not record which goal failed, so a plain `failure` stays
+        unclassified (None). The result says version 2, so writing it back (a resumed run)
+        does not upgrade it twice.
         """
         if not isinstance(data, dict) or data.get("version") != 1:
             return data
-        data = dict(data)
+        data = {**data, "version": RECORD_VERSION}
         lenient = bool(data.get("success"))
         disturbed = bool(data.get("disturbed"))
         data["lenient"] = lenient
@@ -170,4 +172,3 @@ class EpisodeRecord(BaseModel):
         if self.final_state is None:
             return None
         return SceneState(objects=tuple(p.to_pose() for p in self.final_state))
-

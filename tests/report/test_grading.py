@@ -138,7 +138,9 @@ def test_version_1_records_are_upgraded_on_read(tmp_path: Path) -> None:
             records[1].failure_kind) == ("failure", False, True, "collateral")
     assert records[2].failure_kind is None  # version 1 did not say which goal failed
     assert (records[3].failure_kind, records[3].error_type) == ("code_error", "NameError")
-    assert all(r.version == 1 for r in records.values())
+    assert all(r.version == 2 for r in records.values())  # written back, read once more
+    again = [type(r).model_validate_json(r.model_dump_json()) for r in records.values()]
+    assert again == list(records.values())
     text = to_markdown(build_report([load_run(run_dir)]))
     assert "not classified (version-1 records)" in text
 
