@@ -1,11 +1,21 @@
 """Run one episode inside a worker and turn whatever happened into an `EpisodeRecord`.
 
-A worker builds one `EpisodeRunner` (one PyBullet client, one strategy, one backend) and
-reuses it for every episode it is given; the env is reset fully each episode, so an
-outcome never depends on which worker ran it or what ran before. Nothing an episode does
-escapes as an exception: the checker decides success/failure, the policy's own failures
-map to code_error/rejected/timeout, a failed model call to llm_error and anything else to
-infra_error with the exception's last line (docs/architecture.md).
+Each episode slot of a worker builds one `EpisodeRunner` (one PyBullet client, one
+strategy) and reuses it for every episode it is given; the env is reset fully each
+episode, so an outcome never depends on which worker or slot ran it or what ran before.
+Runners share nothing, so a worker runs several at once in threads. Nothing an episode
+does escapes as an exception, with one exception: `BudgetExhausted` is not an outcome
+(the episode is cut off, left unrecorded and run again on resume). Otherwise the checker
+decides success/failure, the policy's own failures map to code_error/rejected/timeout,
+and so does whatever ends the episode's code process (killed at its code-time budget,
+crashed, oversized output: `CodeProcessFailure`). A model call that fails for good is
+llm_error, and anything else infra_error with the exception's last line
+(docs/architecture.md).
+
+`capbench try` and `chat` use the same runner, with three extras a run never needs: an
+observer that sees each trace event as it happens, an episode that carries on from the
+scene as the previous one left it (no reset), and the session's earlier exchanges for the
+strategy to show its model.
 """
 
 from __future__ import annotations
@@ -15,18 +25,20 @@ import traceback
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
-from capbench.errors import LLMError
-from capbench.llm.base import EpisodeLLM
-from capbench.policy.base import llm_call_event
+from capbench.errors import BudgetExhausted, CodeProcessFailure, LLMError
+from capbench.llm.base import EpisodeLLM, LLMBackend
+from capbench.observe import TraceObserver, observing
+from capbench.policy.base import Exchange, llm_call_event, with_history
 from capbench.record import EpisodeRecord, ObjectRecord, Outcome, PoseRecord, Timings, Usage
 from capbench.tasks.grading import classify_policy
 
 if TYPE_CHECKING:
+    from collections.abc import Sequence
+
     from capbench.config import RunConfig
     from capbench.policy.base import Strategy
+    from capbench.scene import SceneSpec, SceneState
     from capbench.tasks import Episode
-
-ACTION_BUDGET = 20
 
 
 @dataclass(frozen=True, order=True)
@@ -69,8 +81,15 @@ def key_of(episode: Episode) -> EpisodeKey:
 class EpisodeRunner:
     """One worker's reusable machinery; call it with an `EpisodeKey` to run that episode."""
 
-    def __init__(self, config: RunConfig, worker: str, *, strategy: Strategy | None = None) -> None:
-        """Build the env, backend and strategy; `strategy` replaces the configured one (tests)."""
+    def __init__(self, config: RunConfig, worker: str, backend: LLMBackend | None = None, *,
+                 strategy: Strategy | None = None) -> None:
+        """Build the env and strategy; `strategy` replaces the configured one (tests).
+
+        `backend` is how the episodes reach a model: in a worker, the run's gateway
+        (`capbench.llm.remote.GatewayClient`). Without one, the configured backend is built
+        here, in this process (single episodes run in the foreground).
+        """
+        from capbench import standin
         from capbench.llm import build_backend
         from capbench.policy import build_strategy
         from capbench.sim import TabletopEnv
@@ -81,24 +100,58 @@ class EpisodeRunner:
         self._strategy = strategy or build_strategy(
             config.strategy.name, config.strategy.options, settings
         )
-        self._backend = None if config.llm is None else build_backend(config.llm.backend_spec())
+        standin.register()
+        if backend is None and config.llm is not None:
+            backend = build_backend(config.llm.backend_spec())
+        self._backend = backend
         self._env = TabletopEnv()
 
     def __call__(self, key: EpisodeKey) -> EpisodeRecord:
         return self.run(build_episode_for(self._config, key))
 
-    def run(self, episode: Episode) -> EpisodeRecord:
-        from capbench.policy.api import RobotAPI
+    def set_scene(self, scene: SceneSpec, state: SceneState | None = None) -> None:
+        """Reset the env to `scene` (then move objects to `state`), for `run(carry_on=True)`."""
+        self._env.reset(scene)
+        if state is not None:
+            self._env.set_state(state)
+
+    def state(self) -> SceneState:
+        """Where every object is now."""
+        return self._env.state()
+
+    def run(self, episode: Episode, *, carry_on: bool = False, history: Sequence[Exchange] = (),
+            observer: TraceObserver | None = None) -> EpisodeRecord:
+        """Run `episode` and record it.
+
+        `carry_on` starts from the env as it is (as `set_scene` or the previous episode left
+        it) instead of resetting it to `episode.scene`; `history` is the session so far, for
+        the strategy to show its model; `observer` sees each trace event as it is made. An
+        episode without a goal is not judged: its outcome is `unchecked`.
+        """
+        with observing(observer):
+            return self._run(episode, carry_on, tuple(history))
+
+    def _run(self, episode: Episode, carry_on: bool, history: tuple[Exchange, ...]
+             ) -> EpisodeRecord:
+        from capbench.policy.api import ACTION_BUDGET, RobotAPI
+        from capbench.policy.code_process import episode_code
         from capbench.tasks import get_template
 
         start = time.perf_counter()
         llm = None if self._backend is None else EpisodeLLM(self._backend, episode.id)
         fields: dict[str, Any] = {}
         api = None
+        outcome: Outcome
+        # a reset zeroes the env's counters; carrying on, count from where they are
+        steps, physics_s = (self._env.sim_steps, self._env.physics_seconds) if carry_on else (0, 0)
         try:
-            self._env.reset(episode.scene)
+            if carry_on:
+                fields["start_state"] = [PoseRecord.from_pose(p) for p in self._env.state().objects]
+            else:
+                self._env.reset(episode.scene)
             api = RobotAPI(self._env, action_budget=ACTION_BUDGET)
-            result = self._strategy.run(episode, api, llm)
+            with episode_code():
+                result = with_history(self._strategy, history).run(episode, api, llm)
             final = self._env.state()
             fields.update(
                 code=result.code,
@@ -107,15 +160,24 @@ class EpisodeRunner:
             )
             fields["repairs"] = result.repairs
             kind, error_type = classify_policy(result.status, result.code, result.error)
-            if result.status == "completed" and kind is None:
+            if result.status == "completed" and episode.goal is None:
+                outcome, fields["reason"] = "unchecked", "no checker: not a suite episode"
+            elif result.status == "completed" and kind is None:
                 check = get_template(episode.template).check(episode, final)
-                outcome: Outcome = "success" if check.success else "failure"
+                outcome = "success" if check.success else "failure"
                 fields.update(reason=check.reason, disturbed=list(check.disturbed),
                               lenient=check.lenient, failure_kind=check.kind)
             else:
                 outcome = "failure" if result.status == "completed" else result.status
                 fields.update(reason=result.error or result.status, failure_kind=kind,
                               error_type=error_type)
+        except CodeProcessFailure as exc:
+            outcome, fields["reason"] = exc.status, exc.reason
+            kind, error_type = classify_policy(exc.status, exc.code, exc.reason)
+            fields.update(code=exc.code, trace=exc.trace + (api.trace if api else []),
+                          failure_kind=kind, error_type=error_type)
+        except BudgetExhausted:
+            raise
         except LLMError as exc:
             outcome, fields["reason"] = "llm_error", str(exc)
             fields["trace"] = [llm_call_event(call) for call in llm.calls] if llm else []
@@ -124,7 +186,7 @@ class EpisodeRunner:
         usage = episode_usage(llm)
         timings = Timings(
             total_s=time.perf_counter() - start, llm_s=usage.latency_s,
-            sim_s=self._env.physics_seconds,
+            sim_s=self._env.physics_seconds - physics_s,
         )
         return EpisodeRecord(
             **record_identity(episode, self._config),
@@ -132,7 +194,7 @@ class EpisodeRunner:
             success=outcome == "success",
             usage=usage,
             timings=timings,
-            sim_steps=self._env.sim_steps,
+            sim_steps=self._env.sim_steps - steps,
             actions=0 if api is None else api.actions,
             worker=self._worker,
             **fields,

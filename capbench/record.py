@@ -8,6 +8,9 @@ the policy's doing and count as not successful unless `success`; `llm_error` and
 Version 2 made `success` strict (the goal holds and nothing else moved), kept the
 goal-only verdict as `lenient`, and added `failure_kind`, `error_type` and `repairs`.
 Version 1 records are upgraded as they are read (see `EpisodeRecord._upgrade`).
+
+`unchecked` is only for `capbench try` / `chat`: the code ran to its end, but the
+instruction is not a suite episode, so no checker judges it; a benchmark run never has it.
 """
 
 from __future__ import annotations
@@ -24,8 +27,10 @@ RECORD_VERSION = 2
 READABLE_VERSIONS: frozenset[int] = frozenset({1, 2})
 
 Outcome = Literal[
-    "success", "failure", "code_error", "rejected", "timeout", "llm_error", "infra_error"
+    "success", "failure", "code_error", "rejected", "timeout", "llm_error", "infra_error",
+    "unchecked",
 ]
+# The outcomes of a benchmark run (`unchecked` is interactive only).
 OUTCOMES: tuple[Outcome, ...] = (
     "success", "failure", "code_error", "rejected", "timeout", "llm_error", "infra_error"
 )
@@ -130,6 +135,9 @@ class EpisodeRecord(BaseModel):
         default_factory=list, description="Objects not asked to move that moved more than the "
         "disturbance tolerance (tasks/tolerances.py DISTURBED_XY)."
     )
+    start_state: list[PoseRecord] | None = Field(
+        default=None, description="Poses when the episode began, when that was not a fresh "
+        "reset of `scene` (a later instruction of a `capbench chat` session).")
     final_state: list[PoseRecord] | None = None
     code: str | None = Field(default=None, description="The final code the policy ran.")
     trace: list[TraceEvent] = Field(default_factory=list)
@@ -172,3 +180,8 @@ class EpisodeRecord(BaseModel):
         if self.final_state is None:
             return None
         return SceneState(objects=tuple(p.to_pose() for p in self.final_state))
+
+    def start_scene_state(self) -> SceneState | None:
+        if self.start_state is None:
+            return None
+        return SceneState(objects=tuple(p.to_pose() for p in self.start_state))

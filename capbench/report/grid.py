@@ -6,12 +6,19 @@ the same in each. Cells are plain strings; a row's `kind` says how to style it.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from decimal import ROUND_HALF_UP, Decimal
 from typing import Literal
 
 from capbench.record import OUTCOMES
-from capbench.report.paper import PAPER_EPISODES_PER_CELL, PAPER_TITLES, SPLIT_TITLES
+from capbench.report.paper import (
+    PAPER_CITATIONS,
+    PAPER_EPISODES_PER_CELL,
+    SPLIT_TITLES,
+    LayoutRow,
+    PaperColumn,
+)
 from capbench.report.tables import CellStat, PairStat, Report, RunColumn, RunSummary
 from capbench.tasks.grading import FAILURE_KIND_TEXT, FAILURE_KINDS
 from capbench.tasks.tolerances import DISTURBED_XY
@@ -37,19 +44,33 @@ class Grid:
     rows: tuple[GridRow, ...]
 
 
+# How outcomes count, said once for every format (the terminal words its cells differently).
+OUTCOMES_NOTE = (
+    " Failures include code_error, rejected and timeout: all the code causes (a crash, kill, "
+    "oversized output, a provider refusing the code's own request). Left out of n, as "
+    "'+k excl.': llm_error (provider fault after retries), infra_error (capbench's fault)."
+)
+
+
+def marked(cell: str, contaminated: bool) -> str:
+    """A run's cell text, with the contamination mark after its count when it is one."""
+    if not contaminated:
+        return cell
+    head, paren, rest = cell.partition(")")
+    return f"{head}){CONTAMINATED}{rest}" if paren else f"{cell}{CONTAMINATED}"
+
+
 def pct(rate: float | None) -> str:
     return "—" if rate is None else f"{100 * rate:.1f}%"
 
 
-def cell_text(stat: CellStat, contaminated: bool = False) -> str:
-    """`80.0% (12/15) [54.8–93.0]`, plus the excluded llm/infra errors when there are any;
-    `80.0% (12/15)† [...]` when the cell is contaminated."""
-    mark = CONTAMINATED if contaminated else ""
+def cell_text(stat: CellStat) -> str:
+    """`80.0% (12/15) [54.8–93.0]`, plus the excluded llm/infra errors when there are any."""
     if stat.n == 0:
-        text = f"— (0/0){mark}"
+        text = "— (0/0)"
     else:
         assert stat.ci_low is not None and stat.ci_high is not None
-        text = (f"{pct(stat.rate)} ({stat.successes}/{stat.n}){mark} "
+        text = (f"{pct(stat.rate)} ({stat.successes}/{stat.n}) "
                 f"[{100 * stat.ci_low:.1f}–{100 * stat.ci_high:.1f}]")
     return f"{text} +{stat.excluded} excl." if stat.excluded else text
 
@@ -97,14 +118,48 @@ def cost_text(summary: RunSummary) -> str:
     return text
 
 
-def main_grid(report: Report) -> Grid:
+@dataclass(frozen=True)
+class GridStyle:
+    """How `main_grid` words headers, labels and cells. The default is the full form, for
+    files and wide terminals; the terminal renderer passes shorter ones to fit 80 columns.
+    Row labels get their template's 1-based number in `template_order`, headers their
+    column's number."""
+
+    cell: Callable[[CellStat], str] = cell_text
+    pair: Callable[[PairStat], str] = pair_text
+    row_label: Callable[[int, LayoutRow], str] = lambda _, row: row.text
+    run_header: Callable[[int, RunColumn], str] = lambda i, c: f"({i}) {run_header(c)}"
+    paper_header: Callable[[int, PaperColumn], str] = lambda _, p: f"{p.label} (published)"
+    published: bool = True
+    comparisons: bool = True
+
+
+def template_order(report: Report) -> list[str]:
+    """The layout's templates, each once, in the order rows first name them."""
+    return list(dict.fromkeys(row.template for row in report.rows))
+
+
+SHOWN_VERSIONS = ("capbench", "litellm", "pybullet", "python")
+
+
+def versions_text(versions: dict[str, str]) -> str:
+    """`capbench 0.1.0, litellm 1.50.4, ...` from a run's manifest; says when unrecorded."""
+    shown = [f"{name} {versions[name]}" for name in SHOWN_VERSIONS if name in versions]
+    return ", ".join(shown) if shown else "versions: not recorded in the manifest"
+
+
+def main_grid(report: Report, style: GridStyle | None = None) -> Grid:
     """Rows grouped by split in the paper's order, a total per split, then all splits."""
+    style = style or GridStyle()
     number = {c.label: i for i, c in enumerate(report.runs, 1)}
+    papers = report.paper_columns if style.published else ()
+    pairs = report.comparisons if style.comparisons else ()
+    templates = template_order(report)
     headers = (
         "Template",
-        *(f"({i}) {run_header(c)}" for i, c in enumerate(report.runs, 1)),
-        *(f"{c.label} (published)" for c in report.paper_columns),
-        *(f"Δ ({number[c.other]}) − ({number[c.base]})" for c in report.comparisons),
+        *(style.run_header(i, c) for i, c in enumerate(report.runs, 1)),
+        *(style.paper_header(i, p) for i, p in enumerate(papers, 1)),
+        *(f"Δ ({number[c.other]}) − ({number[c.base]})" for c in pairs),
     )
     rows: list[GridRow] = []
     for split in report.splits:
@@ -112,23 +167,24 @@ def main_grid(report: Report) -> Grid:
         rows.append(GridRow("split", (title,) + ("",) * (len(headers) - 1)))
         for row in report.rows_of(split):
             rows.append(GridRow("row", (
-                row.text,
-                *(cell_text(c.cells[row.key], row.key in c.contaminated) for c in report.runs),
-                *(published_text(p.values[row.key]) for p in report.paper_columns),
-                *(pair_text(c.cells[row.key]) for c in report.comparisons),
+                style.row_label(templates.index(row.template) + 1, row),
+                *(marked(style.cell(c.cells[row.key]), row.key in c.contaminated)
+                  for c in report.runs),
+                *(published_text(p.values[row.key]) for p in papers),
+                *(style.pair(c.cells[row.key]) for c in pairs),
             ), cell=f"{row.split}/{row.template}"))
-        paper_means = [report.paper_split_mean(p, split) for p in report.paper_columns]
+        paper_means = [report.paper_split_mean(p, split) for p in papers]
         rows.append(GridRow("total", (
             "Total",
-            *(cell_text(c.split_totals[split]) for c in report.runs),
+            *(style.cell(c.split_totals[split]) for c in report.runs),
             *(mean_text(mean, count, len(report.rows_of(split))) for mean, count in paper_means),
-            *(pair_text(c.split_totals[split]) for c in report.comparisons),
+            *(style.pair(c.split_totals[split]) for c in pairs),
         )))
     rows.append(GridRow("overall", (
         "All splits",
-        *(cell_text(c.overall) for c in report.runs),
-        *("" for _ in report.paper_columns),
-        *(pair_text(c.overall) for c in report.comparisons),
+        *(style.cell(c.overall) for c in report.runs),
+        *("" for _ in papers),
+        *(style.pair(c.overall) for c in pairs),
     )))
     return Grid(headers=headers, rows=tuple(rows))
 
@@ -136,7 +192,7 @@ def main_grid(report: Report) -> Grid:
 def summary_grid(report: Report) -> Grid:
     """One line per run: status, outcome counts, LLM usage, cost and time."""
     headers = ("Run", "Status", "Episodes", *OUTCOMES, "LLM calls", "Tokens", "Cost (USD)",
-               "Wall time", "Episode time")
+               "Wall time", "Episode time", "Versions")
     rows = tuple(
         GridRow("row", (
             c.label,
@@ -148,6 +204,7 @@ def summary_grid(report: Report) -> Grid:
             cost_text(c.summary),
             duration_text(c.summary.wall_s),
             duration_text(c.summary.episode_s),
+            versions_text(c.run.versions),
         ))
         for c in report.runs
     )
@@ -189,18 +246,29 @@ def grading_grid(report: Report) -> Grid:
     return Grid(headers=headers, rows=tuple(rows))
 
 
-def footnotes(report: Report) -> tuple[str, ...]:
-    """What a reader needs to read the tables right, including every caveat about a run."""
+CELLS_NOTE = (
+    "Cells: success rate (successes/attempts) [95 % Wilson interval, %]." + OUTCOMES_NOTE
+)
+
+
+def published_note(report: Report) -> str:
+    """Where the published columns come from and how their totals are made."""
+    paper = report.paper.name
+    return (f"{PAPER_CITATIONS[paper]}, as printed ({PAPER_EPISODES_PER_CELL[paper]} episodes "
+            "per cell); their totals are row means")
+
+
+def footnotes(report: Report, cells_note: str = CELLS_NOTE) -> tuple[str, ...]:
+    """What a reader needs to read the tables right, including every caveat about a run.
+
+    `cells_note`, the first, says how to read a cell; a renderer with another cell format
+    passes its own."""
     paper = report.paper.name
     notes = [
-        "Cells: success rate (successes/attempts) [95 % Wilson interval, %]. llm_error and "
-        "infra_error episodes are not the policy's fault: they are left out of n and shown as "
-        "'+k excl.'; code_error, rejected and timeout count as failures.",
-        f"Published columns: {PAPER_TITLES[paper]}, as printed "
-        f"({PAPER_EPISODES_PER_CELL[paper]} episodes per cell); their totals are row means.",
-        "Grading: strict (the goal holds and no object the instruction did not ask to move "
-        f"was displaced by more than {100 * DISTURBED_XY:g} cm; `--grading lenient` for the "
-        "goal only)." if report.grading == "strict" else
+        cells_note,
+        f"Published columns: {published_note(report)}.",
+        f"Strict grading: goal met and nothing else moved over {100 * DISTURBED_XY:g} cm "
+        "(--grading lenient: goal only)." if report.grading == "strict" else
         "Grading: lenient (the goal holds; objects moved that the instruction did not ask "
         "for are ignored, as CaP could not check them). The default is strict.",
     ]
@@ -217,9 +285,6 @@ def footnotes(report: Report) -> tuple[str, ...]:
             notes.append(f"{c.label}: {run.state_label} ({run.path}); numbers are not final.")
         if run.torn_last_line:
             notes.append(f"{c.label}: the last line of episodes.jsonl was torn and skipped.")
-        if run.superseded_lines:
-            notes.append(f"{c.label}: {run.superseded_lines} re-run episodes; the last record of "
-                         "each counts.")
         errors = c.summary.outcomes["llm_error"] + c.summary.outcomes["infra_error"]
         if errors:
             notes.append(f"{c.label}: {errors} of {len(run.records)} episodes ended in llm_error "

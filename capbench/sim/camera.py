@@ -32,8 +32,9 @@ _SPECS: dict[Camera, CameraSpec] = {
     # 1 m above the table centre; the near plane is 0.172 m above the table.
     "top": CameraSpec(eye=(0.0, -0.5, 1.0), target=(0.0, -0.5, 0.0), up=(0.0, 1.0, 0.0),
                       fov_deg=38.0, near=0.828, far=1.2),
-    "front": CameraSpec(eye=(0.0, -1.12, 0.42), target=(0.0, -0.4, 0.06), up=(0.0, 0.0, 1.0),
-                        fov_deg=52.0, near=0.05, far=3.0),
+    # Far enough back that the near corners (y = -0.75) are in view, with the arm behind.
+    "front": CameraSpec(eye=(0.0, -1.3, 0.62), target=(0.0, -0.42, 0.05), up=(0.0, 0.0, 1.0),
+                        fov_deg=50.0, near=0.05, far=3.0),
 }
 
 
@@ -50,3 +51,22 @@ def render(client: int, camera: Camera, size: int) -> np.ndarray:
         lightDirection=(0.4, -0.6, 1.0), shadow=0, physicsClientId=client,
     )
     return np.asarray(rgba, dtype=np.uint8).reshape(size, size, 4)[:, :, :3].copy()
+
+
+def project(camera: Camera, size: int, points: np.ndarray) -> np.ndarray:
+    """Pixel (column, row) of each world point (N x 3) in a `size` x `size` image of `camera`.
+
+    The same look-at and perspective as `render`, done in numpy, so pictures can label
+    what they show without a PyBullet client.
+    """
+    spec = _SPECS[camera]
+    eye, target, up = (np.asarray(v, dtype=float) for v in (spec.eye, spec.target, spec.up))
+    forward = (target - eye) / np.linalg.norm(target - eye)
+    right = np.cross(forward, up)
+    right /= np.linalg.norm(right)
+    true_up = np.cross(right, forward)
+    relative = np.atleast_2d(np.asarray(points, dtype=float)) - eye
+    x_cam, y_cam, depth = relative @ right, relative @ true_up, relative @ forward
+    scale = 1.0 / np.tan(np.radians(spec.fov_deg) / 2)
+    ndc_x, ndc_y = scale * x_cam / depth, scale * y_cam / depth
+    return np.stack([(ndc_x + 1) / 2 * size, (1 - ndc_y) / 2 * size], axis=1)

@@ -72,20 +72,23 @@ def test_strict_is_the_default_and_lenient_switches(graded_run: Path) -> None:
     assert strict["runs"][0]["error_types"] == {"UnknownObjectError": 1}
     # Under lenient grading collateral moves are successes, so not counted as failures.
     assert lenient["runs"][0]["failure_kinds"]["collateral"] == 0
-    assert "Grading: strict" in " ".join(strict["footnotes"])
+    assert "Strict grading" in " ".join(strict["footnotes"])
     assert "Grading: lenient" in " ".join(lenient["footnotes"])
 
 
 def test_terminal_and_markdown_show_both_gradings_and_kinds(graded_run: Path) -> None:
     report = build_report([load_run(graded_run)])
-    for text in (to_text(report), to_markdown(report)):
-        assert "Grading and failure kinds" in text or "| Grading |" in text
-        assert "success, lenient" in text and "first-attempt success (strict)" in text
-        assert "goal met, but other objects moved" in text and "UnknownObjectError" in text
-        assert "wrong object moved" in text and "the sandbox refused the code" in text
-    terminal = cli(str(graded_run))
-    assert "Grading and failure kinds" in terminal and "37.5% (3/8)" in terminal  # strict
-    assert "62.5% (5/8)" in cli(str(graded_run), "--grading", "lenient")
+    markdown = to_markdown(report)
+    assert "| Grading |" in markdown
+    assert "success, lenient" in markdown and "first-attempt success (strict)" in markdown
+    assert "goal met, but other objects moved" in markdown and "UnknownObjectError" in markdown
+    assert "wrong object moved" in markdown and "the sandbox refused the code" in markdown
+    for terminal in (to_text(report), cli(str(graded_run))):
+        line = " ".join(terminal.split())  # the per-run block wraps
+        assert "strict 3/8, lenient 5/8, first attempt 2/8" in line
+        assert "1 wrong_object, 2 collateral, 1 code_error, 1 refused" in line
+    lenient = " ".join(cli(str(graded_run), "--grading", "lenient").split())
+    assert "62.5% (5/8)" in lenient and "collateral" not in lenient.split("failures")[-1]
 
 
 def test_contaminated_cells_are_marked_in_every_format(graded_run: Path) -> None:
@@ -96,13 +99,14 @@ def test_contaminated_cells_are_marked_in_every_format(graded_run: Path) -> None
     note = next(n for n in data["footnotes"] if "contaminated" in n)
     assert "/p/cap/tabletop_ui.txt:7: 'pink' (colors)" in note
     rows = list(csv.DictReader(io.StringIO(cli(str(graded_run), "--format", "csv"))))
-    flagged = [(r["split"], r["template"]) for r in rows if r["cap · m contaminated"] == "yes"]
+    label = data["runs"][0]["label"]
+    flagged = [(r["split"], r["template"]) for r in rows if r[f"{label} contaminated"] == "yes"]
     assert flagged == [NTH]
     report = build_report([load_run(graded_run)])
     for text in (to_text(report), to_markdown(report),
                  render_html(report, imager=None, gallery_max=10)):
         assert text.count("(1/3)†") == 1 and "(2/5)†" not in text
-        assert "contaminated cells" in text
+        assert "contaminated cells" in text or "1/6 cells contaminated" in text
 
 
 def test_html_gallery_filters_by_failure_kind(graded_run: Path) -> None:
