@@ -152,7 +152,9 @@ def _outcomes(report: Report, c: RunColumn) -> str | None:
     text = (f"{', '.join(counts)}; " if counts else "") + (
         f"strict {o.strict}/{o.n}, lenient {o.lenient}/{o.n}, first attempt "
         f"{o.first_attempt}/{o.n}")
-    kinds = [f"{n} {kind}" for kind, n in c.summary.failure_kinds.items() if n]
+    types = ", ".join(f"{t or 'unnamed'} {n}" for t, n in c.summary.error_types.items())
+    kinds = [f"{n} {kind}" + (f" ({types})" if kind == "code_error" and types else "")
+             for kind, n in c.summary.failure_kinds.items() if n]
     if kinds:
         text += f"; failures ({report.grading}): {', '.join(kinds)}"
     contaminated = len(c.contaminated & set(c.cells))

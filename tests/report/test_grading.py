@@ -86,7 +86,8 @@ def test_terminal_and_markdown_show_both_gradings_and_kinds(graded_run: Path) ->
     for terminal in (to_text(report), cli(str(graded_run))):
         line = " ".join(terminal.split())  # the per-run block wraps
         assert "strict 3/8, lenient 5/8, first attempt 2/8" in line
-        assert "1 wrong_object, 2 collateral, 1 code_error, 1 refused" in line
+        kinds = "1 wrong_object, 2 collateral, 1 code_error (UnknownObjectError 1), 1 refused"
+        assert kinds in line
     lenient = " ".join(cli(str(graded_run), "--grading", "lenient").split())
     assert "62.5% (5/8)" in lenient and "collateral" not in lenient.split("failures")[-1]
 
