@@ -28,7 +28,7 @@ from multiprocessing.connection import Client, Connection, Listener
 from pathlib import Path
 from typing import Any
 
-from capbench import errors
+import capbench.errors as errors
 from capbench.errors import LLMError
 from capbench.llm.base import CallKey, LLMBackend, LLMRequest, LLMResponse
 from capbench.llm.secrets import redact
