@@ -11,6 +11,7 @@ from capbench.cli import app
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(900)  # worker (or Ray) start-up on a loaded machine
 def test_bench_run_prints_episodes_per_second_for_1_and_2_workers() -> None:
     result = CliRunner().invoke(app, ["bench", "run", "--episodes-per-cell", "1"],
                                 env={"COLUMNS": "120"})

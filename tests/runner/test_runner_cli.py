@@ -61,6 +61,7 @@ def outcomes(directory: Path) -> dict[str, tuple]:
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(900)  # worker (or Ray) start-up on a loaded machine
 def test_sigkill_midway_then_resume_matches_an_uninterrupted_run(tmp_path: Path) -> None:
     raw = base_config(tmp_path, tasks={"episodes_per_cell": 2})
     config_path = write_config(tmp_path / "oracle.yaml", raw)

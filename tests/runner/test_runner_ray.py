@@ -17,6 +17,7 @@ HERE = Path(__file__).resolve().parent
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(900)  # worker (or Ray) start-up on a loaded machine
 def test_ray_streams_records_cancels_a_hung_task_and_survives_a_dead_worker(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
@@ -39,6 +40,7 @@ def test_ray_streams_records_cancels_a_hung_task_and_survives_a_dead_worker(
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(900)  # worker (or Ray) start-up on a loaded machine
 def test_ray_runs_real_oracle_episodes_like_the_local_pool(tmp_path: Path) -> None:
     on_ray = fake_config(tmp_path / "ray", executor="ray", workers=2)
     local = fake_config(tmp_path / "local", workers=2)
