@@ -1,7 +1,7 @@
 """Attribute vocabularies, splits and suites: the words an instruction may use, and where.
 
 Seen attributes are the ones CaP's prompts show; unseen ones test generalisation. The
-split decides the vocabulary (DESIGN.md §2, CaP Table VI); the suite decides the cells.
+split decides the vocabulary (docs/tasks.md, CaP Table VI); the suite decides the cells.
 """
 
 from __future__ import annotations
