@@ -24,7 +24,7 @@ class _CapbenchGroup(TyperGroup):
         try:
             return super().invoke(ctx)
         except CapbenchError as exc:
-            err_console.print(Text.assemble(("error:", "bold red"), " ", str(exc)))
+            err_console.print(Text.assemble(("error:", "bold red"), " ", str(exc)), soft_wrap=True)
             raise typer.Exit(exc.exit_code) from None
 
 

@@ -52,3 +52,7 @@ class SandboxRejection(CapbenchError):
 
 class RunError(CapbenchError):
     """Raised when a run cannot start or continue (bad output dir, resume mismatch)."""
+
+
+class OverwriteError(CapbenchError):
+    """Raised when a command would replace files that exist and was not told to (--force)."""

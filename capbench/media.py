@@ -20,9 +20,11 @@ from capbench.errors import SceneError
 from capbench.scene import BLOCK_SIZE, BOWL_DIAMETER, COLORS, CORNERS, MIDDLE, SIDES, SceneSpec
 
 if TYPE_CHECKING:
-    from PIL import ImageDraw, ImageFont
+    from PIL import Image, ImageDraw, ImageFont
 
     from capbench.sim import TabletopEnv
+
+    Font = ImageFont.FreeTypeFont | ImageFont.ImageFont
 
 PLACES: dict[str, tuple[float, float]] = {**CORNERS, **SIDES, "middle": MIDDLE}
 # How far a named place reaches when a checker judges "at the place" (docs/tasks.md).
@@ -124,22 +126,21 @@ def _gap(size: int) -> int:
     return max(2, size // 60)
 
 
-def _font(size: int, scale: float = 1.0) -> ImageFont.FreeTypeFont | ImageFont.ImageFont:
+def _font(size: int, scale: float = 1.0) -> Font:
     from PIL import ImageFont
 
     return ImageFont.load_default(size=max(9, round(size / 34 * scale)))
 
 
-def _header(image: object, text: str, size: int) -> None:
-    from PIL import Image, ImageDraw
+def _header(image: Image.Image, text: str, size: int) -> None:
+    from PIL import ImageDraw
 
-    assert isinstance(image, Image.Image)
     draw = ImageDraw.Draw(image)
     _boxed(draw, (4, 3), text, _font(size, 0.9), anchor="la")
 
 
-def _boxed(draw: ImageDraw.ImageDraw, xy: tuple[float, float], text: str,
-           font: ImageFont.FreeTypeFont | ImageFont.ImageFont, *, anchor: str = "lm",
+def _boxed(draw: ImageDraw.ImageDraw, xy: tuple[float, float], text: str, font: Font, *,
+           anchor: str = "lm",
            color: tuple[int, int, int] = _INK) -> tuple[float, float, float, float]:
     """Text on a white box (readable on any colour), moved inside the image; returns the box."""
     width, height = draw.im.size
@@ -159,13 +160,12 @@ def _overlaps(box: tuple[float, ...], boxes: list[tuple[float, ...]]) -> bool:
                for b in boxes)
 
 
-def _annotate_top(image: object, env: TabletopEnv, named: Mentions) -> None:
+def _annotate_top(image: Image.Image, env: TabletopEnv, named: Mentions) -> None:
     """Named places as red targets, then a label beside every object (named ones in red)."""
-    from PIL import Image, ImageDraw
+    from PIL import ImageDraw
 
     from capbench.sim.camera import project
 
-    assert isinstance(image, Image.Image)
     size = env.image_size
     draw = ImageDraw.Draw(image)
     font = _font(size)
@@ -192,8 +192,8 @@ def _annotate_top(image: object, env: TabletopEnv, named: Mentions) -> None:
         taken.append(_boxed(draw, (box[0], box[1]), obj.name, font, color=color))
 
 
-def _free_spot(draw: ImageDraw.ImageDraw, font: ImageFont.FreeTypeFont | ImageFont.ImageFont,
-               text: str, u: float, v: float, reach: float, size: int,
+def _free_spot(draw: ImageDraw.ImageDraw, font: Font, text: str, u: float, v: float,
+               reach: float, size: int,
                taken: list[tuple[float, ...]]) -> tuple[float, float]:
     """Where a label's left-middle goes: right of the object, else left, below, above."""
     left, top, right, bottom = draw.textbbox((0, 0), text, font=font, anchor="lm")

@@ -92,7 +92,6 @@ def test_no_command_module_catches_capbench_errors_itself() -> None:
 def test_a_capbench_error_is_one_line_and_its_exit_code(tmp_path: Path) -> None:
     result = CliRunner().invoke(app, ["validate", str(tmp_path / "missing.yaml")])
     assert result.exit_code == 2  # ConfigError.exit_code
-    assert " ".join(result.output.split()) == (
-        f"error: config file not found: {tmp_path / 'missing.yaml'}")
+    assert result.output == f"error: config file not found: {tmp_path / 'missing.yaml'}\n"
     assert "Traceback" not in result.output
     assert result.exception is None or isinstance(result.exception, SystemExit)

@@ -73,3 +73,10 @@ def test_init_refuses_a_model_that_is_not_one_word(tmp_path: Path) -> None:
     result = runner.invoke(app, ["init", str(tmp_path), "--model", "gpt 4o\nname: x"])
     assert result.exit_code == 1 and "not a litellm model string" in result.output
     assert not any(tmp_path.iterdir())
+
+
+def test_init_into_a_file_is_a_clean_error(tmp_path: Path) -> None:
+    target = tmp_path / "configs"
+    target.write_text("not a folder")
+    result = runner.invoke(app, ["init", str(target)])
+    assert result.exit_code == 1 and "is a file, not a folder" in result.output

@@ -17,7 +17,7 @@ from typing import Annotated
 import typer
 from rich.console import Console
 
-from capbench.errors import CapbenchError
+from capbench.errors import CapbenchError, OverwriteError
 
 ORDER = 5
 app = typer.Typer()
@@ -27,10 +27,6 @@ DEMO_CASSETTE = "demo_cassette.jsonl"
 PROVIDER_KEYS = {"openai": "OPENAI_API_KEY", "anthropic": "ANTHROPIC_API_KEY",
                  "gemini": "GEMINI_API_KEY", "mistral": "MISTRAL_API_KEY",
                  "groq": "GROQ_API_KEY", "deepseek": "DEEPSEEK_API_KEY"}
-
-
-class OverwriteError(CapbenchError):
-    """Raised when `capbench init` would replace files that exist (without --force)."""
 
 
 @dataclass(frozen=True)
@@ -175,22 +171,30 @@ execution:
     ]
 
 
-def write_starters(folder: Path, model: str, *, force: bool) -> list[Path]:
-    """Write the starter set into `folder`; refuses to replace a file unless `force`."""
+def write_starters(folder: Path, model: str, *, force: bool) -> list[tuple[Path, str]]:
+    """Write the starter set into `folder`; refuses to replace a file unless `force`.
+
+    Returns each written file with what it is for."""
     from capbench.data import data_dir
 
     files = starters(model)
-    targets = [folder / s.name for s in files] + [folder / DEMO_CASSETTE]
-    existing = [p for p in targets if p.exists()]
+    written = [(folder / s.name, s.purpose) for s in files]
+    written.append((folder / DEMO_CASSETTE, "the demo's recorded answers"))
+    if folder.exists() and not folder.is_dir():
+        raise OverwriteError(f"{folder} is a file, not a folder; choose a folder for the configs")
+    existing = [path for path, _ in written if path.exists()]
     if existing and not force:
         names = ", ".join(str(p) for p in existing)
         raise OverwriteError(f"{names} already exist{'s' if len(existing) == 1 else ''}; "
                              "pass --force to overwrite, or choose another folder")
-    folder.mkdir(parents=True, exist_ok=True)
-    for starter in files:
-        (folder / starter.name).write_text(starter.text, encoding="utf-8")
-    shutil.copyfile(data_dir("fixtures") / DEMO_CASSETTE, folder / DEMO_CASSETTE)
-    return targets
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        for starter in files:
+            (folder / starter.name).write_text(starter.text, encoding="utf-8")
+        shutil.copyfile(data_dir("fixtures") / DEMO_CASSETTE, folder / DEMO_CASSETTE)
+    except OSError as exc:
+        raise CapbenchError(f"cannot write the starter configs into {folder}: {exc}") from None
+    return written
 
 
 @app.command("init")
@@ -204,12 +208,8 @@ def init(
     if not re.fullmatch(r"\S+", model):
         raise CapbenchError(f"--model {model!r} is not a litellm model string (one word, no "
                             "spaces), such as openai/gpt-4o")
-    written = write_starters(folder, model, force=force)
-    for starter, path in zip(starters(model), written, strict=False):
-        console.print(f"wrote {path}  [dim]{starter.purpose}[/]", highlight=False,
-                      soft_wrap=True)
-    console.print(f"wrote {written[-1]}  [dim]the demo's recorded answers[/]", highlight=False,
-                  soft_wrap=True)
+    for path, purpose in write_starters(folder, model, force=force):
+        console.print(f"wrote {path}  [dim]{purpose}[/]", highlight=False, soft_wrap=True)
     demo = folder / "demo.yaml"
     console.print(f"next: capbench run {demo} && capbench report results/demo",
                   highlight=False, soft_wrap=True)

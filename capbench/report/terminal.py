@@ -60,12 +60,11 @@ def compact_pair(stat: PairStat) -> str:
     return f"{100 * stat.diff:+.1f} p={stat.p_value:.2f}"
 
 
-_COMPACT_CELLS = {
-    compact_cell: "Cells: success rate, successes/attempts, 95 % Wilson interval (%).",
-    bare_cell: "Cells: success rate, successes/attempts (intervals: widen the terminal).",
-}
 _EXCLUDED = (" llm_error and infra_error episodes are not the policy's fault: they are left "
              "out of n and shown as '+kx'; code_error, rejected and timeout count as failures.")
+_COMPACT_NOTE = "Cells: success rate, successes/attempts, 95 % Wilson interval (%)." + _EXCLUDED
+_BARE_NOTE = ("Cells: success rate, successes/attempts (for the intervals, widen the "
+              "terminal)." + _EXCLUDED)
 _KEYED = GridStyle(
     row_label=lambda i, _: f"T{i}",
     run_header=lambda i, _: f"({i})",
@@ -76,19 +75,23 @@ _KEYED = GridStyle(
 
 @dataclass(frozen=True)
 class Fit:
-    """One candidate layout; `keyed` ones print a legend for their short labels."""
+    """One candidate layout; `keyed` ones print a legend for their short labels, and
+    `cells_note` says how to read its cells."""
 
     style: GridStyle
     keyed: bool
+    cells_note: str = CELLS_NOTE
 
 
 FITS = (
     Fit(GridStyle(), keyed=False),
     Fit(replace(_KEYED, pair=GridStyle().pair), keyed=True),
-    Fit(replace(_KEYED, cell=compact_cell), keyed=True),
-    Fit(replace(_KEYED, cell=compact_cell, published=False), keyed=True),
-    Fit(replace(_KEYED, cell=bare_cell, published=False), keyed=True),
-    Fit(replace(_KEYED, cell=bare_cell, published=False, comparisons=False), keyed=True),
+    Fit(replace(_KEYED, cell=compact_cell), keyed=True, cells_note=_COMPACT_NOTE),
+    Fit(replace(_KEYED, cell=compact_cell, published=False), keyed=True,
+        cells_note=_COMPACT_NOTE),
+    Fit(replace(_KEYED, cell=bare_cell, published=False), keyed=True, cells_note=_BARE_NOTE),
+    Fit(replace(_KEYED, cell=bare_cell, published=False, comparisons=False), keyed=True,
+        cells_note=_BARE_NOTE),
 )
 
 
@@ -114,10 +117,14 @@ def _table(grid: Grid, widths: list[int]) -> list[Text]:
     return lines
 
 
-def _wrapped(text: str, width: int, first: str, rest: str, style: str = "") -> list[Text]:
-    return [Text(line, style=style) for line in
-            textwrap.wrap(text, width, initial_indent=first, subsequent_indent=rest,
-                          break_on_hyphens=False)]
+def _wrapped(text: str | list[str], width: int, first: str, rest: str,
+             style: str = "") -> list[Text]:
+    """`text` wrapped at spaces; a list of items is joined by commas and breaks only
+    between items (so "16 llm_error" stays on one line)."""
+    joined = text if isinstance(text, str) else ", ".join(i.replace(" ", "\0") for i in text)
+    lines = textwrap.wrap(joined, width, initial_indent=first, subsequent_indent=rest,
+                          break_on_hyphens=False)
+    return [Text(line.replace("\0", " "), style=style) for line in lines]
 
 
 def _legend(report: Report, fit: Fit, width: int) -> list[Text]:
@@ -144,22 +151,22 @@ def _left_out(report: Report, fit: Fit, width: int) -> list[Text]:
                     "terminal, or use --format markdown.", width, "", "", "yellow")
 
 
-def _outcomes(_: Report, c: RunColumn) -> str | None:
-    counts = [f"{n} {outcome}" for outcome, n in c.summary.outcomes.items() if n]
-    return ", ".join(counts) if counts else None
+def _outcomes(_: Report, c: RunColumn) -> list[str] | None:
+    return [f"{n} {outcome}" for outcome, n in c.summary.outcomes.items() if n] or None
 
 
-def _usage(_: Report, c: RunColumn) -> str | None:
+def _usage(_: Report, c: RunColumn) -> list[str] | None:
     s = c.summary
-    return (f"{s.llm_calls} LLM calls, {s.tokens:,} tokens, {cost_text(s)}; wall time "
-            f"{duration_text(s.wall_s)}, episode time {duration_text(s.episode_s)}")
+    return [f"{s.llm_calls} LLM calls", f"{s.tokens:,} tokens", cost_text(s),
+            f"wall time {duration_text(s.wall_s)}", f"episode time {duration_text(s.episode_s)}"]
 
 
-def _versions(_: Report, c: RunColumn) -> str | None:
-    return versions_text(c.run.versions)
+def _versions(_: Report, c: RunColumn) -> list[str] | None:
+    return versions_text(c.run.versions).split(", ")
 
 
-RunFact = Callable[[Report, RunColumn], "str | None"]
+# A line of a run's block: text, a list of items (wrapped between items), or None to skip.
+RunFact = Callable[[Report, RunColumn], "str | list[str] | None"]
 RUN_FACTS: list[RunFact] = [_outcomes, _usage, _versions]
 
 
@@ -196,8 +203,7 @@ def render_terminal(report: Report, width: int) -> Group:
         lines += _legend(report, fit, width)
     lines += _left_out(report, fit, width)
     lines += _runs(report, width)
-    cells = _COMPACT_CELLS.get(fit.style.cell)
-    notes = footnotes(report, CELLS_NOTE if cells is None else cells + _EXCLUDED)
-    for i, note in enumerate(notes, 1):
+    shown = report if fit.style.comparisons else replace(report, comparisons=())
+    for i, note in enumerate(footnotes(shown, fit.cells_note), 1):
         lines += _wrapped(note, width, f"{i}. ", "   ", "dim")
     return Group(*lines)
