@@ -133,9 +133,9 @@ def _legend(report: Report, fit: Fit, width: int) -> list[Text]:
     for i, template in enumerate(template_order(report), 1):
         lines += _wrapped(texts[template], width, f"T{i}".ljust(4), "    ", "dim")
     if fit.style.published and report.paper_columns:
-        keys = ", ".join(f"P{i} {p.label}" for i, p in enumerate(report.paper_columns, 1))
-        lines += _wrapped(f"Published in {PAPER_TITLES[report.paper.name]}: {keys}.", width,
-                          "", "    ", "dim")
+        keys = [f"P{i} {p.label}" for i, p in enumerate(report.paper_columns, 1)]
+        keys[0] = f"Published in {PAPER_TITLES[report.paper.name]}: {keys[0]}"
+        lines += _wrapped(keys, width, "", "    ", "dim")
     return lines
 
 
