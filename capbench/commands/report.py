@@ -21,7 +21,8 @@ from capbench.errors import CapbenchError
 console = Console()
 app = typer.Typer()
 ORDER = 20
-# Gallery pictures are shown at about 240 px in the page; a smaller side keeps it light.
+# The gallery shows a picture (two views) 32rem wide, about 256 px per view: 320 px per
+# view stays sharp and keeps the page light (1.4 MB for the demo's 30 episodes).
 HTML_IMAGE_SIZE = 320
 
 
