@@ -43,6 +43,7 @@ def run_cli(*args: str) -> subprocess.CompletedProcess[str]:
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(900)  # whole episodes over HTTP, twice: 88 s on a loaded 2-core machine
 @pytest.mark.parametrize("strategy", ["cap", "multi_agent"])
 def test_capbench_run_over_litellm_and_http_then_again_from_the_cache(
         tmp_path: Path, strategy: str) -> None:
