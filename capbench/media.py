@@ -9,6 +9,7 @@ sampled here too, like the task suite's, and GIFs are written here.
 from __future__ import annotations
 
 import io
+import json
 import re
 from dataclasses import dataclass
 from pathlib import Path
@@ -17,12 +18,24 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from capbench.errors import SceneError
-from capbench.scene import BLOCK_SIZE, BOWL_DIAMETER, COLORS, CORNERS, MIDDLE, SIDES, SceneSpec
+from capbench.scene import (
+    BLOCK_SIZE,
+    BOWL_DIAMETER,
+    COLORS,
+    CORNERS,
+    MIDDLE,
+    SIDES,
+    SceneSpec,
+    SceneState,
+)
 
 if TYPE_CHECKING:
     from PIL import Image, ImageDraw, ImageFont
 
+    from capbench.record import EpisodeRecord
     from capbench.sim import TabletopEnv
+    from capbench.sim.camera import Camera
+    from capbench.sim.replay import Replay
 
     Font = ImageFont.FreeTypeFont | ImageFont.ImageFont
 
@@ -30,6 +43,33 @@ PLACES: dict[str, tuple[float, float]] = {**CORNERS, **SIDES, "middle": MIDDLE}
 # How far a named place reaches when a checker judges "at the place" (docs/tasks.md).
 PLACE_RADIUS_M = 0.08
 _INK, _PAPER, _ACCENT = (20, 20, 20), (255, 255, 255), (214, 39, 40)
+
+
+def load_scene(path: Path) -> tuple[SceneSpec, SceneState | None, str | None]:
+    """A scene from JSON: a list of objects, {"objects": [...]}, or an episode record
+    (its "scene", its "final_state" and its "instruction" when it has them); each object
+    has name, kind, color, x, y."""
+    from pydantic import ValidationError
+
+    from capbench.record import ObjectRecord, PoseRecord
+
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise SceneError(f"cannot read scene file {path}: {exc}") from None
+    record = data if isinstance(data, dict) else {}
+    final = record.get("final_state")
+    objects = record.get("objects", record.get("scene")) if record else data
+    if not isinstance(objects, list):
+        raise SceneError(f"{path}: expected a list of objects, or an object with 'objects'")
+    try:
+        scene = SceneSpec(objects=tuple(ObjectRecord.model_validate(o).to_spec() for o in objects))
+        state = None if final is None else SceneState(
+            objects=tuple(PoseRecord.model_validate(p).to_pose() for p in final))
+    except ValidationError as exc:
+        raise SceneError(f"{path}: bad object: {exc.errors()[0]['msg']}") from None
+    instruction = record.get("instruction")
+    return scene, state, instruction if isinstance(instruction, str) else None
 
 
 def random_scene(seed: int, blocks: int, bowls: int) -> SceneSpec:
@@ -71,6 +111,31 @@ def save_gif(frames: list[np.ndarray], path: Path, every: int) -> Path:
     images[0].save(path, save_all=True, append_images=images[1:], loop=0,
                    duration=max(20, round(every * TIMESTEP * 1000)))
     return path
+
+
+def write_replay(record: EpisodeRecord, output: Path, stem: str, image_size: int, every: int,
+                 camera: Camera) -> tuple[list[Path], Replay]:
+    """Replay `record`'s robot actions into `output/<stem>.gif`, with labelled pictures of
+    the scene before (where the episode began) and after, `<stem>_before.png`/`_after.png`."""
+    from PIL import Image
+
+    from capbench.sim import TabletopEnv
+    from capbench.sim.replay import replay_episode
+
+    output.mkdir(parents=True, exist_ok=True)
+    with TabletopEnv(image_size=image_size) as env:
+        env.reset(record.scene_spec())
+        start = record.start_scene_state()
+        if start is not None:
+            env.set_state(start)
+        before = picture(env, record.instruction)
+        replay = replay_episode(env, record, every_n_steps=every, camera=camera)
+        after = picture(env, record.instruction)
+    paths = [save_gif(replay.frames, output / f"{stem}.gif", every)]
+    for name, image in (("before", before), ("after", after)):
+        paths.append(output / f"{stem}_{name}.png")
+        Image.fromarray(image).save(paths[-1])
+    return paths, replay
 
 
 def png_bytes(pixels: np.ndarray) -> bytes:

@@ -21,7 +21,7 @@ import pytest
 from llm.llm_fakes import Reply, chat_body, fake_openai
 
 from capbench.llm.base import CallKey, LLMRequest
-from capbench.llm.scripted import ScriptedBackend
+from capbench.standin import ScriptedBackend
 
 REPO = Path(__file__).resolve().parents[1]
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(900)]

@@ -60,7 +60,7 @@ def run(
 ) -> None:
     """Runner throughput: episodes/s on oracle episodes with 1 and 2 workers."""
     from capbench.config import parse_config
-    from capbench.runner import measure_throughput
+    from capbench.throughput import measure_throughput
 
     config = parse_config({
         "name": "bench_run",

@@ -4,8 +4,9 @@
 `parse_obj_name`, `parse_position`, `parse_question` and `transform_shape_pts` (each
 writes and runs its own code and returns its `ret_val`), and fgen writes any function
 the code calls that nobody defined. Functions fgen writes are shared by every later LMP
-of the episode, as CaP's `variable_vars`. One instruction per episode, so CaP's
-`maintain_session` (appending past exchanges to the prompt) has nothing to keep.
+of the episode, as CaP's `variable_vars`. In a `capbench chat` session, tabletop_ui's
+prompt also holds the session's earlier exchanges after its examples, as CaP's
+`maintain_session` appended its past code; a benchmark episode has none.
 """
 
 from __future__ import annotations
@@ -15,8 +16,9 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from capbench.llm.base import EpisodeLLM, ModelSettings
-from capbench.policy.base import PolicyResult
+from capbench.policy.base import Exchange, PolicyResult
 from capbench.policy.lmp import (
+    FewShot,
     FunctionGenerator,
     LMPFailure,
     LMPSpec,
@@ -52,17 +54,23 @@ class CapPrompts:
     systems: dict[str, str]
 
     @classmethod
-    def load(cls, prompt_dir: Path) -> CapPrompts:
-        template = load_prompt(prompt_dir, "cap/system.txt")
-        text = {name: load_prompt(prompt_dir, f"cap/{name}.txt") for name in PROMPT_FILES}
+    def load(cls, prompt_dir: Path, *, api_doc: bool = False,
+             fewshot: FewShot = "script") -> CapPrompts:
+        """`api_doc` adds the robot API description to every system message (CaP had
+        none); `fewshot` is how the examples are sent (see `LMPSpec.messages`)."""
+        system_file = "cap/system.txt" if fewshot == "script" else "cap/system_turns.txt"
+        template = load_prompt(prompt_dir, system_file, api_doc=api_doc)
+        text = {name: load_prompt(prompt_dir, f"cap/{name}.txt", api_doc=api_doc)
+                for name in PROMPT_FILES}
         specs = {TOP_LMP: LMPSpec(TOP_LMP, text[TOP_LMP], include_context=True,
-                                  has_return=False)}
+                                  has_return=False, fewshot=fewshot)}
         for name, (context, returns, ret_name) in NESTED_LMPS.items():
             specs[name] = LMPSpec(name, text[name], include_context=context,
-                                  has_return=returns, return_val_name=ret_name)
+                                  has_return=returns, return_val_name=ret_name,
+                                  fewshot=fewshot)
         specs[FGEN] = LMPSpec(FGEN, text[FGEN], include_context=False, has_return=False,
                               query_prefix="# define function: ",
-                              stops=("# define function:", "objects = ["))
+                              stops=("# define function:", "objects = ["), fewshot=fewshot)
         systems = {name: role_header(f"cap/{name}") + template.replace("{name}", name)
                    for name in PROMPT_FILES}
         return cls(specs=specs, systems=systems)
@@ -70,25 +78,26 @@ class CapPrompts:
 
 @dataclass
 class _Hierarchy:
-    """One episode's LMPs: the robot API, the nested LMP callables and fgen's functions."""
+    """One episode's LMPs: the robot API, the nested LMP callables and fgen's functions.
+
+    fgen's functions live in the code process; the worker keeps their names.
+    """
 
     prompts: CapPrompts
     session: Session
-    api_names: dict[str, Any]
     fgen: FunctionGenerator
-    functions: dict[str, Any] = field(default_factory=dict)
+    functions: set[str] = field(default_factory=set)
 
-    def scope(self) -> dict[str, Any]:
-        lmps = {name: _NestedLMP(self, name) for name in NESTED_LMPS}
-        return {**self.api_names, **lmps, **self.functions}
+    def known(self) -> set[str]:
+        return {*self.session.code.functions, *self.functions}
 
-    def write(self, name: str, query: str, context: str) -> str:
+    def write(self, name: str, query: str, context: str, history: str = "") -> str:
         """Ask LMP `name` for code, then let fgen define what that code lacks."""
         spec = self.prompts.specs[name]
-        messages = spec.messages(self.prompts.systems[name], query, context)
+        messages = spec.messages(self.prompts.systems[name], query, context, history)
         answer = self.session.ask(name, messages).content or ""
         code = spec.code_from(answer, query, context)
-        self.functions.update(self.fgen.new_functions(code, self.scope()))
+        self.functions |= self.fgen.new_functions(code, self.known())
         return f"{context}\n{code}" if spec.include_context and context else code
 
 
@@ -103,17 +112,23 @@ class _NestedLMP:
         spec = self.hierarchy.prompts.specs[self.name]
         session = self.hierarchy.session
         code = self.hierarchy.write(self.name, str(query), str(context))
-        namespace = {**self.hierarchy.scope(), **kwargs}
-        result = session.run_code(self.name, code, namespace)
+        returns = (spec.return_val_name,) if spec.has_return else ()
+        result = session.run_code(self.name, code, variables=kwargs, returns=returns)
         if result.status != "completed":
             raise session.fail_nested(self.name, result)
         if spec.has_return:
-            if spec.return_val_name not in namespace:
+            if spec.return_val_name not in result.values:
                 missing = ExecResult(status="code_error",
                                      error=f"its code did not set {spec.return_val_name}")
                 raise session.fail_nested(self.name, missing)
-            return namespace[spec.return_val_name]
+            return result.values[spec.return_val_name]
         return None
+
+
+def session_text(history: tuple[Exchange, ...]) -> str:
+    """Earlier exchanges in the few-shot format: scene, `# instruction.`, code."""
+    return "\n".join(f"{ex.scene_lines()}\n# {ex.instruction}.\n{ex.code_text()}"
+                     for ex in history)
 
 
 @dataclass(frozen=True)
@@ -125,18 +140,22 @@ class CapStrategy:
     fgen_depth: int
     time_limit_s: float | None
     name: str = "cap"
+    history: tuple[Exchange, ...] = ()
 
     def run(self, episode: Episode, api: RobotAPI, llm: EpisodeLLM | None) -> PolicyResult:
-        session = open_session(self.name, llm, self.settings, self.time_limit_s)
+        namespace = api.namespace()
+        session = open_session(self.name, llm, self.settings, self.time_limit_s, namespace)
         fgen = FunctionGenerator(self.prompts.specs[FGEN], self.prompts.systems[FGEN],
                                  session, self.fgen_depth)
-        hierarchy = _Hierarchy(self.prompts, session, api.namespace(), fgen)
-        context = scene_context(hierarchy.api_names)
+        hierarchy = _Hierarchy(self.prompts, session, fgen)
+        session.code.functions.update({name: _NestedLMP(hierarchy, name) for name in NESTED_LMPS})
+        context = scene_context(namespace)
         try:
-            code = hierarchy.write(TOP_LMP, episode.instruction, context)
+            code = hierarchy.write(TOP_LMP, episode.instruction, context,
+                                   session_text(self.history))
         except LMPFailure as failure:
             session.note("note", TOP_LMP, outcome="fgen failed before the program ran")
             return PolicyResult(status=failure.status, code=None, error=str(failure),
                                 trace=session.trace)
-        result = session.run_code(TOP_LMP, code, hierarchy.scope(), top_level=True)
+        result = session.run_code(TOP_LMP, code)
         return session.policy_result(code, result)

@@ -20,6 +20,11 @@ from capbench.report.paper import (
     PaperColumn,
 )
 from capbench.report.tables import CellStat, PairStat, Report, RunColumn, RunSummary
+from capbench.tasks.grading import FAILURE_KIND_TEXT, FAILURE_KINDS
+from capbench.tasks.tolerances import DISTURBED_XY
+
+# Marks a run's cell whose prompts showed the cell's unseen words (see the footnote).
+CONTAMINATED = "†"
 
 RowKind = Literal["split", "row", "total", "overall"]
 
@@ -37,6 +42,22 @@ class GridRow:
 class Grid:
     headers: tuple[str, ...]
     rows: tuple[GridRow, ...]
+
+
+# How outcomes count, said once for every format (the terminal words its cells differently).
+OUTCOMES_NOTE = (
+    " Failures include code_error, rejected and timeout: all the code causes (a crash, kill, "
+    "oversized output, a provider refusing the code's own request). Left out of n, as "
+    "'+k excl.': llm_error (provider fault after retries), infra_error (capbench's fault)."
+)
+
+
+def marked(cell: str, contaminated: bool) -> str:
+    """A run's cell text, with the contamination mark after its count when it is one."""
+    if not contaminated:
+        return cell
+    head, paren, rest = cell.partition(")")
+    return f"{head}){CONTAMINATED}{rest}" if paren else f"{cell}{CONTAMINATED}"
 
 
 def pct(rate: float | None) -> str:
@@ -147,7 +168,8 @@ def main_grid(report: Report, style: GridStyle | None = None) -> Grid:
         for row in report.rows_of(split):
             rows.append(GridRow("row", (
                 style.row_label(templates.index(row.template) + 1, row),
-                *(style.cell(c.cells[row.key]) for c in report.runs),
+                *(marked(style.cell(c.cells[row.key]), row.key in c.contaminated)
+                  for c in report.runs),
                 *(published_text(p.values[row.key]) for p in papers),
                 *(style.pair(c.cells[row.key]) for c in pairs),
             ), cell=f"{row.split}/{row.template}"))
@@ -189,11 +211,51 @@ def summary_grid(report: Report) -> Grid:
     return Grid(headers=headers, rows=rows)
 
 
+def _fraction(k: int, n: int) -> str:
+    return f"{pct(k / n if n else None)} ({k}/{n})"
+
+
+def grading_grid(report: Report) -> Grid:
+    """Per run: strict, lenient and first-attempt success, contamination, and failure kinds.
+
+    Runs are columns and measures are rows, so the grid stays narrow however many kinds.
+    """
+    headers = ("Grading", *(c.label for c in report.runs))
+    rows: list[GridRow] = [
+        GridRow("row", ("success, strict", *(_fraction(c.overall.strict, c.overall.n)
+                                              for c in report.runs))),
+        GridRow("row", ("success, lenient", *(_fraction(c.overall.lenient, c.overall.n)
+                                               for c in report.runs))),
+        GridRow("row", (f"first-attempt success ({report.grading})",
+                        *(_fraction(c.overall.first_attempt, c.overall.n) for c in report.runs))),
+        GridRow("row", ("contaminated cells", *(
+            f"{len(c.contaminated & set(c.cells))}/{len(c.cells)}" for c in report.runs))),
+        GridRow("split", (f"Failure kinds ({report.grading})",) + ("",) * len(report.runs)),
+    ]
+    for kind in FAILURE_KINDS:
+        rows.append(GridRow("row", (FAILURE_KIND_TEXT[kind],
+                                    *(str(c.summary.failure_kinds[kind]) for c in report.runs))))
+        if kind == "code_error":
+            types = dict.fromkeys(t for c in report.runs for t in c.summary.error_types)
+            rows += [GridRow("row", (f"  {t or 'no exception named'}",
+                                     *(str(c.summary.error_types.get(t, 0)) for c in report.runs)))
+                     for t in types]
+    if any(c.summary.unclassified for c in report.runs):
+        rows.append(GridRow("row", ("not classified (version-1 records)",
+                                    *(str(c.summary.unclassified) for c in report.runs))))
+    return Grid(headers=headers, rows=tuple(rows))
+
+
 CELLS_NOTE = (
-    "Cells: success rate (successes/attempts) [95 % Wilson interval, %]. llm_error and "
-    "infra_error episodes are not the policy's fault: they are left out of n and shown as "
-    "'+k excl.'; code_error, rejected and timeout count as failures."
+    "Cells: success rate (successes/attempts) [95 % Wilson interval, %]." + OUTCOMES_NOTE
 )
+
+
+def published_note(report: Report) -> str:
+    """Where the published columns come from and how their totals are made."""
+    paper = report.paper.name
+    return (f"{PAPER_CITATIONS[paper]}, as printed ({PAPER_EPISODES_PER_CELL[paper]} episodes "
+            "per cell); their totals are row means")
 
 
 def footnotes(report: Report, cells_note: str = CELLS_NOTE) -> tuple[str, ...]:
@@ -204,8 +266,11 @@ def footnotes(report: Report, cells_note: str = CELLS_NOTE) -> tuple[str, ...]:
     paper = report.paper.name
     notes = [
         cells_note,
-        f"Published columns: {PAPER_CITATIONS[paper]}, as printed "
-        f"({PAPER_EPISODES_PER_CELL[paper]} episodes per cell); their totals are row means.",
+        f"Published columns: {published_note(report)}.",
+        f"Strict grading: goal met and nothing else moved over {100 * DISTURBED_XY:g} cm "
+        "(--grading lenient: goal only)." if report.grading == "strict" else
+        "Grading: lenient (the goal holds; objects moved that the instruction did not ask "
+        "for are ignored, as CaP could not check them). The default is strict.",
     ]
     if report.comparisons:
         notes.append("Δ (j) − (i): paired difference in success rate of run j over run i "
@@ -220,9 +285,6 @@ def footnotes(report: Report, cells_note: str = CELLS_NOTE) -> tuple[str, ...]:
             notes.append(f"{c.label}: {run.state_label} ({run.path}); numbers are not final.")
         if run.torn_last_line:
             notes.append(f"{c.label}: the last line of episodes.jsonl was torn and skipped.")
-        if run.superseded_lines:
-            notes.append(f"{c.label}: {run.superseded_lines} re-run episodes; the last record of "
-                         "each counts.")
         errors = c.summary.outcomes["llm_error"] + c.summary.outcomes["infra_error"]
         if errors:
             notes.append(f"{c.label}: {errors} of {len(run.records)} episodes ended in llm_error "
@@ -235,6 +297,12 @@ def footnotes(report: Report, cells_note: str = CELLS_NOTE) -> tuple[str, ...]:
                 f"{len(c.outside_layout)} cells outside this layout are not shown "
                 f"(try --paper {other})."
             )
+        if c.contaminated & set(c.cells) and c.run.contamination is not None:
+            found = c.run.contamination
+            notes.append(
+                f"{c.label}: {CONTAMINATED} contaminated: the prompts in use show unseen-split "
+                f"words of these cells, so they are not unseen ({len(found.hits)} hits: "
+                + "; ".join(found.lines(limit=5)) + ").")
         if c.summary.cost_unknown_episodes:
             notes.append(f"{c.label}: some calls had no known price, so the cost is a lower "
                          "bound.")

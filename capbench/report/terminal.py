@@ -18,7 +18,6 @@ from rich.console import Group
 from rich.text import Text
 
 from capbench.report.grid import (
-    CELLS_NOTE,
     Grid,
     GridStyle,
     cost_text,
@@ -60,11 +59,15 @@ def compact_pair(stat: PairStat) -> str:
     return f"{100 * stat.diff:+.1f} p={stat.p_value:.2f}"
 
 
-_EXCLUDED = (" llm_error and infra_error episodes are not the policy's fault: they are left "
-             "out of n and shown as '+kx'; code_error, rejected and timeout count as failures.")
-_COMPACT_NOTE = "Cells: success rate, successes/attempts, 95 % Wilson interval (%)." + _EXCLUDED
-_BARE_NOTE = ("Cells: success rate, successes/attempts (for the intervals, widen the "
-              "terminal)." + _EXCLUDED)
+_FULL_CELLS = "Cells: success rate (successes/attempts) [95 % Wilson interval, %]."
+_COMPACT_CELLS = "Cells: success rate, successes/attempts, 95 % Wilson interval (%)."
+_BARE_CELLS = "Cells: success rate, successes/attempts (for the intervals, widen the terminal)."
+# The terminal's short form of OUTCOMES_NOTE (every other format gives the whole of it).
+_EXCLUDED = (" Failures include all the code causes (code_error, rejected, timeout); llm_error "
+             "and infra_error are not the policy's: left out of n, shown as {mark}.")
+_FULL_NOTE = _FULL_CELLS + _EXCLUDED.format(mark="'+k excl.'")
+_COMPACT_NOTE = _COMPACT_CELLS + _EXCLUDED.format(mark="'+kx'")
+_BARE_NOTE = _BARE_CELLS + _EXCLUDED.format(mark="'+kx'")
 _KEYED = GridStyle(
     row_label=lambda i, _: f"T{i}",
     run_header=lambda i, _: f"({i})",
@@ -80,7 +83,7 @@ class Fit:
 
     style: GridStyle
     keyed: bool
-    cells_note: str = CELLS_NOTE
+    cells_note: str = _FULL_NOTE
 
 
 FITS = (
@@ -151,8 +154,20 @@ def _left_out(report: Report, fit: Fit, width: int) -> list[Text]:
                     "terminal, or use --format markdown.", width, "", "", "yellow")
 
 
-def _outcomes(_: Report, c: RunColumn) -> list[str] | None:
-    return [f"{n} {outcome}" for outcome, n in c.summary.outcomes.items() if n] or None
+def _outcomes(report: Report, c: RunColumn) -> str | None:
+    """Outcomes, then both gradings, failure kinds and contamination: one wrapped line."""
+    counts = [f"{n} {outcome}" for outcome, n in c.summary.outcomes.items() if n]
+    o = c.overall
+    text = (f"{', '.join(counts)}; " if counts else "") + (
+        f"strict {o.strict}/{o.n}, lenient {o.lenient}/{o.n}, first attempt "
+        f"{o.first_attempt}/{o.n}")
+    kinds = [f"{n} {kind}" for kind, n in c.summary.failure_kinds.items() if n]
+    if kinds:
+        text += f"; failures ({report.grading}): {', '.join(kinds)}"
+    contaminated = len(c.contaminated & set(c.cells))
+    if contaminated:
+        text += f"; {contaminated}/{len(c.cells)} cells contaminated"
+    return text
 
 
 def _usage(_: Report, c: RunColumn) -> list[str] | None:

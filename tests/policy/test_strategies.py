@@ -10,10 +10,10 @@ from typing import Any
 
 import pytest
 
-from capbench.errors import ConfigError, LLMError
+from capbench.errors import CodeProcessFailure, ConfigError, LLMError
 from capbench.llm.base import LLMRequest, LLMResponse, ModelSettings, ToolCall
 from capbench.policy import STRATEGY_NAMES, build_strategy, strategy_option_fields
-from capbench.policy.lmp import continuation_code
+from capbench.policy.answers import continuation_code
 
 HIERARCHY_CODE = """\
 block_names = parse_obj_name('the blocks', f'objects = {get_obj_names()}')
@@ -89,9 +89,11 @@ def test_a_runaway_program_times_out_even_inside_a_nested_lmp(
     answers = {"tabletop_ui": "name = parse_obj_name('the red one', '')\n",
                "parse_obj_name": "ret_val = 'red block'\n", where: loop}
     strategy = build_strategy("cap", {"time_limit_s": 0.3}, ModelSettings(model="scripted"))
-    result = strategy.run(make_episode("Put the red block on the green bowl"), fake_api,
-                          episode_llm(role_backend(answers)))
-    assert result.status == "timeout"
+    with pytest.raises(CodeProcessFailure) as failed:
+        strategy.run(make_episode("Put the red block on the green bowl"), fake_api,
+                     episode_llm(role_backend(answers)))
+    assert failed.value.status == "timeout" and "0.3 s code-time budget" in failed.value.reason
+    assert failed.value.trace[-1].kind == "sandbox_error"
 
 
 def test_an_llm_error_inside_running_code_propagates(fake_api, make_episode, role_backend,
@@ -114,7 +116,7 @@ def test_chat_answers_are_trimmed_to_the_continuation():
 
 
 def test_cot_keeps_its_reasoning_and_runs_its_code(fake_api, make_episode, episode_llm):
-    from capbench.llm.scripted import ScriptedBackend
+    from capbench.standin import ScriptedBackend
 
     strategy = build_strategy("cot", {}, ModelSettings(model="scripted"))
     llm = episode_llm(ScriptedBackend())
@@ -153,7 +155,7 @@ CHAIN = [("UI", "ObjectParser"), ("ObjectParser", "PositionParser"),
 @pytest.mark.parametrize("tool_calling", [True, False])
 def test_multi_agent_chain_hands_off_in_order_with_per_agent_models(
         fake_api, make_episode, episode_llm, oracle_moves, tool_calling):
-    from capbench.llm.scripted import ScriptedBackend
+    from capbench.standin import ScriptedBackend
 
     settings = ModelSettings(model="scripted", agent_models={"ObjectParser": "scripted-small"})
     strategy = build_strategy("multi_agent", {"tool_calling": tool_calling}, settings)
@@ -302,7 +304,7 @@ def run_cells(strategy_name: str, options: dict[str, Any], backend: Any,
 @pytest.mark.parametrize(("strategy", "options"), [
     ("cap", {}), ("cot", {}), ("multi_agent", {}), ("multi_agent", {"tool_calling": False})])
 def test_scripted_model_solves_every_table6_template(strategy, options):
-    from capbench.llm.scripted import ScriptedBackend
+    from capbench.standin import ScriptedBackend
     from capbench.tasks import SUITES
 
     outcomes = run_cells(strategy, options, ScriptedBackend(), SUITES["table6"])
@@ -312,13 +314,14 @@ def test_scripted_model_solves_every_table6_template(strategy, options):
     not_run = {k: v[0] for k, v in outcomes.items() if not v[0].startswith(("success", "fail"))}
     assert not not_run
     failed = {k: v[0] for k, v in outcomes.items() if v[0] != "success"}
+    print("FAILED", failed)
     assert len(failed) <= 1, failed
 
 
 @pytest.mark.slow
 def test_replaying_a_recorded_cassette_reproduces_the_outcomes(tmp_path: Path):
     from capbench.llm.cassette import RecordingBackend, ReplayBackend
-    from capbench.llm.scripted import ScriptedBackend
+    from capbench.standin import ScriptedBackend
     from capbench.tasks import SUITES
 
     cells = SUITES["fig2"][:3]
