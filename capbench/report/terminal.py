@@ -114,7 +114,11 @@ def _table(grid: Grid, widths: list[int]) -> list[Text]:
 
     total = sum(widths) + GAP * (len(widths) - 1)
     lines = [Text(line(grid.headers), style="bold"), Text("─" * total, style="dim")]
+    rows_in_split = 0
     for row in grid.rows:
+        rows_in_split = 0 if row.kind == "split" else rows_in_split + (row.kind == "row")
+        if row.kind == "total" and rows_in_split == 1:
+            continue  # the Total of a one-row split repeats that row
         text = row.cells[0] if row.kind == "split" else line(row.cells)
         lines.append(Text(text.rstrip(), style=_ROW_STYLES[row.kind]))
     return lines

@@ -33,13 +33,17 @@ def _long_path(make_run: RunFactory, name: str, *args: object, **kwargs: object)
 
 
 @pytest.mark.parametrize("width", [80, 120])
-def test_one_fig2_run_fits_in_about_forty_lines(tmp_path: Path, width: int) -> None:
-    """Like the demo: the multi-agent chain, 5 episodes per Fig. 2 cell, all replayed."""
+def test_one_fig2_run_fits_in_about_forty_lines(tmp_path: Path, width: int,
+                                                monkeypatch: pytest.MonkeyPatch) -> None:
+    """Like the demo: the multi-agent chain, 5 episodes per Fig. 2 cell, all replayed,
+    reported as `capbench report results/demo`."""
     records = [make_record(split, template, i, "success" if i else "failure",
                            strategy="multi_agent", model="scripted", cost=0.0, replayed=1)
                for split, template in FIG2_CELLS for i in range(5)]
-    run = write_run(tmp_path / "results" / "demo", records, name="demo",
-                    strategy="multi_agent", model="scripted")
+    write_run(tmp_path / "results" / "demo", records, name="demo",
+              strategy="multi_agent", model="scripted")
+    monkeypatch.chdir(tmp_path)
+    run = Path("results/demo")
     lines = render([run], width)
     assert max(map(len, lines)) <= width
     assert len(lines) <= 40
@@ -49,6 +53,8 @@ def test_one_fig2_run_fits_in_about_forty_lines(tmp_path: Path, width: int) -> N
         shown = f"{100 * cell['success_rate']:.1f}% ({cell['successes']}/{cell['n']}) ["
         assert sum(line.startswith(key) and shown in line and line.count("%") == 5
                    for line in lines) >= 1, (key, shown)
+    # The seen split has one row, so its Total (the same numbers) is left out; two remain.
+    assert sum(line.startswith("Total ") for line in lines) == 2
     legend = [line for line in lines if re.match(r"T\d  [A-Z]", line)]
     assert legend[0].startswith("T1  Pick up the block to the <direction> of the <bowl>")
     assert any(line.startswith("Published in the multi-agent paper's Fig. 2: P1 CaP")
