@@ -23,7 +23,7 @@ err_console = Console(stderr=True)
 
 def print_error(exc: BaseException) -> None:
     """A user error as capbench shows it: one line on stderr, no traceback."""
-    err_console.print(Text.assemble(("error:", "bold red"), " ", str(exc)))
+    err_console.print(Text.assemble(("error:", "bold red"), " ", str(exc)), soft_wrap=True)
 
 
 def command_apps() -> list[typer.Typer]:

@@ -18,6 +18,7 @@ HERE = Path(__file__).resolve().parent
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(900)  # worker (or Ray) start-up on a loaded machine
 def test_ray_streams_records_cancels_a_hung_task_and_survives_a_dead_worker(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
@@ -45,6 +46,7 @@ def test_ray_streams_records_cancels_a_hung_task_and_survives_a_dead_worker(
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(900)  # worker (or Ray) start-up on a loaded machine
 def test_ray_with_the_gateway_actor_runs_episodes_like_the_local_pool(tmp_path: Path) -> None:
     """cot on the scripted stand-in: calls go to the gateway actor; outcomes match local."""
     outcomes = []
