@@ -159,17 +159,20 @@ def _left_out(report: Report, fit: Fit, width: int) -> list[Text]:
 
 
 def _outcomes(report: Report, c: RunColumn) -> str | None:
-    """Outcomes, then both gradings, failure kinds and contamination: one wrapped line."""
-    counts = [f"{n} {outcome}" for outcome, n in c.summary.outcomes.items() if n]
+    """Both gradings, the failure kinds (under the report's grading, named in its
+    footnotes), what was left out of n, and contamination: one wrapped line."""
     o = c.overall
-    text = (f"{', '.join(counts)}; " if counts else "") + (
-        f"strict {o.strict}/{o.n}, lenient {o.lenient}/{o.n}, first attempt "
-        f"{o.first_attempt}/{o.n}")
+    text = (f"strict {o.strict}/{o.n}, lenient {o.lenient}/{o.n}, first attempt "
+            f"{o.first_attempt}/{o.n}")
     types = ", ".join(f"{t or 'unnamed'} {n}" for t, n in c.summary.error_types.items())
     kinds = [f"{n} {kind}" + (f" ({types})" if kind == "code_error" and types else "")
              for kind, n in c.summary.failure_kinds.items() if n]
     if kinds:
-        text += f"; failures ({report.grading}): {', '.join(kinds)}"
+        text += f"; failures: {', '.join(kinds)}"
+    left_out = [f"{c.summary.outcomes[o]} {o}" for o in ("llm_error", "infra_error")
+                if c.summary.outcomes[o]]
+    if left_out:
+        text += f"; left out: {', '.join(left_out)}"
     contaminated = len(c.contaminated & set(c.cells))
     if contaminated:
         text += f"; {contaminated}/{len(c.cells)} cells contaminated"
