@@ -61,9 +61,9 @@ class LLMRequestRefused(LLMError):
     context window): the request's fault, never retried."""
 
 
-class CodeProcessFailure(CapbenchError):
-    """Raised when an episode's code process is killed or dies: the budget ran out, it
-    crashed, or it broke the protocol. The policy's fault: `status` is its outcome."""
+class PolicyFailure(CapbenchError):
+    """Raised when the policy itself ended its episode: `status` (code_error or timeout) is
+    the outcome, `reason` why; the strategy attaches the running code and its trace."""
 
     def __init__(self, status: Literal["code_error", "timeout"], reason: str) -> None:
         super().__init__(reason)
@@ -73,8 +73,17 @@ class CodeProcessFailure(CapbenchError):
         self.trace: list[Any] = []  # the strategy's trace up to the failure
 
 
+class CodeProcessFailure(PolicyFailure):
+    """Raised when an episode's code process is killed or dies: the budget ran out, it
+    crashed, or it broke the protocol."""
+
+
 class BudgetExhausted(LLMError):
     """Raised by the LLM gateway instead of a call that would take the run past its budget.
 
     Not an outcome: the episode it cuts off is left unrecorded, and a resume runs it.
     """
+
+
+class OverwriteError(CapbenchError):
+    """Raised when a command would replace files that exist and was not told to (--force)."""
