@@ -60,6 +60,7 @@ EXPECTED: dict[str, dict[str, str]] = {
     "qwen_multi_agent": {
         "SS/block_direction_of_bowl/0": "failure",
         "US/nth_block_from_direction/0": "failure",
+        "UU/magnitude_direction_of_bowl/0": "failure",
     },
 }
 
