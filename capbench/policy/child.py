@@ -53,6 +53,9 @@ print(a, b, np.float64(1.0), np.int64(3), [np.float64(2.0)])
 
 
 
+_SPARE_WARM_UP = "def f(p):\n    return float(np.linalg.norm(np.asarray(p) - 1))\nx = f([1, 2])\n"
+
+
 class LMPFailure(Exception):
     """Raised into model code when a nested LMP or fgen step failed (the worker says why)."""
 
@@ -177,7 +180,12 @@ def bare_execute(code: str, namespace: dict[str, Any]) -> sandbox.ExecResult:
 
 
 def run_child(channel: socket.socket, *, checks: bool, hello: dict[str, Any]) -> None:
-    """The code process's whole life after confinement: greet, serve, exit."""
+    """The code process's whole life after confinement: warm, greet, serve, exit.
+
+    The warm-up takes a first run's copy-on-write faults now, while the zygote keeps this
+    process as the spare for the next episode, rather than on that episode's clock.
+    """
+    Runtime(channel, checks=True)._exec({"code": _SPARE_WARM_UP, "names": []})
     wire.send(channel, {"op": "hello", **hello})
     Runtime(channel, checks=checks).serve()
     channel.close()
