@@ -83,3 +83,7 @@ class BudgetExhausted(LLMError):
 
     Not an outcome: the episode it cuts off is left unrecorded, and a resume runs it.
     """
+
+
+class OverwriteError(CapbenchError):
+    """Raised when a command would replace files that exist and was not told to (--force)."""

@@ -59,14 +59,15 @@ def compact_pair(stat: PairStat) -> str:
     return f"{100 * stat.diff:+.1f} p={stat.p_value:.2f}"
 
 
-_COMPACT_CELLS = {
-    compact_cell: "Cells: success rate, successes/attempts, 95 % Wilson interval (%).",
-    bare_cell: "Cells: success rate, successes/attempts (intervals: widen the terminal).",
-}
 _FULL_CELLS = "Cells: success rate (successes/attempts) [95 % Wilson interval, %]."
+_COMPACT_CELLS = "Cells: success rate, successes/attempts, 95 % Wilson interval (%)."
+_BARE_CELLS = "Cells: success rate, successes/attempts (for the intervals, widen the terminal)."
 # The terminal's short form of OUTCOMES_NOTE (every other format gives the whole of it).
 _EXCLUDED = (" Failures include all the code causes (code_error, rejected, timeout); llm_error "
              "and infra_error are not the policy's: left out of n, shown as {mark}.")
+_FULL_NOTE = _FULL_CELLS + _EXCLUDED.format(mark="'+k excl.'")
+_COMPACT_NOTE = _COMPACT_CELLS + _EXCLUDED.format(mark="'+kx'")
+_BARE_NOTE = _BARE_CELLS + _EXCLUDED.format(mark="'+kx'")
 _KEYED = GridStyle(
     row_label=lambda i, _: f"T{i}",
     run_header=lambda i, _: f"({i})",
@@ -77,19 +78,23 @@ _KEYED = GridStyle(
 
 @dataclass(frozen=True)
 class Fit:
-    """One candidate layout; `keyed` ones print a legend for their short labels."""
+    """One candidate layout; `keyed` ones print a legend for their short labels, and
+    `cells_note` says how to read its cells."""
 
     style: GridStyle
     keyed: bool
+    cells_note: str = _FULL_NOTE
 
 
 FITS = (
     Fit(GridStyle(), keyed=False),
     Fit(replace(_KEYED, pair=GridStyle().pair), keyed=True),
-    Fit(replace(_KEYED, cell=compact_cell), keyed=True),
-    Fit(replace(_KEYED, cell=compact_cell, published=False), keyed=True),
-    Fit(replace(_KEYED, cell=bare_cell, published=False), keyed=True),
-    Fit(replace(_KEYED, cell=bare_cell, published=False, comparisons=False), keyed=True),
+    Fit(replace(_KEYED, cell=compact_cell), keyed=True, cells_note=_COMPACT_NOTE),
+    Fit(replace(_KEYED, cell=compact_cell, published=False), keyed=True,
+        cells_note=_COMPACT_NOTE),
+    Fit(replace(_KEYED, cell=bare_cell, published=False), keyed=True, cells_note=_BARE_NOTE),
+    Fit(replace(_KEYED, cell=bare_cell, published=False, comparisons=False), keyed=True,
+        cells_note=_BARE_NOTE),
 )
 
 
@@ -109,16 +114,24 @@ def _table(grid: Grid, widths: list[int]) -> list[Text]:
 
     total = sum(widths) + GAP * (len(widths) - 1)
     lines = [Text(line(grid.headers), style="bold"), Text("─" * total, style="dim")]
+    rows_in_split = 0
     for row in grid.rows:
+        rows_in_split = 0 if row.kind == "split" else rows_in_split + (row.kind == "row")
+        if row.kind == "total" and rows_in_split == 1:
+            continue  # the Total of a one-row split repeats that row
         text = row.cells[0] if row.kind == "split" else line(row.cells)
         lines.append(Text(text.rstrip(), style=_ROW_STYLES[row.kind]))
     return lines
 
 
-def _wrapped(text: str, width: int, first: str, rest: str, style: str = "") -> list[Text]:
-    return [Text(line, style=style) for line in
-            textwrap.wrap(text, width, initial_indent=first, subsequent_indent=rest,
-                          break_on_hyphens=False)]
+def _wrapped(text: str | list[str], width: int, first: str, rest: str,
+             style: str = "") -> list[Text]:
+    """`text` wrapped at spaces; a list of items is joined by commas and breaks only
+    between items (so "16 llm_error" stays on one line)."""
+    joined = text if isinstance(text, str) else ", ".join(i.replace(" ", "\0") for i in text)
+    lines = textwrap.wrap(joined, width, initial_indent=first, subsequent_indent=rest,
+                          break_on_hyphens=False)
+    return [Text(line.replace("\0", " "), style=style) for line in lines]
 
 
 def _legend(report: Report, fit: Fit, width: int) -> list[Text]:
@@ -127,9 +140,9 @@ def _legend(report: Report, fit: Fit, width: int) -> list[Text]:
     for i, template in enumerate(template_order(report), 1):
         lines += _wrapped(texts[template], width, f"T{i}".ljust(4), "    ", "dim")
     if fit.style.published and report.paper_columns:
-        keys = ", ".join(f"P{i} {p.label}" for i, p in enumerate(report.paper_columns, 1))
-        lines += _wrapped(f"Published in {PAPER_TITLES[report.paper.name]}: {keys}.", width,
-                          "", "    ", "dim")
+        keys = [f"P{i} {p.label}" for i, p in enumerate(report.paper_columns, 1)]
+        keys[0] = f"Published in {PAPER_TITLES[report.paper.name]}: {keys[0]}"
+        lines += _wrapped(keys, width, "", "    ", "dim")
     return lines
 
 
@@ -146,33 +159,38 @@ def _left_out(report: Report, fit: Fit, width: int) -> list[Text]:
 
 
 def _outcomes(report: Report, c: RunColumn) -> str | None:
-    """Outcomes, then both gradings, failure kinds and contamination: one wrapped line."""
-    counts = [f"{n} {outcome}" for outcome, n in c.summary.outcomes.items() if n]
+    """Both gradings, the failure kinds (under the report's grading, named in its
+    footnotes), what was left out of n, and contamination: one wrapped line."""
     o = c.overall
-    text = (f"{', '.join(counts)}; " if counts else "") + (
-        f"strict {o.strict}/{o.n}, lenient {o.lenient}/{o.n}, first attempt "
-        f"{o.first_attempt}/{o.n}")
-    kinds = [f"{n} {kind}" for kind, n in c.summary.failure_kinds.items() if n]
+    text = (f"strict {o.strict}/{o.n}, lenient {o.lenient}/{o.n}, first attempt "
+            f"{o.first_attempt}/{o.n}")
+    types = ", ".join(f"{t or 'unnamed'} {n}" for t, n in c.summary.error_types.items())
+    kinds = [f"{n} {kind}" + (f" ({types})" if kind == "code_error" and types else "")
+             for kind, n in c.summary.failure_kinds.items() if n]
     if kinds:
-        text += f"; failures ({report.grading}): {', '.join(kinds)}"
+        text += f"; failures: {', '.join(kinds)}"
+    left_out = [f"{c.summary.outcomes[o]} {o}" for o in ("llm_error", "infra_error")
+                if c.summary.outcomes[o]]
+    if left_out:
+        text += f"; left out: {', '.join(left_out)}"
     contaminated = len(c.contaminated & set(c.cells))
     if contaminated:
         text += f"; {contaminated}/{len(c.cells)} cells contaminated"
     return text
 
 
-def _usage(_: Report, c: RunColumn) -> str | None:
+def _usage(_: Report, c: RunColumn) -> list[str] | None:
     s = c.summary
-    return (f"{s.llm_calls} LLM calls, {s.tokens:,} tokens, {cost_text(s)}; wall time "
-            f"{duration_text(s.wall_s)}, episode time {duration_text(s.episode_s)}")
+    return [f"{s.llm_calls} LLM calls", f"{s.tokens:,} tokens", cost_text(s),
+            f"wall time {duration_text(s.wall_s)}", f"episode time {duration_text(s.episode_s)}"]
 
 
+def _versions(_: Report, c: RunColumn) -> list[str] | None:
+    return versions_text(c.run.versions).split(", ")
 
-def _versions(_: Report, c: RunColumn) -> str | None:
-    return versions_text(c.run.versions)
 
-
-RunFact = Callable[[Report, RunColumn], "str | None"]
+# A line of a run's block: text, a list of items (wrapped between items), or None to skip.
+RunFact = Callable[[Report, RunColumn], "str | list[str] | None"]
 RUN_FACTS: list[RunFact] = [_outcomes, _usage, _versions]
 
 
@@ -209,9 +227,7 @@ def render_terminal(report: Report, width: int) -> Group:
         lines += _legend(report, fit, width)
     lines += _left_out(report, fit, width)
     lines += _runs(report, width)
-    cells = _COMPACT_CELLS.get(fit.style.cell)
-    mark = "'+k excl.'" if cells is None else "'+kx'"
-    notes = footnotes(report, (cells or _FULL_CELLS) + _EXCLUDED.format(mark=mark))
-    for i, note in enumerate(notes, 1):
+    shown = report if fit.style.comparisons else replace(report, comparisons=())
+    for i, note in enumerate(footnotes(shown, fit.cells_note), 1):
         lines += _wrapped(note, width, f"{i}. ", "   ", "dim")
     return Group(*lines)

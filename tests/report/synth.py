@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from capbench.contamination import Contamination
 from capbench.record import (
     OUTCOMES,
     EpisodeRecord,
@@ -21,6 +22,7 @@ from capbench.record import (
 )
 from capbench.report.paper import load_paper
 from capbench.rundir import Manifest, write_manifest
+from capbench.tasks.grading import POLICY_STATUS_KINDS
 
 FIG2_CELLS = [row.key for row in load_paper("fig2").rows]
 TABLE6_CELLS = [row.key for row in load_paper("table6").rows]
@@ -34,8 +36,19 @@ if pos[0] < 0.1 and True:
 
 
 def make_record(split: str, template: str, index: int, outcome: str, *, strategy: str,
-                model: str, cost: float | None = 0.001, replayed: int = 0) -> EpisodeRecord:
-    """One plausible record: two blocks and a bowl, code, a short trace, a final state."""
+                model: str, cost: float | None = 0.001, replayed: int = 0,
+                **grading: object) -> EpisodeRecord:
+    """One plausible record: two blocks and a bowl, code, a short trace, a final state.
+
+    Its grading follows the outcome (a plain failure is "wrong_place") unless `grading`
+    sets `lenient`, `failure_kind`, `error_type` or `repairs`.
+    """
+    verdict: dict[str, object] = {
+        "lenient": outcome == "success",
+        "failure_kind": {"failure": "wrong_place", **POLICY_STATUS_KINDS}.get(outcome),
+        "error_type": "NameError" if outcome == "code_error" else None,
+    }
+    verdict.update(grading)
     rng = np.random.default_rng(zlib.crc32(f"{split}/{template}/{index}".encode()))
     scene = [
         ObjectRecord(name="red block", kind="block", color="red",
@@ -61,6 +74,7 @@ def make_record(split: str, template: str, index: int, outcome: str, *, strategy
         code=CODE, trace=trace,
         usage=Usage(calls=1, prompt_tokens=500, completion_tokens=40, cost_usd=cost,
                     replayed_calls=replayed, latency_s=0.2),
+        **verdict,  # type: ignore[arg-type]
     )
 
 
@@ -84,11 +98,13 @@ SYNTH_VERSIONS = {"python": "3.11.7", "capbench": "0.1.0", "pybullet": "3.2.7",
 def write_run(directory: Path, records: Sequence[EpisodeRecord], *, name: str, strategy: str,
               model: str, status: str | None = "complete", planned: int | None = None,
               extra_lines: Sequence[str] = (),
-              versions: dict[str, str] | None = None) -> Path:
+              versions: dict[str, str] | None = None,
+              contamination: dict | None = None,
+              strategy_options: dict[str, object] | None = None) -> Path:
     directory.mkdir(parents=True, exist_ok=True)
     lines = [r.model_dump_json() for r in records] + list(extra_lines)
     (directory / "episodes.jsonl").write_text("\n".join(lines) + "\n", encoding="utf-8")
-    config = {"name": name, "strategy": {"name": strategy, "options": {}},
+    config = {"name": name, "strategy": {"name": strategy, "options": strategy_options or {}},
               "llm": {"model": model, "backend": "scripted"}}
     (directory / "config.resolved.yaml").write_text(yaml.safe_dump(config), encoding="utf-8")
     if status is not None:
@@ -98,6 +114,8 @@ def write_run(directory: Path, records: Sequence[EpisodeRecord], *, name: str, s
             counts={}, cost_usd=None, started="2026-12-14T10:00:00+00:00",
             ended="2026-12-14T10:02:05+00:00" if status != "running" else None,
             versions=versions if versions is not None else SYNTH_VERSIONS,
+            contamination=None if contamination is None
+            else Contamination.model_validate(contamination),
         )
         write_manifest(directory, manifest)
     return directory
