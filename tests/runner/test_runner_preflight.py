@@ -35,7 +35,7 @@ def test_a_missing_key_stops_the_run_before_anything_is_written(
         runner.run(config, progress=False)
     assert not config.output_dir.exists()
     monkeypatch.setenv("OPENAI_API_KEY", "sk-capbench-PLANTED-preflight-0123")
-    from capbench.llm.preflight import preflight
+    from capbench.preflight import preflight
 
     preflight("litellm", ("openai/gpt-4o",), None)  # with the key, nothing to say
 
