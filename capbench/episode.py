@@ -8,9 +8,9 @@ does escapes as an exception, with one exception: `BudgetExhausted` is not an ou
 (the episode is cut off, left unrecorded and run again on resume). Otherwise the checker
 decides success/failure, the policy's own failures map to code_error/rejected/timeout,
 and so does whatever ends the episode's code process (killed at its code-time budget,
-crashed, oversized output: `CodeProcessFailure`). A model call that fails for good is
-llm_error, and anything else infra_error with the exception's last line
-(docs/architecture.md).
+crashed, oversized output) or a provider refusal the policy's own output caused
+(`PolicyFailure`). A model call that fails for good is llm_error, and anything else
+infra_error with the exception's last line (docs/architecture.md).
 
 `capbench try` and `chat` use the same runner, with three extras a run never needs: an
 observer that sees each trace event as it happens, an episode that carries on from the
@@ -25,7 +25,7 @@ import traceback
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
-from capbench.errors import BudgetExhausted, CodeProcessFailure, LLMError
+from capbench.errors import BudgetExhausted, LLMError, PolicyFailure
 from capbench.llm.base import EpisodeLLM, LLMBackend
 from capbench.observe import TraceObserver, observing
 from capbench.policy.base import Exchange, llm_call_event, with_history
@@ -171,7 +171,7 @@ class EpisodeRunner:
                 outcome = "failure" if result.status == "completed" else result.status
                 fields.update(reason=result.error or result.status, failure_kind=kind,
                               error_type=error_type)
-        except CodeProcessFailure as exc:
+        except PolicyFailure as exc:
             outcome, fields["reason"] = exc.status, exc.reason
             kind, error_type = classify_policy(exc.status, exc.code, exc.reason)
             fields.update(code=exc.code, trace=exc.trace + (api.trace if api else []),

@@ -1,7 +1,7 @@
 """Run a config's episodes into a run directory that survives crashes.
 
 The loop: plan the episodes, check the run directory (`capbench.rundir` owns its format),
-check every model can be reached (`capbench.llm.preflight`), build the run's LLM gateway,
+check every model can be reached (`capbench.preflight`), build the run's LLM gateway,
 hand the missing episodes to the executor and record each result as it lands. `resume`
 runs only what is missing, refuses a changed config and never duplicates an episode.
 Ctrl-C (or SIGTERM) stops scheduling, kills the workers, keeps every finished episode and
@@ -78,7 +78,7 @@ def run(
 ) -> RunSummary:
     """Run `config` into `config.output_dir`; see the module docstring for the guarantees."""
     from capbench import standin
-    from capbench.llm.preflight import preflight
+    from capbench.preflight import preflight
 
     standin.register()  # `llm.backend: scripted`, built by the gateway below
 
@@ -89,8 +89,10 @@ def run(
     previous = rundir.read_manifest(directory) if resume else None
     gateway = gateway_plan(config, previous)
     if gateway is not None:
+        gateway.warm_up()
         gateway.budget()  # an unpriced model under a budget: refuse before anything runs
-        preflight(config)
+        assert config.llm is not None
+        preflight(config.llm.backend, config.models, config.llm.api_base)
     records = _prepare(directory, config, resume=resume, retry_errors=retry_errors)
     done = {r.id for r in records}
     todo = [ep for ep in plan if ep.id not in done]
