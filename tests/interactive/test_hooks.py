@@ -100,8 +100,8 @@ def test_a_random_scene_holds_what_the_instruction_names_in_the_split_colours() 
 
 def test_a_session_on_a_suite_episode_judges_only_its_first_fresh_instruction(
         tmp_path: Path) -> None:
-    from capbench.media import write_replay
     from capbench.interactive import InteractiveSession, suite_scene
+    from capbench.media import write_replay
 
     config = parse_config({"name": "s", "strategy": {"name": "cap"},
                            "llm": {"backend": "scripted", "model": "scripted"},
