@@ -56,15 +56,22 @@ def recording(config: RunConfig) -> Iterator[Callable[[EpisodeRecord], None]]:
     records = _prepare(directory, config, resume=False, retry_errors=False)
     manifest = _start_manifest(config, [], set(), None, None)
     recorder = _Recorder(directory, config, [], records, manifest, executor=None)
-    try:
+    with _marking_failures(recorder):
         yield recorder.record
+    recorder.finish("complete")
+
+
+@contextmanager
+def _marking_failures(recorder: _Recorder) -> Iterator[None]:
+    """Ctrl-C marks the run interrupted, any other exception failed; both re-raise."""
+    try:
+        yield
     except KeyboardInterrupt:
         recorder.finish("interrupted")
         raise
     except BaseException as exc:
         recorder.finish("failed", error=str(exc) or type(exc).__name__)
         raise
-    recorder.finish("complete")
 
 
 def run(
@@ -101,14 +108,8 @@ def run(
     recorder = _Recorder(directory, config, plan, records, manifest, executor)
     with progress_bar(progress, manifest) as bar, _sigterm_interrupts():
         recorder.on_record = bar
-        try:
+        with _marking_failures(recorder):
             stats = executor.run([key_of(ep) for ep in todo], recorder)
-        except KeyboardInterrupt:
-            recorder.finish("interrupted")
-            raise
-        except BaseException as exc:
-            recorder.finish("failed", error=str(exc) or type(exc).__name__)
-            raise
     if recorder.stopped:
         recorder.finish("stopped_at_budget", error=recorder.stop_reason)
     else:
