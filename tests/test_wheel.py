@@ -15,23 +15,12 @@ import os
 import subprocess
 import sys
 from pathlib import Path
-from typing import Any
 
 import pytest
-from llm.llm_fakes import Reply, chat_body, fake_openai
-
-from capbench.llm.base import CallKey, LLMRequest
-from capbench.standin import ScriptedBackend
+from llm.llm_fakes import answer_as_scripted_model, fake_openai
 
 REPO = Path(__file__).resolve().parents[1]
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(900)]
-
-
-def scripted_reply(body: dict[str, Any]) -> Reply:
-    """The scripted stand-in's answer to an OpenAI chat-completions request body."""
-    request = LLMRequest(model=body["model"], messages=body["messages"], tools=body.get("tools"))
-    answer = ScriptedBackend().complete(request, CallKey("served", 0))
-    return Reply(body=chat_body(answer.content, model=body["model"]))
 
 
 @pytest.fixture(scope="module")
@@ -86,7 +75,7 @@ def test_init_then_the_demo_from_outside_the_repository(venv: Path, tmp_path: Pa
 
 def test_a_cot_config_against_a_local_provider(venv: Path, tmp_path: Path) -> None:
     assert capbench(venv, tmp_path, "init", ".").returncode == 0
-    with fake_openai(scripted_reply) as server:
+    with fake_openai(answer_as_scripted_model) as server:
         ran = capbench(venv, tmp_path, "run", "local_server.yaml", "-n", "2", "--no-progress",
                        "--set", f"llm.api_base={server.api_base}", "-o", "out")
         served = len(server.received)

@@ -24,11 +24,16 @@ from typing import Any
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "llm"))
-from llm_fakes import FakeOpenAI, Reply, chat_body, error_body, fake_openai  # noqa: E402
+from llm_fakes import (  # noqa: E402
+    FakeOpenAI,
+    Reply,
+    answer_as_scripted_model,
+    chat_body,
+    error_body,
+    fake_openai,
+)
 
-from capbench.llm.base import CallKey, LLMRequest  # noqa: E402
 from capbench.record import EpisodeRecord  # noqa: E402
-from capbench.standin import ScriptedBackend  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[2]
 PLANTED_KEY = "sk-capbench-HOSTILE-PLANTED-0123456789"
@@ -122,16 +127,7 @@ class Responder:
             return Reply(body=chat_body(f"```python\n{case.code}```", model=body["model"]))
         if case is not None and role in case.nested:
             return Reply(body=chat_body(case.nested[role], model=body["model"]))
-        return scripted(body)
-
-
-def scripted(body: dict[str, Any]) -> Reply:
-    request = LLMRequest(model=body["model"], messages=body["messages"], tools=body.get("tools"))
-    answer = ScriptedBackend().complete(request, CallKey("served", 0))
-    tool_calls = [{"id": c.id, "type": "function",
-                   "function": {"name": c.name, "arguments": c.arguments}}
-                  for c in answer.tool_calls] or None
-    return Reply(body=chat_body(answer.content, tool_calls=tool_calls, model=body["model"]))
+        return answer_as_scripted_model(body)
 
 
 def run_hostile(tmp_path: Path, server: FakeOpenAI, strategy: str, episodes: int,
