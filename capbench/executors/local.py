@@ -49,8 +49,11 @@ if TYPE_CHECKING:
 MAX_STARTUP_DEATHS = 3
 _POLL_S = 0.5
 # glibc gives each thread its own malloc arena (64 MiB of address space each); slots are
-# threads, and the worker runs under an address-space limit.
-_WORKER_ENV_DEFAULTS = {"MALLOC_ARENA_MAX": "2"}
+# threads, and the worker runs under an address-space limit. A worker's parallelism is its
+# processes: OpenBLAS's own threads would only spin between numpy's tiny calls (measured:
+# `capbench bench llm`, docs/architecture.md).
+_WORKER_ENV_DEFAULTS = {"MALLOC_ARENA_MAX": "2", "OPENBLAS_NUM_THREADS": "1",
+                        "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 
 
 @dataclass

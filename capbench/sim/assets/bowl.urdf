@@ -6,7 +6,7 @@
   <link name="bowl">
     <contact><lateral_friction value="1.0"/></contact>
     <inertial><origin xyz="0 0 0"/><mass value="0"/><inertia ixx="0" ixy="0" ixz="0" iyy="0" iyz="0" izz="0"/></inertial>
-    <visual><origin xyz="0 0 0.003" rpy="0 0 0"/><geometry><cylinder radius="0.07" length="0.006"/></geometry><material name="white"/></visual>
+    <visual><origin xyz="0 0 0.003" rpy="0 0 0"/><geometry><mesh filename="cylinder.obj" scale="0.07 0.07 0.006"/></geometry><material name="white"/></visual>
     <visual><origin xyz="0.067 0 0.0225" rpy="0 0 0"/><geometry><box size="0.006 0.0280387144 0.045"/></geometry><material name="white"/></visual>
     <visual><origin xyz="0.0618999287 0.02563979 0.0225" rpy="0 0 0.392699082"/><geometry><box size="0.006 0.0280387144 0.045"/></geometry><material name="white"/></visual>
     <visual><origin xyz="0.0473761543 0.0473761543 0.0225" rpy="0 0 0.785398163"/><geometry><box size="0.006 0.0280387144 0.045"/></geometry><material name="white"/></visual>

@@ -10,13 +10,13 @@
   <link name="base_link">
     <inertial><origin xyz="0 0 0.045"/><mass value="4"/>
       <inertia ixx="0.01" ixy="0" ixz="0" iyy="0.01" iyz="0" izz="0.01"/></inertial>
-    <visual><origin xyz="0 0 0.045" rpy="0 0 0"/><geometry><cylinder radius="0.075" length="0.09"/></geometry><material name="joint"/></visual>
+    <visual><origin xyz="0 0 0.045" rpy="0 0 0"/><geometry><mesh filename="cylinder.obj" scale="0.075 0.075 0.09"/></geometry><material name="joint"/></visual>
   </link>
   <link name="link1">
     <inertial><origin xyz="0 0 0.08125"/><mass value="3.761"/>
       <inertia ixx="0.0116610589" ixy="0" ixz="0" iyy="0.0116610589" iyz="0" izz="0.0067698"/></inertial>
-    <visual><origin xyz="0 0 0" rpy="0 0 0"/><geometry><cylinder radius="0.066" length="0.144"/></geometry><material name="joint"/></visual>
-    <visual><origin xyz="0 0 0.08125" rpy="0 0 0"/><geometry><cylinder radius="0.06" length="0.1625"/></geometry><material name="arm"/></visual>
+    <visual><origin xyz="0 0 0" rpy="0 0 0"/><geometry><mesh filename="cylinder.obj" scale="0.066 0.066 0.144"/></geometry><material name="joint"/></visual>
+    <visual><origin xyz="0 0 0.08125" rpy="0 0 0"/><geometry><mesh filename="cylinder.obj" scale="0.06 0.06 0.1625"/></geometry><material name="arm"/></visual>
   </link>
   <joint name="joint1" type="revolute">
     <parent link="base_link"/><child link="link1"/>
@@ -26,8 +26,8 @@
   <link name="link2">
     <inertial><origin xyz="-0.2125 0 0"/><mass value="8.058"/>
       <inertia ixx="0.011748564" ixy="0" ixz="0" iyy="0.12716397" iyz="0" izz="0.12716397"/></inertial>
-    <visual><origin xyz="0 0 0" rpy="0 0 0"/><geometry><cylinder radius="0.0594" length="0.1296"/></geometry><material name="joint"/></visual>
-    <visual><origin xyz="-0.2125 0 0" rpy="0 1.57079633 0"/><geometry><cylinder radius="0.054" length="0.425"/></geometry><material name="arm"/></visual>
+    <visual><origin xyz="0 0 0" rpy="0 0 0"/><geometry><mesh filename="cylinder.obj" scale="0.0594 0.0594 0.1296"/></geometry><material name="joint"/></visual>
+    <visual><origin xyz="-0.2125 0 0" rpy="0 1.57079633 0"/><geometry><mesh filename="cylinder.obj" scale="0.054 0.054 0.425"/></geometry><material name="arm"/></visual>
   </link>
   <joint name="joint2" type="revolute">
     <parent link="link1"/><child link="link2"/>
@@ -37,8 +37,8 @@
   <link name="link3">
     <inertial><origin xyz="-0.1961 0 0"/><mass value="2.846"/>
       <inertia ixx="0.002881575" ixy="0" ixz="0" iyy="0.0379219634" iyz="0" izz="0.0379219634"/></inertial>
-    <visual><origin xyz="0 0 0" rpy="0 0 0"/><geometry><cylinder radius="0.0495" length="0.108"/></geometry><material name="joint"/></visual>
-    <visual><origin xyz="-0.1961 0 0" rpy="0 1.57079633 0"/><geometry><cylinder radius="0.045" length="0.3922"/></geometry><material name="arm"/></visual>
+    <visual><origin xyz="0 0 0" rpy="0 0 0"/><geometry><mesh filename="cylinder.obj" scale="0.0495 0.0495 0.108"/></geometry><material name="joint"/></visual>
+    <visual><origin xyz="-0.1961 0 0" rpy="0 1.57079633 0"/><geometry><mesh filename="cylinder.obj" scale="0.045 0.045 0.3922"/></geometry><material name="arm"/></visual>
   </link>
   <joint name="joint3" type="revolute">
     <parent link="link2"/><child link="link3"/>
@@ -48,8 +48,8 @@
   <link name="link4">
     <inertial><origin xyz="0 0 0.06665"/><mass value="1.37"/>
       <inertia ixx="0.00257661494" ixy="0" ixz="0" iyy="0.00257661494" iyz="0" izz="0.001096"/></inertial>
-    <visual><origin xyz="0 0 0" rpy="0 0 0"/><geometry><cylinder radius="0.044" length="0.096"/></geometry><material name="joint"/></visual>
-    <visual><origin xyz="0 0 0.06665" rpy="0 0 0"/><geometry><cylinder radius="0.04" length="0.1333"/></geometry><material name="arm"/></visual>
+    <visual><origin xyz="0 0 0" rpy="0 0 0"/><geometry><mesh filename="cylinder.obj" scale="0.044 0.044 0.096"/></geometry><material name="joint"/></visual>
+    <visual><origin xyz="0 0 0.06665" rpy="0 0 0"/><geometry><mesh filename="cylinder.obj" scale="0.04 0.04 0.1333"/></geometry><material name="arm"/></visual>
   </link>
   <joint name="joint4" type="revolute">
     <parent link="link3"/><child link="link4"/>
@@ -59,8 +59,8 @@
   <link name="link5">
     <inertial><origin xyz="0 0 0.04985"/><mass value="1.3"/>
       <inertia ixx="0.00159684308" ixy="0" ixz="0" iyy="0.00159684308" iyz="0" izz="0.00104"/></inertial>
-    <visual><origin xyz="0 0 0" rpy="0 0 0"/><geometry><cylinder radius="0.044" length="0.096"/></geometry><material name="joint"/></visual>
-    <visual><origin xyz="0 0 0.04985" rpy="0 0 0"/><geometry><cylinder radius="0.04" length="0.0997"/></geometry><material name="arm"/></visual>
+    <visual><origin xyz="0 0 0" rpy="0 0 0"/><geometry><mesh filename="cylinder.obj" scale="0.044 0.044 0.096"/></geometry><material name="joint"/></visual>
+    <visual><origin xyz="0 0 0.04985" rpy="0 0 0"/><geometry><mesh filename="cylinder.obj" scale="0.04 0.04 0.0997"/></geometry><material name="arm"/></visual>
   </link>
   <joint name="joint5" type="revolute">
     <parent link="link4"/><child link="link5"/>
@@ -70,8 +70,8 @@
   <link name="link6">
     <inertial><origin xyz="0 0 0.0498"/><mass value="0.365"/>
       <inertia ixx="0.00041351945" ixy="0" ixz="0" iyy="0.00041351945" iyz="0" izz="0.0002235625"/></inertial>
-    <visual><origin xyz="0 0 0" rpy="0 0 0"/><geometry><cylinder radius="0.0385" length="0.084"/></geometry><material name="joint"/></visual>
-    <visual><origin xyz="0 0 0.0498" rpy="0 0 0"/><geometry><cylinder radius="0.035" length="0.0996"/></geometry><material name="arm"/></visual>
+    <visual><origin xyz="0 0 0" rpy="0 0 0"/><geometry><mesh filename="cylinder.obj" scale="0.0385 0.0385 0.084"/></geometry><material name="joint"/></visual>
+    <visual><origin xyz="0 0 0.0498" rpy="0 0 0"/><geometry><mesh filename="cylinder.obj" scale="0.035 0.035 0.0996"/></geometry><material name="arm"/></visual>
   </link>
   <joint name="joint6" type="revolute">
     <parent link="link5"/><child link="link6"/>
@@ -87,7 +87,7 @@
   <link name="gripper_base">
     <inertial><origin xyz="0 0 0.03"/><mass value="0.6"/>
       <inertia ixx="0.0006" ixy="0" ixz="0" iyy="0.0008" iyz="0" izz="0.0008"/></inertial>
-    <visual><origin xyz="0 0 0.006" rpy="0 0 0"/><geometry><cylinder radius="0.035" length="0.012"/></geometry><material name="black"/></visual>
+    <visual><origin xyz="0 0 0.006" rpy="0 0 0"/><geometry><mesh filename="cylinder.obj" scale="0.035 0.035 0.012"/></geometry><material name="black"/></visual>
     <visual><origin xyz="0 0 0.036" rpy="0 0 0"/><geometry><box size="0.12 0.05 0.048"/></geometry><material name="black"/></visual>
     <collision><origin xyz="0 0 0.036" rpy="0 0 0"/><geometry><box size="0.12 0.05 0.048"/></geometry></collision>
   </link>
