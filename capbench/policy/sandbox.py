@@ -23,14 +23,16 @@ import threading
 from collections.abc import Mapping
 from dataclasses import dataclass
 from types import CodeType, ModuleType
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy
 
 from capbench.errors import SandboxRejection
 from capbench.limits import TimeLimit, TimeLimitExceeded
-from capbench.policy.base import PolicyStatus
 from capbench.policy.safe_numpy import IO_AND_MEMORY_NAMES, SAFE_NP
+
+if TYPE_CHECKING:
+    from capbench.policy.base import PolicyStatus
 
 # Frames of generated code are recognised by this filename (line numbers, time limit).
 SANDBOX_FILENAME = "<generated code>"
