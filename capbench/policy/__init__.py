@@ -33,7 +33,17 @@ _HOMES = {
     "validate_options": "capbench.policy.registry",
 }
 
-__all__ = sorted(_HOMES)
+__all__ = [
+    "STRATEGY_NAMES",
+    "PolicyResult",
+    "PolicyStatus",
+    "Strategy",
+    "build_strategy",
+    "llm_call_event",
+    "strategy_label",
+    "strategy_option_fields",
+    "validate_options",
+]
 
 
 def __getattr__(name: str) -> Any:
