@@ -61,7 +61,8 @@ class Manifest(BaseModel):
     in_flight: int = Field(default=1, description="Episodes run at once.")
     isolation: dict[str, bool | str] | None = Field(
         default=None, description="Which layers around model code held on this machine "
-                                  "(process, seccomp, rlimits, namespaces), probed at start.")
+                                  "(process, seccomp, rlimits, namespaces), as the first worker's "
+                                  "code process reported them.")
     contamination: Contamination | None = Field(
         default=None, description="Unseen-split words in the prompts in use and the cells they "
         "affect (None: the strategy shows no prompt).")

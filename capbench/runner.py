@@ -23,6 +23,8 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from rich.console import Console
+
 from capbench import rundir
 from capbench.config import RunConfig, config_diff
 from capbench.contamination import scan_config
@@ -30,6 +32,7 @@ from capbench.episode import EpisodeKey, EpisodeRunner, failed_record, key_of, p
 from capbench.errors import RunError
 from capbench.executors import ExecutionStats, Executor, RunnerFactory, build_executor
 from capbench.llm.gateway import GatewayPlan
+from capbench.policy.code_process import probe_layers
 from capbench.progress import Bar, progress_bar
 from capbench.provenance import git_state, versions
 from capbench.record import OUTCOMES, RETRYABLE_OUTCOMES, EpisodeRecord, Outcome
@@ -56,6 +59,7 @@ def recording(config: RunConfig) -> Iterator[Callable[[EpisodeRecord], None]]:
     records = _prepare(directory, config, resume=False, retry_errors=False)
     manifest = _start_manifest(config, [], set(), None, None)
     recorder = _Recorder(directory, config, [], records, manifest, executor=None)
+    recorder.isolation(probe_layers())  # this process runs the episodes: its own zygote
     with _marking_failures(recorder):
         yield recorder.record
     recorder.finish("complete")
@@ -189,26 +193,10 @@ def _start_manifest(
         host=socket.gethostname(),
         executor=config.execution.executor,
         workers=config.execution.workers,
-        isolation=_isolation(),
+        isolation=None if previous is None else previous.isolation,
         contamination=scan_config(config),
         in_flight=config.execution.in_flight_episodes,
     )
-
-
-def _isolation() -> dict[str, bool | str]:
-    """The code process's layers here; a missing one is said once, never fatal."""
-    from rich.console import Console
-
-    from capbench.policy.code_process import probe_layers
-
-    layers = probe_layers()
-    missing = [name for name, held in layers.items() if held is False]
-    if missing:
-        Console(stderr=True).print(
-            f"[yellow]capbench: model code runs in its own process, but without "
-            f"{', '.join(missing)} here ({layers.get('note') or 'unavailable'}); the "
-            "manifest records it.[/yellow]", highlight=False)
-    return layers
 
 
 class _Recorder:
@@ -226,6 +214,7 @@ class _Recorder:
         self.on_record: Bar | None = None
         self.stopped = False
         self.stop_reason: str | None = None
+        self._isolation_known = False
         self._appender = rundir.RecordAppender(directory / EPISODES_FILE)
         for record in records:
             self._count(record)
@@ -247,6 +236,20 @@ class _Recorder:
     def cut_off(self, key: EpisodeKey, reason: str) -> None:
         self.stopped = True
         self.stop_reason = self.stop_reason or reason
+
+    def isolation(self, layers: dict[str, bool | str]) -> None:
+        """Record the code process's layers once; a missing one is said once, never fatal."""
+        if self._isolation_known:
+            return
+        self._isolation_known = True
+        self.manifest.isolation = layers
+        self._save()
+        missing = [name for name, held in layers.items() if held is False]
+        if missing:
+            Console(stderr=True).print(
+                f"[yellow]capbench: model code runs in its own process, but without "
+                f"{', '.join(missing)} here ({layers.get('note') or 'unavailable'}); the "
+                "manifest records it.[/yellow]", highlight=False)
 
     def finish(self, status: RunStatus, error: str | None = None) -> None:
         self._appender.close()

@@ -3,7 +3,8 @@
 The contract is small so that a local process pool and a Ray cluster are interchangeable:
 an executor gets episode keys and reports every one of them it started exactly once: as a
 finished `EpisodeRecord`, as a failure the runner turns into a record (a timeout, a
-worker that died), or as cut off by the budget (not recorded). Once the sink says
+worker that died), or as cut off by the budget (not recorded); and it reports which
+isolation layers its workers' code processes hold. Once the sink says
 `stopped`, it starts no new episode. It hosts the run's LLM gateway where its workers can
 reach it, and never writes files; the runner owns the output directory.
 """
@@ -39,6 +40,9 @@ class ResultSink(Protocol):
 
     def cut_off(self, key: EpisodeKey, reason: str) -> None:
         """The budget stopped this episode: leave it unrecorded, start nothing new."""
+
+    def isolation(self, layers: dict[str, bool | str]) -> None:
+        """Which layers a worker's code processes get (for the manifest; first one wins)."""
 
 
 @dataclass(frozen=True)

@@ -203,6 +203,9 @@ class LocalExecutor:
         if kind == "ready":
             worker.ready = True
             self._startup_deaths = 0
+            layers = message.get("isolation")
+            if isinstance(layers, dict):
+                sink.isolation({k: v for k, v in layers.items() if isinstance(v, (bool, str))})
             return
         if kind == "init_error":
             raise RunError(f"worker {worker.name} could not start: {message.get('reason')}")

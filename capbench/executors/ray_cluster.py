@@ -148,8 +148,11 @@ class RayExecutor:
         return self._stats
 
     def run(self, keys: Sequence[EpisodeKey], sink: ResultSink) -> ExecutionStats:
+        from capbench.policy.code_process import probe_layers
+
         ray = import_ray()
         start = time.monotonic()
+        sink.isolation(probe_layers())  # this node's; a Ray host reports nothing back
         address = self._config.execution.ray_address
         started_here = not ray.is_initialized()
         with _without_provider_variables() as secrets:

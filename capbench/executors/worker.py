@@ -135,6 +135,9 @@ def main(fd: int, parent_pid: int) -> None:
         apply_worker_limits(setup.memory_bytes)
         worker = _Worker(conn, setup)
         first = worker.slots.build()  # a start-up failure is the run's, not an episode's
+        from capbench.policy.code_process import probe_layers
+
+        layers = probe_layers()  # starts this worker's zygote, which every episode needs
     except Exception as exc:
         from capbench.episode import describe_exception
 
@@ -145,7 +148,7 @@ def main(fd: int, parent_pid: int) -> None:
                                 name=f"slot-{i}", daemon=True) for i in range(setup.slots)]
     for thread in threads:
         thread.start()
-    worker.send({"kind": "ready"})
+    worker.send({"kind": "ready", "isolation": layers})
     while True:
         try:
             key = conn.recv()
