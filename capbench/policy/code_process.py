@@ -260,14 +260,46 @@ _OPEN: contextvars.ContextVar[list[CodeRunner] | None] = contextvars.ContextVar(
     "capbench_open_code_runners", default=None)
 
 
+class _StartedOnFirstRun:
+    """A code runner whose process starts when the episode first runs code.
+
+    A model episode opens its runner before its first model call, which takes seconds; the
+    process (and its fork) waits for the answer instead, so the episodes waiting on the
+    model hold no code process, and one whose answer holds no code forks none.
+    """
+
+    def __init__(self, start: Callable[[], CodeRunner],
+                 functions: Mapping[str, Callable[..., Any]]) -> None:
+        self._start = start
+        self._runner: CodeRunner | None = None
+        self.functions = {k: v for k, v in functions.items() if callable(v) and k != "np"}
+
+    def run(self, code: str, *, names: Collection[str], variables: Mapping[str, Any] | None = None,
+            returns: Sequence[str] = (), export: Sequence[str] = ()) -> ExecResult:
+        if self._runner is None:
+            self._runner = self._start()
+            self._runner.functions = self.functions  # with any added since (nested LMPs)
+        return self._runner.run(code, names=names, variables=variables, returns=returns,
+                                export=export)
+
+    def close(self) -> None:
+        if self._runner is not None:
+            self._runner.close()
+
+
 def open_code(functions: Mapping[str, Callable[..., Any]], budget_s: float | None) -> CodeRunner:
-    """The code runner of one episode: a fresh code process unless a test chose otherwise.
+    """The code runner of one episode: a fresh code process (started on the episode's first
+    run of code) unless a test chose otherwise.
 
     Inside `episode_code()` it is closed when the episode ends.
     """
     budget = DEFAULT_BUDGET_S if budget_s is None else budget_s
     factory = _FACTORY.get()
-    runner = factory(functions, budget) if factory else CodeProcess(functions, budget_s=budget)
+
+    def start() -> CodeRunner:
+        return factory(functions, budget) if factory else CodeProcess(functions, budget_s=budget)
+
+    runner = _StartedOnFirstRun(start, functions)
     opened = _OPEN.get()
     if opened is not None:
         opened.append(runner)
