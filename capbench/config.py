@@ -60,7 +60,8 @@ class StrategyConfig(_Section):
 
 
 class Price(_Section):
-    """USD per million tokens, for models litellm has no price for."""
+    """USD per million tokens, for models litellm has no price for (and every model of the
+    openai backend, which knows no other prices)."""
 
     prompt: float = Field(ge=0, description="USD per million prompt tokens.")
     completion: float = Field(ge=0, description="USD per million completion tokens.")
@@ -69,19 +70,21 @@ class Price(_Section):
 class LLMConfig(_Section):
     """The model behind the strategy and how to reach it."""
 
-    backend: Literal["litellm", "scripted", "replay"] = Field(
-        description="litellm: a real provider; scripted: the deterministic stand-in; "
-        "replay: answers only from `cassette`."
+    backend: Literal["litellm", "openai", "scripted", "replay"] = Field(
+        description="litellm: any provider litellm reaches; openai: a lean client for "
+        "OpenAI-compatible servers (vLLM, llama.cpp, Ollama, SGLang, OpenAI), without litellm; "
+        "scripted: the deterministic stand-in; replay: answers only from `cassette`."
     )
-    model: str = Field(description="Provider model string, e.g. 'openai/gpt-4o'.")
+    model: str = Field(description="Provider model string, e.g. 'openai/gpt-4o'; for the "
+                       "openai backend 'openai/<name>' or '<name>' as the server names it.")
     temperature: float = Field(default=0.0, ge=0.0, le=2.0)
     max_tokens: int | None = Field(default=None, ge=1)
     seed: int | None = Field(default=None, description="Sampling seed passed to the provider.")
     api_base: str | None = Field(default=None, description="URL of an OpenAI-compatible server.")
     cassette: Path | None = Field(default=None, description="JSONL cassette of recorded calls.")
     cassette_mode: Literal["record", "cache"] | None = Field(
-        default=None, description="For litellm/scripted: record every call, or answer from the "
-        "cassette when it can and record the rest (a cache)."
+        default=None, description="For litellm/openai/scripted: record every call, or answer "
+        "from the cassette when it can and record the rest (a cache)."
     )
     agent_models: dict[str, str] = Field(
         default_factory=dict, description="Per agent/LMP model, e.g. {ObjectParser: openai/...}."

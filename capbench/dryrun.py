@@ -4,8 +4,10 @@ Nothing reaches a provider. The expected calls and prompt tokens are measured, n
 guessed: one episode of every planned cell runs here, in this process, with the strategy's
 real prompts and the scripted stand-in answering (`build_backend(kind="scripted")`), and
 every request it makes is counted. Prompt tokens are counted with litellm's tokenizer for
-the request's model; completion tokens are the stand-in's answers, so a real model that
-reasons at length writes more (hence the `max_tokens` bound beside it when it is set).
+the request's model (here in the CLI, even for the openai backend, whose run never loads
+litellm); completion tokens are the stand-in's answers, so a real model that reasons at
+length writes more (hence the `max_tokens` bound beside it when it is set). Prices are the
+run's: for the openai backend, `llm.prices` alone.
 """
 
 from __future__ import annotations
@@ -18,7 +20,14 @@ from typing import TYPE_CHECKING
 from rich.table import Table
 
 from capbench.episode import EpisodeRunner, plan_episodes
-from capbench.llm.base import BackendSpec, CallKey, LLMBackend, LLMRequest, LLMResponse
+from capbench.llm.base import (
+    PROVIDER_KINDS,
+    BackendSpec,
+    CallKey,
+    LLMBackend,
+    LLMRequest,
+    LLMResponse,
+)
 from capbench.llm.pricing import Price, estimate_tokens, price_of
 
 if TYPE_CHECKING:
@@ -106,8 +115,8 @@ def estimate(config: RunConfig, *, limit: int | None = None) -> Estimate:
     llm = config.llm
     if llm is None:
         return Estimate(config.name, config.strategy.name, None, dict(cells), 0, (), None)
-    counting = _Counting(build_backend(BackendSpec(kind="scripted")),
-                         count_tokens=llm.backend == "litellm")
+    spends = llm.backend in PROVIDER_KINDS
+    counting = _Counting(build_backend(BackendSpec(kind="scripted")), count_tokens=spends)
     runner = EpisodeRunner(config, "dry-run", counting)
     samples = list({f"{ep.split}/{ep.template}": ep for ep in reversed(plan)}.values())
     try:
@@ -117,13 +126,14 @@ def estimate(config: RunConfig, *, limit: int | None = None) -> Estimate:
         runner.close()
     scale = len(plan) / max(len(samples), 1)
     prices = {m: (p.prompt, p.completion) for m, p in llm.prices.items()}
-    spends = llm.backend == "litellm"
+    litellm_map = llm.backend == "litellm"  # the openai backend's run knows llm.prices alone
     models = tuple(
         ModelEstimate(
             model=model, calls=counting.calls[model] * scale,
             prompt_tokens=counting.prompt[model] * scale,
             completion_tokens=counting.completion[model] * scale,
-            price=price_of(model, prices) if spends else Price(0.0, 0.0),
+            price=price_of(model, prices, litellm_map=litellm_map) if spends
+            else Price(0.0, 0.0),
         )
         for model in sorted(counting.calls)
     )
@@ -154,8 +164,8 @@ def print_estimate(console: Console, result: Estimate) -> None:
     costs = [m.cost_usd for m in result.models]
     total = "unknown" if None in costs else f"${sum(c for c in costs if c is not None):.4f}"
     notes = [f"expected cost {total} ({result.backend}"
-             + ("; a replay or cached call costs nothing new)" if result.backend == "litellm"
-                else "; spends nothing)")]
+             + ("; a replay or cached call costs nothing new)"
+                if result.backend in PROVIDER_KINDS else "; spends nothing)")]
     if result.max_tokens is not None and result.models:
         calls_total = sum(m.calls for m in result.models)
         notes.append(f"completion tokens are the stand-in's answers; at most "

@@ -1,10 +1,12 @@
 """LLM backends: one interface, `LLMRequest` -> `LLMResponse` (docs/architecture.md).
 
-`build_backend` turns a `BackendSpec` into a backend: litellm (any provider), strict
-replay from a cassette, or any kind a higher layer registered with `register_backend`
-(the scripted stand-in of `capbench.standin` is one), optionally wrapped to record or
-cache. This package imports only its own modules and `capbench.errors`; nothing here
-imports litellm, which the litellm backend does on its first call.
+`build_backend` turns a `BackendSpec` into a backend: litellm (any provider), openai (a
+lean client for OpenAI-compatible servers), strict replay from a cassette, or any kind a
+higher layer registered with `register_backend` (the scripted stand-in of
+`capbench.standin` is one), optionally wrapped to record or cache. This package imports
+only its own modules and `capbench.errors`; nothing here imports litellm, which the
+litellm backend does on its first call, nor httpx, which the openai backend's module
+imports when one is built.
 """
 
 from __future__ import annotations
@@ -88,15 +90,16 @@ def build_backend(spec: BackendSpec) -> LLMBackend:
 def _model_backend(spec: BackendSpec) -> LLMBackend:
     if spec.kind in _FACTORIES:
         return _FACTORIES[spec.kind](spec)
-    if spec.kind != "litellm":
-        known = ", ".join(sorted({"litellm", "replay", *_FACTORIES}))
-        raise ConfigError(
-            f"backend kind {spec.kind!r} is not registered in this process (known: {known}); "
-            "the scripted stand-in needs capbench.standin.register() before build_backend"
-        )
-    return LiteLLMBackend(
-        timeout_s=spec.timeout_s,
-        max_retries=spec.max_retries,
-        max_concurrency=spec.max_concurrency,
-        prices=spec.prices,
+    if spec.kind == "litellm":
+        return LiteLLMBackend(timeout_s=spec.timeout_s, max_retries=spec.max_retries,
+                              max_concurrency=spec.max_concurrency, prices=spec.prices)
+    if spec.kind == "openai":
+        from capbench.llm.openai_compatible import OpenAICompatibleBackend
+
+        return OpenAICompatibleBackend(timeout_s=spec.timeout_s, max_retries=spec.max_retries,
+                                       max_concurrency=spec.max_concurrency, prices=spec.prices)
+    known = ", ".join(sorted({"litellm", "openai", "replay", *_FACTORIES}))
+    raise ConfigError(
+        f"backend kind {spec.kind!r} is not registered in this process (known: {known}); "
+        "the scripted stand-in needs capbench.standin.register() before build_backend"
     )

@@ -1,9 +1,10 @@
 """The one interface between strategies and models: `LLMRequest` -> `LLMResponse`.
 
 Messages and tools use the OpenAI chat format (plain dicts), which litellm speaks for
-every provider. Requests and responses are pydantic models because cassettes persist
-them. A backend answers one request for one call of one episode (`CallKey`), so that
-record/replay can key exchanges by episode and ordinal (docs/cassettes.md).
+every provider and OpenAI-compatible servers speak natively. Requests and responses are
+pydantic models because cassettes persist them. A backend answers one request for one
+call of one episode (`CallKey`), so that record/replay can key exchanges by episode and
+ordinal (docs/cassettes.md).
 """
 
 from __future__ import annotations
@@ -146,21 +147,26 @@ class ModelSettings:
         )
 
 
+# Backend kinds that call a real model: they need a key or a server, and they spend.
+PROVIDER_KINDS = frozenset({"litellm", "openai"})
+
+
 @dataclass(frozen=True)
 class BackendSpec:
     """Which backend to build (see `capbench.llm.build_backend`).
 
-    kind: "litellm" (a real provider), "scripted" (the deterministic stand-in) or
-      "replay" (answers only from `cassette`, strictly; no model behind it).
-    cassette_mode, for litellm/scripted: None (no cassette), "record" (append every
+    kind: "litellm" (any provider litellm reaches), "openai" (a lean client for
+      OpenAI-compatible servers, without litellm), "scripted" (the deterministic stand-in)
+      or "replay" (answers only from `cassette`, strictly; no model behind it).
+    cassette_mode, for every kind but replay: None (no cassette), "record" (append every
       exchange to `cassette`) or "cache" (answer from `cassette` when it holds the key,
       otherwise call the model and record), which makes repeated and resumed runs free.
     max_concurrency: the cap on concurrent requests per model (None: no cap).
     prices: model -> (USD per million prompt tokens, USD per million completion tokens);
-      they take precedence over litellm's price map.
+      they take precedence over litellm's price map, and are the only prices `openai` knows.
     """
 
-    kind: Literal["litellm", "scripted", "replay"]
+    kind: Literal["litellm", "openai", "scripted", "replay"]
     cassette: Path | None = None
     cassette_mode: Literal["record", "cache"] | None = None
     timeout_s: float = 60.0

@@ -42,7 +42,8 @@ class CassetteEntry(BaseModel):
     ordinal: int = Field(description="The call's 0-based position within its episode.")
     request: dict[str, Any] = Field(description="The keyed request fields (no api_base).")
     response: LLMResponse = Field(description="The answer, with its recorded usage and cost.")
-    backend: str = Field(description="The backend that answered ('litellm', 'scripted').")
+    backend: str = Field(description="The backend that answered ('litellm', 'openai', "
+                         "'scripted').")
     recorded_at: str = Field(description="ISO-8601 UTC time of recording.")
 
 
@@ -58,8 +59,8 @@ def check_cassette_rules(kind: str, cassette: Path | None, mode: str | None, *,
             raise ConfigError("backend 'replay' needs llm.cassette (a recorded JSONL file)")
         if mode is not None:
             raise ConfigError(
-                f"llm.cassette_mode {mode!r} is for litellm/scripted; backend 'replay' only "
-                "reads its cassette: drop cassette_mode"
+                f"llm.cassette_mode {mode!r} is for litellm/openai/scripted; backend 'replay' "
+                "only reads its cassette: drop cassette_mode"
             )
         if file_must_exist and not Path(cassette).is_file():
             raise ConfigError(

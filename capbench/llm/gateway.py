@@ -1,11 +1,11 @@
 """The LLM gateway: the one place a run's model calls go through (docs/architecture.md).
 
 It lives in the runner process (a Ray actor under the Ray executor) and owns what must be
-owned once per run: the backend (so litellm and the provider key live only here), the
-per-model cap on concurrent requests (inside the litellm backend, now one process's
-threads), the cassette as its single writer, cost accounting and the budget. Workers reach
-it through `capbench.llm.remote`. It is thread-safe: each episode in flight calls it from
-its own thread.
+owned once per run: the backend (so litellm or the openai client, and the provider key,
+live only here), the per-model cap on concurrent requests (inside the backend, now one
+process's threads), the cassette as its single writer, cost accounting and the budget.
+Workers reach it through `capbench.llm.remote`. It is thread-safe: each episode in flight
+calls it from its own thread.
 
 The budget (`llm.max_cost_usd`) is checked before every call that would reach a provider:
 a call starts only while spent + the estimated cost of the calls in flight + its own
@@ -21,7 +21,14 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 
 from capbench.errors import BudgetExhausted
-from capbench.llm.base import BackendSpec, CallKey, LLMBackend, LLMRequest, LLMResponse
+from capbench.llm.base import (
+    PROVIDER_KINDS,
+    BackendSpec,
+    CallKey,
+    LLMBackend,
+    LLMRequest,
+    LLMResponse,
+)
 from capbench.llm.pricing import Price, estimate_tokens, require_prices
 
 # Completion tokens assumed for a call without max_tokens, before any answer was seen.
@@ -139,8 +146,11 @@ class GatewayPlan:
         if self.max_cost_usd is None or self.spec.kind == "replay":
             return None
         models = list(self.models)
-        prices = (require_prices(models, self.spec.prices) if self.spec.kind == "litellm"
-                  else dict.fromkeys(models, Price(0.0, 0.0)))
+        if self.spec.kind in PROVIDER_KINDS:
+            prices = require_prices(models, self.spec.prices,
+                                    litellm_map=self.spec.kind == "litellm")
+        else:
+            prices = dict.fromkeys(models, Price(0.0, 0.0))
         return Budget(self.max_cost_usd, prices)
 
     def warm_up(self) -> None:

@@ -1,8 +1,11 @@
 """Prices per token and cost estimates, for the budget and `capbench run --dry-run`.
 
-A price comes from the config's `llm.prices` first (the user's word wins), then from
-litellm's bundled price map. Estimates count about 3 characters per token, which errs
-high for English prompts and code, so a budget stops a little early rather than late.
+A price comes from the config's `llm.prices` first (the user's word wins), then, for the
+litellm backend, from litellm's bundled price map. The openai backend never loads litellm,
+so it records costs from `llm.prices` alone, and its budget may count on nothing else (a
+price the budget knew but the backend did not would never be spent). Estimates count
+about 3 characters per token, which errs high for English prompts and code, so a budget
+stops a little early rather than late.
 """
 
 from __future__ import annotations
@@ -28,11 +31,16 @@ class Price:
         return prompt_tokens * self.prompt + completion_tokens * self.completion
 
 
-def price_of(model: str, prices: Mapping[str, tuple[float, float]]) -> Price | None:
-    """The price of `model`: `prices` (USD per million tokens) first, then litellm's map."""
+def price_of(
+    model: str, prices: Mapping[str, tuple[float, float]], *, litellm_map: bool = True
+) -> Price | None:
+    """The price of `model`: `prices` (USD per million tokens) first, then (with
+    `litellm_map`) litellm's map."""
     if model in prices:
         prompt_per_m, completion_per_m = prices[model]
         return Price(prompt_per_m / 1e6, completion_per_m / 1e6)
+    if not litellm_map:
+        return None
     from capbench.llm.litellm_backend import import_litellm
 
     litellm = import_litellm()
@@ -46,16 +54,22 @@ def price_of(model: str, prices: Mapping[str, tuple[float, float]]) -> Price | N
 
 
 def require_prices(
-    models: list[str], prices: Mapping[str, tuple[float, float]]
+    models: list[str], prices: Mapping[str, tuple[float, float]], *, litellm_map: bool = True
 ) -> dict[str, Price]:
-    """Every model's price, or a `ConfigError` naming the first unpriced model and the fix."""
+    """Every model's price, or a `ConfigError` naming the first unpriced model and the fix.
+
+    Without `litellm_map` (the openai backend), only `prices` can price a model.
+    """
     found: dict[str, Price] = {}
     for model in models:
-        price = price_of(model, prices)
+        price = price_of(model, prices, litellm_map=litellm_map)
         if price is None:
+            source = ("litellm has no price for model" if litellm_map else
+                      "the openai backend knows no price but llm.prices (it does not load "
+                      "litellm's price map), and llm.prices has none for model")
             raise ConfigError(
-                f"llm.max_cost_usd is set but litellm has no price for model {model!r}, so the "
-                f"budget cannot hold; add it to llm.prices, e.g. --set "
+                f"llm.max_cost_usd is set but {source} {model!r}, so the budget cannot hold; "
+                f"add it to llm.prices, e.g. --set "
                 f"'llm.prices={{{model}: {{prompt: 1.0, completion: 2.0}}}}' (USD per million "
                 "tokens)"
             )

@@ -1,0 +1,305 @@
+"""The `openai` backend: a lean client for OpenAI-compatible chat-completions servers.
+
+For a model served by vLLM, llama.cpp, Ollama or SGLang (or OpenAI itself) with many
+episodes in flight: one shared `httpx.Client` (a thread-safe connection pool) posts
+`<api_base>/chat/completions` directly. It costs about 1-2 ms of CPU per call where
+litellm costs about 12 ms, and it never imports litellm (5 s and 250 MB), so it knows no
+price map: costs come from `llm.prices` alone. Its semantics mirror the litellm backend's:
+our retry loop (`capbench.llm.retry`, Retry-After honoured), a per-model cap held per
+attempt, the same refusals and the same translation into `LLMResponse`.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import threading
+import time
+from typing import Any
+
+import httpx
+from pydantic import BaseModel, ValidationError
+
+from capbench.errors import LLMError
+from capbench.llm.base import CallKey, LLMRequest, LLMResponse, ToolCall, Usage
+from capbench.llm.litellm_backend import LOCAL_SERVER_KEY
+from capbench.llm.retry import Failure, RetryPolicy, call_with_retries, parse_retry_after
+
+API_KEY_VARIABLE = "OPENAI_API_KEY"
+DEFAULT_API_BASE = "https://api.openai.com/v1"
+# litellm's spelling of an OpenAI-compatible model: the prefix is not part of the wire name.
+MODEL_PREFIX = "openai/"
+_RETRYABLE_STATUS = frozenset({408, 409, 429})
+_REFUSED_STATUS = frozenset({400, 413, 422})  # the request itself is refused: never retried
+_AUTH_STATUS = frozenset({401, 403})
+# How servers say the prompt is too long (OpenAI, vLLM, SGLang, llama.cpp, TGI, ...); the
+# phrases litellm matches for the same purpose.
+_CONTEXT_WINDOW_PHRASES = (
+    "context_length_exceeded",
+    "maximum context length",
+    "is longer than the model's context length",
+    "exceeds the available context size",
+    "exceed context limit",
+    "model's maximum context limit",
+    "`inputs` tokens + `max_new_tokens` must be",
+    "prompt is too long",
+)
+_SERVER_MESSAGE_CHARS = 500
+
+
+class _Function(BaseModel):
+    name: str | None = None
+    arguments: str | dict[str, Any] | None = None
+
+    def arguments_text(self) -> str:
+        """The raw JSON string; a server that sends an object instead gets it re-encoded."""
+        if isinstance(self.arguments, dict):
+            return json.dumps(self.arguments)
+        return self.arguments or "{}"
+
+
+class _ToolCall(BaseModel):
+    id: str | None = None
+    function: _Function | None = None
+
+
+class _Message(BaseModel):
+    content: str | None = None
+    tool_calls: list[_ToolCall] | None = None
+
+
+class _Choice(BaseModel):
+    message: _Message | None = None
+    finish_reason: str | None = None
+
+
+class _Usage(BaseModel):
+    prompt_tokens: int | None = None
+    completion_tokens: int | None = None
+
+
+class _Completion(BaseModel):
+    """The part of a chat.completion body we read; other fields are ignored."""
+
+    model: str | None = None
+    choices: list[_Choice] | None = None
+    usage: _Usage | None = None
+
+
+def _first(exc: ValidationError) -> str:
+    error = exc.errors()[0]
+    return f"{'.'.join(str(part) for part in error['loc']) or 'body'}: {error['msg']}"
+
+
+class _StatusError(Exception):
+    """A non-2xx answer: its status, the server's message and its headers (Retry-After)."""
+
+    def __init__(self, status: int, message: str, headers: httpx.Headers) -> None:
+        super().__init__(f"HTTP {status}: {message}")
+        self.status = status
+        self.message = message
+        self.headers = headers
+
+
+def wire_model(model: str) -> str:
+    """The model name the server is asked for: `openai/<name>` -> `<name>`; bare names as
+    they are (vLLM's, such as `Qwen/Qwen2.5-Coder-7B-Instruct`, hold a slash themselves)."""
+    return model.removeprefix(MODEL_PREFIX)
+
+
+def classify(exc: Exception) -> Failure:
+    """What an httpx exception or a non-2xx answer means for retrying."""
+    if isinstance(exc, _StatusError):
+        return _classify_status(exc)
+    if isinstance(exc, httpx.TimeoutException):
+        return Failure(f"the request timed out (llm.timeout_s): {type(exc).__name__}: {exc}",
+                       True)
+    if isinstance(exc, (httpx.UnsupportedProtocol, httpx.InvalidURL)):
+        return Failure(f"llm.api_base is not an http(s) URL: {exc}", False)
+    if isinstance(exc, httpx.TransportError):  # refused, reset or dropped connections
+        return Failure(f"could not reach the server: {type(exc).__name__}: {exc}", True)
+    return Failure(f"{type(exc).__name__}: {exc}", False)
+
+
+def _classify_status(exc: _StatusError) -> Failure:
+    status, message = exc.status, exc.message
+    retry_after = parse_retry_after(exc.headers)
+    lowered = message.lower()
+    if status in _REFUSED_STATUS and any(p.lower() in lowered for p in _CONTEXT_WINDOW_PHRASES):
+        return Failure(f"the prompt exceeds the model's context window: {message}", False,
+                       refused=True)
+    if status in _AUTH_STATUS:
+        return Failure(
+            f"authentication failed (HTTP {status}); check {API_KEY_VARIABLE}: {message}", False
+        )
+    if status == 429:
+        return Failure(f"rate limited (HTTP 429): {message}", True, retry_after)
+    if status == 404:
+        return Failure(
+            f"HTTP 404: {message} (is llm.api_base the server's /v1 address, and does it "
+            "serve this model?)", False
+        )
+    retryable = status in _RETRYABLE_STATUS or status >= 500
+    return Failure(f"HTTP {status}: {message}", retryable, retry_after,
+                   refused=status in _REFUSED_STATUS)
+
+
+def server_message(response: httpx.Response) -> str:
+    """The server's own words: OpenAI's `error.message`, or the other shapes servers use
+    (`error` as a string, FastAPI's `detail`, `message`), else the body's start."""
+    try:
+        body = response.json()
+    except ValueError:
+        body = None
+    if isinstance(body, dict):
+        error = body.get("error")
+        if isinstance(error, dict) and error.get("message"):
+            code = error.get("code")
+            suffix = f" ({code})" if isinstance(code, str) and code not in error["message"] else ""
+            return str(error["message"]) + suffix
+        for candidate in (error, body.get("detail"), body.get("message")):
+            if candidate:
+                return str(candidate)[:_SERVER_MESSAGE_CHARS]
+    text = response.text.strip()
+    return text[:_SERVER_MESSAGE_CHARS] or response.reason_phrase or "no message"
+
+
+def request_body(request: LLMRequest) -> dict[str, Any]:
+    """The chat-completions body; unset fields are left out, as servers differ on nulls."""
+    body: dict[str, Any] = {
+        "model": wire_model(request.model),
+        "messages": request.messages,
+        "temperature": request.temperature,
+        "max_tokens": request.max_tokens,
+        "stop": request.stop,
+        "seed": request.seed,
+    }
+    if request.tools:
+        body["tools"] = request.tools
+        body["tool_choice"] = request.tool_choice  # servers refuse a tool_choice without tools
+    return {name: value for name, value in body.items() if value is not None}
+
+
+class OpenAICompatibleBackend:
+    """Posts chat completions over one shared connection pool, retrying transient failures.
+
+    `prices` maps a model string to (USD per million prompt tokens, USD per million
+    completion tokens); a model without one has a cost of None. `max_concurrency` caps
+    concurrent requests per model (None: no cap). `latency_s` is the call's whole wall
+    time, retries included. The key is `OPENAI_API_KEY` from this process's environment,
+    read at every call; a server at `api_base` gets a placeholder when it is unset.
+    """
+
+    name = "openai"
+
+    def __init__(
+        self,
+        timeout_s: float = 60.0,
+        max_retries: int = 5,
+        max_concurrency: int | None = None,
+        prices: dict[str, tuple[float, float]] | None = None,
+        *,
+        base_delay_s: float = 1.0,
+        max_delay_s: float = 60.0,
+    ) -> None:
+        if max_concurrency is not None and max_concurrency < 1:
+            raise ValueError(f"max_concurrency must be at least 1, got {max_concurrency}")
+        self.timeout_s = timeout_s
+        self.policy = RetryPolicy(
+            max_retries=max_retries, base_delay_s=base_delay_s, max_delay_s=max_delay_s
+        )
+        self.max_concurrency = max_concurrency
+        self.prices = dict(prices or {})
+        self._slots: dict[str, threading.BoundedSemaphore] = {}
+        self._slots_lock = threading.Lock()
+        # No cap on connections: the callers (one thread per episode in flight) and the
+        # per-model cap bound them already; a pool cap would be a second, hidden queue whose
+        # wait counts against the timeout.
+        self._client = httpx.Client(
+            timeout=httpx.Timeout(timeout_s),
+            limits=httpx.Limits(max_connections=None, max_keepalive_connections=None),
+        )
+
+    def _slot(self, model: str) -> threading.BoundedSemaphore | None:
+        if self.max_concurrency is None:
+            return None
+        with self._slots_lock:
+            if model not in self._slots:
+                self._slots[model] = threading.BoundedSemaphore(self.max_concurrency)
+            return self._slots[model]
+
+    def complete(self, request: LLMRequest, key: CallKey) -> LLMResponse:
+        api_base = (request.api_base or DEFAULT_API_BASE).rstrip("/")
+        what = f"model {request.model!r} at {api_base}"
+        headers = {"Authorization": f"Bearer {self._api_key(request, what)}"}
+        url = f"{api_base}/chat/completions"
+        body = request_body(request)
+        slot = self._slot(request.model)
+
+        def attempt() -> httpx.Response:
+            if slot is None:
+                return self._post(url, body, headers)
+            with slot:
+                return self._post(url, body, headers)
+
+        started = time.monotonic()
+        response = call_with_retries(attempt, policy=self.policy, classify=classify, what=what)
+        return self._translate(request, response, time.monotonic() - started, what)
+
+    def _api_key(self, request: LLMRequest, what: str) -> str:
+        key = os.environ.get(API_KEY_VARIABLE)
+        if key:
+            return key
+        if request.api_base:
+            return LOCAL_SERVER_KEY
+        raise LLMError(
+            f"{what} needs the environment variable {API_KEY_VARIABLE} (or an api_base for "
+            "a local server)"
+        )
+
+    def _post(self, url: str, body: dict[str, Any], headers: dict[str, str]) -> httpx.Response:
+        response = self._client.post(url, json=body, headers=headers)
+        if response.is_success:
+            return response
+        raise _StatusError(response.status_code, server_message(response), response.headers)
+
+    def _translate(
+        self, request: LLMRequest, response: httpx.Response, latency_s: float, what: str
+    ) -> LLMResponse:
+        try:
+            raw = _Completion.model_validate_json(response.content)
+        except ValidationError as exc:
+            raise LLMError(f"{what} answered with something that is not a chat completion "
+                           f"({exc.error_count()} problem(s), first: {_first(exc)}): "
+                           f"{response.text[:_SERVER_MESSAGE_CHARS]!r}") from None
+        if not raw.choices:
+            raise LLMError(f"{what} returned no choices")
+        choice = raw.choices[0]
+        message = choice.message or _Message()
+        tool_calls = [
+            ToolCall(id=tc.id or f"call_{i}", name=(tc.function or _Function()).name or "",
+                     arguments=(tc.function or _Function()).arguments_text())
+            for i, tc in enumerate(message.tool_calls or [])
+        ]
+        raw_usage = raw.usage or _Usage()
+        usage = Usage(prompt_tokens=raw_usage.prompt_tokens or 0,
+                      completion_tokens=raw_usage.completion_tokens or 0)
+        answered_by = raw.model or request.model
+        return LLMResponse(
+            content=message.content,
+            tool_calls=tool_calls,
+            finish_reason=choice.finish_reason,
+            model=answered_by,
+            usage=usage,
+            cost_usd=self._cost(request.model, answered_by, usage),
+            latency_s=latency_s,
+        )
+
+    def _cost(self, model: str, answered_by: str, usage: Usage) -> float | None:
+        """The config's price for the model asked for (or the one that answered), else None."""
+        price = self.prices.get(model) or self.prices.get(answered_by)
+        if price is None:
+            return None
+        prompt_per_m, completion_per_m = price
+        return (usage.prompt_tokens * prompt_per_m
+                + usage.completion_tokens * completion_per_m) / 1e6
