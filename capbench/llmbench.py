@@ -1,8 +1,12 @@
 """`capbench bench llm`: how a latency-bound run scales with episodes in flight.
 
 A local fake provider (`capbench.fake_provider`, its own process, 127.0.0.1) answers
-every call after a set latency. For each in-flight level, `cot` episodes (one call each,
-no robot action) run through the real runner, gateway and litellm. Figures:
+every call after a set latency. For each backend asked for (`litellm`, `openai`: the
+gateway's two clients of an OpenAI-compatible server) and each in-flight level, `cot`
+episodes (one call each, no robot action) run through the real runner, gateway and that
+backend. The openai runs come first: they run in this process, and once the litellm runs
+have imported litellm (seconds of CPU, hundreds of MB) every later run would carry it.
+Figures:
 
 - steady-state episodes/s: episodes finished after the first `in_flight` of them, over the
   time they took (start-up and the first wave excluded), beside the ideal in-flight ÷
@@ -35,8 +39,13 @@ _PAGE = os.sysconf("SC_PAGE_SIZE")
 _TICKS = os.sysconf("SC_CLK_TCK")
 
 
+# The backends `bench` can measure, in the order it measures them (see the docstring).
+BACKENDS = ("openai", "litellm")
+
+
 @dataclass(frozen=True)
 class LLMBench:
+    backend: str
     in_flight: int
     workers: int
     episodes: int
@@ -137,14 +146,14 @@ class _Watch:
         self._thread.join()
 
 
-def measure(api_base: str, provider_pid: int, in_flight: int, workers: int, latency_s: float,
-            directory: Path, waves: int = 4) -> LLMBench:
+def measure(api_base: str, provider_pid: int, backend: str, in_flight: int, workers: int,
+            latency_s: float, directory: Path, waves: int = 4) -> LLMBench:
     """One run of `waves * in_flight` one-call episodes (at least 8) at `in_flight`."""
     episodes = max(8, waves * in_flight)
     config = parse_config({
-        "name": f"bench_llm_{in_flight}",
+        "name": f"bench_llm_{backend}_{in_flight}",
         "strategy": {"name": "cot"},
-        "llm": {"backend": "litellm", "model": "openai/bench-fake", "api_base": api_base,
+        "llm": {"backend": backend, "model": "openai/bench-fake", "api_base": api_base,
                 "prices": {"openai/bench-fake": {"prompt": 0.0, "completion": 0.0}}},
         "tasks": {"suite": "table6", "episodes_per_cell": -(-episodes // 22)},
         "execution": {"workers": workers, "in_flight": in_flight},
@@ -165,21 +174,24 @@ def measure(api_base: str, provider_pid: int, in_flight: int, workers: int, late
     later = len(times) - min(in_flight, len(times))
     steady = later / max(times[-1] - wave_end, 1e-9) if later else 0.0
     return LLMBench(
-        in_flight=in_flight, workers=workers, episodes=summary.manifest.done,
+        backend=backend, in_flight=in_flight, workers=workers, episodes=summary.manifest.done,
         latency_s=latency_s, steady_per_s=steady, first_s=times[0] - start,
         wall_s=time.monotonic() - start, peak_rss_bytes=watch.peak_rss,
         cpu_s=own_cpu + workers_cpu,
     )
 
 
-def bench(levels: list[int], workers: int, latency_s: float) -> list[LLMBench]:
+def bench(levels: list[int], workers: int, latency_s: float,
+          backends: tuple[str, ...] = BACKENDS) -> list[LLMBench]:
+    """Every level for every backend of `backends`, in the order of `BACKENDS`."""
     results = []
     with fake_provider(latency_s) as api_base, \
             tempfile.TemporaryDirectory(prefix="capbench-bench-llm-") as tmp:
         provider_pid = _provider_pid()
-        for level in levels:
-            results.append(measure(api_base, provider_pid, level, workers, latency_s,
-                                   Path(tmp) / f"f{level}"))
+        for backend in (b for b in BACKENDS if b in backends):
+            for level in levels:
+                results.append(measure(api_base, provider_pid, backend, level, workers,
+                                       latency_s, Path(tmp) / f"{backend}{level}"))
     return results
 
 

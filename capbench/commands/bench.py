@@ -98,6 +98,13 @@ def run(
         highlight=False)
 
 
+class Backend(str, Enum):
+    """The gateway's clients of an OpenAI-compatible server (capbench.llmbench.BACKENDS)."""
+
+    litellm = "litellm"
+    openai = "openai"
+
+
 @app.command("llm")
 def llm(
     latency: Annotated[float, typer.Option(min=0.01, help="Fake provider latency, s.")] = 1.0,
@@ -105,26 +112,34 @@ def llm(
         list[int] | None, typer.Option("--in-flight", min=1, help="Levels to run (repeatable).")
     ] = None,
     workers: Annotated[int, typer.Option(min=1, help="Simulator processes.")] = 2,
+    backend: Annotated[
+        list[Backend] | None,
+        typer.Option("--backend", help="Backends to measure (repeatable); default: both."),
+    ] = None,
 ) -> None:
     """Latency-bound throughput: one-call cot episodes against a local fake provider."""
     from capbench.llmbench import bench
 
     levels = in_flight or [1, 16, 64]
-    results = bench(levels, workers, latency)
-    table = Table(title=f"one-call cot episodes, fake provider at {latency:g} s latency, "
-                        f"{workers} workers")
-    for column in ("in flight", "episodes", "ep/s", "ideal", "ratio", "first s", "wall s",
-                   "peak RSS GB", "CPU s/ep"):
-        table.add_column(column, justify="right")
-    for r in results:
-        table.add_row(str(r.in_flight), str(r.episodes), f"{r.steady_per_s:.2f}",
-                      f"{r.ideal_per_s:.2f}", f"{r.steady_per_s / r.ideal_per_s:.2f}",
-                      f"{r.first_s:.1f}", f"{r.wall_s:.1f}", f"{r.peak_rss_bytes / 1e9:.2f}",
-                      f"{r.cpu_per_episode_s:.3f}")
-    console.print(table)
+    backends = tuple(b.value for b in backend or list(Backend))
+    results = bench(levels, workers, latency, backends)
+    for name in dict.fromkeys(r.backend for r in results):
+        table = Table(title=f"{name} backend: one-call cot episodes, fake provider at "
+                            f"{latency:g} s latency, {workers} workers")
+        for column in ("in flight", "episodes", "ep/s", "ideal", "ratio", "first s", "wall s",
+                       "peak RSS GB", "CPU s/ep"):
+            table.add_column(column, justify="right")
+        for r in results:
+            if r.backend == name:
+                table.add_row(str(r.in_flight), str(r.episodes), f"{r.steady_per_s:.2f}",
+                              f"{r.ideal_per_s:.2f}", f"{r.steady_per_s / r.ideal_per_s:.2f}",
+                              f"{r.first_s:.1f}", f"{r.wall_s:.1f}",
+                              f"{r.peak_rss_bytes / 1e9:.2f}", f"{r.cpu_per_episode_s:.3f}")
+        console.print(table)
     console.print(
         "ep/s: steady state (after the first in-flight episodes finished); ideal: in flight "
         "/ latency; first s: start of the run to its first finished episode; peak RSS: the "
         "runner and its workers together (not the fake provider); CPU s/ep: their CPU "
         f"seconds per episode (with {os.cpu_count()} cores the CPU caps ep/s near "
-        "cores / CPU s/ep).", highlight=False)
+        "cores / CPU s/ep). The openai runs come first, before litellm is imported here.",
+        highlight=False)
