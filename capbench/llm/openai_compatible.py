@@ -24,6 +24,7 @@ from capbench.errors import LLMError
 from capbench.llm.base import CallKey, LLMRequest, LLMResponse, ToolCall, Usage
 from capbench.llm.litellm_backend import LOCAL_SERVER_KEY
 from capbench.llm.retry import Failure, RetryPolicy, call_with_retries, parse_retry_after
+from capbench.llm.secrets import redact
 
 API_KEY_VARIABLE = "OPENAI_API_KEY"
 DEFAULT_API_BASE = "https://api.openai.com/v1"
@@ -268,10 +269,11 @@ class OpenAICompatibleBackend:
     ) -> LLMResponse:
         try:
             raw = _Completion.model_validate_json(response.content)
-        except ValidationError as exc:
-            raise LLMError(f"{what} answered with something that is not a chat completion "
-                           f"({exc.error_count()} problem(s), first: {_first(exc)}): "
-                           f"{response.text[:_SERVER_MESSAGE_CHARS]!r}") from None
+        except ValidationError as exc:  # the body is the server's: it may echo a secret
+            raise LLMError(redact(
+                f"{what} answered with something that is not a chat completion "
+                f"({exc.error_count()} problem(s), first: {_first(exc)}): "
+                f"{response.text[:_SERVER_MESSAGE_CHARS]!r}")) from None
         if not raw.choices:
             raise LLMError(f"{what} returned no choices")
         choice = raw.choices[0]

@@ -399,3 +399,18 @@ def test_preflight_without_api_base_needs_the_key(tmp_path: Path,
                                           "in the environment.*export OPENAI_API_KEY"):
         runner.run(config, progress=False)
     assert not config.output_dir.exists()
+
+
+def test_a_dry_run_prices_openai_models_from_llm_prices_alone(tmp_path: Path) -> None:
+    from capbench.dryrun import estimate
+
+    raw = openai_config(tmp_path / "never", "http://127.0.0.1:9/v1")
+    raw["tasks"] |= {"cells": ["seen_attributes_seen_instructions/block_direction_of_bowl"]}
+    raw["llm"]["model"] = "openai/gpt-4o"  # litellm's map prices it; the openai run would not
+    (unpriced,) = estimate(parse_config(raw)).models
+    assert unpriced.calls == 1 and unpriced.prompt_tokens > 500 and unpriced.cost_usd is None
+    raw["llm"]["prices"] = {"openai/gpt-4o": {"prompt": 1.0, "completion": 2.0}}
+    (priced,) = estimate(parse_config(raw)).models
+    assert priced.cost_usd == pytest.approx(
+        (round(priced.prompt_tokens) * 1.0 + round(priced.completion_tokens) * 2.0) / 1e6)
+    assert not (tmp_path / "never").exists()
