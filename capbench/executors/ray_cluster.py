@@ -1,6 +1,6 @@
 """Episodes on Ray, for runs that outgrow one machine (`execution.executor: ray`).
 
-Two kinds of actor. One `_GatewayActor` holds the run's LLM gateway (the key, litellm,
+Two kinds of actor. One `_GatewayActor` holds the run's LLM gateway (the key, the client,
 the concurrency cap, the cassette and the budget): it is the only Ray process given the
 provider's variables, through its own `runtime_env`. `execution.workers` `_EpisodeHost`
 actors (one CPU each) run episodes, several at once in threads (`execution.in_flight`
