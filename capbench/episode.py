@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import time
 import traceback
+from concurrent.futures import Future, ThreadPoolExecutor, wait
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -105,6 +106,9 @@ class EpisodeRunner:
             backend = build_backend(config.llm.backend_spec())
         self._backend = backend
         self._env = TabletopEnv()
+        # An episode's reset runs here, while its strategy builds the prompt and the first
+        # model call is out (the call needs only the scene's names): docs/architecture.md.
+        self._resetter = ThreadPoolExecutor(max_workers=1, thread_name_prefix="reset")
 
     def __call__(self, key: EpisodeKey) -> EpisodeRecord:
         return self.run(build_episode_for(self._config, key))
@@ -135,6 +139,7 @@ class EpisodeRunner:
              ) -> EpisodeRecord:
         from capbench.policy.api import ACTION_BUDGET, RobotAPI
         from capbench.policy.code_process import episode_code
+        from capbench.sim.env import validate_scene
         from capbench.tasks import get_template
 
         start = time.perf_counter()
@@ -144,14 +149,20 @@ class EpisodeRunner:
         outcome: Outcome
         # a reset zeroes the env's counters; carrying on, count from where they are
         steps, physics_s = (self._env.sim_steps, self._env.physics_seconds) if carry_on else (0, 0)
+        settling: Future[SceneState] | None = None
         try:
             if carry_on:
                 fields["start_state"] = [PoseRecord.from_pose(p) for p in self._env.state().objects]
+                api = RobotAPI(self._env, action_budget=ACTION_BUDGET)
             else:
-                self._env.reset(episode.scene)
-            api = RobotAPI(self._env, action_budget=ACTION_BUDGET)
+                validate_scene(episode.scene)  # a bad scene is the caller's error, at once
+                settling = self._resetter.submit(self._env.reset, episode.scene)
+                api = RobotAPI(self._env, action_budget=ACTION_BUDGET, scene=episode.scene,
+                               settled=settling.result)
             with episode_code():
                 result = with_history(self._strategy, history).run(episode, api, llm)
+            if settling is not None:
+                settling.result()  # a failed reset is the episode's infra_error
             final = self._env.state()
             fields.update(
                 code=result.code,
@@ -183,6 +194,9 @@ class EpisodeRunner:
             fields["trace"] = [llm_call_event(call) for call in llm.calls] if llm else []
         except Exception as exc:
             outcome, fields["reason"] = "infra_error", describe_exception(exc)
+        finally:
+            if settling is not None:
+                wait([settling])  # the env is this runner's again before anything else
         usage = episode_usage(llm)
         timings = Timings(
             total_s=time.perf_counter() - start, llm_s=usage.latency_s,
@@ -201,6 +215,7 @@ class EpisodeRunner:
         )
 
     def close(self) -> None:
+        self._resetter.shutdown(wait=True)
         self._env.close()
 
 

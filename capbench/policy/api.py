@@ -9,7 +9,7 @@ in `action_log`, and the task checker judges the final state.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -26,6 +26,7 @@ from capbench.scene import (
     SIDES,
     WORKSPACE_X,
     WORKSPACE_Y,
+    SceneSpec,
 )
 from capbench.sim import ActionResult, TabletopEnv
 from capbench.sim.env import BOWL_FLOOR, check_workspace
@@ -44,17 +45,33 @@ Point = Sequence[float] | np.ndarray
 
 
 class RobotAPI:
-    """CaP's perception and action primitives over one `TabletopEnv` episode."""
+    """CaP's perception and action primitives over one `TabletopEnv` episode.
 
-    def __init__(self, env: TabletopEnv, *, action_budget: int = ACTION_BUDGET) -> None:
-        self.env = env
+    `settled`, when given, blocks until the env has been reset to `scene` (the runner
+    resets it while the first model call is out): every use of the simulator waits on it,
+    while the names and colours come from `scene` at once.
+    """
+
+    def __init__(self, env: TabletopEnv, *, action_budget: int = ACTION_BUDGET,
+                 scene: SceneSpec | None = None,
+                 settled: Callable[[], object] | None = None) -> None:
+        self._env = env
+        self._settled = settled
         self.action_budget = action_budget
         self.actions = 0
         self.said: list[str] = []
         self.action_log: list[ActionResult] = []
         self.trace: list[TraceEvent] = TraceLog()
-        self._colors = {o.name: o.color for o in env.scene.objects}
-        self._kinds = {o.name: o.kind for o in env.scene.objects}
+        objects = (scene or env.scene).objects
+        self._colors = {o.name: o.color for o in objects}
+        self._kinds = {o.name: o.kind for o in objects}
+
+    @property
+    def env(self) -> TabletopEnv:
+        """The simulator, once it holds this episode's scene."""
+        if self._settled is not None:
+            self._settled()
+        return self._env
 
     def namespace(self) -> dict[str, Any]:
         """The names generated code may use."""

@@ -21,6 +21,7 @@ import contextvars
 import math
 import time
 from collections.abc import Callable, Collection, Iterator, Mapping, Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
 from typing import Any, Literal, NoReturn, Protocol
 
 import numpy
@@ -260,36 +261,40 @@ _OPEN: contextvars.ContextVar[list[CodeRunner] | None] = contextvars.ContextVar(
     "capbench_open_code_runners", default=None)
 
 
-class _StartedOnFirstRun:
-    """A code runner whose process starts when the episode first runs code.
+class _StartedEarly:
+    """A code runner whose process starts in the background, ready when code first runs.
 
-    A model episode opens its runner before its first model call, which takes seconds; the
-    process (and its fork) waits for the answer instead, so the episodes waiting on the
-    model hold no code process, and one whose answer holds no code forks none.
+    A model episode opens its runner just before its first model call, which takes
+    seconds: the fork and confinement happen while the model thinks, off the episode's
+    path, instead of before the call or after the answer.
     """
 
     def __init__(self, start: Callable[[], CodeRunner],
                  functions: Mapping[str, Callable[..., Any]]) -> None:
-        self._start = start
+        self._pending: Future[CodeRunner] = _STARTER.submit(start)
         self._runner: CodeRunner | None = None
         self.functions = {k: v for k, v in functions.items() if callable(v) and k != "np"}
 
     def run(self, code: str, *, names: Collection[str], variables: Mapping[str, Any] | None = None,
             returns: Sequence[str] = (), export: Sequence[str] = ()) -> ExecResult:
         if self._runner is None:
-            self._runner = self._start()
+            self._runner = self._pending.result()  # a failed start raises here
             self._runner.functions = self.functions  # with any added since (nested LMPs)
         return self._runner.run(code, names=names, variables=variables, returns=returns,
                                 export=export)
 
     def close(self) -> None:
-        if self._runner is not None:
-            self._runner.close()
+        with contextlib.suppress(Exception):  # a start that failed has nothing to close
+            self._pending.result().close()
+
+
+# Starts code processes for `_StartedEarly`; a zygote forks one at a time anyway.
+_STARTER = ThreadPoolExecutor(max_workers=4, thread_name_prefix="code-start")
 
 
 def open_code(functions: Mapping[str, Callable[..., Any]], budget_s: float | None) -> CodeRunner:
-    """The code runner of one episode: a fresh code process (started on the episode's first
-    run of code) unless a test chose otherwise.
+    """The code runner of one episode: a fresh code process (starting in the background
+    now) unless a test chose otherwise.
 
     Inside `episode_code()` it is closed when the episode ends.
     """
@@ -299,7 +304,7 @@ def open_code(functions: Mapping[str, Callable[..., Any]], budget_s: float | Non
     def start() -> CodeRunner:
         return factory(functions, budget) if factory else CodeProcess(functions, budget_s=budget)
 
-    runner = _StartedOnFirstRun(start, functions)
+    runner = _StartedEarly(start, functions)
     opened = _OPEN.get()
     if opened is not None:
         opened.append(runner)

@@ -69,7 +69,7 @@ class TabletopEnv:
     # --- lifecycle ---------------------------------------------------------------------
     def reset(self, scene: SceneSpec) -> SceneState:
         """Build `scene` from scratch, put the arm at home and let everything settle."""
-        _validate(scene)
+        validate_scene(scene)
         client = self.client
         pb.resetSimulation(physicsClientId=client)
         pb.setPhysicsEngineParameter(
@@ -289,7 +289,9 @@ def check_workspace(xyz: np.ndarray | tuple[float, ...]) -> np.ndarray:
     return point
 
 
-def _validate(scene: SceneSpec) -> None:
+def validate_scene(scene: SceneSpec) -> None:
+    """Raise `SceneError` for duplicate names, unknown kinds or colours, objects off the
+    workspace or overlapping: what `reset` refuses."""
     names = [o.name for o in scene.objects]
     if len(set(names)) != len(names):
         raise SceneError(f"object names must be unique, got {names}")
