@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import contextlib
+import threading
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -14,6 +17,7 @@ from capbench.errors import LLMError
 from capbench.llm.base import EpisodeLLM
 from capbench.policy.api import RobotAPI
 from capbench.policy.base import PolicyResult, PolicyStatus
+from capbench.sim import TabletopEnv
 from capbench.tasks import Episode
 
 
@@ -117,3 +121,58 @@ def test_usage_sums_the_calls(tmp_path: Path) -> None:
     assert record.usage.prompt_tokens > 0
     assert record.model == "scripted"
     assert any(event.kind == "llm_call" for event in record.trace)
+
+
+@dataclass
+class WatchingStrategy:
+    """Reads the scene's names, then notes whether the env was still resetting, then acts
+    (an action waits for the reset), as a model strategy asks its model in between."""
+
+    resetting: threading.Event
+    saw_reset_running: bool | None = None
+    name: str = "watching"
+
+    def run(self, episode: Episode, api: RobotAPI, llm: EpisodeLLM | None) -> PolicyResult:
+        names = api.get_obj_names()
+        self.saw_reset_running = self.resetting.is_set()
+        # Model code may catch what the API raises: that must not decide the outcome.
+        with contextlib.suppress(Exception):
+            api.put_first_on_second(names[0], (0.0, -0.5))
+        return PolicyResult(status="completed", code="pass")
+
+
+def slow_reset(monkeypatch: pytest.MonkeyPatch, resetting: threading.Event,
+               fail: bool = False) -> None:
+    real = TabletopEnv.reset
+
+    def reset(env: TabletopEnv, scene):  # noqa: ANN001, ANN202 (TabletopEnv.reset's own)
+        resetting.set()
+        try:
+            time.sleep(0.3)
+            if fail:
+                raise RuntimeError("the simulator could not load the scene")
+            return real(env, scene)
+        finally:
+            resetting.clear()
+
+    monkeypatch.setattr(TabletopEnv, "reset", reset)
+
+
+def test_the_reset_runs_while_the_strategy_starts_and_actions_wait_for_it(
+        config: RunConfig, episode: Episode, monkeypatch: pytest.MonkeyPatch) -> None:
+    resetting = threading.Event()
+    slow_reset(monkeypatch, resetting)
+    strategy = WatchingStrategy(resetting)
+    record = run_with(config, episode, strategy)  # type: ignore[arg-type]
+    assert strategy.saw_reset_running is True  # the names came before the scene was built
+    assert record.actions == 1 and record.sim_steps > 100  # the action ran after the reset
+    assert record.outcome in ("success", "failure")
+
+
+def test_a_failed_background_reset_is_an_infra_error_not_the_policys(
+        config: RunConfig, episode: Episode, monkeypatch: pytest.MonkeyPatch) -> None:
+    resetting = threading.Event()
+    slow_reset(monkeypatch, resetting, fail=True)
+    record = run_with(config, episode, WatchingStrategy(resetting))  # type: ignore[arg-type]
+    assert record.outcome == "infra_error"
+    assert "could not load the scene" in (record.reason or "")
