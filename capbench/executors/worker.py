@@ -131,13 +131,17 @@ def main(fd: int, parent_pid: int) -> None:
     setup: WorkerSetup = conn.recv()
     try:
         from capbench.limits import apply_worker_limits
+        from capbench.policy.code_process import probe_layers
+        from capbench.policy.zygote import zygote
 
         apply_worker_limits(setup.memory_bytes)
+        # Every episode needs the zygote: it starts (a Python importing numpy) while this
+        # process builds its first runner. Started from this, the main, thread: the kernel
+        # kills it when the thread that started it ends (PR_SET_PDEATHSIG).
+        zygote()
         worker = _Worker(conn, setup)
         first = worker.slots.build()  # a start-up failure is the run's, not an episode's
-        from capbench.policy.code_process import probe_layers
-
-        layers = probe_layers()  # starts this worker's zygote, which every episode needs
+        layers = probe_layers()  # waits for the zygote
     except Exception as exc:
         from capbench.episode import describe_exception
 

@@ -200,9 +200,14 @@ class Zygote:
         theirs.close()
         self._control = ours
         self._lock = threading.Lock()
-        ours.settimeout(_READY_TIMEOUT_S)
+        self._ready = False
+        self.seccomp_error = ""
+
+    def _await_ready(self) -> None:
+        """Wait for the zygote's warm-up (it runs while the caller goes on after start)."""
+        self._control.settimeout(_READY_TIMEOUT_S)
         try:
-            ready = json.loads(ours.recv(_MAX_REQUEST) or b"{}")
+            ready = json.loads(self._control.recv(_MAX_REQUEST) or b"{}")
         except (OSError, ValueError):
             ready = {}
         if ready.get("op") != "ready":
@@ -211,12 +216,15 @@ class Zygote:
             last = (err or b"").decode(errors="replace").strip().splitlines()[-1:] or ["-"]
             raise RuntimeError(f"the code-process zygote did not start ({last[0]}); check "
                                "that `python -m capbench.policy.zygote` can import capbench")
-        self.seccomp_error: str = ready.get("seccomp_error", "")
-        ours.settimeout(None)
+        self.seccomp_error = str(ready.get("seccomp_error", ""))
+        self._control.settimeout(None)
+        self._ready = True
 
     def fork(self, request: dict[str, Any]) -> Forked:
         """A new code process serving the returned socket (the zygote's spare if it fits)."""
         with self._lock:
+            if not self._ready:
+                self._await_ready()
             self._control.send(json.dumps(request).encode())
             data, fds, _flags, _addr = socket.recv_fds(self._control, _MAX_REQUEST, 2)
         if not data or not fds:
