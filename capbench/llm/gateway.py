@@ -159,7 +159,9 @@ class GatewayPlan:
         if self.spec.kind == "litellm":
             from capbench.llm.litellm_backend import import_litellm
 
-            threading.Thread(target=import_litellm, name="import-litellm", daemon=True).start()
+            # Not a daemon: a run that ends first (all answers cached) waits for the import at
+            # exit; killing a thread mid-import aborts the interpreter (native extensions).
+            threading.Thread(target=import_litellm, name="import-litellm").start()
 
     def build(self) -> Gateway:
         from capbench.llm import build_backend
