@@ -22,7 +22,14 @@ from typing import Any
 
 from capbench.errors import LLMError
 from capbench.llm.base import CallKey, LLMRequest, LLMResponse, ToolCall, Usage
-from capbench.llm.retry import Failure, RetryPolicy, call_with_retries, parse_retry_after
+from capbench.llm.pricing import configured_cost
+from capbench.llm.retry import (
+    Failure,
+    PerModelCap,
+    RetryPolicy,
+    call_with_retries,
+    parse_retry_after,
+)
 
 # Local OpenAI-compatible servers (llama.cpp, vLLM, Ollama) ignore the key, but the client
 # insists on one.
@@ -149,34 +156,19 @@ class LiteLLMBackend:
         base_delay_s: float = 1.0,
         max_delay_s: float = 60.0,
     ) -> None:
-        if max_concurrency is not None and max_concurrency < 1:
-            raise ValueError(f"max_concurrency must be at least 1, got {max_concurrency}")
         self.timeout_s = timeout_s
         self.policy = RetryPolicy(
             max_retries=max_retries, base_delay_s=base_delay_s, max_delay_s=max_delay_s
         )
-        self.max_concurrency = max_concurrency
+        self.cap = PerModelCap(max_concurrency)
         self.prices = dict(prices or {})
-        self._slots: dict[str, threading.BoundedSemaphore] = {}
-        self._slots_lock = threading.Lock()
-
-    def _slot(self, model: str) -> threading.BoundedSemaphore | None:
-        if self.max_concurrency is None:
-            return None
-        with self._slots_lock:
-            if model not in self._slots:
-                self._slots[model] = threading.BoundedSemaphore(self.max_concurrency)
-            return self._slots[model]
 
     def complete(self, request: LLMRequest, key: CallKey) -> LLMResponse:
         litellm = import_litellm()
         kwargs = self._kwargs(litellm, request)
-        slot = self._slot(request.model)
 
         def attempt() -> Any:
-            if slot is None:
-                return litellm.completion(**kwargs)
-            with slot:
+            with self.cap.hold(request.model):
                 return litellm.completion(**kwargs)
 
         what = f"model {request.model!r}" + (f" at {request.api_base}" if request.api_base else "")
@@ -241,11 +233,10 @@ class LiteLLMBackend:
         self, litellm: ModuleType, request: LLMRequest, raw: Any, usage: Usage
     ) -> float | None:
         """The config's price when it has the model, else litellm's, else None."""
-        price = self.prices.get(request.model) or self.prices.get(raw.model or "")
-        if price is not None:
-            prompt_per_m, completion_per_m = price
-            cost = usage.prompt_tokens * prompt_per_m + usage.completion_tokens * completion_per_m
-            return cost / 1e6
+        cost = configured_cost(self.prices, usage.prompt_tokens, usage.completion_tokens,
+                               request.model, raw.model or "")
+        if cost is not None:
+            return cost
         try:
             return float(litellm.completion_cost(completion_response=raw, model=request.model))
         except Exception:  # noqa: BLE001 (litellm raises several kinds for unpriced models)

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import json
 import os
-import threading
 import time
 from typing import Any
 
@@ -23,7 +22,14 @@ from pydantic import BaseModel, ValidationError
 from capbench.errors import LLMError
 from capbench.llm.base import CallKey, LLMRequest, LLMResponse, ToolCall, Usage
 from capbench.llm.litellm_backend import LOCAL_SERVER_KEY
-from capbench.llm.retry import Failure, RetryPolicy, call_with_retries, parse_retry_after
+from capbench.llm.pricing import configured_cost
+from capbench.llm.retry import (
+    Failure,
+    PerModelCap,
+    RetryPolicy,
+    call_with_retries,
+    parse_retry_after,
+)
 from capbench.llm.secrets import redact
 
 API_KEY_VARIABLE = "OPENAI_API_KEY"
@@ -203,16 +209,12 @@ class OpenAICompatibleBackend:
         base_delay_s: float = 1.0,
         max_delay_s: float = 60.0,
     ) -> None:
-        if max_concurrency is not None and max_concurrency < 1:
-            raise ValueError(f"max_concurrency must be at least 1, got {max_concurrency}")
         self.timeout_s = timeout_s
         self.policy = RetryPolicy(
             max_retries=max_retries, base_delay_s=base_delay_s, max_delay_s=max_delay_s
         )
-        self.max_concurrency = max_concurrency
+        self.cap = PerModelCap(max_concurrency)
         self.prices = dict(prices or {})
-        self._slots: dict[str, threading.BoundedSemaphore] = {}
-        self._slots_lock = threading.Lock()
         # No cap on connections: the callers (one thread per episode in flight) and the
         # per-model cap bound them already; a pool cap would be a second, hidden queue whose
         # wait counts against the timeout.
@@ -221,26 +223,15 @@ class OpenAICompatibleBackend:
             limits=httpx.Limits(max_connections=None, max_keepalive_connections=None),
         )
 
-    def _slot(self, model: str) -> threading.BoundedSemaphore | None:
-        if self.max_concurrency is None:
-            return None
-        with self._slots_lock:
-            if model not in self._slots:
-                self._slots[model] = threading.BoundedSemaphore(self.max_concurrency)
-            return self._slots[model]
-
     def complete(self, request: LLMRequest, key: CallKey) -> LLMResponse:
         api_base = (request.api_base or DEFAULT_API_BASE).rstrip("/")
         what = f"model {request.model!r} at {api_base}"
         headers = {"Authorization": f"Bearer {self._api_key(request, what)}"}
         url = f"{api_base}/chat/completions"
         body = request_body(request)
-        slot = self._slot(request.model)
 
         def attempt() -> httpx.Response:
-            if slot is None:
-                return self._post(url, body, headers)
-            with slot:
+            with self.cap.hold(request.model):
                 return self._post(url, body, headers)
 
         started = time.monotonic()
@@ -293,15 +284,7 @@ class OpenAICompatibleBackend:
             finish_reason=choice.finish_reason,
             model=answered_by,
             usage=usage,
-            cost_usd=self._cost(request.model, answered_by, usage),
+            cost_usd=configured_cost(self.prices, usage.prompt_tokens, usage.completion_tokens,
+                                     request.model, answered_by),
             latency_s=latency_s,
         )
-
-    def _cost(self, model: str, answered_by: str, usage: Usage) -> float | None:
-        """The config's price for the model asked for (or the one that answered), else None."""
-        price = self.prices.get(model) or self.prices.get(answered_by)
-        if price is None:
-            return None
-        prompt_per_m, completion_per_m = price
-        return (usage.prompt_tokens * prompt_per_m
-                + usage.completion_tokens * completion_per_m) / 1e6

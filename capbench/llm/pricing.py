@@ -53,6 +53,17 @@ def price_of(
     return None
 
 
+def configured_cost(prices: Mapping[str, tuple[float, float]], prompt_tokens: int,
+                    completion_tokens: int, *models: str) -> float | None:
+    """USD for the tokens at `prices` (the config's) for the first of `models` it prices
+    (the model asked for, then the one that answered); None when it prices none."""
+    for model in models:
+        price = price_of(model, prices, litellm_map=False)
+        if price is not None:
+            return price.cost(prompt_tokens, completion_tokens)
+    return None
+
+
 def require_prices(
     models: list[str], prices: Mapping[str, tuple[float, float]], *, litellm_map: bool = True
 ) -> dict[str, Price]:

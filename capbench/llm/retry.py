@@ -1,4 +1,5 @@
-"""Our one retry loop for model calls: exponential backoff with jitter, honouring Retry-After.
+"""Our one retry loop for model calls: exponential backoff with jitter, honouring Retry-After;
+and the per-model cap on concurrent calls that every backend holds per attempt.
 
 Providers signal transient trouble (429, 5xx, timeouts, dropped connections) and permanent
 trouble (bad key, bad request, prompt too long). A `classify` function supplied by the
@@ -8,11 +9,14 @@ failure surfaces as `LLMError` with a redacted message naming the model and the 
 
 from __future__ import annotations
 
+import contextlib
 import email.utils
 import logging
 import random
+import threading
 import time
 from collections.abc import Callable, Mapping
+from contextlib import AbstractContextManager
 from dataclasses import dataclass
 from datetime import datetime, timezone
 from typing import TypeVar
@@ -22,6 +26,28 @@ from capbench.llm.secrets import redact
 
 log = logging.getLogger("capbench.llm")
 T = TypeVar("T")
+
+
+class PerModelCap:
+    """At most `limit` calls at once per model (None: no cap), shared by a backend's threads.
+
+    A backend holds it around each attempt, never while a retry waits.
+    """
+
+    def __init__(self, limit: int | None) -> None:
+        if limit is not None and limit < 1:
+            raise ValueError(f"max_concurrency must be at least 1, got {limit}")
+        self.limit = limit
+        self._slots: dict[str, threading.BoundedSemaphore] = {}
+        self._lock = threading.Lock()
+
+    def hold(self, model: str) -> AbstractContextManager[object]:
+        if self.limit is None:
+            return contextlib.nullcontext()
+        with self._lock:
+            if model not in self._slots:
+                self._slots[model] = threading.BoundedSemaphore(self.limit)
+            return self._slots[model]
 
 
 @dataclass(frozen=True)

@@ -27,7 +27,7 @@ def test_litellm_spec_builds_a_configured_backend() -> None:
                        prices={"openai/local": (1.0, 2.0)})
     backend = build_backend(spec)
     assert isinstance(backend, LiteLLMBackend)
-    assert (backend.timeout_s, backend.policy.max_retries, backend.max_concurrency) == (12.0, 3, 2)
+    assert (backend.timeout_s, backend.policy.max_retries, backend.cap.limit) == (12.0, 3, 2)
     assert backend.prices == {"openai/local": (1.0, 2.0)}
 
 

@@ -293,7 +293,7 @@ def test_build_backend_configures_and_wraps_it(tmp_path: Path) -> None:
                        prices={"openai/local": (1.0, 2.0)})
     backend = build_backend(spec)
     assert isinstance(backend, OpenAICompatibleBackend)
-    assert (backend.timeout_s, backend.policy.max_retries, backend.max_concurrency) == (12.0, 3, 2)
+    assert (backend.timeout_s, backend.policy.max_retries, backend.cap.limit) == (12.0, 3, 2)
     assert backend.prices == {"openai/local": (1.0, 2.0)}
     cached = build_backend(BackendSpec(kind="openai", cassette=tmp_path / "c.jsonl",
                                        cassette_mode="cache"))
