@@ -72,6 +72,12 @@ def _finite(value: Any, where: str) -> None:
             _finite(item, where)
 
 
+def worker_functions(names: Mapping[str, Callable[..., Any]]) -> dict[str, Callable[..., Any]]:
+    """The names model code reaches by message: the callables, without `np` (the code
+    process has its own numpy)."""
+    return {k: v for k, v in names.items() if callable(v) and k != "np"}
+
+
 class CodeProcess:
     """The episode's code process, seen from the worker."""
 
@@ -80,7 +86,7 @@ class CodeProcess:
         """`checks`, `seccomp`, `namespaces` off are for tests that show each layer's worth."""
         from capbench.policy.zygote import zygote
 
-        self.functions = {k: v for k, v in functions.items() if callable(v) and k != "np"}
+        self.functions = worker_functions(functions)
         self.budget_s = budget_s
         self.used_s = 0.0
         self.failure: CodeProcessFailure | None = None
@@ -221,7 +227,7 @@ class InProcessCode:
     """
 
     def __init__(self, functions: Mapping[str, Callable[..., Any]], *, budget_s: float) -> None:
-        self.functions = {k: v for k, v in functions.items() if callable(v) and k != "np"}
+        self.functions = worker_functions(functions)
         self.library: dict[str, Any] = {}
         self.layers: dict[str, Any] = {"process": False}
 
@@ -273,7 +279,7 @@ class _StartedEarly:
                  functions: Mapping[str, Callable[..., Any]]) -> None:
         self._pending: Future[CodeRunner] = _STARTER.submit(start)
         self._runner: CodeRunner | None = None
-        self.functions = {k: v for k, v in functions.items() if callable(v) and k != "np"}
+        self.functions = worker_functions(functions)
 
     def run(self, code: str, *, names: Collection[str], variables: Mapping[str, Any] | None = None,
             returns: Sequence[str] = (), export: Sequence[str] = ()) -> ExecResult:

@@ -58,7 +58,7 @@ def main() -> None:
     # Everything loaded so far is permanent: a code process's garbage collector then never
     # walks (and so never copies) the zygote's objects.
     gc.freeze()
-    control.send(json.dumps({"op": "ready", "seccomp_error": seccomp.error}).encode())
+    control.send(json.dumps({"op": "ready"}).encode())  # seccomp.error goes in each hello
     spare: _Spare | None = None
     while True:
         try:
@@ -201,7 +201,6 @@ class Zygote:
         self._control = ours
         self._lock = threading.Lock()
         self._ready = False
-        self.seccomp_error = ""
 
     def _await_ready(self) -> None:
         """Wait for the zygote's warm-up (it runs while the caller goes on after start)."""
@@ -216,7 +215,6 @@ class Zygote:
             last = (err or b"").decode(errors="replace").strip().splitlines()[-1:] or ["-"]
             raise RuntimeError(f"the code-process zygote did not start ({last[0]}); check "
                                "that `python -m capbench.policy.zygote` can import capbench")
-        self.seccomp_error = str(ready.get("seccomp_error", ""))
         self._control.settimeout(None)
         self._ready = True
 
