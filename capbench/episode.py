@@ -23,7 +23,7 @@ from __future__ import annotations
 import time
 import traceback
 from concurrent.futures import Future, ThreadPoolExecutor, wait
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 from capbench.errors import BudgetExhausted, LLMError, PolicyFailure
@@ -44,11 +44,18 @@ if TYPE_CHECKING:
 
 @dataclass(frozen=True, order=True)
 class EpisodeKey:
-    """What a worker needs to rebuild an episode deterministically (cheap to send)."""
+    """What a worker needs to rebuild an episode deterministically (cheap to send).
+
+    `episode` is the episode itself when the sender has built it already (the runner
+    plans every episode of the run): it travels with the key (about 800 bytes pickled),
+    so a worker need not sample the scene again (about 1.5 ms of CPU). It is no part of
+    the key's identity.
+    """
 
     split: str
     template: str
     index: int
+    episode: Episode | None = field(default=None, compare=False, repr=False)
 
     @property
     def id(self) -> str:
@@ -76,7 +83,7 @@ def plan_episodes(config: RunConfig) -> list[Episode]:
 
 
 def key_of(episode: Episode) -> EpisodeKey:
-    return EpisodeKey(episode.split, episode.template, episode.index)
+    return EpisodeKey(episode.split, episode.template, episode.index, episode)
 
 
 class EpisodeRunner:
@@ -111,7 +118,7 @@ class EpisodeRunner:
         self._resetter = ThreadPoolExecutor(max_workers=1, thread_name_prefix="reset")
 
     def __call__(self, key: EpisodeKey) -> EpisodeRecord:
-        return self.run(build_episode_for(self._config, key))
+        return self.run(key.episode or build_episode_for(self._config, key))
 
     def set_scene(self, scene: SceneSpec, state: SceneState | None = None) -> None:
         """Reset the env to `scene` (then move objects to `state`), for `run(carry_on=True)`."""

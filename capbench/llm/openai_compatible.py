@@ -1,10 +1,14 @@
 """The `openai` backend: a lean client for OpenAI-compatible chat-completions servers.
 
 For a model served by vLLM, llama.cpp, Ollama or SGLang (or OpenAI itself) with many
-episodes in flight: one shared `httpx.Client` (a thread-safe connection pool) posts
-`<api_base>/chat/completions` directly. It costs about 1-2 ms of CPU per call where
-litellm costs about 12 ms, and it never imports litellm (5 s and 250 MB), so it knows no
-price map: costs come from `llm.prices` alone. Its semantics mirror the litellm backend's:
+episodes in flight: each calling thread (one per episode in flight, in the gateway) keeps
+its own `httpx.Client` and so its own keep-alive connection, and posts
+`<api_base>/chat/completions` directly. Not one client shared by every thread: httpcore's
+pool matches every waiting request against every connection at each request and each
+response, which with 64 calls in flight cost about a fifth of each call's CPU
+(docs/architecture.md). A call costs about 1.5 ms of CPU where litellm costs about 12 ms,
+and it never imports litellm (5 s and 250 MB), so it knows no price map: costs come from
+`llm.prices` alone. Its semantics mirror the litellm backend's:
 our retry loop (`capbench.llm.retry`, Retry-After honoured), a per-model cap held per
 attempt, the same refusals and the same translation into `LLMResponse`.
 """
@@ -13,6 +17,7 @@ from __future__ import annotations
 
 import json
 import os
+import threading
 import time
 from typing import Any
 
@@ -188,7 +193,7 @@ def request_body(request: LLMRequest) -> dict[str, Any]:
 
 
 class OpenAICompatibleBackend:
-    """Posts chat completions over one shared connection pool, retrying transient failures.
+    """Posts chat completions, one client per calling thread, retrying transient failures.
 
     `prices` maps a model string to (USD per million prompt tokens, USD per million
     completion tokens); a model without one has a cost of None. `max_concurrency` caps
@@ -215,13 +220,18 @@ class OpenAICompatibleBackend:
         )
         self.cap = PerModelCap(max_concurrency)
         self.prices = dict(prices or {})
-        # No cap on connections: the callers (one thread per episode in flight) and the
-        # per-model cap bound them already; a pool cap would be a second, hidden queue whose
-        # wait counts against the timeout.
-        self._client = httpx.Client(
-            timeout=httpx.Timeout(timeout_s),
-            limits=httpx.Limits(max_connections=None, max_keepalive_connections=None),
-        )
+        # One TLS context for every thread's client: building one loads the CA bundle
+        # (tens of ms of CPU).
+        self._ssl_context = httpx.create_ssl_context()
+        self._local = threading.local()
+
+    def _client(self) -> httpx.Client:
+        """This thread's client (its connections serve one request at a time)."""
+        client: httpx.Client | None = getattr(self._local, "client", None)
+        if client is None:
+            client = httpx.Client(timeout=httpx.Timeout(self.timeout_s), verify=self._ssl_context)
+            self._local.client = client
+        return client
 
     def complete(self, request: LLMRequest, key: CallKey) -> LLMResponse:
         api_base = (request.api_base or DEFAULT_API_BASE).rstrip("/")
@@ -250,7 +260,7 @@ class OpenAICompatibleBackend:
         )
 
     def _post(self, url: str, body: dict[str, Any], headers: dict[str, str]) -> httpx.Response:
-        response = self._client.post(url, json=body, headers=headers)
+        response = self._client().post(url, json=body, headers=headers)
         if response.is_success:
             return response
         raise _StatusError(response.status_code, server_message(response), response.headers)
