@@ -36,6 +36,12 @@ if TYPE_CHECKING:
     from capbench.llm.remote import GatewayAddress
 
 _PR_SET_PDEATHSIG = 1  # from <sys/prctl.h>
+# How long a slot thread may hold the GIL while another waits for it (Python's default is
+# 5 ms). A slot's work between waits is short except a reset (about 10 ms of PyBullet
+# calls); forcing a switch in the middle of one only adds switches. Measured with
+# `capbench bench llm` at 64 in flight: 52.1 episodes/s at 5 ms, 54.2 at 20 ms, 54.8 at
+# 50 ms (medians of 5 alternating runs); in another batch, 55.4 at 5 ms and 44.8 at 0.5 ms.
+_SWITCH_INTERVAL_S = 0.05
 
 
 @dataclass(frozen=True)
@@ -125,6 +131,7 @@ def _die_with_parent(parent_pid: int) -> None:
 
 def main(fd: int, parent_pid: int) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the runner's to handle
+    sys.setswitchinterval(_SWITCH_INTERVAL_S)
     _die_with_parent(parent_pid)
     conn = Connection(fd)
     sys.path[:] = conn.recv()  # the runner's path, so its factory unpickles here
