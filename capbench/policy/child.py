@@ -52,10 +52,6 @@ print(a, b, np.float64(1.0), np.int64(3), [np.float64(2.0)])
 """
 
 
-
-_SPARE_WARM_UP = "def f(p):\n    return float(np.linalg.norm(np.asarray(p) - 1))\nx = f([1, 2])\n"
-
-
 class LMPFailure(Exception):
     """Raised into model code when a nested LMP or fgen step failed (the worker says why)."""
 
@@ -180,12 +176,12 @@ def bare_execute(code: str, namespace: dict[str, Any]) -> sandbox.ExecResult:
 
 
 def run_child(channel: socket.socket, *, checks: bool, hello: dict[str, Any]) -> None:
-    """The code process's whole life after confinement: warm, greet, serve, exit.
+    """The code process's whole life after confinement: greet, serve, exit.
 
-    The warm-up takes a first run's copy-on-write faults now, while the zygote keeps this
-    process as the spare for the next episode, rather than on that episode's clock.
+    No warm-up program first: running one in the spare took its copy-on-write faults off
+    the episode's clock but cost about 1 ms of CPU per episode (docs/sandbox.md), and a
+    many-in-flight run is bound by CPU.
     """
-    Runtime(channel, checks=True)._exec({"code": _SPARE_WARM_UP, "names": []})
     wire.send(channel, {"op": "hello", **hello})
     Runtime(channel, checks=checks).serve()
     channel.close()
