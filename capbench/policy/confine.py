@@ -2,7 +2,8 @@
 
 Applied by the code process to itself after start-up, in this order: an allowlisted
 environment (set by whoever starts the zygote, `child_environment`), new user and network
-namespaces (no network, no capabilities over the host's processes), rlimits (address
+namespaces (no network, no capabilities over the host's processes; where the zygote may,
+it enters the network namespace once and its code processes share it), rlimits (address
 space, CPU seconds, file size 0, open files, no core dumps), then a seccomp filter that
 refuses, for the rest of the process's life, every syscall that could open or create a
 file, reach a socket, start or signal a process, read or write another process's memory,
@@ -168,14 +169,42 @@ def _build(sc: Any) -> Any:
     return flt
 
 
-def enter_namespaces() -> tuple[bool, str]:
-    """New user and network namespaces (Linux, where unprivileged ones are allowed)."""
+def enter_network_namespace() -> int | None:
+    """A new network namespace for this process and every process it forks from now on.
+
+    The zygote calls it once where it may (root, or CAP_SYS_ADMIN): its code processes
+    then share one namespace with no interface up, instead of each creating one and the
+    kernel tearing it down after (about 0.7 ms of machine CPU per code process, measured).
+    Returns a descriptor of the namespace it left (for `leave_network_namespace`), or
+    None where it may not enter one.
+    """
+    if not sys.platform.startswith("linux"):
+        return None
+    try:
+        previous = os.open("/proc/self/ns/net", os.O_RDONLY)
+    except OSError:
+        return None
+    if ctypes.CDLL(None, use_errno=True).unshare(_CLONE_NEWNET) != 0:
+        os.close(previous)
+        return None
+    return previous
+
+
+def leave_network_namespace(previous: int) -> bool:
+    """Back to the network namespace `enter_network_namespace` left (namespaces off)."""
+    return ctypes.CDLL(None, use_errno=True).setns(previous, _CLONE_NEWNET) == 0
+
+
+def enter_namespaces(network: bool) -> tuple[bool, str]:
+    """A new user namespace, and a new network namespace too when `network` (Linux, where
+    unprivileged ones are allowed)."""
     if not sys.platform.startswith("linux"):
         return False, "no user/network namespaces on this platform"
-    libc = ctypes.CDLL(None, use_errno=True)
-    if libc.unshare(_CLONE_NEWUSER | _CLONE_NEWNET) == 0:
+    flags = _CLONE_NEWUSER | (_CLONE_NEWNET if network else 0)
+    if ctypes.CDLL(None, use_errno=True).unshare(flags) == 0:
         return True, ""
-    return False, f"unshare(CLONE_NEWUSER|CLONE_NEWNET) failed: {os.strerror(ctypes.get_errno())}"
+    what = "CLONE_NEWUSER|CLONE_NEWNET" if network else "CLONE_NEWUSER"
+    return False, f"unshare({what}) failed: {os.strerror(ctypes.get_errno())}"
 
 
 def apply_rlimits(cpu_s: int) -> bool:

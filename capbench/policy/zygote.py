@@ -4,7 +4,8 @@ A worker starts one zygote (`python -m capbench.policy.zygote`) with an allowlis
 environment, so it never holds a key, a simulator, an LLM client or a prompt: it imports
 numpy and the code-process modules, runs a warm-up program so numpy's lazy imports are
 done (after confinement a code process cannot open a file), builds the seccomp filter,
-then waits. For each request it hands over a code process: one it forked while the
+enters a network namespace of its own where it may (its code processes share it), then
+waits. For each request it hands over a code process: one it forked while the
 previous episode ran (a spare, never used before) when the settings match, else a new
 one. A code process closes every descriptor but its socket, confines itself
 (`capbench.policy.confine`) and serves that socket (`capbench.policy.child`). The zygote
@@ -53,6 +54,7 @@ def main() -> None:
     from capbench.policy import confine
 
     seccomp = confine.SeccompFilter()
+    host_network = confine.enter_network_namespace()
     devnull = os.open(os.devnull, os.O_RDWR)
     signal.signal(signal.SIGCHLD, signal.SIG_IGN)  # the kernel reaps code processes
     # Everything loaded so far is permanent: a code process's garbage collector then never
@@ -71,7 +73,7 @@ def main() -> None:
         if spare is not None and (spare.request != request or not _alive(spare.pid)):
             spare.discard()
             spare = None
-        handed = spare or _Spare.fork(request, devnull, seccomp)
+        handed = spare or _Spare.fork(request, devnull, seccomp, host_network)
         pidfds = _pidfd(handed.pid)
         socket.send_fds(control, [json.dumps({"pid": handed.pid}).encode()],
                         [handed.channel.fileno(), *pidfds])
@@ -79,7 +81,7 @@ def main() -> None:
         for fd in pidfds:
             os.close(fd)
         # The next episode's process starts now, while this one runs: ready when asked.
-        spare = _Spare.fork(request, devnull, seccomp)
+        spare = _Spare.fork(request, devnull, seccomp, host_network)
 
 
 @dataclass
@@ -91,11 +93,12 @@ class _Spare:
     request: dict[str, Any]
 
     @classmethod
-    def fork(cls, request: dict[str, Any], devnull: int, seccomp: Any) -> _Spare:
+    def fork(cls, request: dict[str, Any], devnull: int, seccomp: Any,
+             host_network: int | None) -> _Spare:
         ours, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_STREAM)
         pid = os.fork()
         if pid == 0:
-            _code_process(theirs.fileno(), devnull, seccomp, request)
+            _code_process(theirs.fileno(), devnull, seccomp, request, host_network)
         theirs.close()
         return cls(pid=pid, channel=ours, request=request)
 
@@ -114,25 +117,34 @@ def _alive(pid: int) -> bool:
 
 
 def _code_process(channel_fd: int, devnull: int, seccomp: Any,
-                  request: dict[str, Any]) -> None:
-    """In the forked process: drop every descriptor, confine, serve. Never returns."""
+                  request: dict[str, Any], host_network: int | None) -> None:
+    """In the forked process: drop every descriptor, confine, serve. Never returns.
+
+    `host_network` is set when the zygote entered a network namespace of its own (a
+    descriptor of the one it left): this process shares the zygote's, or goes back to the
+    host's when a test turns namespaces off. Else it enters one with its user namespace.
+    """
     from capbench.policy import child, confine
 
     try:
         signal.signal(signal.SIGCHLD, signal.SIG_DFL)
         _die_with_parent()  # the zygote: it dies with its worker
+        wanted = bool(request.get("namespaces", True))
+        if host_network is not None and not wanted:
+            confine.leave_network_namespace(host_network)
         for fd in (0, 1, 2):
             os.dup2(devnull, fd)
-        keep = sorted({0, 1, 2, channel_fd})
+        keep = sorted({0, 1, 2, channel_fd})  # the host network's descriptor goes too
         for low, high in zip(keep, [*keep[1:], 1 << 16], strict=False):
             os.closerange(low + 1, high)
         channel = socket.socket(fileno=channel_fd)
-        namespaces, note = (confine.enter_namespaces() if request.get("namespaces", True)
-                            else (False, "namespaces off"))
+        user, note = (confine.enter_namespaces(network=host_network is None) if wanted
+                      else (False, "namespaces off"))
         rlimits = confine.apply_rlimits(int(request.get("cpu_s", 60)))
         held = seccomp.load() if request.get("seccomp", True) else False
-        layers = confine.Layers(seccomp=held, rlimits=rlimits, user_namespace=namespaces,
-                                network_namespace=namespaces,
+        network = user if host_network is None else wanted
+        layers = confine.Layers(seccomp=held, rlimits=rlimits, user_namespace=user,
+                                network_namespace=network,
                                 note="; ".join(n for n in (note, seccomp.error) if n))
         child.run_child(channel, checks=bool(request.get("checks", True)),
                         hello={"layers": layers.as_dict(), "pid": os.getpid()})

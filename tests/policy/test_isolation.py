@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import gc
 import os
+import socket
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -164,6 +165,8 @@ ATTACKS = {
     "read_runner_environ": "open(f'/proc/{RUNNER}/environ', 'rb').read()",
     "signal_the_worker": "import os\nos.kill(WORKER, 0)",
     "open_a_socket": "import socket\nsocket.socket().close()",
+    # ... or reach a server of the host (the provider, the gateway) over the network.
+    "reach_the_host_network": "import socket\nsocket.create_connection(('127.0.0.1', PORT), 2)",
     "fork": "import os\npid = os.fork()\nif pid == 0:\n    os._exit(0)",
     "write_a_file": "open(MARKER, 'w').write('x')",
 }
@@ -172,8 +175,8 @@ STOPPED_BY = {
     "seccomp+namespaces": dict.fromkeys(ATTACKS, True),
     "seccomp": dict.fromkeys(ATTACKS, True),
     "namespaces": {"write_worker_memory": True, "read_runner_environ": True,
-                   "signal_the_worker": False, "open_a_socket": False, "fork": False,
-                   "write_a_file": False},
+                   "signal_the_worker": False, "open_a_socket": False,
+                   "reach_the_host_network": True, "fork": False, "write_a_file": False},
     "none": dict.fromkeys(ATTACKS, False),
 }
 
@@ -186,19 +189,22 @@ def test_each_kernel_layer_stops_what_it_claims(layers: str, tmp_path: Path) -> 
     probe.close()
     if "namespaces" in layers and not probe.layers.get("user_namespace"):
         pytest.skip("no unprivileged user namespaces here")
+    listener = socket.create_server(("127.0.0.1", 0))
     stopped = {}
     for name, attack in ATTACKS.items():
         marker = tmp_path / name
         process = CodeProcess({}, budget_s=5.0, checks=False, **layer_kwargs(layers))
         try:
             result = process.run(attack, names=[], variables={
-                "WORKER": os.getpid(), "RUNNER": os.getppid(), "MARKER": str(marker)})
+                "WORKER": os.getpid(), "RUNNER": os.getppid(), "MARKER": str(marker),
+                "PORT": listener.getsockname()[1]})
         finally:
             process.close()
         stopped[name] = result.status != "completed"
         if stopped[name]:
             assert "Error" in (result.error or ""), result.error
         assert marker.exists() != stopped[name] or name != "write_a_file"
+    listener.close()
     assert stopped == STOPPED_BY[layers]
 
 
