@@ -8,12 +8,18 @@ started with `python -m capbench.executors.worker` and an environment without pr
 keys or settings (`capbench.llm.secrets.worker_environment`).
 
 Not a `multiprocessing.Pool`, which cannot kill one task. The parent sends episode keys,
-collects records and watches every episode's deadline. A thread cannot be killed, so an
+collects records and watches every episode's deadline. Each worker holds a few keys more
+than it has slots (`prefetch`), so a slot that finishes starts its next episode at once
+instead of after a round trip through this process; a worker says when it starts each
+one, and the deadline runs from then. The workers' slots add up to `in_flight` exactly,
+so no more episodes than that ever run at once. A thread cannot be killed, so an
 episode past its time limit is reported as `timeout` and its worker is drained: it gets no
 new episodes, its other episodes finish (or reach their own deadlines), and then it is
-killed and replaced. A timeout never kills a sibling episode. A worker that dies is
-replaced, with each of its episodes recorded as `infra_error`. Workers ignore SIGINT:
-Ctrl-C reaches the whole process group, and the parent alone decides to stop.
+killed and replaced; the keys it held but had not started run elsewhere. A timeout never
+kills a sibling episode. A worker that dies is replaced, with each of its running
+episodes recorded as `infra_error` and the keys it had not started sent elsewhere.
+Workers ignore SIGINT: Ctrl-C reaches the whole process group, and the parent alone
+decides to stop.
 """
 
 from __future__ import annotations
@@ -35,7 +41,7 @@ from typing import TYPE_CHECKING, Any
 
 from capbench.errors import RunError
 from capbench.executors import ExecutionStats, ResultSink, RunnerFactory
-from capbench.executors.worker import WorkerSetup
+from capbench.executors.worker import DRAIN, WorkerSetup
 from capbench.llm.secrets import worker_environment
 from capbench.record import EpisodeRecord
 
@@ -59,16 +65,32 @@ _WORKER_ENV_DEFAULTS = {"MALLOC_ARENA_MAX": "2", "OPENBLAS_NUM_THREADS": "1",
 @dataclass
 class _Worker:
     name: str
+    slots: int
     process: subprocess.Popen[bytes]
     conn: Connection
     ready: bool = False
     draining: bool = False
-    running: dict[str, tuple[EpisodeKey, float]] = field(default_factory=dict)
+    queued: dict[str, EpisodeKey] = field(default_factory=dict)  # sent, not started
+    running: dict[str, tuple[EpisodeKey, float]] = field(default_factory=dict)  # deadline
     abandoned: set[str] = field(default_factory=set)
 
+    def drain(self) -> None:
+        """Stop it starting the keys it holds (they run elsewhere once it has ended)."""
+        if not self.draining:
+            self.draining = True
+            with contextlib.suppress(OSError):
+                self.conn.send(DRAIN)
 
-def slots_per_worker(workers: int, in_flight: int) -> int:
-    return max(1, math.ceil(in_flight / workers))
+
+def slot_counts(workers: int, in_flight: int) -> list[int]:
+    """Slots per worker, adding up to `in_flight` (workers <= in_flight)."""
+    return [in_flight // workers + (i < in_flight % workers) for i in range(workers)]
+
+
+def prefetch(slots: int) -> int:
+    """Keys a worker holds beyond its slots: enough to cover the finishes of one round
+    trip through the runner (measured: `capbench bench llm`, docs/architecture.md)."""
+    return max(1, math.ceil(slots / 8))
 
 
 class LocalExecutor:
@@ -82,8 +104,8 @@ class LocalExecutor:
         execution = config.execution
         self._limit_s = execution.episode_time_limit_s
         self._in_flight = execution.in_flight_episodes
-        self._workers = min(execution.workers, self._in_flight)
-        self._slots = slots_per_worker(self._workers, self._in_flight)
+        self._slot_counts = slot_counts(min(execution.workers, self._in_flight),
+                                        self._in_flight)
         mb = execution.memory_limit_mb
         self._memory_bytes = None if mb is None else mb * 1024 * 1024
         self._spawned = 0
@@ -102,9 +124,13 @@ class LocalExecutor:
         workers: list[_Worker] = []
         ready_s = 0.0
         try:
-            count = min(self._workers, math.ceil(len(keys) / self._slots))
-            workers.extend(self._spawn() for _ in range(count))
-            while any(w.running for w in workers) or (pending and not sink.stopped):
+            count = min(len(self._slot_counts), math.ceil(len(keys) / self._slot_counts[0]))
+            workers.extend(self._spawn(slots) for slots in self._slot_counts[:count])
+            while any(w.running or (w.queued and not sink.stopped) for w in workers) or (
+                    pending and not sink.stopped):
+                if sink.stopped:  # what a worker holds but has not started stays unrun
+                    for worker in workers:
+                        worker.drain()
                 self._dispatch(workers, pending, sink)
                 if not ready_s and workers and all(w.ready for w in workers):
                     ready_s = time.monotonic() - start
@@ -118,7 +144,7 @@ class LocalExecutor:
         self._stop(workers)
         return ExecutionStats(wall_s=time.monotonic() - start, ready_s=ready_s)
 
-    def _spawn(self) -> _Worker:
+    def _spawn(self, slots: int) -> _Worker:
         name = f"local-{self._spawned}"
         self._spawned += 1
         ours, theirs = socket.socketpair()
@@ -131,29 +157,28 @@ class LocalExecutor:
         theirs.close()
         conn = Connection(ours.detach())
         setup = WorkerSetup(
-            config=self._config, factory=self._factory, name=name, slots=self._slots,
+            config=self._config, factory=self._factory, name=name, slots=slots,
             memory_bytes=self._memory_bytes,
             gateway=None if self._server is None else self._server.address,
         )
         with contextlib.suppress(OSError):  # a worker dead at birth is seen by _read
             conn.send(list(sys.path))
             conn.send(setup)
-        return _Worker(name=name, process=process, conn=conn)
+        return _Worker(name=name, slots=slots, process=process, conn=conn)
 
     def _dispatch(self, workers: list[_Worker], pending: deque[EpisodeKey],
                   sink: ResultSink) -> None:
-        running = sum(len(w.running) for w in workers)
-        for worker in sorted(workers, key=lambda w: len(w.running)):  # spread the load
+        for worker in sorted(workers, key=lambda w: len(w.running) + len(w.queued)):
+            capacity = worker.slots + prefetch(worker.slots)
             while (worker.ready and not worker.draining and pending and not sink.stopped
-                   and len(worker.running) < self._slots and running < self._in_flight):
+                   and len(worker.running) + len(worker.queued) < capacity):
                 key = pending.popleft()
                 try:
                     worker.conn.send(key)
                 except OSError:  # died while idle: the key never started; _collect replaces it
                     pending.appendleft(key)
                     break
-                worker.running[key.id] = (key, time.monotonic() + self._limit_s)
-                running += 1
+                worker.queued[key.id] = key
 
     def _collect(
         self, workers: list[_Worker], pending: deque[EpisodeKey], sink: ResultSink
@@ -171,8 +196,10 @@ class LocalExecutor:
                     alive = False
             if not alive:
                 workers.remove(worker)
+                pending.extendleft(reversed(worker.queued.values()))  # never started
+                worker.queued.clear()
                 if pending and not sink.stopped:
-                    workers.append(self._spawn())
+                    workers.append(self._spawn(worker.slots))
 
     def _expire(self, worker: _Worker, sink: ResultSink) -> None:
         now = time.monotonic()
@@ -180,7 +207,7 @@ class LocalExecutor:
             if now > deadline:
                 del worker.running[episode_id]
                 worker.abandoned.add(episode_id)
-                worker.draining = True
+                worker.drain()
                 reason = (f"episode exceeded the {self._limit_s:g} s time limit; its worker "
                           "is retired once its other episodes finish")
                 sink.failed(key, "timeout", reason, worker.name)
@@ -210,6 +237,13 @@ class LocalExecutor:
         if kind == "init_error":
             raise RunError(f"worker {worker.name} could not start: {message.get('reason')}")
         episode_id = str(message.get("id"))
+        if kind == "started":
+            started = worker.queued.pop(episode_id, None)
+            if started is None:
+                raise RunError(f"worker {worker.name} started episode {episode_id} it was "
+                               "not given")
+            worker.running[episode_id] = (started, time.monotonic() + self._limit_s)
+            return
         if episode_id in worker.abandoned:  # already reported as a timeout
             worker.abandoned.discard(episode_id)
             return

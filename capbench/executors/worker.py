@@ -4,8 +4,9 @@ Started by `capbench.executors.local` as `python -m capbench.executors.worker FD
 with an environment stripped of provider keys and settings (`worker_environment`), so
 nothing in it can reach a provider: its episodes reach a model only through the run's
 gateway (`GatewayClient`). FD is its end of a socket pair to the runner. The runner sends
-pickles (the setup, then episode keys); the worker answers in JSON only, so the runner
-never unpickles anything from a process that runs model-written code.
+pickles (the setup, then episode keys, `DRAIN`, and None to stop); the worker answers in
+JSON only, so the runner never unpickles anything from a process that runs model-written
+code. It may hold more keys than slots; a slot says `started` as it takes one.
 
 An episode waiting on the model holds a thread and its slot's simulator, not a process:
 that is how many episodes stay in flight on few cores. Each slot builds its own
@@ -15,6 +16,7 @@ a fresh one for its next episode.
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import json
 import os
@@ -36,6 +38,9 @@ if TYPE_CHECKING:
     from capbench.llm.remote import GatewayAddress
 
 _PR_SET_PDEATHSIG = 1  # from <sys/prctl.h>
+# The runner's word for: start none of the keys you hold (it has given them elsewhere or
+# is stopping).
+DRAIN = "drain"
 # How long a slot thread may hold the GIL while another waits for it (Python's default is
 # 5 ms). A slot's work between waits is short except a reset (about 10 ms of PyBullet
 # calls); forcing a switch in the middle of one only adds switches. Measured with
@@ -115,7 +120,14 @@ class _Worker:
         if runner is not None:
             self.slots.adopt(runner)
         while (key := self.keys.get()) is not None:
+            self.send({"kind": "started", "id": key.id})
             self.send(self.slots.run(key))
+
+    def discard_held(self) -> None:
+        """Drop the keys no slot has taken yet."""
+        with contextlib.suppress(queue.Empty):
+            while True:
+                self.keys.get_nowait()
 
 
 def _die_with_parent(parent_pid: int) -> None:
@@ -162,12 +174,16 @@ def main(fd: int, parent_pid: int) -> None:
     worker.send({"kind": "ready", "isolation": layers})
     while True:
         try:
-            key = conn.recv()
+            message = conn.recv()
         except EOFError:  # the runner is gone
             os._exit(0)
-        if key is None:
+        if message is None:
             break
-        worker.keys.put(key)
+        if isinstance(message, str) and message == DRAIN:
+            worker.discard_held()
+            continue
+        worker.keys.put(message)
+    worker.discard_held()
     for _ in threads:
         worker.keys.put(None)
     for thread in threads:

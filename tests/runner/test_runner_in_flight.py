@@ -106,3 +106,29 @@ def test_workers_start_without_provider_variables(
         assert (PLANTED.encode() in environ) is not scrubbed
         assert (b"ANTHROPIC_BASE_URL" in names) is not scrubbed
         assert BEHAVIOUR_VAR.encode() in names and b"PATH" in names
+
+
+def test_a_held_key_is_timed_from_its_start_not_from_when_it_was_sent(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # One slot and 1 s episodes under a 1.6 s limit: the worker holds the next key while
+    # the current one runs, so a deadline counted from sending would expire 0.6 s into it.
+    raw = base_config(tmp_path, execution={"workers": 1, "in_flight": 1,
+                                           "episode_time_limit_s": 1.6})
+    config = parse_config(raw)
+    plan = plan_episodes(config)[:4]
+    monkeypatch.setenv(BEHAVIOUR_VAR, behaviour_env(dict.fromkeys((ep.id for ep in plan),
+                                                                   "slow")))
+    summary = runner.run(config, limit=4, progress=False, factory=FakeRunner)
+    records = by_id(config.output_dir)
+    assert sorted(records) == sorted(ep.id for ep in plan)
+    assert {r.outcome for r in records.values()} <= {"success", "failure"}
+    assert summary.stats.wall_s >= 4.0  # one at a time: the slot is the only one
+
+
+def test_slots_add_up_to_the_episodes_in_flight() -> None:
+    for workers in range(1, 9):
+        for in_flight in range(workers, 70):
+            counts = local.slot_counts(workers, in_flight)
+            assert sum(counts) == in_flight and len(counts) == workers
+            assert max(counts) - min(counts) <= 1
