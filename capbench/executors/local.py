@@ -34,7 +34,7 @@ import subprocess
 import sys
 import time
 from collections import deque
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from multiprocessing.connection import Connection, wait
 from typing import TYPE_CHECKING, Any
@@ -73,6 +73,10 @@ class _Worker:
     queued: dict[str, EpisodeKey] = field(default_factory=dict)  # sent, not started
     running: dict[str, tuple[EpisodeKey, float]] = field(default_factory=dict)  # deadline
     abandoned: set[str] = field(default_factory=set)
+
+    @property
+    def load(self) -> int:
+        return len(self.running) + len(self.queued)
 
     def drain(self) -> None:
         """Stop it starting the keys it holds (they run elsewhere once it has ended)."""
@@ -168,10 +172,21 @@ class LocalExecutor:
 
     def _dispatch(self, workers: list[_Worker], pending: deque[EpisodeKey],
                   sink: ResultSink) -> None:
-        for worker in sorted(workers, key=lambda w: len(w.running) + len(w.queued)):
-            capacity = worker.slots + prefetch(worker.slots)
-            while (worker.ready and not worker.draining and pending and not sink.stopped
-                   and len(worker.running) + len(worker.queued) < capacity):
+        """Fill free slots, least loaded worker first; then, once every worker is up and
+        busy, the few keys each holds beyond its slots (so no key waits on a busy worker
+        while another has a free slot)."""
+        if sink.stopped:
+            return
+        self._fill(workers, pending, lambda w: w.slots)
+        if all(w.draining or (w.ready and w.load >= w.slots) for w in workers):
+            self._fill(workers, pending, lambda w: w.slots + prefetch(w.slots))
+
+    @staticmethod
+    def _fill(workers: list[_Worker], pending: deque[EpisodeKey],
+              capacity: Callable[[_Worker], int]) -> None:
+        for worker in sorted(workers, key=lambda w: w.load):
+            while (worker.ready and not worker.draining and pending
+                   and worker.load < capacity(worker)):
                 key = pending.popleft()
                 try:
                     worker.conn.send(key)

@@ -132,3 +132,17 @@ def test_slots_add_up_to_the_episodes_in_flight() -> None:
             counts = local.slot_counts(workers, in_flight)
             assert sum(counts) == in_flight and len(counts) == workers
             assert max(counts) - min(counts) <= 1
+
+
+def test_keys_fill_free_slots_everywhere_before_any_worker_holds_extra(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # Two 1 s episodes, two one-slot workers: holding the second key on the first worker
+    # (its one extra) would run them one after the other.
+    raw = base_config(tmp_path, execution={"workers": 2, "in_flight": 2})
+    config = parse_config(raw)
+    plan = plan_episodes(config)[:2]
+    monkeypatch.setenv(BEHAVIOUR_VAR, behaviour_env(dict.fromkeys((ep.id for ep in plan),
+                                                                   "slow")))
+    runner.run(config, limit=2, progress=False, factory=FakeRunner)
+    assert {r.worker for r in by_id(config.output_dir).values()} == {"local-0", "local-1"}
