@@ -23,13 +23,7 @@ from typing import Any
 from capbench.errors import LLMError
 from capbench.llm.base import CallKey, LLMRequest, LLMResponse, ToolCall, Usage
 from capbench.llm.pricing import configured_cost
-from capbench.llm.retry import (
-    Failure,
-    PerModelCap,
-    RetryPolicy,
-    call_with_retries,
-    parse_retry_after,
-)
+from capbench.llm.retry import Failure, RetryingBackend, call_with_retries, parse_retry_after
 
 # Local OpenAI-compatible servers (llama.cpp, vLLM, Ollama) ignore the key, but the client
 # insists on one.
@@ -135,33 +129,14 @@ def _retry_after(exc: Exception) -> float | None:
     return parse_retry_after(headers)
 
 
-class LiteLLMBackend:
+class LiteLLMBackend(RetryingBackend):
     """Calls `litellm.completion`, retrying transient failures, under a per-model cap.
 
-    `prices` maps a model string to (USD per million prompt tokens, USD per million
-    completion tokens); it wins over litellm's price map, and a model priced by neither has
-    a cost of None. `max_concurrency` caps concurrent requests per model (None: no cap).
-    `latency_s` is the call's whole wall time, retries included.
+    `prices` (see `RetryingBackend`) win over litellm's price map, and a model priced by
+    neither has a cost of None. `latency_s` is the call's whole wall time, retries included.
     """
 
     name = "litellm"
-
-    def __init__(
-        self,
-        timeout_s: float = 60.0,
-        max_retries: int = 5,
-        max_concurrency: int | None = None,
-        prices: dict[str, tuple[float, float]] | None = None,
-        *,
-        base_delay_s: float = 1.0,
-        max_delay_s: float = 60.0,
-    ) -> None:
-        self.timeout_s = timeout_s
-        self.policy = RetryPolicy(
-            max_retries=max_retries, base_delay_s=base_delay_s, max_delay_s=max_delay_s
-        )
-        self.cap = PerModelCap(max_concurrency)
-        self.prices = dict(prices or {})
 
     def complete(self, request: LLMRequest, key: CallKey) -> LLMResponse:
         litellm = import_litellm()

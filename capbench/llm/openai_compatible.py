@@ -28,13 +28,7 @@ from capbench.errors import LLMError
 from capbench.llm.base import CallKey, LLMRequest, LLMResponse, ToolCall, Usage
 from capbench.llm.litellm_backend import LOCAL_SERVER_KEY
 from capbench.llm.pricing import configured_cost
-from capbench.llm.retry import (
-    Failure,
-    PerModelCap,
-    RetryPolicy,
-    call_with_retries,
-    parse_retry_after,
-)
+from capbench.llm.retry import Failure, RetryingBackend, call_with_retries, parse_retry_after
 from capbench.llm.secrets import redact
 
 API_KEY_VARIABLE = "OPENAI_API_KEY"
@@ -192,34 +186,20 @@ def request_body(request: LLMRequest) -> dict[str, Any]:
     return {name: value for name, value in body.items() if value is not None}
 
 
-class OpenAICompatibleBackend:
+class OpenAICompatibleBackend(RetryingBackend):
     """Posts chat completions, one client per calling thread, retrying transient failures.
 
-    `prices` maps a model string to (USD per million prompt tokens, USD per million
-    completion tokens); a model without one has a cost of None. `max_concurrency` caps
-    concurrent requests per model (None: no cap). `latency_s` is the call's whole wall
-    time, retries included. The key is `OPENAI_API_KEY` from this process's environment,
-    read at every call; a server at `api_base` gets a placeholder when it is unset.
+    A model without a price (`RetryingBackend`) has a cost of None. `latency_s` is the
+    call's whole wall time, retries included. The key is `OPENAI_API_KEY` from this
+    process's environment, read at every call; a server at `api_base` gets a placeholder
+    when it is unset.
     """
 
     name = "openai"
 
-    def __init__(
-        self,
-        timeout_s: float = 60.0,
-        max_retries: int = 5,
-        max_concurrency: int | None = None,
-        prices: dict[str, tuple[float, float]] | None = None,
-        *,
-        base_delay_s: float = 1.0,
-        max_delay_s: float = 60.0,
-    ) -> None:
-        self.timeout_s = timeout_s
-        self.policy = RetryPolicy(
-            max_retries=max_retries, base_delay_s=base_delay_s, max_delay_s=max_delay_s
-        )
-        self.cap = PerModelCap(max_concurrency)
-        self.prices = dict(prices or {})
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        """`RetryingBackend`'s settings."""
+        super().__init__(*args, **kwargs)
         # One TLS context for every thread's client: building one loads the CA bundle
         # (tens of ms of CPU).
         self._ssl_context = httpx.create_ssl_context()

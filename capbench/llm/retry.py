@@ -50,6 +50,32 @@ class PerModelCap:
             return self._slots[model]
 
 
+class RetryingBackend:
+    """What the litellm and openai backends are built from: a timeout per request, the
+    retry policy, the per-model cap and the config's prices.
+
+    `prices` maps a model string to (USD per million prompt tokens, USD per million
+    completion tokens). `max_concurrency` caps concurrent requests per model (None: no cap).
+    """
+
+    def __init__(
+        self,
+        timeout_s: float = 60.0,
+        max_retries: int = 5,
+        max_concurrency: int | None = None,
+        prices: dict[str, tuple[float, float]] | None = None,
+        *,
+        base_delay_s: float = 1.0,
+        max_delay_s: float = 60.0,
+    ) -> None:
+        self.timeout_s = timeout_s
+        self.policy = RetryPolicy(
+            max_retries=max_retries, base_delay_s=base_delay_s, max_delay_s=max_delay_s
+        )
+        self.cap = PerModelCap(max_concurrency)
+        self.prices = dict(prices or {})
+
+
 @dataclass(frozen=True)
 class Failure:
     """What went wrong in one attempt, and whether trying again can help."""
