@@ -20,13 +20,16 @@ from capbench.llm import (
     build_backend,
 )
 from capbench.llm.base import CallKey
+from capbench.llm.openai_compatible import OpenAICompatibleBackend
 
 
-def test_litellm_spec_builds_a_configured_backend() -> None:
-    spec = BackendSpec(kind="litellm", timeout_s=12.0, max_retries=3, max_concurrency=2,
+@pytest.mark.parametrize(("kind", "cls"), [("litellm", LiteLLMBackend),
+                                          ("openai", OpenAICompatibleBackend)])
+def test_a_provider_spec_builds_a_configured_backend(kind: str, cls: type) -> None:
+    spec = BackendSpec(kind=kind, timeout_s=12.0, max_retries=3, max_concurrency=2,
                        prices={"openai/local": (1.0, 2.0)})
     backend = build_backend(spec)
-    assert isinstance(backend, LiteLLMBackend)
+    assert isinstance(backend, cls)
     assert (backend.timeout_s, backend.policy.max_retries, backend.cap.limit) == (12.0, 3, 2)
     assert backend.prices == {"openai/local": (1.0, 2.0)}
 

@@ -288,13 +288,7 @@ def test_the_backend_preflight_and_budget_never_import_litellm(server: FakeOpenA
     assert len(server.received) == 1
 
 
-def test_build_backend_configures_and_wraps_it(tmp_path: Path) -> None:
-    spec = BackendSpec(kind="openai", timeout_s=12.0, max_retries=3, max_concurrency=2,
-                       prices={"openai/local": (1.0, 2.0)})
-    backend = build_backend(spec)
-    assert isinstance(backend, OpenAICompatibleBackend)
-    assert (backend.timeout_s, backend.policy.max_retries, backend.cap.limit) == (12.0, 3, 2)
-    assert backend.prices == {"openai/local": (1.0, 2.0)}
+def test_build_backend_wraps_it_in_a_cassette(tmp_path: Path) -> None:
     cached = build_backend(BackendSpec(kind="openai", cassette=tmp_path / "c.jsonl",
                                        cassette_mode="cache"))
     assert isinstance(cached, CachingBackend) and cached.name == "openai"
