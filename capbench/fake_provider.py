@@ -36,6 +36,9 @@ class _Server(ThreadingHTTPServer):
 def serve(latency_s: float) -> None:
     class Handler(BaseHTTPRequestHandler):
         protocol_version = "HTTP/1.1"
+        # The headers and the body go out in two writes; with Nagle's algorithm the body
+        # waits for the client's delayed ACK, about 40 ms on top of `latency_s`.
+        disable_nagle_algorithm = True
 
         def _send(self, payload: bytes) -> None:
             self.send_response(200)

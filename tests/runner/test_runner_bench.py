@@ -1,13 +1,18 @@
-"""`capbench bench run`: throughput of the runner on oracle episodes, 1 and 2 workers."""
+"""`capbench bench run` (oracle episodes, 1 and 2 workers) and `capbench bench llm`
+(one-call episodes against the fake provider), and the fake provider's own latency."""
 
 from __future__ import annotations
 
 import re
+import statistics
+import time
 
+import httpx
 import pytest
 from typer.testing import CliRunner
 
 from capbench.cli import app
+from capbench.llmbench import fake_provider
 
 
 @pytest.mark.slow
@@ -19,3 +24,36 @@ def test_bench_run_prints_episodes_per_second_for_1_and_2_workers() -> None:
     rows = re.findall(r"│\s+([12])\s+│\s+22\s+│\s+22\s+│", result.output)
     assert rows == ["1", "2"], result.output  # 22 episodes, all successes, per worker count
     assert re.search(r"2 workers / 1 worker: \d+\.\d\dx", result.output)
+
+
+def test_the_fake_provider_answers_after_its_latency_not_later() -> None:
+    """The bench's ideal is in flight / latency, so the provider must add nothing of its
+    own. With Nagle's algorithm on its sockets, every answer on a kept-alive connection
+    waited about 40 ms more for the client's delayed ACK."""
+    latency = 0.05
+    with fake_provider(latency) as api_base, httpx.Client() as client:
+        def call() -> float:
+            started = time.monotonic()
+            answer = client.post(f"{api_base}/chat/completions",
+                                 json={"model": "m", "messages": [{"role": "user",
+                                                                   "content": "x" * 4000}]})
+            assert answer.status_code == 200
+            return time.monotonic() - started
+
+        call()  # the connection is made once; the rest reuse it
+        extra = statistics.median(call() for _ in range(9)) - latency
+    assert extra < 0.02, f"the fake provider took {extra * 1000:.0f} ms beyond its latency"
+
+
+@pytest.mark.timeout(600)
+def test_bench_llm_prints_throughput_against_the_ideal() -> None:
+    result = CliRunner().invoke(
+        app, ["bench", "llm", "--latency", "0.2", "--in-flight", "4", "--backend", "openai"],
+        env={"COLUMNS": "160"})
+    assert result.exit_code == 0, result.output
+    row = re.search(r"│\s+4\s+│\s+(\d+)\s+│\s+([\d.]+)\s+│\s+20\.00\s+│\s+([\d.]+)\s+│",
+                    result.output)
+    assert row, result.output  # in flight 4 at 0.2 s: an ideal of 20 episodes/s
+    episodes, per_s, ratio = int(row[1]), float(row[2]), float(row[3])
+    assert episodes == 16 and per_s > 0 and ratio == pytest.approx(per_s / 20, abs=0.01)
+    assert "litellm backend" not in result.output
