@@ -173,12 +173,14 @@ class LocalExecutor:
     def _dispatch(self, workers: list[_Worker], pending: deque[EpisodeKey],
                   sink: ResultSink) -> None:
         """Fill free slots, least loaded worker first; then, once every worker is up and
-        busy, the few keys each holds beyond its slots (so no key waits on a busy worker
-        while another has a free slot)."""
+        busy and more than a wave of keys is left, the few keys each holds beyond its slots.
+        So no key waits on a busy worker while another has a free slot, at the end of a
+        run included."""
         if sink.stopped:
             return
         self._fill(workers, pending, lambda w: w.slots)
-        if all(w.draining or (w.ready and w.load >= w.slots) for w in workers):
+        if len(pending) > sum(w.slots for w in workers) and all(
+                w.draining or (w.ready and w.load >= w.slots) for w in workers):
             self._fill(workers, pending, lambda w: w.slots + prefetch(w.slots))
 
     @staticmethod

@@ -146,3 +146,19 @@ def test_keys_fill_free_slots_everywhere_before_any_worker_holds_extra(
                                                                    "slow")))
     runner.run(config, limit=2, progress=False, factory=FakeRunner)
     assert {r.worker for r in by_id(config.output_dir).values()} == {"local-0", "local-1"}
+
+
+def test_the_last_wave_never_waits_behind_a_busy_worker(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # Two one-slot workers, a 1 s episode then three quick ones. Had the slow episode's
+    # worker held one of the quick keys, that key would wait a second while the other
+    # worker sat idle.
+    raw = base_config(tmp_path, execution={"workers": 2, "in_flight": 2})
+    config = parse_config(raw)
+    plan = plan_episodes(config)[:4]
+    monkeypatch.setenv(BEHAVIOUR_VAR, behaviour_env({plan[0].id: "slow"}))
+    runner.run(config, limit=4, progress=False, factory=FakeRunner)
+    workers = {id_: r.worker for id_, r in by_id(config.output_dir).items()}
+    slow_worker = workers.pop(plan[0].id)
+    assert slow_worker not in workers.values(), workers
