@@ -147,7 +147,7 @@ class _Watch:
 
 
 def measure(api_base: str, provider_pid: int, backend: str, in_flight: int, workers: int,
-            latency_s: float, directory: Path, waves: int = 4) -> LLMBench:
+            latency_s: float, directory: Path, waves: int) -> LLMBench:
     """One run of `waves * in_flight` one-call episodes (at least 8) at `in_flight`."""
     episodes = max(8, waves * in_flight)
     config = parse_config({
@@ -182,7 +182,7 @@ def measure(api_base: str, provider_pid: int, backend: str, in_flight: int, work
 
 
 def bench(levels: list[int], workers: int, latency_s: float,
-          backends: tuple[str, ...] = BACKENDS) -> list[LLMBench]:
+          backends: tuple[str, ...], waves: int) -> list[LLMBench]:
     """Every level for every backend of `backends`, in the order of `BACKENDS`."""
     results = []
     with fake_provider(latency_s) as api_base, \
@@ -191,7 +191,7 @@ def bench(levels: list[int], workers: int, latency_s: float,
         for backend in (b for b in BACKENDS if b in backends):
             for level in levels:
                 results.append(measure(api_base, provider_pid, backend, level, workers,
-                                       latency_s, Path(tmp) / f"{backend}{level}"))
+                                       latency_s, Path(tmp) / f"{backend}{level}", waves))
     return results
 
 

@@ -112,6 +112,11 @@ def llm(
         list[int] | None, typer.Option("--in-flight", min=1, help="Levels to run (repeatable).")
     ] = None,
     workers: Annotated[int, typer.Option(min=1, help="Simulator processes.")] = 2,
+    # The first wave starts at once and, at 64 in flight, finishes spread over about a
+    # second (its resets queue on the workers): over 4 waves that moved the figure by
+    # several hundredths from one run to the next.
+    waves: Annotated[int, typer.Option(
+        min=2, help="Episodes per level, in waves of in-flight episodes (at least 8).")] = 10,
     backend: Annotated[
         list[Backend] | None,
         typer.Option("--backend", help="Backends to measure (repeatable); default: both."),
@@ -122,7 +127,7 @@ def llm(
 
     levels = in_flight or [1, 16, 64]
     backends = tuple(b.value for b in backend or list(Backend))
-    results = bench(levels, workers, latency, backends)
+    results = bench(levels, workers, latency, backends, waves)
     for name in dict.fromkeys(r.backend for r in results):
         table = Table(title=f"{name} backend: one-call cot episodes, fake provider at "
                             f"{latency:g} s latency, {workers} workers")

@@ -48,12 +48,13 @@ def test_the_fake_provider_answers_after_its_latency_not_later() -> None:
 @pytest.mark.timeout(600)
 def test_bench_llm_prints_throughput_against_the_ideal() -> None:
     result = CliRunner().invoke(
-        app, ["bench", "llm", "--latency", "0.2", "--in-flight", "4", "--backend", "openai"],
+        app, ["bench", "llm", "--latency", "0.2", "--in-flight", "4", "--waves", "3",
+              "--backend", "openai"],
         env={"COLUMNS": "160"})
     assert result.exit_code == 0, result.output
     row = re.search(r"│\s+4\s+│\s+(\d+)\s+│\s+([\d.]+)\s+│\s+20\.00\s+│\s+([\d.]+)\s+│",
                     result.output)
     assert row, result.output  # in flight 4 at 0.2 s: an ideal of 20 episodes/s
     episodes, per_s, ratio = int(row[1]), float(row[2]), float(row[3])
-    assert episodes == 16 and per_s > 0 and ratio == pytest.approx(per_s / 20, abs=0.01)
+    assert episodes == 12 and per_s > 0 and ratio == pytest.approx(per_s / 20, abs=0.01)
     assert "litellm backend" not in result.output
