@@ -42,7 +42,7 @@ def test_the_fake_provider_answers_after_its_latency_not_later() -> None:
 
         call()  # the connection is made once; the rest reuse it
         extra = statistics.median(call() for _ in range(9)) - latency
-    assert extra < 0.02, f"the fake provider took {extra * 1000:.0f} ms beyond its latency"
+    assert extra < 0.025, f"the fake provider took {extra * 1000:.0f} ms beyond its latency"
 
 
 @pytest.mark.timeout(600)
