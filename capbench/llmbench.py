@@ -15,13 +15,16 @@ Figures:
 - peak resident memory of all capbench processes together (the runner and its workers;
   not the fake provider), sampled every 0.25 s from /proc;
 - CPU seconds per episode of those processes: with C cores, C ÷ that is the ceiling the
-  CPU puts on episodes/s, whatever the latency.
+  CPU puts on episodes/s, whatever the latency;
+- the time the fake provider takes to answer one call, measured before the runs: the
+  ideal holds only if that is the set latency.
 """
 
 from __future__ import annotations
 
 import contextlib
 import os
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -63,6 +66,30 @@ class LLMBench:
     @property
     def cpu_per_episode_s(self) -> float:
         return self.cpu_s / max(self.episodes, 1)
+
+
+@dataclass(frozen=True)
+class LLMBenchRun:
+    """Every measured level, and how long the fake provider itself took to answer (the
+    median of a few calls before the runs): the ideal assumes it adds nothing."""
+
+    provider_s: float
+    results: list[LLMBench]
+
+
+def provider_answer_s(api_base: str, calls: int = 3) -> float:
+    """The median time of `calls` sequential chat completions on one kept-alive connection."""
+    import httpx
+
+    body = {"model": "bench-probe", "messages": [{"role": "user", "content": "x" * 2000}]}
+    times = []
+    with httpx.Client() as client:
+        client.get(f"{api_base}/models")  # the connection is made outside the timed calls
+        for _ in range(calls):
+            started = time.monotonic()
+            client.post(f"{api_base}/chat/completions", json=body).raise_for_status()
+            times.append(time.monotonic() - started)
+    return statistics.median(times)
 
 
 @contextlib.contextmanager
@@ -182,17 +209,18 @@ def measure(api_base: str, provider_pid: int, backend: str, in_flight: int, work
 
 
 def bench(levels: list[int], workers: int, latency_s: float,
-          backends: tuple[str, ...], waves: int) -> list[LLMBench]:
+          backends: tuple[str, ...], waves: int) -> LLMBenchRun:
     """Every level for every backend of `backends`, in the order of `BACKENDS`."""
     results = []
     with fake_provider(latency_s) as api_base, \
             tempfile.TemporaryDirectory(prefix="capbench-bench-llm-") as tmp:
+        provider_s = provider_answer_s(api_base)
         provider_pid = _provider_pid()
         for backend in (b for b in BACKENDS if b in backends):
             for level in levels:
                 results.append(measure(api_base, provider_pid, backend, level, workers,
                                        latency_s, Path(tmp) / f"{backend}{level}", waves))
-    return results
+    return LLMBenchRun(provider_s=provider_s, results=results)
 
 
 def _provider_pid() -> int:

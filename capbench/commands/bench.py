@@ -127,7 +127,8 @@ def llm(
 
     levels = in_flight or [1, 16, 64]
     backends = tuple(b.value for b in backend or list(Backend))
-    results = bench(levels, workers, latency, backends, waves)
+    measured = bench(levels, workers, latency, backends, waves)
+    results = measured.results
     for name in dict.fromkeys(r.backend for r in results):
         table = Table(title=f"{name} backend: one-call cot episodes, fake provider at "
                             f"{latency:g} s latency, {workers} workers")
@@ -148,3 +149,6 @@ def llm(
         f"seconds per episode (with {os.cpu_count()} cores the CPU caps ep/s near "
         "cores / CPU s/ep). The openai runs come first, before litellm is imported here.",
         highlight=False)
+    console.print(f"The fake provider answered a call in {measured.provider_s:.3f} s "
+                  f"(median of 3, before the runs; its set latency is {latency:g} s).",
+                  highlight=False)

@@ -4,15 +4,12 @@
 from __future__ import annotations
 
 import re
-import statistics
-import time
 
-import httpx
 import pytest
 from typer.testing import CliRunner
 
 from capbench.cli import app
-from capbench.llmbench import fake_provider
+from capbench.llmbench import fake_provider, provider_answer_s
 
 
 @pytest.mark.slow
@@ -31,17 +28,8 @@ def test_the_fake_provider_answers_after_its_latency_not_later() -> None:
     own. With Nagle's algorithm on its sockets, every answer on a kept-alive connection
     waited about 40 ms more for the client's delayed ACK."""
     latency = 0.05
-    with fake_provider(latency) as api_base, httpx.Client() as client:
-        def call() -> float:
-            started = time.monotonic()
-            answer = client.post(f"{api_base}/chat/completions",
-                                 json={"model": "m", "messages": [{"role": "user",
-                                                                   "content": "x" * 4000}]})
-            assert answer.status_code == 200
-            return time.monotonic() - started
-
-        call()  # the connection is made once; the rest reuse it
-        extra = statistics.median(call() for _ in range(9)) - latency
+    with fake_provider(latency) as api_base:
+        extra = provider_answer_s(api_base, calls=9) - latency
     assert extra < 0.025, f"the fake provider took {extra * 1000:.0f} ms beyond its latency"
 
 
@@ -58,3 +46,5 @@ def test_bench_llm_prints_throughput_against_the_ideal() -> None:
     episodes, per_s, ratio = int(row[1]), float(row[2]), float(row[3])
     assert episodes == 12 and per_s > 0 and ratio == pytest.approx(per_s / 20, abs=0.01)
     assert "litellm backend" not in result.output
+    answered = re.search(r"answered a call in ([\d.]+) s", result.output)
+    assert answered and 0.2 <= float(answered[1]) < 0.225, result.output
