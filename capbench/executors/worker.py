@@ -179,7 +179,7 @@ def main(fd: int, parent_pid: int) -> None:
             os._exit(0)
         if message is None:
             break
-        if isinstance(message, str) and message == DRAIN:
+        if message == DRAIN:
             worker.discard_held()
             continue
         worker.keys.put(message)

@@ -134,18 +134,25 @@ def test_slots_add_up_to_the_episodes_in_flight() -> None:
             assert max(counts) - min(counts) <= 1
 
 
+def _workers_on_two_one_slot_workers(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, episodes: int, slow: int
+) -> tuple[list[str], dict[str, str | None]]:
+    """Run the first `episodes` of a plan on two one-slot workers, the first `slow` of
+    them 1 s long; the episode ids in plan order, and the worker each one ran on."""
+    config = parse_config(base_config(tmp_path, execution={"workers": 2, "in_flight": 2}))
+    ids = [ep.id for ep in plan_episodes(config)[:episodes]]
+    monkeypatch.setenv(BEHAVIOUR_VAR, behaviour_env(dict.fromkeys(ids[:slow], "slow")))
+    runner.run(config, limit=episodes, progress=False, factory=FakeRunner)
+    return ids, {id_: r.worker for id_, r in by_id(config.output_dir).items()}
+
+
 def test_keys_fill_free_slots_everywhere_before_any_worker_holds_extra(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     # Two 1 s episodes, two one-slot workers: holding the second key on the first worker
     # (its one extra) would run them one after the other.
-    raw = base_config(tmp_path, execution={"workers": 2, "in_flight": 2})
-    config = parse_config(raw)
-    plan = plan_episodes(config)[:2]
-    monkeypatch.setenv(BEHAVIOUR_VAR, behaviour_env(dict.fromkeys((ep.id for ep in plan),
-                                                                   "slow")))
-    runner.run(config, limit=2, progress=False, factory=FakeRunner)
-    assert {r.worker for r in by_id(config.output_dir).values()} == {"local-0", "local-1"}
+    _, workers = _workers_on_two_one_slot_workers(tmp_path, monkeypatch, episodes=2, slow=2)
+    assert set(workers.values()) == {"local-0", "local-1"}
 
 
 def test_the_last_wave_never_waits_behind_a_busy_worker(
@@ -154,11 +161,6 @@ def test_the_last_wave_never_waits_behind_a_busy_worker(
     # Two one-slot workers, a 1 s episode then three quick ones. Had the slow episode's
     # worker held one of the quick keys, that key would wait a second while the other
     # worker sat idle.
-    raw = base_config(tmp_path, execution={"workers": 2, "in_flight": 2})
-    config = parse_config(raw)
-    plan = plan_episodes(config)[:4]
-    monkeypatch.setenv(BEHAVIOUR_VAR, behaviour_env({plan[0].id: "slow"}))
-    runner.run(config, limit=4, progress=False, factory=FakeRunner)
-    workers = {id_: r.worker for id_, r in by_id(config.output_dir).items()}
-    slow_worker = workers.pop(plan[0].id)
+    ids, workers = _workers_on_two_one_slot_workers(tmp_path, monkeypatch, episodes=4, slow=1)
+    slow_worker = workers.pop(ids[0])
     assert slow_worker not in workers.values(), workers
