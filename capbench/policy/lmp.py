@@ -38,6 +38,7 @@ from capbench.observe import TraceLog
 from capbench.policy.answers import continuation_code
 from capbench.policy.base import PolicyResult, PolicyStatus, llm_call_event
 from capbench.policy.code_process import CodeRunner, open_code
+from capbench.policy.modeltext import ModelTextError, parse_python
 from capbench.policy.sandbox import ExecResult
 from capbench.record import TraceEvent, TraceKind
 
@@ -331,11 +332,12 @@ class _CallSites(ast.NodeVisitor):
 def undefined_calls(code: str, known: Callable[[str], bool]) -> list[tuple[str, str]]:
     """(name, signature) of every function `code` calls that neither it nor `known` defines.
 
-    Code that does not parse has none: the sandbox will report its syntax error.
+    Code that cannot be read has none: the sandbox will report why (a syntax error, or
+    code too large or too deep, `modeltext`), when it is run.
     """
     try:
-        tree = ast.parse(code)
-    except SyntaxError:
+        tree = parse_python(code)
+    except ModelTextError:
         return []
     sites = _CallSites()
     sites.visit(tree)
@@ -384,8 +386,8 @@ class FunctionGenerator:
 def _body_of(source: str, name: str) -> str:
     """The body of function `name` in `source` (where its own callees are found)."""
     try:
-        tree = ast.parse(source)
-    except SyntaxError:
+        tree = parse_python(source)
+    except ModelTextError:
         return ""
     for node in tree.body:
         if isinstance(node, ast.FunctionDef) and node.name == name:

@@ -36,6 +36,7 @@ from capbench.policy import swarm
 from capbench.policy.answers import clean_code
 from capbench.policy.base import Exchange, PolicyResult, history_messages
 from capbench.policy.lmp import Session, load_prompt, open_session, role_header
+from capbench.policy.modeltext import ModelTextError, parse_python
 from capbench.policy.sandbox import ExecResult, check_code
 from capbench.policy.swarm import Agent, ContextVariables, Function, Result
 
@@ -215,9 +216,10 @@ class _Chain:
         shown = []
         for name, expr in entries.items():
             try:
-                ast.parse(str(expr), mode="eval")
-            except SyntaxError as exc:
-                return Result(f"error: {name!r}: {expr!r} is not a Python expression ({exc})")
+                parse_python(str(expr), mode="eval")
+            except ModelTextError as exc:
+                return Result(f"error: {_capped(repr(name))}: {_capped(repr(expr))} is not a "
+                              f"Python expression ({exc})")
             perception = [k for k in self.session.code.functions if k not in _ACTIONS]
             result = self.session.run_code(agent, f"ret_val = {expr}\n", names=perception,
                                            returns=("ret_val",))
@@ -240,10 +242,10 @@ class _Chain:
     def define_helper(self, ctx: ContextVariables, name: str, code: str) -> Result:
         source = clean_code(str(code))
         try:
-            tree = ast.parse(source)
+            tree = parse_python(source)
             check_code(source)
-        except (SyntaxError, SandboxRejection) as exc:
-            return Result(f"error: helper {name!r} is not valid code: {exc}")
+        except (ModelTextError, SandboxRejection) as exc:
+            return Result(f"error: helper {_capped(repr(name))} is not valid code: {exc}")
         if not any(isinstance(n, ast.FunctionDef) and n.name == name for n in tree.body):
             return Result(f"error: the code does not define a function named {name!r}")
         helpers = {**ctx.get("helper_functions", {}), str(name): source}

@@ -29,6 +29,7 @@ import numpy
 
 from capbench.errors import SandboxRejection
 from capbench.limits import TimeLimit, TimeLimitExceeded
+from capbench.policy.modeltext import ModelTextError, parse_python
 from capbench.policy.safe_numpy import IO_AND_MEMORY_NAMES, SAFE_NP
 
 if TYPE_CHECKING:
@@ -36,7 +37,6 @@ if TYPE_CHECKING:
 
 # Frames of generated code are recognised by this filename (line numbers, time limit).
 SANDBOX_FILENAME = "<generated code>"
-MAX_CODE_CHARS = 100_000
 MAX_OUTPUT_CHARS = 20_000
 MAX_ERROR_CHARS = 500
 MAX_REPORTED_PROBLEMS = 5
@@ -100,22 +100,23 @@ def check_code(code: str) -> None:
 
 
 def _compile(code: str) -> CodeType:
-    if len(code) > MAX_CODE_CHARS:
-        raise SandboxRejection(f"the code is {len(code)} characters long; at most "
-                               f"{MAX_CODE_CHARS} are accepted")
+    """The checked code object; size and depth are bounded by `modeltext.parse_python`."""
     try:
-        tree = ast.parse(code, filename=SANDBOX_FILENAME)
-        problems = _problems(tree)
-        if problems:
-            raise SandboxRejection(_summary(problems))
+        tree = parse_python(code, filename=SANDBOX_FILENAME)
+    except ModelTextError as exc:
+        if exc.limit:
+            raise SandboxRejection(exc.reason) from None
+        raise SandboxSyntaxError(exc.reason) from None
+    problems = _problems(tree)
+    if problems:
+        raise SandboxRejection(_summary(problems))
+    try:
         return compile(_BareExceptRewriter().visit(tree), SANDBOX_FILENAME, "exec")
-    except SyntaxError as exc:
+    except SyntaxError as exc:  # what only the compiler checks (`return` outside a function)
         line = f" (line {exc.lineno})" if exc.lineno else ""
         raise SandboxSyntaxError(f"SyntaxError: {exc.msg}{line}") from None
-    except ValueError as exc:  # e.g. null bytes in the source
-        raise SandboxSyntaxError(f"SyntaxError: {exc}") from None
-    except (RecursionError, MemoryError):
-        raise SandboxRejection("the code is nested too deeply to check") from None
+    except (RecursionError, MemoryError):  # the depth bound makes this the compiler's limit
+        raise SandboxRejection("the code is too complex to compile") from None
 
 
 Problem = tuple[int, str]

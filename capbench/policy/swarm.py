@@ -24,6 +24,13 @@ from typing import Any
 from capbench.llm.base import ToolCall
 from capbench.policy.answers import clean_code, json_object_text, split_last_fenced_block
 from capbench.policy.lmp import Session
+from capbench.policy.modeltext import (
+    ModelTextError,
+    decode_json_at,
+    literal,
+    loads_json,
+    parse_python,
+)
 
 ContextVariables = dict[str, Any]
 TextHandler = Callable[["Agent", str, ContextVariables], "Result | None"]
@@ -71,9 +78,9 @@ def call_function(session: Session, agent: Agent, name: str, arguments: str,
         known = ", ".join(f.name for f in agent.functions)
         return Result(f"error: {agent.name} has no function {name!r}; it has: {known}")
     try:
-        args = json.loads(arguments or "{}")
-    except json.JSONDecodeError as exc:
-        return Result(f"error: the arguments of {name} are not JSON ({exc})")
+        args = loads_json(arguments or "{}", f"the arguments of {name}")
+    except ModelTextError as exc:
+        return Result(f"error: {exc}")
     if not isinstance(args, dict):
         return Result(f"error: the arguments of {name} must be a JSON object")
     try:
@@ -153,13 +160,14 @@ def tool_calls_in_text(answer: str, agent: Agent) -> list[ToolCall]:
     """Tool calls a model wrote as text, `{"name": ..., "arguments": {...}}` (bare, fenced
     or in `<tool_call>` tags), for functions `agent` has: the form chat templates teach,
     when the server does not turn it into a tool call."""
-    decoder = json.JSONDecoder()
     found: list[ToolCall] = []
     at = answer.find("{")
     while at >= 0:
         try:
-            value, end = decoder.raw_decode(answer, at)
-        except json.JSONDecodeError:
+            value, end = decode_json_at(answer, at)
+        except ModelTextError as exc:
+            if exc.limit:
+                return []  # too long, or a value too deep, to read calls out of
             at = answer.find("{", at + 1)
             continue
         arguments = value.get("arguments") if isinstance(value, dict) else None
@@ -176,10 +184,10 @@ def tool_calls_in_text(answer: str, agent: Agent) -> list[ToolCall]:
 def _object_in(answer: str) -> dict[str, Any] | None:
     """The mapping a free-text answer holds, written as JSON or as a Python dict literal."""
     text = json_object_text(answer)
-    for parse in (json.loads, ast.literal_eval):
+    for parse in (loads_json, literal):
         try:
             value = parse(text)
-        except (ValueError, SyntaxError, TypeError, MemoryError, RecursionError):
+        except ModelTextError:
             continue
         if isinstance(value, dict):
             return value
@@ -192,8 +200,8 @@ def _code_in(answer: str) -> str | None:
     split = split_last_fenced_block(answer)
     code = clean_code(split[1] if split is not None else answer)
     try:
-        tree = ast.parse(code)
-    except SyntaxError:
+        tree = parse_python(code)
+    except ModelTextError:
         return code if split is not None and code.strip() else None
     return code if any(isinstance(node, ast.Call) for node in ast.walk(tree)) else None
 

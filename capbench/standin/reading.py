@@ -7,11 +7,11 @@ Every capbench system message starts with `Role: <strategy>/<part>` (see
 
 from __future__ import annotations
 
-import ast
 import re
 from typing import Any
 
 from capbench.llm.base import LLMRequest
+from capbench.policy.modeltext import ModelTextError, literal
 
 _ROLE = re.compile(r"^Role: (\w+)/(\w+)", re.MULTILINE)
 _OBJECTS = re.compile(r"^objects = (\[.*\])\s*$", re.MULTILINE)
@@ -48,10 +48,10 @@ def objects(prompt: str) -> list[str]:
     if not found:
         return []
     try:
-        names = ast.literal_eval(found[-1])
-    except (ValueError, SyntaxError):
+        names = literal(found[-1], "the objects line")
+    except ModelTextError:
         return []
-    return [str(n) for n in names]
+    return [str(n) for n in names] if isinstance(names, list) else []
 
 
 def last_query(prompt: str) -> str:
