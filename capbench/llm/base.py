@@ -13,15 +13,32 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal, Protocol, runtime_checkable
 
-from pydantic import BaseModel, Field
+from pydantic import BaseModel, Field, field_validator
+
+
+def valid_text(text: str) -> str:
+    """`text` as valid Unicode: a lone surrogate (JSON lets a server send one as `\\ud800`)
+    becomes the visible escape `\\ud800`, so the answer can be written as UTF-8 (records,
+    cassettes) and keeps what the provider sent."""
+    try:
+        text.encode("utf-8")
+    except UnicodeEncodeError:
+        return text.encode("utf-8", "backslashreplace").decode("utf-8")
+    return text
 
 
 class ToolCall(BaseModel):
-    """A function call the model asked for; `arguments` is the raw JSON string."""
+    """A function call the model asked for; `arguments` is the raw JSON string (which
+    may not be JSON at all: the policy reads it, and says so)."""
 
     id: str
     name: str
     arguments: str = "{}"
+
+    @field_validator("id", "name", "arguments")
+    @classmethod
+    def _valid(cls, value: str) -> str:
+        return valid_text(value)
 
 
 class Usage(BaseModel):
@@ -60,6 +77,16 @@ class LLMResponse(BaseModel):
     cost_usd: float | None = Field(default=None, description="None when the cost is unknown.")
     latency_s: float = 0.0
     replayed: bool = Field(default=False, description="True when answered from a cassette.")
+    unusable: str | None = Field(
+        default=None,
+        description="Why the model's answer cannot be used (an empty or malformed choice, a "
+        "tool call the backend cannot convert); `content` then holds the answer as the "
+        "provider sent it. The policy's failure, never an llm_error.")
+
+    @field_validator("content")
+    @classmethod
+    def _valid(cls, value: str | None) -> str | None:
+        return None if value is None else valid_text(value)
 
 
 @dataclass(frozen=True)

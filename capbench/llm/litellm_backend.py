@@ -17,6 +17,7 @@ import os
 import re
 import threading
 import time
+from dataclasses import dataclass
 from types import ModuleType
 from typing import Any
 
@@ -36,6 +37,11 @@ _QUIET_LOGGERS = (
 # litellm prefixes provider messages with its class names: "litellm.RateLimitError:
 # RateLimitError: OpenAIException - <the provider's words>".
 _LITELLM_PREFIX = re.compile(r"^litellm\.\w+:\s*(?:\w+:\s*)?(?:\w+(?:Exception|Error)\s*-\s*)?")
+
+# How litellm says it received a chat completion it cannot convert.
+_UNCONVERTED_MARKERS = ("Invalid response object", "provider returned 'choices' that is not")
+_RECEIVED = re.compile(r"received_args=\{'response_object': (.*?), 'model_response_object':",
+                       re.DOTALL)
 
 _litellm: ModuleType | None = None
 _import_lock = threading.Lock()
@@ -64,6 +70,40 @@ def _import() -> ModuleType:
             logging.getLogger(name).setLevel(logging.ERROR)
         _litellm = litellm
     return _litellm
+
+
+@dataclass(frozen=True)
+class Unconverted:
+    """An answer litellm received but could not convert into its response object (a tool
+    call whose arguments are a list, a choice without a message): as the provider sent it,
+    in litellm's rendering, with the token counts it carried."""
+
+    answer: str
+    error: str
+    prompt_tokens: int = 0
+    completion_tokens: int = 0
+
+
+def unconverted_answer(exc: Exception) -> Unconverted | None:
+    """The answer inside litellm's "Invalid response object" error, if `exc` is one.
+
+    litellm raises it (as an HTTP 500) when the provider's body was a chat completion it
+    could not convert, and quotes the body after `received_args=`; a body that was not a
+    chat completion at all fails elsewhere, and stays the provider's fault.
+    """
+    text = str(exc)
+    if not any(marker in text for marker in _UNCONVERTED_MARKERS):
+        return None
+    quoted = _RECEIVED.search(text)
+    answer = quoted.group(1) if quoted else text
+    if "'choices'" not in answer:
+        return None
+    lines = [line.strip() for line in text.split("received_args=")[0].splitlines()
+             if line.strip()]
+    tokens = {name: int(found.group(1)) for name in ("prompt_tokens", "completion_tokens")
+              if (found := re.search(rf"'{name}': (\d+)", answer))}
+    return Unconverted(answer=answer, error=lines[-1] if lines else "an invalid response",
+                       **tokens)
 
 
 def classify(exc: Exception) -> Failure:
@@ -144,12 +184,28 @@ class LiteLLMBackend(RetryingBackend):
 
         def attempt() -> Any:
             with self.cap.hold(request.model):
-                return litellm.completion(**kwargs)
+                try:
+                    return litellm.completion(**kwargs)
+                except Exception as exc:
+                    unconverted = unconverted_answer(exc)
+                    if unconverted is None:
+                        raise
+                    return unconverted  # the model's answer: not retried, not an llm_error
 
         what = f"model {request.model!r}" + (f" at {request.api_base}" if request.api_base else "")
         started = time.monotonic()
         raw = call_with_retries(attempt, policy=self.policy, classify=classify, what=what)
+        if isinstance(raw, Unconverted):
+            return self._unusable(request, raw, time.monotonic() - started)
         return self._translate(litellm, request, raw, time.monotonic() - started, what)
+
+    def _unusable(self, request: LLMRequest, raw: Unconverted, latency_s: float) -> LLMResponse:
+        usage = Usage(prompt_tokens=raw.prompt_tokens, completion_tokens=raw.completion_tokens)
+        return LLMResponse(
+            content=raw.answer, model=request.model, usage=usage, latency_s=latency_s,
+            cost_usd=configured_cost(self.prices, usage.prompt_tokens, usage.completion_tokens,
+                                     request.model, request.model),
+            unusable=f"litellm could not convert it ({raw.error})")
 
     def _kwargs(self, litellm: ModuleType, request: LLMRequest) -> dict[str, Any]:
         kwargs: dict[str, Any] = {
@@ -181,7 +237,8 @@ class LiteLLMBackend(RetryingBackend):
         self, litellm: ModuleType, request: LLMRequest, raw: Any, latency_s: float, what: str
     ) -> LLMResponse:
         if not raw.choices:
-            raise LLMError(f"{what} returned no choices")
+            return LLMResponse(content="[]", model=raw.model or request.model,
+                               unusable="the answer has no choices", latency_s=latency_s)
         choice = raw.choices[0]
         message = choice.message
         tool_calls = [

@@ -90,6 +90,8 @@ class _Completion(BaseModel):
     model: str | None = None
     choices: list[_Choice] | None = None
     usage: _Usage | None = None
+    invalid: str | None = None  # set by `read_completion`: why the choices did not validate
+    raw_choices: str | None = None  # ... and what they were
 
 
 def _first(exc: ValidationError) -> str:
@@ -248,33 +250,96 @@ class OpenAICompatibleBackend(RetryingBackend):
     def _translate(
         self, request: LLMRequest, response: httpx.Response, latency_s: float, what: str
     ) -> LLMResponse:
+        raw = read_completion(response, what)
+        answered_by = raw.model or request.model
+        usage = Usage(prompt_tokens=(raw.usage or _Usage()).prompt_tokens or 0,
+                      completion_tokens=(raw.usage or _Usage()).completion_tokens or 0)
+        cost = configured_cost(self.prices, usage.prompt_tokens, usage.completion_tokens,
+                               request.model, answered_by)
         try:
-            raw = _Completion.model_validate_json(response.content)
-        except ValidationError as exc:  # the body is the server's: it may echo a secret
-            raise LLMError(redact(
-                f"{what} answered with something that is not a chat completion "
-                f"({exc.error_count()} problem(s), first: {_first(exc)}): "
-                f"{response.text[:_SERVER_MESSAGE_CHARS]!r}")) from None
-        if not raw.choices:
-            raise LLMError(f"{what} returned no choices")
-        choice = raw.choices[0]
-        message = choice.message or _Message()
+            content, tool_calls, finish_reason = _answer(raw)
+        except _UnusableAnswer as exc:
+            return LLMResponse(content=exc.answer, model=answered_by, usage=usage,
+                               cost_usd=cost, latency_s=latency_s, unusable=exc.reason)
+        return LLMResponse(content=content, tool_calls=tool_calls, finish_reason=finish_reason,
+                           model=answered_by, usage=usage, cost_usd=cost, latency_s=latency_s)
+
+
+class _UnusableAnswer(Exception):
+    """The model's answer, as sent, and why it cannot be used."""
+
+    def __init__(self, reason: str, answer: str) -> None:
+        super().__init__(reason)
+        self.reason = reason
+        self.answer = answer
+
+
+def read_completion(response: httpx.Response, what: str) -> _Completion:
+    """The chat completion in a 2xx body. A body with `choices` that do not validate is the
+    model's answer (`_Completion` with `invalid` set); anything else is the server's fault.
+
+    pydantic reads the body in one pass; only a body it refuses is read again with the
+    standard library, which also takes what pydantic's parser refuses in a string (a lone
+    surrogate escape).
+    """
+    try:
+        completion = _Completion.model_validate_json(response.content)
+    except ValidationError as exc:
+        problem = exc
+    else:
+        if "choices" not in completion.model_fields_set:
+            raise LLMError(f"{what} returned no choices (the body has no `choices`)")
+        return completion
+    try:
+        body = json.loads(response.content)
+    except (ValueError, RecursionError, MemoryError):
+        body = None
+    if isinstance(body, dict) and "choices" in body:
+        try:
+            return _Completion.model_validate(body)
+        except ValidationError as exc:
+            problem = exc
+        usage = body.get("usage")
+        try:
+            counted = _Usage.model_validate(usage if isinstance(usage, dict) else {})
+        except ValidationError:
+            counted = _Usage()
+        model = body.get("model")
+        return _Completion(model=model if isinstance(model, str) else None, usage=counted,
+                           invalid=_first(problem), raw_choices=_shown(body["choices"]))
+    # the body is the server's: it may echo a secret
+    raise LLMError(redact(
+        f"{what} answered with something that is not a chat completion "
+        f"({problem.error_count()} problem(s), first: {_first(problem)}): "
+        f"{response.text[:_SERVER_MESSAGE_CHARS]!r}")) from None
+
+
+def _shown(choices: Any) -> str:
+    """The choices as JSON text, as the record keeps an unusable answer."""
+    try:
+        return json.dumps(choices, ensure_ascii=False)
+    except (ValueError, TypeError, RecursionError):
+        return repr(choices)[:_SERVER_MESSAGE_CHARS]
+
+
+def _answer(raw: _Completion) -> tuple[str | None, list[ToolCall], str | None]:
+    """(content, tool calls, finish reason) of the first choice; `_UnusableAnswer` when the
+    model's answer has no usable choice."""
+    if raw.invalid is not None:
+        raise _UnusableAnswer(f"a malformed choice ({raw.invalid})", raw.raw_choices or "")
+    if not raw.choices:
+        raise _UnusableAnswer("the answer has no choices", "[]")
+    choice = raw.choices[0]
+    if choice.message is None:
+        raise _UnusableAnswer("the choice has no message", choice.model_dump_json())
+    try:
         tool_calls = [
             ToolCall(id=tc.id or f"call_{i}", name=(tc.function or _Function()).name or "",
                      arguments=(tc.function or _Function()).arguments_text())
-            for i, tc in enumerate(message.tool_calls or [])
+            for i, tc in enumerate(choice.message.tool_calls or [])
         ]
-        raw_usage = raw.usage or _Usage()
-        usage = Usage(prompt_tokens=raw_usage.prompt_tokens or 0,
-                      completion_tokens=raw_usage.completion_tokens or 0)
-        answered_by = raw.model or request.model
-        return LLMResponse(
-            content=message.content,
-            tool_calls=tool_calls,
-            finish_reason=choice.finish_reason,
-            model=answered_by,
-            usage=usage,
-            cost_usd=configured_cost(self.prices, usage.prompt_tokens, usage.completion_tokens,
-                                     request.model, answered_by),
-            latency_s=latency_s,
-        )
+    except (ValueError, TypeError, RecursionError):
+        raise _UnusableAnswer("a tool call's arguments could not be encoded as JSON",
+                              _shown([tc.model_dump() for tc in choice.message.tool_calls or []])
+                              ) from None
+    return choice.message.content, tool_calls, choice.finish_reason

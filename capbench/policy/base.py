@@ -105,4 +105,6 @@ def llm_call_event(call: CallLog) -> TraceEvent:
         "latency_s": response.latency_s,
         "replayed": response.replayed,
     }
+    if response.unusable is not None:
+        detail["unusable"] = response.unusable
     return TraceEvent(kind="llm_call", name=call.caller, detail=detail)

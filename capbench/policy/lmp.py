@@ -149,6 +149,8 @@ class Session:
             self.llm_error = self.llm_error or exc
             raise
         self.trace.append(llm_call_event(self.llm.calls[-1]))
+        if response.unusable is not None:
+            self._policy_fault(caller, f"the model's answer cannot be used: {response.unusable}")
         return response
 
     def _refused(self, caller: str, exc: LLMRequestRefused) -> None:
@@ -158,7 +160,12 @@ class Session:
         if not any(event.kind == "llm_call" for event in self.trace):
             self.llm_error = self.llm_error or exc
             return
-        reason = f"the provider refused a request the policy's own output caused: {exc}"
+        self._policy_fault(caller,
+                           f"the provider refused a request the policy's own output caused: {exc}")
+
+    def _policy_fault(self, caller: str, reason: str) -> None:
+        """The policy's failure, counted even if running code catches it: raised into the
+        code as an `LMPFailure`, or ending the episode as a code error."""
         if self._running:
             failure = LMPFailure(caller, "code_error", reason)
             self.root_failure = self.root_failure or failure

@@ -229,10 +229,12 @@ def test_a_missing_key_without_api_base_names_the_variable(
 
 def test_a_body_that_is_not_a_completion_is_an_error(server: FakeOpenAI,
                                                      make_openai: Factory) -> None:
-    server.script = [Reply(body={"choices": "none"}), Reply(body={"object": "list"})]
-    with pytest.raises(LLMError, match="not a chat completion.*choices"):
-        make_openai().complete(ask(server), KEY)
+    """No `choices` at all is the server's fault; `choices` that are malformed are the
+    model's answer (tests/llm/test_llm_unusable.py)."""
+    server.script = [Reply(body={"object": "list"}), Reply(body={"model": 5})]
     with pytest.raises(LLMError, match="returned no choices"):
+        make_openai().complete(ask(server), KEY)
+    with pytest.raises(LLMError, match="not a chat completion"):
         make_openai().complete(ask(server), KEY)
 
 
