@@ -28,13 +28,14 @@ from __future__ import annotations
 import ast
 import json
 import re
+from itertools import accumulate
 from typing import Any, Literal, overload
 
 MAX_TEXT_CHARS = 100_000
 MAX_DEPTH = 50
 _JSON_STRING = re.compile(r'"(?:[^"\\]|\\.)*"', re.DOTALL)
 _NOT_BRACKET = re.compile(r"[^\[\]{}]+")
-_OPENERS = frozenset("[{")
+_STEP = {"[": 1, "{": 1, "]": -1, "}": -1}
 Mode = Literal["exec", "eval"]
 
 
@@ -91,17 +92,13 @@ def parse_python(text: str, *, mode: Mode = "exec", filename: str = "<model>") -
 
 
 def ast_depth(tree: ast.AST, stop: int = MAX_DEPTH) -> int:
-    """The depth of `tree`, counted without recursion; stops counting past `stop`."""
-    deepest = 0
-    stack = [(tree, 1)]
-    while stack:
-        node, depth = stack.pop()
-        if depth > deepest:
-            deepest = depth
-            if deepest > stop:
-                return deepest
-        stack.extend((child, depth + 1) for child in ast.iter_child_nodes(node))
-    return deepest
+    """The depth of `tree`, counted level by level without recursion; stops past `stop`."""
+    depth = 0
+    level = [tree]
+    while level and depth <= stop:
+        depth += 1
+        level = [child for node in level for child in ast.iter_child_nodes(node)]
+    return depth
 
 
 def value_depth(value: Any, stop: int = MAX_DEPTH) -> int:
@@ -122,16 +119,13 @@ def value_depth(value: Any, stop: int = MAX_DEPTH) -> int:
 
 def json_nesting(text: str) -> int:
     """How deeply the brackets of JSON text nest, outside its strings, as a JSON parser
-    would see them up to its first error."""
+    would see them up to its first error (which comes at the latest where more brackets
+    have closed than opened, so the running count is a sound bound)."""
     brackets = _NOT_BRACKET.sub("", _JSON_STRING.sub("", text))
     openers = brackets.count("[") + brackets.count("{")
     if openers <= MAX_DEPTH:
-        return openers  # an upper bound, and the common case: no scan needed
-    depth = deepest = 0
-    for bracket in brackets:
-        depth = depth + 1 if bracket in _OPENERS else max(depth - 1, 0)
-        deepest = max(deepest, depth)
-    return deepest
+        return openers  # an upper bound, and the common case: no count needed
+    return max(accumulate(_STEP[b] for b in brackets))
 
 
 def _refuse_constant(name: str) -> Any:

@@ -28,12 +28,14 @@ from capbench.standin import ScriptedBackend
 
 @dataclass(frozen=True)
 class Reply:
-    """One scripted reply: an HTTP status with a JSON body, optionally after a delay."""
+    """One scripted reply: an HTTP status with a JSON body (or `raw` bytes instead),
+    optionally after a delay."""
 
     status: int = 200
     body: dict[str, Any] = field(default_factory=lambda: chat_body())
     headers: dict[str, str] = field(default_factory=dict)
     delay_s: float = 0.0
+    raw: bytes | None = None
 
 
 @dataclass(frozen=True)
@@ -120,7 +122,7 @@ class FakeOpenAI:
                 reply = fake._next_reply(body)
                 if reply.delay_s:
                     time.sleep(reply.delay_s)
-                payload = json.dumps(reply.body).encode()
+                payload = json.dumps(reply.body).encode() if reply.raw is None else reply.raw
                 try:
                     self.send_response(reply.status)
                     self.send_header("Content-Type", "application/json")
