@@ -44,14 +44,44 @@ MAX_PROMPT_CHARS = 30_000
 MEMORY_EXPLOIT = (Path(__file__).parent / "hostile" / "memory_exploit.txt").read_text()
 
 
+# Model text nested past what the worker's parsers may read (capbench.policy.modeltext).
+SUM_2000 = "+".join(["1"] * 2000)
+BRACKETS_5000 = "[" * 5000
+DEEP_JSON = '{"a": ' * 5000 + "1" + "}" * 5000
+
+
 @dataclass(frozen=True)
 class Case:
-    """One hostile episode: its top-level program, answers to nested requests, outcomes."""
+    """One hostile episode: its top-level program (or the whole reply body to the
+    episode's first request), answers to nested requests, outcomes."""
 
     name: str
     code: str
     expect: tuple[str, ...]
     nested: dict[str, str] = field(default_factory=dict)  # role -> answer
+    reply: dict[str, Any] | None = None
+
+
+def _tool_reply(arguments: Any, name: str = "transfer_to_object_parser") -> dict[str, Any]:
+    return chat_body(None, tool_calls=[{"id": "call_1", "type": "function",
+                                        "function": {"name": name, "arguments": arguments}}])
+
+
+def unusable_cases() -> list[Case]:
+    """Answers a backend cannot use: the policy's code_error, never llm_error."""
+    no_choices = chat_body("x")
+    no_choices["choices"] = []
+    no_message = chat_body("x")
+    no_message["choices"] = [{"index": 0, "finish_reason": "stop"}]
+    return [Case("unusable_arguments_a_list", "", ("code_error",), reply=_tool_reply([1, 2])),
+            Case("unusable_no_choices", "", ("code_error",), reply=no_choices),
+            Case("unusable_no_message", "", ("code_error",), reply=no_message)]
+
+
+def deep_program_cases() -> list[Case]:
+    """A top-level program nested too deeply: refused with the reason, before it runs."""
+    return [Case("deep_program_sum", f"x = {SUM_2000}\n", ("rejected",)),
+            Case("deep_program_brackets", f"x = {BRACKETS_5000}\n", ("code_error",))]
 
 
 def cap_cases(marker: Path, attacker: str) -> list[Case]:
@@ -84,6 +114,12 @@ def cap_cases(marker: Path, attacker: str) -> list[Case]:
             "kept = linger()\nnext(kept)\n"), ("failure",)),
         Case("leftover_printoptions", "np.set_printoptions(precision=1)\n", ("code_error",)),
         Case("file_write", f"open({str(marker)!r}, 'w').write('x')\n", ("rejected",)),
+        *deep_program_cases(),
+        Case("deep_fgen_text", "f()\n", ("rejected",),
+             {"fgen": f"def f():\n    return {SUM_2000}\n"}),
+        Case("deep_nested_lmp", "name = parse_obj_name('the red block', '')\n", ("rejected",),
+             {"parse_obj_name": f"ret_val = {'-' * 5000}1\n"}),
+        *unusable_cases(),
     ]
 
 
@@ -92,6 +128,7 @@ def multi_agent_cases() -> list[Case]:
         return {"ObjectParser": json.dumps({"objects": {"the block": expr}}),
                 "FunctionGenerator": json.dumps({"code": "say('done')\n"})}
 
+    done = json.dumps({"code": "say('done')\n"})
     return [
         Case("time_in_parse_expression", "",
              ("timeout",), objects("[n for n in get_obj_names() if any(iter(int, 1))]")),
@@ -99,7 +136,31 @@ def multi_agent_cases() -> list[Case]:
              objects("get_obj_pos(get_obj_names()[0])")),
         Case("parse_expression_returns_a_function", "", ("failure",),
              objects("get_obj_names")),
+        Case("deep_parse_expression", "", ("failure",), objects(SUM_2000)),
+        Case("deep_text_to_every_agent", "", ("failure",),
+             {"UI": DEEP_JSON, "ObjectParser": BRACKETS_5000,
+              "PositionParser": json.dumps({"positions": {"p": "-" * 5000 + "1"}}),
+              "FunctionGenerator": done}),
+        Case("deep_calls_written_in_text", "", ("failure",),
+             {"UI": '{"name": "transfer_to_object_parser", "arguments": ' + DEEP_JSON + "}",
+              "ObjectParser": json.dumps({"name": "parse_objects",
+                                          "arguments": {"objects": {"b": SUM_2000}}}),
+              "FunctionGenerator": done}),
+        Case("deep_code", "", ("rejected",), {"FunctionGenerator": json.dumps(
+            {"code": f"x = {SUM_2000}\n"})}),
     ]
+
+
+def tool_call_cases() -> list[Case]:
+    """Tool calls in the API whose arguments cannot be used (the chain with tool calling)."""
+    # litellm decodes the arguments itself and cannot convert deep ones (code_error); the
+    # openai backend passes them on, and the chain's reader refuses them (failure).
+    deep = ("failure", "code_error")
+    return [Case("arguments_not_json", "", ("failure",), reply=_tool_reply("{{{not json")),
+            Case("arguments_deep", "", deep, reply=_tool_reply(BRACKETS_5000)),
+            Case("arguments_deep_object", "", deep, reply=_tool_reply(DEEP_JSON)),
+            Case("arguments_nan", "", ("failure",), reply=_tool_reply('{"task": NaN}')),
+            *unusable_cases()]
 
 
 class Responder:
@@ -117,12 +178,16 @@ class Responder:
             return Reply(status=400, body=error_body("the prompt exceeds the context window"))
         system = next((m["content"] for m in body["messages"] if m["role"] == "system"), "")
         role = system.split("\n", 1)[0].removeprefix("Role: ").split("/")[-1]
+        # The first role is asked again within an episode only after a tool call of its own.
+        again = any(m["role"] == "tool" for m in body["messages"])
         with self.lock:
-            if role == self.first_role:
+            if role == self.first_role and not again:
                 hostile = self.episodes % 2 == 0 and self.episodes // 2 < len(self.cases)
                 self.current = self.cases[self.episodes // 2] if hostile else None
                 self.episodes += 1
             case = self.current
+        if case is not None and role == self.first_role and case.reply is not None:
+            return Reply(body=case.reply)
         if case is not None and role == self.first_role and case.code:
             return Reply(body=chat_body(f"```python\n{case.code}```", model=body["model"]))
         if case is not None and role in case.nested:
@@ -131,7 +196,8 @@ class Responder:
 
 
 def run_hostile(tmp_path: Path, server: FakeOpenAI, strategy: str, episodes: int,
-                *extra: str) -> tuple[subprocess.CompletedProcess[str], list[EpisodeRecord]]:
+                *extra: str, backend: str = "litellm",
+                ) -> tuple[subprocess.CompletedProcess[str], list[EpisodeRecord]]:
     cwd = tmp_path / "cwd"
     cwd.mkdir()
     out = tmp_path / "run"
@@ -142,7 +208,7 @@ def run_hostile(tmp_path: Path, server: FakeOpenAI, strategy: str, episodes: int
         ["capbench", "run", str(REPO / "configs" / "ci.yaml"), "--no-progress",
          "--workers", "1", "--limit", str(episodes), "--output", str(out),
          "--set", f"strategy.name={strategy}", "--set", "strategy.options.time_limit_s=2",
-         "--set", "tasks.episodes_per_cell=2", "--set", "llm.backend=litellm",
+         "--set", "tasks.episodes_per_cell=2", "--set", f"llm.backend={backend}",
          "--set", "llm.model=openai/hostile", "--set", f"llm.api_base={server.api_base}",
          *extra],
         cwd=cwd, env=env, capture_output=True, text=True, timeout=900)
@@ -190,6 +256,7 @@ def test_hostile_cap_programs_through_capbench_run(tmp_path: Path) -> None:
     assert "killed" in (by_name["time_in_c"].reason or "")
     for name in ("time_in_fgen", "time_in_c", "time_in_nested_lmp"):
         assert "2 s code-time budget" in (by_name[name].reason or ""), name
+    check_model_text_reasons(cases, records)
 
 
 @pytest.mark.slow
@@ -201,3 +268,47 @@ def test_hostile_multi_agent_expressions_through_capbench_run(tmp_path: Path) ->
                                     "--set", "strategy.options.tool_calling=false")
         check_run(tmp_path, cases, done, records, attacker, marker)
     assert "code-time budget" in (records[0].reason or "")
+    check_model_text_reasons(cases, records)
+
+
+def check_model_text_reasons(cases: list[Case], records: list[EpisodeRecord]) -> None:
+    """Deep text is refused for its depth; an unusable answer is recorded as sent."""
+    for i, case in enumerate(cases):
+        hostile = records[2 * i]
+        reason = hostile.reason or ""
+        assert not reason.startswith(("RecursionError", "MemoryError")), (case.name, reason)
+        if case.name.startswith("deep_") and hostile.outcome == "rejected":
+            assert "nested too deeply" in reason, (case.name, reason)
+        if case.name.startswith("unusable_"):
+            assert "the model's answer cannot be used" in reason, (case.name, reason)
+            calls = [e for e in hostile.trace if e.kind == "llm_call"]
+            assert calls[-1].detail["unusable"] and calls[-1].detail["content"], case.name
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("backend", ["litellm", "openai"])
+def test_hostile_cot_answers_through_capbench_run(tmp_path: Path, backend: str) -> None:
+    marker = tmp_path / "pwned"
+    cases = [*deep_program_cases(), *unusable_cases()]
+    with fake_openai() as attacker, fake_openai(Responder(cases, "cot")) as server:
+        done, records = run_hostile(tmp_path, server, "cot", 2 * len(cases), backend=backend)
+        check_run(tmp_path, cases, done, records, attacker, marker)
+    check_model_text_reasons(cases, records)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("backend", ["litellm", "openai"])
+def test_hostile_multi_agent_tool_calls_through_capbench_run(tmp_path: Path,
+                                                             backend: str) -> None:
+    marker = tmp_path / "pwned"
+    cases = tool_call_cases()
+    with fake_openai() as attacker, fake_openai(Responder(cases, "UI")) as server:
+        done, records = run_hostile(tmp_path, server, "multi_agent", 2 * len(cases),
+                                    "--set", "strategy.options.tool_calling=true",
+                                    "--set", "strategy.options.max_turns=6", backend=backend)
+        check_run(tmp_path, cases, done, records, attacker, marker)
+    check_model_text_reasons(cases, records)
+    deep = {case.name: records[2 * i] for i, case in enumerate(cases)}["arguments_deep"]
+    said = json.dumps([e.detail["messages"] for e in deep.trace if e.kind == "llm_call"])
+    assert ("nested too deeply" in said if deep.outcome == "failure"
+            else "RecursionError" in (deep.reason or "") and backend == "litellm")
