@@ -7,7 +7,9 @@ the policy's doing and count as not successful unless `success`; `llm_error` and
 
 Version 2 made `success` strict (the goal holds and nothing else moved), kept the
 goal-only verdict as `lenient`, and added `failure_kind`, `error_type` and `repairs`.
-Version 1 records are upgraded as they are read (see `EpisodeRecord._upgrade`).
+Version 3 added `suite_version` and `physics_version` (capbench/versions.py); older
+records read as version 1 of both. Version 1 records are upgraded as they are read (see
+`EpisodeRecord._upgrade`).
 
 `unchecked` is only for `capbench try` / `chat`: the code ran to its end, but the
 instruction is not a suite episode, so no checker judges it; a benchmark run never has it.
@@ -21,10 +23,11 @@ from pydantic import BaseModel, Field, model_validator
 
 from capbench.scene import ObjectPose, ObjectSpec, SceneSpec, SceneState
 from capbench.tasks.grading import POLICY_STATUS_KINDS, FailureKind, error_type_of
+from capbench.versions import LEGACY_VERSION, PHYSICS_VERSION, SUITE_VERSION
 
-RECORD_VERSION = 2
+RECORD_VERSION = 3
 # Versions this capbench reads: older ones are upgraded on read.
-READABLE_VERSIONS: frozenset[int] = frozenset({1, 2})
+READABLE_VERSIONS: frozenset[int] = frozenset({1, 2, 3})
 
 Outcome = Literal[
     "success", "failure", "code_error", "rejected", "timeout", "llm_error", "infra_error",
@@ -113,6 +116,10 @@ class EpisodeRecord(BaseModel):
     template: str
     index: int
     seed: int = Field(description="The episode's own seed, derived from the suite seed.")
+    suite_version: int = Field(
+        default=SUITE_VERSION, description="The task suite's version (capbench/versions.py).")
+    physics_version: int = Field(
+        default=PHYSICS_VERSION, description="The physics' version (capbench/versions.py).")
     instruction: str
     scene: list[ObjectRecord]
     strategy: str
@@ -150,17 +157,23 @@ class EpisodeRecord(BaseModel):
     @model_validator(mode="before")
     @classmethod
     def _upgrade(cls, data: Any) -> Any:
-        """Read a version-1 record as version 2: its goal-only `success` becomes `lenient`.
+        """Read an older record as this version.
+
+        Before version 3 no record named its suite or physics: both are version 1.
+        A version-1 record is read as version 2 first: its goal-only `success` becomes `lenient`.
 
         Strict success is that and nothing `disturbed` (version 1 listed objects moved more
         than 3 cm, coarser than today's 1 cm). A failure kind follows from the outcome where
         it can: version 1 did not record which goal failed, so a plain `failure` stays
-        unclassified (None). The result says version 2, so writing it back (a resumed run)
+        unclassified (None). The result says version 3, so writing it back (a resumed run)
         does not upgrade it twice.
         """
-        if not isinstance(data, dict) or data.get("version") != 1:
+        if not isinstance(data, dict) or data.get("version") not in (1, 2):
             return data
-        data = {**data, "version": RECORD_VERSION}
+        legacy = {"suite_version": LEGACY_VERSION, "physics_version": LEGACY_VERSION}
+        if data.get("version") == 2:
+            return {**data, **legacy, "version": RECORD_VERSION}
+        data = {**data, **legacy, "version": RECORD_VERSION}
         lenient = bool(data.get("success"))
         disturbed = bool(data.get("disturbed"))
         data["lenient"] = lenient

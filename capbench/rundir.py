@@ -24,6 +24,7 @@ from pydantic import BaseModel, Field, ValidationError
 from capbench.contamination import Contamination
 from capbench.errors import RunError
 from capbench.record import READABLE_VERSIONS, RECORD_VERSION, EpisodeRecord
+from capbench.versions import LEGACY_VERSION
 
 EPISODES_FILE = "episodes.jsonl"
 CONFIG_FILE = "config.resolved.yaml"
@@ -52,6 +53,12 @@ class Manifest(BaseModel):
     error: str | None = Field(default=None, description="Why the run failed or stopped.")
     limit: int | None = Field(default=None, description="--limit of the latest invocation.")
     versions: dict[str, str | None] = Field(description="capbench, pybullet, litellm, python.")
+    suite_version: int = Field(
+        default=LEGACY_VERSION, description="The task suite's version (capbench/versions.py); "
+        "1 for a manifest written before the field existed.")
+    physics_version: int = Field(
+        default=LEGACY_VERSION, description="The physics' version (capbench/versions.py); "
+        "1 for a manifest written before the field existed.")
     git_commit: str | None = None
     git_dirty: bool | None = None
     command: list[str] = Field(default_factory=list)

@@ -35,6 +35,7 @@ from capbench.llm.gateway import GatewayPlan
 from capbench.policy.code_process import probe_layers
 from capbench.progress import Bar, progress_bar
 from capbench.provenance import git_state, versions
+from capbench.versions import PHYSICS_VERSION, SUITE_VERSION
 from capbench.record import OUTCOMES, RETRYABLE_OUTCOMES, EpisodeRecord, Outcome
 from capbench.rundir import CONFIG_FILE, EPISODES_FILE, MANIFEST_FILE, Manifest, RunStatus
 
@@ -156,6 +157,16 @@ def _prepare(
                 "(run -> now):\n  " + "\n  ".join(diff)
             )
     records = rundir.repair(episodes)
+    stale = sorted({(r.suite_version, r.physics_version) for r in records}
+                   - {(SUITE_VERSION, PHYSICS_VERSION)})
+    if stale:
+        raise RunError(
+            f"cannot resume {directory}: its episodes were recorded under suite version "
+            f"{stale[0][0]} and physics version {stale[0][1]}, and this capbench runs suite "
+            f"version {SUITE_VERSION} and physics version {PHYSICS_VERSION}, so its episodes "
+            "would not pair; start a new run with --output, or resume it with the capbench "
+            "that wrote it"
+        )
     if retry_errors:
         kept = [r for r in records if r.outcome not in RETRYABLE_OUTCOMES]
         if len(kept) < len(records):
@@ -187,6 +198,8 @@ def _start_manifest(
         resumed=resumed,
         limit=limit,
         versions=versions(packages),
+        suite_version=SUITE_VERSION,
+        physics_version=PHYSICS_VERSION,
         git_commit=commit,
         git_dirty=dirty,
         command=list(sys.argv),

@@ -143,7 +143,8 @@ def test_version_1_records_are_upgraded_on_read(tmp_path: Path) -> None:
             records[1].failure_kind) == ("failure", False, True, "collateral")
     assert records[2].failure_kind is None  # version 1 did not say which goal failed
     assert (records[3].failure_kind, records[3].error_type) == ("code_error", "NameError")
-    assert all(r.version == 2 for r in records.values())  # written back, read once more
+    assert all(r.version == 3 and (r.suite_version, r.physics_version) == (1, 1)
+               for r in records.values())  # written back, read once more
     again = [type(r).model_validate_json(r.model_dump_json()) for r in records.values()]
     assert again == list(records.values())
     text = to_markdown(build_report([load_run(run_dir)]))
@@ -154,5 +155,5 @@ def test_unknown_record_version_is_refused(tmp_path: Path) -> None:
     line = v1_line("success", success=True, disturbed=[]).replace('"version": 1', '"version": 9')
     run_dir = write_run(tmp_path / "future", [], name="f", strategy="cap", model="m",
                         extra_lines=[line])
-    with pytest.raises(RunLoadError, match=r"reads versions \[1, 2\]"):
+    with pytest.raises(RunLoadError, match=r"reads versions \[1, 2, 3\]"):
         load_run(run_dir)

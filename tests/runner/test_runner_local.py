@@ -167,3 +167,28 @@ def test_resume_keeps_a_whole_last_record_that_lost_its_newline(tmp_path: Path) 
     assert not episodes.read_bytes().endswith(b"\n")
     runner.run(config, resume=True, progress=False, factory=FakeRunner)
     assert len(records_of(config.output_dir)) == FIG2_EPISODES
+
+
+def test_records_and_manifest_carry_the_suite_and_physics_versions(tmp_path: Path) -> None:
+    from capbench.versions import PHYSICS_VERSION, SUITE_VERSION
+
+    summary = runner.run(fake_config(tmp_path), limit=1, progress=False, factory=FakeRunner)
+    record = records_of(summary.directory)[0]
+    assert (record.suite_version, record.physics_version) == (SUITE_VERSION, PHYSICS_VERSION)
+    manifest = manifest_of(summary.directory)
+    assert (manifest["suite_version"], manifest["physics_version"]) == (
+        SUITE_VERSION, PHYSICS_VERSION)
+
+
+def test_resume_refuses_episodes_of_another_suite_or_physics_version(tmp_path: Path) -> None:
+    config = fake_config(tmp_path)
+    runner.run(config, limit=1, progress=False, factory=FakeRunner)
+    episodes = config.output_dir / rundir.EPISODES_FILE
+    old = json.loads(episodes.read_text())
+    for field in ("suite_version", "physics_version"):
+        del old[field]
+    old["version"] = 2  # as a capbench before the versions wrote it
+    episodes.write_text(json.dumps(old) + "\n")
+    assert records_of(config.output_dir)[0].suite_version == 1
+    with pytest.raises(RunError, match="suite version 1 and physics version 1"):
+        runner.run(config, resume=True, progress=False, factory=FakeRunner)
