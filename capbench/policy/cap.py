@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from capbench.errors import ConfigError
 from capbench.llm.base import EpisodeLLM, ModelSettings
 from capbench.policy.base import Exchange, PolicyResult
 from capbench.policy.lmp import (
@@ -48,7 +49,11 @@ PROMPT_FILES = (TOP_LMP, *NESTED_LMPS, FGEN)
 
 @dataclass(frozen=True)
 class CapPrompts:
-    """The LMP specs and system messages read from `prompts/cap/`."""
+    """The LMP specs and system messages read from `prompts/cap/`.
+
+    `systems` is empty when the folder has no system file: CaP's own prompts had none,
+    and each LMP is then sent as its prompt alone, as CaP sent it (docs/config.md).
+    """
 
     specs: dict[str, LMPSpec]
     systems: dict[str, str]
@@ -59,7 +64,6 @@ class CapPrompts:
         """`api_doc` adds the robot API description to every system message (CaP had
         none); `fewshot` is how the examples are sent (see `LMPSpec.messages`)."""
         system_file = "cap/system.txt" if fewshot == "script" else "cap/system_turns.txt"
-        template = load_prompt(prompt_dir, system_file, api_doc=api_doc)
         text = {name: load_prompt(prompt_dir, f"cap/{name}.txt", api_doc=api_doc)
                 for name in PROMPT_FILES}
         specs = {TOP_LMP: LMPSpec(TOP_LMP, text[TOP_LMP], include_context=True,
@@ -71,6 +75,14 @@ class CapPrompts:
         specs[FGEN] = LMPSpec(FGEN, text[FGEN], include_context=False, has_return=False,
                               query_prefix="# define function: ",
                               stops=("# define function:", "objects = ["), fewshot=fewshot)
+        if not (prompt_dir / system_file).is_file():
+            if api_doc:
+                raise ConfigError(
+                    f"strategy.options.api_doc is on, but {prompt_dir / system_file} is "
+                    "missing: the robot API description goes into that system message; add "
+                    "the file (with an `@api_doc` line) or set strategy.options.api_doc: false")
+            return cls(specs=specs, systems={})
+        template = load_prompt(prompt_dir, system_file, api_doc=api_doc)
         systems = {name: role_header(f"cap/{name}") + template.replace("{name}", name)
                    for name in PROMPT_FILES}
         return cls(specs=specs, systems=systems)
@@ -94,7 +106,7 @@ class _Hierarchy:
     def write(self, name: str, query: str, context: str, history: str = "") -> str:
         """Ask LMP `name` for code, then let fgen define what that code lacks."""
         spec = self.prompts.specs[name]
-        messages = spec.messages(self.prompts.systems[name], query, context, history)
+        messages = spec.messages(self.prompts.systems.get(name), query, context, history)
         answer = self.session.ask(name, messages).content or ""
         code = spec.code_from(answer, query, context)
         self.functions |= self.fgen.new_functions(code, self.known())
@@ -145,7 +157,7 @@ class CapStrategy:
     def run(self, episode: Episode, api: RobotAPI, llm: EpisodeLLM | None) -> PolicyResult:
         namespace = api.namespace()
         session = open_session(self.name, llm, self.settings, self.time_limit_s, namespace)
-        fgen = FunctionGenerator(self.prompts.specs[FGEN], self.prompts.systems[FGEN],
+        fgen = FunctionGenerator(self.prompts.specs[FGEN], self.prompts.systems.get(FGEN),
                                  session, self.fgen_depth)
         hierarchy = _Hierarchy(self.prompts, session, fgen)
         session.code.functions.update({name: _NestedLMP(hierarchy, name) for name in NESTED_LMPS})

@@ -38,7 +38,7 @@ from capbench.observe import TraceLog
 from capbench.policy.answers import continuation_code
 from capbench.policy.base import PolicyResult, PolicyStatus, llm_call_event
 from capbench.policy.code_process import CodeRunner, open_code
-from capbench.policy.sandbox import ExecResult
+from capbench.policy.sandbox import PROVIDED_NAMES, ExecResult
 from capbench.record import TraceEvent, TraceKind
 
 DEFAULT_PROMPT_DIR = data_dir("prompts")
@@ -233,28 +233,39 @@ class LMPSpec:
     def query_line(self, query: str) -> str:
         return f"{self.query_prefix}{query}{self.query_suffix}"
 
-    def messages(self, system: str, query: str, context: str,
+    def messages(self, system: str | None, query: str, context: str,
                  history: str = "") -> list[dict[str, Any]]:
         """`script`: the whole few-shot script and the query as one user message to
         continue, as CaP's completion prompts were. `turns`: each example as a user /
         assistant pair, then the query (the usual chat port); the script's import lines
         go to the system message, where `{imports}` marks their place. `history`, the
-        session's earlier exchanges (`capbench chat`), comes after the examples."""
+        session's earlier exchanges (`capbench chat`), comes after the examples.
+
+        Without a system message (`system` None: a prompt folder with no system file, as
+        CaP's own), the script alone is sent, and in `turns` its import lines open the
+        first user message."""
         ask = self.query_line(query)
         if self.include_context and context:
             ask = f"{context}\n{ask}"
         if history:
             ask = f"{history.rstrip()}\n\n{ask}"
+        opening = [] if system is None else [{"role": "system", "content": system}]
         if self.fewshot == "script":
             gap = "\n\n" if (self.include_context and context) or history else "\n"
             user = self.prompt.rstrip("\n") + gap + ask
-            return [{"role": "system", "content": system}, {"role": "user", "content": user}]
+            return [*opening, {"role": "user", "content": user}]
         header, examples = split_examples(self.prompt, include_context=self.include_context,
                                           query_prefix=self.query_prefix)
-        messages = [{"role": "system", "content": system.replace("{imports}", header)}]
-        for example in examples:
-            messages += [{"role": "user", "content": example.query},
-                         {"role": "assistant", "content": example.code}]
+        if system is not None:
+            opening = [{"role": "system", "content": system.replace("{imports}", header)}]
+        turns = [(example.query, example.code) for example in examples]
+        if system is None and header:
+            turns = [(f"{header}\n\n{query}", code) for query, code in turns[:1]] + turns[1:]
+            ask = ask if turns else f"{header}\n\n{ask}"
+        messages = list(opening)
+        for user, code in turns:
+            messages += [{"role": "user", "content": user},
+                         {"role": "assistant", "content": code}]
         return [*messages, {"role": "user", "content": ask}]
 
     def code_from(self, text: str, query: str, context: str) -> str:
@@ -329,7 +340,8 @@ class _CallSites(ast.NodeVisitor):
 
 
 def undefined_calls(code: str, known: Callable[[str], bool]) -> list[tuple[str, str]]:
-    """(name, signature) of every function `code` calls that neither it nor `known` defines.
+    """(name, signature) of every function `code` calls that neither it nor `known` defines,
+    and that is not a builtin or a name the sandbox provides (`LineString`, `rotate`, ...).
 
     Code that does not parse has none: the sandbox will report its syntax error.
     """
@@ -339,7 +351,8 @@ def undefined_calls(code: str, known: Callable[[str], bool]) -> list[tuple[str, 
         return []
     sites = _CallSites()
     sites.visit(tree)
-    return [(n, s) for n, s in sites.signatures() if not known(n) and not hasattr(builtins, n)]
+    return [(n, s) for n, s in sites.signatures()
+            if not known(n) and not hasattr(builtins, n) and n not in PROVIDED_NAMES]
 
 
 @dataclass
@@ -352,7 +365,7 @@ class FunctionGenerator:
     """
 
     spec: LMPSpec
-    system: str
+    system: str | None
     session: Session
     max_depth: int
 

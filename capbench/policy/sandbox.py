@@ -30,6 +30,7 @@ import numpy
 from capbench.errors import SandboxRejection
 from capbench.limits import TimeLimit, TimeLimitExceeded
 from capbench.policy.safe_numpy import IO_AND_MEMORY_NAMES, SAFE_NP
+from capbench.policy.safe_shapely import SHAPELY_NAMES
 
 if TYPE_CHECKING:
     from capbench.policy.base import PolicyStatus
@@ -40,6 +41,8 @@ MAX_CODE_CHARS = 100_000
 MAX_OUTPUT_CHARS = 20_000
 MAX_ERROR_CHARS = 500
 MAX_REPORTED_PROBLEMS = 5
+# Globals every run gets besides the builtins: the numpy facade and CaP's shapely names.
+PROVIDED_NAMES: frozenset[str] = frozenset({"np", *SHAPELY_NAMES})
 
 SAFE_BUILTIN_FUNCTIONS: tuple[str, ...] = (
     "abs", "all", "any", "bool", "dict", "divmod", "enumerate", "filter", "float",
@@ -138,7 +141,8 @@ def _problems(tree: ast.Module) -> list[Problem]:
 def _node_problems(node: ast.AST) -> list[str]:
     """Why one node is refused (usually nothing)."""
     if isinstance(node, (ast.Import, ast.ImportFrom)):
-        return ["imports are not allowed (numpy is already available as `np`)"]
+        return ["imports are not allowed (numpy is already available as `np`, and "
+                "shapely's geometry and affinity names as in CaP: `LineString`, `rotate`, ...)"]
     if isinstance(node, ast.ClassDef):
         return ["class definitions are not allowed"]
     if isinstance(node, (ast.AsyncFunctionDef, ast.Await, ast.AsyncFor, ast.AsyncWith)):
@@ -406,7 +410,8 @@ def _run(compiled: CodeType, namespace: dict[str, Any], limit: TimeLimit | None,
 
 
 def _prepare(namespace: dict[str, Any]) -> None:
-    """Install the builtins whitelist and the numpy facade; refuse any other module."""
+    """Install the builtins whitelist, the numpy facade and the shapely names (unless the
+    code rebound one); refuse any other module."""
     for key, value in list(namespace.items()):
         if value is numpy:
             namespace[key] = SAFE_NP
@@ -414,6 +419,8 @@ def _prepare(namespace: dict[str, Any]) -> None:
             raise ValueError(f"namespace[{key!r}] is the module {value.__name__}; generated "
                              "code may only see the robot API and `np`")
     namespace["__builtins__"] = safe_builtins()
+    for name, value in SHAPELY_NAMES.items():
+        namespace.setdefault(name, value)
 
 
 def _timeout_text(limit: TimeLimit) -> str:

@@ -2,8 +2,8 @@
 
 A worker starts one zygote (`python -m capbench.policy.zygote`) with an allowlisted
 environment, so it never holds a key, a simulator, an LLM client or a prompt: it imports
-numpy and the code-process modules, runs a warm-up program so numpy's lazy imports are
-done (after confinement a code process cannot open a file), builds the seccomp filter,
+numpy, shapely and the code-process modules, runs warm-up programs so their lazy imports
+are done (after confinement a code process cannot open a file), builds the seccomp filter,
 enters a network namespace of its own where it may (its code processes share it), then
 waits. For each request it hands over a code process: one it forked while the
 previous episode ran (a spare, never used before) when the settings match, else a new
@@ -36,11 +36,12 @@ _READY_TIMEOUT_S = 60.0
 
 
 def _warm() -> None:
-    from capbench.policy import child, sandbox, wire  # noqa: F401  (imported to be warm)
+    from capbench.policy import child, safe_shapely, sandbox, wire  # noqa: F401  (to be warm)
 
-    result = sandbox.execute(child.WARM_UP, {"np": sys.modules["numpy"]})
-    if result.status != "completed":
-        raise RuntimeError(f"the zygote's warm-up failed: {result.error}")
+    for program in (child.WARM_UP, safe_shapely.WARM_UP):
+        result = sandbox.execute(program, {"np": sys.modules["numpy"]})
+        if result.status != "completed":
+            raise RuntimeError(f"the zygote's warm-up failed: {result.error}")
     import pyseccomp  # noqa: F401  (optional; confine reports it missing)
 
 

@@ -229,8 +229,25 @@ def answer(part: str, request: LLMRequest) -> str:
             or _UNRESOLVED.get(part, "ret_val = None\n"))
 
 
+def defined_name(signature: str) -> str:
+    """The function a fgen call site asks for: `f(...)`, `x = f(...)` or `a, b = f(k=v)`.
+
+    Read with `ast`, since keyword arguments put `=` inside the call; a site that does
+    not parse falls back to the first name before a `(`.
+    """
+    try:
+        body = ast.parse(signature.strip()).body
+    except SyntaxError:
+        body = []
+    value = body[0].value if body and isinstance(body[0], (ast.Assign, ast.Expr)) else None
+    if isinstance(value, ast.Call) and isinstance(value.func, ast.Name):
+        return value.func.id
+    found = re.search(r"(\w+)\s*\(", signature)
+    return found.group(1) if found else signature.strip()
+
+
 def _fgen(prompt: str, signature: str) -> str:
-    name = re.sub(r"^.*?=\s*", "", signature).split("(")[0].strip()
+    name = defined_name(signature)
     defs = re.findall(rf"^def {re.escape(name)}\(.*?(?=^\S|\Z)", prompt, re.MULTILINE | re.S)
     if defs:
         return defs[0].rstrip() + "\n"
