@@ -282,8 +282,8 @@ moved = [rotate(line, 90), rotate(line, 1.0, origin=Point(0, 0), use_radians=Tru
          affine_transform(line, [1, 0, 0, 1, 0.5, 0.5]), line | square, line & square,
          square - line, square ^ line]
 pt = line.interpolate(0.5, normalized=True)
-seen = [np.array(pt.coords[0]), line.xy, pt.x, pt.y, line.project(pt), line.length,
-        square.area, square.bounds, square.centroid, square.exterior, square.interiors,
+seen = [np.array(pt.coords[0]), line.xy, pt.x, pt.y, Point(1, 2, 3).z, line.project(pt),
+        line.length, square.area, square.bounds, square.centroid, square.exterior, square.interiors,
         square.convex_hull, square.envelope, square.boundary, square.minimum_rotated_rectangle,
         square.oriented_envelope, square.minimum_clearance, square.geom_type, square.wkt,
         square.is_valid, square.is_empty, square.is_simple, line.is_ring, line.is_closed,

@@ -129,6 +129,18 @@ def test_fgen_writes_functions_it_has_seen_and_refuses_others_explicitly():
     assert unknown.startswith("def make_spiral(") and "NotImplementedError" in unknown
 
 
+@pytest.mark.parametrize(("site", "starts"), [
+    ("stack_objects_in_order(object_names=order_bottom_to_top)",
+     "def stack_objects_in_order(*args"),
+    ("put_all_on(names=block_names, target='green bowl')", "def put_all_on(names, target):"),
+    ("pts = interpolate_pts_on_line(start=start_pos, end=end_pos, n=3)",
+     "def interpolate_pts_on_line(start, end, n):"),
+    ("a, b = sort_names_by_x(names=block_names)", "def sort_names_by_x(names):"),
+])
+def test_fgen_reads_keyword_argument_call_sites(site, starts):
+    assert (ask_cap("fgen", site).content or "").startswith(starts)
+
+
 def test_cot_answers_reasoning_then_a_fenced_program():
     system = "Role: cot/cot\nThink first."
     user = f"{OBJECTS}\n# Put the blocks in the green bowl."
