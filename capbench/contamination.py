@@ -1,20 +1,26 @@
-"""Which cells the prompts in use give away: unseen-split words in what a model is shown.
+"""Which episodes the prompts in use give away: the unseen words of their own instructions.
 
 Unseen cells test generalisation only while no prompt shows their words. A user's own
 `prompt_dir`, or CaP's published prompts (pink, cyan, "bottom side", "farthest", ...),
 quietly make them seen. `scan` reads the prompt folder as text (every `*.txt` in it,
 since `@include` can reach any file) plus any tool descriptions, and names each
-unseen-split word with its file and line, and the cells it affects. It never fails a
-run: `capbench validate` and `capbench run` print the hits, the manifest keeps them, and
-the report marks the cells.
+unseen-split word with its file and line. An episode is flagged when the prompts show an
+unseen word of its own instruction: a prompt that says "pink" flags the episodes that ask
+for something pink, not every episode of a split whose vocabulary has pink; one that says
+"fourth" flags the nth episodes that ask for the fourth. A cell is contaminated when any
+of its episodes is. It never fails a run: `capbench validate` and `capbench run` print the
+hits, the manifest keeps them with the flagged episodes, and the report counts and marks
+them.
 
 Words match as whole lowercase letter runs, so identifiers count (`get_pt_to_the_bottom`
 holds "bottom"), and a phrase ("a lot", "bottom side") must appear on one line. An
-unseen word inside a seen phrase ("right" in "top right corner") is not a hit.
+unseen word inside a seen phrase ("right" in "top right corner") is not a hit, in a
+prompt or in an instruction.
 """
 
 from __future__ import annotations
 
+import functools
 import re
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, fields
@@ -23,18 +29,13 @@ from typing import TYPE_CHECKING
 
 from pydantic import BaseModel, Field
 
-from capbench.tasks import SPLIT_VOCAB, TEMPLATES, Cell, Vocabulary, suite_cells
+from capbench.tasks import SPLIT_VOCAB, Cell, Vocabulary, suite_cells
 from capbench.tasks.vocab import SEEN_VOCAB
 
 if TYPE_CHECKING:
     from capbench.config import RunConfig
+    from capbench.tasks.base import Episode
 
-# Vocabulary field -> the template slot kinds that use it; colours are in every scene.
-FIELD_SLOTS: dict[str, frozenset[str] | None] = {
-    "colors": None, "places": frozenset({"place"}), "directions": frozenset({"direction"}),
-    "distances": frozenset({"distance"}), "magnitudes": frozenset({"magnitude"}),
-    "nths": frozenset({"nth"}), "lines": frozenset({"line"}),
-}
 # Other spellings a prompt may use for a vocabulary word.
 SPELLINGS: dict[str, tuple[str, ...]] = {"gray": ("grey",)}
 
@@ -55,7 +56,13 @@ class Contamination(BaseModel):
     scanned: int = Field(description="How many texts (files and tool descriptions) were read.")
     hits: list[ContaminationHit] = Field(default_factory=list)
     cells: list[str] = Field(default_factory=list,
-                             description="Contaminated cells, as '<split>/<template>'.")
+                             description="Contaminated cells, as '<split>/<template>': those "
+                             "with a flagged episode.")
+    episodes: dict[str, list[str]] | None = Field(
+        default=None, description="Each flagged episode's id and the unseen words of its own "
+        "instruction that the prompts show. None in a manifest written before episodes were "
+        "flagged: its `cells` were marked on any unseen word of the cell's vocabulary.")
+    checked: int | None = Field(default=None, description="How many episodes were checked.")
 
     def lines(self, limit: int = 20) -> list[str]:
         """The hits as `file:line: 'word' (attribute)`, capped, for a terminal."""
@@ -63,6 +70,13 @@ class Contamination(BaseModel):
         if len(self.hits) > limit:
             shown.append(f"... and {len(self.hits) - limit} more")
         return shown
+
+    def summary(self) -> str:
+        """How many episodes and cells are flagged, for a terminal line."""
+        if self.episodes is None:
+            return f"{len(self.cells)} cell(s) marked (episodes not checked)"
+        return (f"{len(self.episodes)} of {self.checked} episode(s) flagged, in "
+                f"{len(self.cells)} cell(s)")
 
 
 @dataclass(frozen=True)
@@ -88,6 +102,7 @@ def _unseen_words(vocab: Vocabulary) -> list[_Word]:
     return words
 
 
+@functools.cache
 def _seen_phrases() -> list[tuple[str, ...]]:
     """Seen values of two or more words, also without a trailing corner/side ("top right")."""
     phrases = set()
@@ -119,44 +134,65 @@ def _line_hits(text: str, words: Sequence[_Word]) -> Iterable[tuple[int, _Word]]
                     break
 
 
-def _affected(cells: Sequence[Cell], word: _Word) -> list[Cell]:
-    slots = FIELD_SLOTS[word.attribute]
-    affected = []
-    for cell in cells:
-        if word.value not in getattr(SPLIT_VOCAB[cell.split], word.attribute):
-            continue
-        template_slots = set(getattr(TEMPLATES[cell.template], "slots", {}).values())
-        if slots is None or template_slots & slots:
-            affected.append(cell)
-    return affected
+def _instruction_words(instruction: str, words: Sequence[_Word]) -> set[str]:
+    """The unseen vocabulary values an instruction asks for: each found outside seen
+    phrases and not inside a longer value found ("right" in "bottom right corner" is the
+    place, not the direction)."""
+    tokens = _tokens(instruction)
+    spans = [(start, start + len(w.tokens), w.value) for _, w in _line_hits(instruction, words)
+             for start in _find(tokens, w.tokens)]
+    return {value for start, end, value in spans
+            if not any(s <= start and end <= e and (e - s) > (end - start)
+                       for s, e, _ in spans)}
 
 
-def scan(prompt_dir: Path | None, tools: Mapping[str, str], cells: Sequence[Cell]) -> Contamination:
+def flagged_episodes(episodes: Iterable[Episode], shown: set[str]) -> dict[str, list[str]]:
+    """Each episode whose own instruction holds an unseen word of its split that the
+    prompts show (`shown`), with those words."""
+    words_of = {split: _unseen_words(vocab) for split, vocab in SPLIT_VOCAB.items()}
+    found: dict[tuple[str, str], set[str]] = {}  # instructions repeat across episodes
+    flagged = {}
+    for episode in episodes:
+        key = (episode.split, episode.instruction)
+        if key not in found:
+            found[key] = _instruction_words(episode.instruction, words_of[episode.split])
+        words = found[key] & shown
+        if words:
+            flagged[episode.id] = sorted(words)
+    return flagged
+
+
+def scan(prompt_dir: Path | None, tools: Mapping[str, str], splits: Iterable[str],
+         episodes: Sequence[Episode] | None = None) -> Contamination:
     """Scan every `*.txt` under `prompt_dir` and each tool description for the unseen words
-    of `cells`' vocabularies; the result names the hits and the cells they affect."""
+    of `splits`' vocabularies; with `episodes`, also flag those whose own instruction holds
+    a word found, and their cells (without, `episodes` stays None: not checked)."""
     words: dict[tuple[str, str, tuple[str, ...]], _Word] = {}
-    for cell in cells:
-        for word in _unseen_words(SPLIT_VOCAB[cell.split]):
+    for split in dict.fromkeys(splits):
+        for word in _unseen_words(SPLIT_VOCAB[split]):
             words[(word.value, word.attribute, word.tokens)] = word
     texts: list[tuple[str, str]] = []
     if prompt_dir is not None:
         texts += [(str(path), path.read_text(encoding="utf-8", errors="replace"))
                   for path in sorted(prompt_dir.rglob("*.txt"))]
     texts += [(f"tool:{name}", text) for name, text in sorted(tools.items())]
-    hits, contaminated = [], set()
-    for source, text in texts:
-        for number, word in _line_hits(text, list(words.values())):
-            hits.append(ContaminationHit(file=source, line=number, word=word.value,
-                                         attribute=word.attribute))
-            contaminated |= {f"{c.split}/{c.template}" for c in _affected(cells, word)}
-    order = [f"{c.split}/{c.template}" for c in cells]
-    return Contamination(prompt_dir=None if prompt_dir is None else str(prompt_dir),
-                         scanned=len(texts), hits=hits,
-                         cells=[key for key in order if key in contaminated])
+    hits = [ContaminationHit(file=source, line=number, word=word.value,
+                             attribute=word.attribute)
+            for source, text in texts for number, word in _line_hits(text, list(words.values()))]
+    found = Contamination(prompt_dir=None if prompt_dir is None else str(prompt_dir),
+                          scanned=len(texts), hits=hits)
+    if episodes is None:
+        return found
+    flagged = flagged_episodes(episodes, {hit.word for hit in hits})
+    cells = dict.fromkeys(f"{e.split}/{e.template}" for e in episodes if e.id in flagged)
+    return found.model_copy(update={"cells": list(cells), "episodes": flagged,
+                                    "checked": len(episodes)})
 
 
-def scan_config(config: RunConfig) -> Contamination | None:
-    """The scan of what `config`'s strategy shows its model; None for the oracle (no model).
+def scan_config(config: RunConfig, episodes: Sequence[Episode] | None = None
+                ) -> Contamination | None:
+    """The scan of what `config`'s strategy shows its model, flagging `episodes` when given
+    (the run's plan: sampling it is the runner's cost); None for the oracle (no model).
 
     Only this function reaches into policy/, for the prompt folder in use and the
     multi-agent chain's tool descriptions.
@@ -178,4 +214,5 @@ def scan_config(config: RunConfig) -> Contamination | None:
     tasks = config.tasks
     cells = (suite_cells(tasks.suite) if tasks.cells is None
              else [Cell(c.split, c.template) for c in tasks.cells])
-    return scan(prompt_dir_or_default(options.prompt_dir), tools, cells)
+    return scan(prompt_dir_or_default(options.prompt_dir), tools,
+                [cell.split for cell in cells], episodes)

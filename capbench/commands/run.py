@@ -14,8 +14,11 @@ from capbench.commands import err_console
 from capbench.commands._options import limit_option, output_option
 
 if TYPE_CHECKING:
+    from collections.abc import Sequence
+
     from capbench.config import RunConfig
     from capbench.runner import RunSummary
+    from capbench.tasks.base import Episode
 
 console = Console()
 app = typer.Typer()
@@ -126,6 +129,10 @@ def _print_summary(summary: RunSummary) -> None:
             table.add_row(outcome, str(count))
     console.print(table)
     cost = "unknown" if manifest.cost_usd is None else f"${manifest.cost_usd:.4f}"
+    found = manifest.contamination
+    if found is not None and found.hits:
+        err_console.print(f"[yellow]contamination:[/] {found.summary()}: "
+                          + ", ".join(found.cells), highlight=False, soft_wrap=True)
     console.print(
         f"cost {cost} (new calls ${manifest.llm_spent_usd:.4f} over the run), wall "
         f"{summary.stats.wall_s:.1f} s -> {summary.directory}\n"
@@ -153,22 +160,26 @@ def validate_command(
         f"output {cfg.output_dir}",
         highlight=False, soft_wrap=True,
     )
-    _warn_contamination(cfg)
+    _warn_contamination(cfg, episodes)
     if show:
         console.print(yaml.safe_dump(cfg.resolved(), sort_keys=False), highlight=False,
                       soft_wrap=True)
 
 
-def _warn_contamination(cfg: RunConfig) -> None:
-    """Name each unseen-split word in the prompts in use; a warning, never a failure."""
+def _warn_contamination(cfg: RunConfig, episodes: Sequence[Episode] | None = None) -> None:
+    """Name each unseen-split word in the prompts in use, and with `episodes` how many of
+    them it flags; a warning, never a failure."""
     from capbench.contamination import scan_config
 
-    found = scan_config(cfg)
+    found = scan_config(cfg, episodes)
     if found is None or not found.hits:
         return
+    flagged = (f"{found.summary()} (those whose own instruction holds a word shown): "
+               + ", ".join(found.cells) if found.episodes is not None else
+               "the run flags each episode whose own instruction holds one")
     err_console.print(
         f"[yellow]contamination:[/] the prompts in use show {len(found.hits)} unseen-split "
-        f"word(s); {len(found.cells)} cell(s) are marked contaminated in the manifest and the "
-        "report: " + ", ".join(found.cells), highlight=False, soft_wrap=True)
+        f"word(s); {flagged}; the manifest and the report keep it", highlight=False,
+        soft_wrap=True)
     for line in found.lines():
         err_console.print(f"  {line}", highlight=False, markup=False, soft_wrap=True)

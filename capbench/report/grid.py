@@ -230,6 +230,9 @@ def grading_grid(report: Report) -> Grid:
                         *(_fraction(c.overall.first_attempt, c.overall.n) for c in report.runs))),
         GridRow("row", ("contaminated cells", *(
             f"{len(c.contaminated & set(c.cells))}/{len(c.cells)}" for c in report.runs))),
+        GridRow("row", ("contaminated episodes", *(
+            "— (older run)" if c.flagged is None else f"{len(c.flagged)}/{len(c.run.records)}"
+            for c in report.runs))),
         GridRow("split", (f"Failure kinds ({report.grading})",) + ("",) * len(report.runs)),
     ]
     for kind in FAILURE_KINDS:
@@ -256,6 +259,25 @@ def published_note(report: Report) -> str:
     paper = report.paper.name
     return (f"{PAPER_CITATIONS[paper]}, as printed ({PAPER_EPISODES_PER_CELL[paper]} episodes "
             "per cell); their totals are row means")
+
+
+def contamination_note(c: RunColumn) -> str:
+    """Which of a run's episodes and cells the prompts gave away, and the hits."""
+    found = c.run.contamination
+    assert found is not None
+    hits = f"{len(found.hits)} hits: " + "; ".join(found.lines(limit=5))
+    if c.flagged is None:
+        return (f"{c.label}: {CONTAMINATED} contaminated: the prompts in use show unseen-split "
+                f"words of these cells, so they are not unseen (an older run, marked per "
+                f"cell; {hits}).")
+    cells = "; ".join(
+        f"{split}/{template} {c.flagged_in((split, template))}/"
+        f"{sum((r.split, r.template) == (split, template) for r in c.run.records)}"
+        for split, template in c.cells if (split, template) in c.contaminated)
+    return (f"{c.label}: {CONTAMINATED} contaminated: the prompts in use show unseen words of "
+            f"their own instructions to {len(c.flagged)} of {len(c.run.records)} episodes, so "
+            f"those are not unseen; a cell is marked when any of its episodes is ({cells}; "
+            f"{hits}).")
 
 
 def footnotes(report: Report, cells_note: str = CELLS_NOTE) -> tuple[str, ...]:
@@ -298,11 +320,7 @@ def footnotes(report: Report, cells_note: str = CELLS_NOTE) -> tuple[str, ...]:
                 f"(try --paper {other})."
             )
         if c.contaminated & set(c.cells) and c.run.contamination is not None:
-            found = c.run.contamination
-            notes.append(
-                f"{c.label}: {CONTAMINATED} contaminated: the prompts in use show unseen-split "
-                f"words of these cells, so they are not unseen ({len(found.hits)} hits: "
-                + "; ".join(found.lines(limit=5)) + ").")
+            notes.append(contamination_note(c))
         if c.summary.cost_unknown_episodes:
             notes.append(f"{c.label}: some calls had no known price, so the cost is a lower "
                          "bound.")

@@ -48,10 +48,23 @@ class Run:
     contamination: Contamination | None = None
 
     @property
-    def contaminated_cells(self) -> frozenset[tuple[str, str]]:
-        """(split, template) of every cell whose prompts showed its unseen words."""
+    def contaminated_episodes(self) -> frozenset[str] | None:
+        """Ids of this run's episodes whose own instruction's unseen words the prompts
+        showed; None when the manifest predates per-episode flags (cells only)."""
         if self.contamination is None:
             return frozenset()
+        if self.contamination.episodes is None:
+            return None
+        return frozenset(r.id for r in self.records) & set(self.contamination.episodes)
+
+    @property
+    def contaminated_cells(self) -> frozenset[tuple[str, str]]:
+        """(split, template) of every cell with a flagged episode (in an older manifest:
+        every cell whose vocabulary's unseen words the prompts showed)."""
+        flagged = self.contaminated_episodes
+        if flagged is not None:
+            return frozenset((r.split, r.template) for r in self.records if r.id in flagged)
+        assert self.contamination is not None
         return frozenset((split, template) for split, _, template
                          in (key.partition("/") for key in self.contamination.cells))
     options: dict[str, Any] = field(default_factory=dict)

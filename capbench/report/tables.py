@@ -174,6 +174,15 @@ class RunColumn:
     summary: RunSummary
     outside_layout: dict[CellKey, int]
     contaminated: frozenset[CellKey] = frozenset()
+    # Ids of the run's flagged episodes; None for an older manifest (cells only).
+    flagged: frozenset[str] | None = frozenset()
+
+    def flagged_in(self, key: CellKey) -> int | None:
+        """How many of the cell's episodes are flagged (None: not known, an older run)."""
+        if self.flagged is None:
+            return None
+        return sum(r.id in self.flagged for r in self.run.records
+                   if (r.split, r.template) == key)
 
 
 @dataclass(frozen=True)
@@ -255,6 +264,7 @@ def _run_column(run: Run, label: str, rows: tuple[LayoutRow, ...],
         summary=RunSummary.count(run, grading),
         outside_layout={key: len(recs) for key, recs in groups.items() if key not in keys},
         contaminated=run.contaminated_cells,
+        flagged=run.contaminated_episodes,
     )
 
 

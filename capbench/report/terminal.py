@@ -175,7 +175,9 @@ def _outcomes(report: Report, c: RunColumn) -> str | None:
         text += f"; left out: {', '.join(left_out)}"
     contaminated = len(c.contaminated & set(c.cells))
     if contaminated:
-        text += f"; {contaminated}/{len(c.cells)} cells contaminated"
+        episodes = "" if c.flagged is None else \
+            f"{len(c.flagged)}/{len(c.run.records)} episodes in "
+        text += f"; {episodes}{contaminated}/{len(c.cells)} cells contaminated"
     return text
 
 

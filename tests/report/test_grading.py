@@ -110,6 +110,38 @@ def test_contaminated_cells_are_marked_in_every_format(graded_run: Path) -> None
         assert "contaminated cells" in text or "1/6 cells contaminated" in text
 
 
+def test_flagged_episodes_are_counted_and_mark_their_cells_in_every_format(
+        graded_run: Path, tmp_path: Path) -> None:
+    """A manifest with per-episode flags: one NTH episode of three is flagged, so NTH is
+    marked with 1/3 and the run shows 1/8 episodes; the older per-cell form (the fixture's)
+    still reads, with no episode count."""
+    run = load_run(graded_run)
+    nth_one = next(r.id for r in run.records if (r.split, r.template) == NTH and r.index == 1)
+    contamination = {
+        "prompt_dir": "/p", "scanned": 3, "cells": [f"{NTH[0]}/{NTH[1]}"], "checked": 8,
+        "episodes": {nth_one: ["fourth"], "not/in/this/run": ["pink"]},
+        "hits": [{"file": "/p/cap/tabletop_ui.txt", "line": 2, "word": "fourth",
+                  "attribute": "nths"}],
+    }
+    flagged = write_run(tmp_path / "flagged", list(run.records), name="flagged",
+                        strategy="cap", model="m", contamination=contamination)
+    data = json.loads(cli(str(flagged), "--format", "json"))
+    cells = cells_by_key(data)
+    assert (cells[NTH]["contaminated"], cells[NTH]["contaminated_episodes"]) == (True, 1)
+    assert (cells[BDOB]["contaminated"], cells[BDOB]["contaminated_episodes"]) == (False, 0)
+    note = next(n for n in data["footnotes"] if "contaminated" in n)
+    assert "to 1 of 8 episodes" in note and f"{NTH[0]}/{NTH[1]} 1/3" in note
+    report = build_report([load_run(flagged)])
+    for text in (to_text(report), to_markdown(report),
+                 render_html(report, imager=None, gallery_max=10)):
+        assert text.count("(1/3)†") == 1
+        flat = " ".join(text.split())
+        assert "contaminated episodes" in flat or "1/8 episodes in 1/6 cells contaminated" in flat
+    older = json.loads(cli(str(graded_run), "--format", "json"))
+    assert cells_by_key(older)[NTH]["contaminated_episodes"] is None
+    assert "older run" in " ".join(older["footnotes"])
+
+
 def test_html_gallery_filters_by_failure_kind(graded_run: Path) -> None:
     page = render_html(build_report([load_run(graded_run)]), imager=None, gallery_max=50)
     assert 'id="filter-kind"' in page and '<option value="collateral">' in page
