@@ -130,3 +130,15 @@ def test_the_facade_works_in_a_confined_code_process() -> None:
     assert result.status == "completed", result.error
     assert result.values["out"][1] == [0.5, 0.0]
     assert leaked.status == "code_error" and "not plain data" in (leaked.error or "")
+
+
+def test_a_geometry_bomb_in_c_is_ended_at_the_budget() -> None:
+    """GEOS cannot be interrupted by the friendly timer; the worker's kill ends it."""
+    from capbench.errors import CodeProcessFailure
+
+    process = CodeProcess({}, budget_s=2.0)
+    try:
+        with pytest.raises(CodeProcessFailure, match="2 s code-time budget"):
+            process.run("p = LineString([[0, 0], [1, 0]]).segmentize(1e-9)\n", names=[])
+    finally:
+        process.close()
