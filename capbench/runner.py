@@ -35,9 +35,9 @@ from capbench.llm.gateway import GatewayPlan
 from capbench.policy.code_process import probe_layers
 from capbench.progress import Bar, progress_bar
 from capbench.provenance import git_state, versions
-from capbench.versions import PHYSICS_VERSION, SUITE_VERSION
 from capbench.record import OUTCOMES, RETRYABLE_OUTCOMES, EpisodeRecord, Outcome
 from capbench.rundir import CONFIG_FILE, EPISODES_FILE, MANIFEST_FILE, Manifest, RunStatus
+from capbench.versions import PHYSICS_VERSION, SUITE_VERSION
 
 if TYPE_CHECKING:
     from capbench.tasks import Episode
