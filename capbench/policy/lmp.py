@@ -340,8 +340,7 @@ class _CallSites(ast.NodeVisitor):
 
 
 def undefined_calls(code: str, known: Callable[[str], bool]) -> list[tuple[str, str]]:
-    """(name, signature) of every function `code` calls that neither it nor `known` defines,
-    and that is not a builtin or a name the sandbox provides (`LineString`, `rotate`, ...).
+    """(name, signature) of every function `code` calls that neither it nor `known` defines.
 
     Code that does not parse has none: the sandbox will report its syntax error.
     """
@@ -351,6 +350,7 @@ def undefined_calls(code: str, known: Callable[[str], bool]) -> list[tuple[str, 
         return []
     sites = _CallSites()
     sites.visit(tree)
+    # Builtins and what the sandbox provides (`np`, `LineString`, `rotate`, ...) are known.
     return [(n, s) for n, s in sites.signatures()
             if not known(n) and not hasattr(builtins, n) and n not in PROVIDED_NAMES]
 
