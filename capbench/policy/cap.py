@@ -51,12 +51,13 @@ PROMPT_FILES = (TOP_LMP, *NESTED_LMPS, FGEN)
 class CapPrompts:
     """The LMP specs and system messages read from `prompts/cap/`.
 
-    `systems` is empty when the folder has no system file: CaP's own prompts had none,
-    and each LMP is then sent as its prompt alone, as CaP sent it (docs/config.md).
+    `systems` maps every LMP to None when the folder has no system file: CaP's own
+    prompts had none, and each LMP is then sent as its prompt alone, as CaP sent it
+    (docs/config.md).
     """
 
     specs: dict[str, LMPSpec]
-    systems: dict[str, str]
+    systems: dict[str, str | None]
 
     @classmethod
     def load(cls, prompt_dir: Path, *, api_doc: bool = False,
@@ -81,10 +82,11 @@ class CapPrompts:
                     f"strategy.options.api_doc is on, but {prompt_dir / system_file} is "
                     "missing: the robot API description goes into that system message; add "
                     "the file (with an `@api_doc` line) or set strategy.options.api_doc: false")
-            return cls(specs=specs, systems={})
+            return cls(specs=specs, systems=dict.fromkeys(PROMPT_FILES))
         template = load_prompt(prompt_dir, system_file, api_doc=api_doc)
-        systems = {name: role_header(f"cap/{name}") + template.replace("{name}", name)
-                   for name in PROMPT_FILES}
+        systems: dict[str, str | None] = {
+            name: role_header(f"cap/{name}") + template.replace("{name}", name)
+            for name in PROMPT_FILES}
         return cls(specs=specs, systems=systems)
 
 
@@ -106,7 +108,7 @@ class _Hierarchy:
     def write(self, name: str, query: str, context: str, history: str = "") -> str:
         """Ask LMP `name` for code, then let fgen define what that code lacks."""
         spec = self.prompts.specs[name]
-        messages = spec.messages(self.prompts.systems.get(name), query, context, history)
+        messages = spec.messages(self.prompts.systems[name], query, context, history)
         answer = self.session.ask(name, messages).content or ""
         code = spec.code_from(answer, query, context)
         self.functions |= self.fgen.new_functions(code, self.known())
@@ -157,7 +159,7 @@ class CapStrategy:
     def run(self, episode: Episode, api: RobotAPI, llm: EpisodeLLM | None) -> PolicyResult:
         namespace = api.namespace()
         session = open_session(self.name, llm, self.settings, self.time_limit_s, namespace)
-        fgen = FunctionGenerator(self.prompts.specs[FGEN], self.prompts.systems.get(FGEN),
+        fgen = FunctionGenerator(self.prompts.specs[FGEN], self.prompts.systems[FGEN],
                                  session, self.fgen_depth)
         hierarchy = _Hierarchy(self.prompts, session, fgen)
         session.code.functions.update({name: _NestedLMP(hierarchy, name) for name in NESTED_LMPS})

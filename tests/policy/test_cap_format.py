@@ -62,7 +62,7 @@ def records(out: Path) -> list[EpisodeRecord]:
 
 def test_a_folder_without_a_system_file_sends_no_system_message() -> None:
     strategy = build_strategy("cap", {"prompt_dir": CAP_FORMAT_DIR}, ModelSettings(model="m"))
-    assert strategy.prompts.systems == {}
+    assert set(strategy.prompts.systems.values()) == {None}
     for fewshot in ("script", "turns"):
         prompts = build_strategy("cap", {"prompt_dir": CAP_FORMAT_DIR, "fewshot": fewshot},
                                  ModelSettings(model="m")).prompts
