@@ -108,8 +108,8 @@ def to_csv(report: Report) -> str:
     return out.getvalue()
 
 
-def _cell_json(split: str, template: str, stat: CellStat, contaminated: bool | None = None,
-               flagged: int | None = None) -> dict[str, Any]:
+def _cell_json(split: str, template: str, stat: CellStat,
+               contaminated: bool | None = None) -> dict[str, Any]:
     """A cell (or a total): `successes` under the report's grading, and both gradings."""
     data = {"split": split, "template": template, "n": stat.n, "successes": stat.successes,
             "success_rate": stat.rate, "ci_low": stat.ci_low, "ci_high": stat.ci_high,
@@ -117,7 +117,6 @@ def _cell_json(split: str, template: str, stat: CellStat, contaminated: bool | N
             "lenient_successes": stat.lenient, "first_attempt_successes": stat.first_attempt}
     if contaminated is not None:
         data["contaminated"] = contaminated
-        data["contaminated_episodes"] = flagged  # None: an older run, marked per cell
     return data
 
 
@@ -134,8 +133,8 @@ def _run_json(report: Report, c: RunColumn) -> dict[str, Any]:
         "model": run.model, "backend": run.backend, "status": run.status,
         "complete": run.complete, "planned": run.planned, "limit": run.limit,
         "episodes": len(run.records),
-        "cells": [_cell_json(row.split, row.template, c.cells[row.key], row.key in c.contaminated,
-                             c.flagged_in(row.key)) for row in report.rows],
+        "cells": [_cell_json(row.split, row.template, c.cells[row.key], row.key in c.contaminated)
+                  for row in report.rows],
         "totals": [_cell_json(split, "total", c.split_totals[split]) for split in report.splits],
         "overall": _cell_json("all", "total", c.overall),
         "outcomes": dict(summary.outcomes),
@@ -158,12 +157,20 @@ def _run_json(report: Report, c: RunColumn) -> dict[str, Any]:
     }
 
 
+def _with_flagged(report: Report, c: RunColumn, data: dict[str, Any]) -> dict[str, Any]:
+    """Each cell's `contaminated_episodes`: its flagged episodes (None: an older run,
+    whose manifest marked cells only)."""
+    for cell, row in zip(data["cells"], report.rows, strict=True):
+        cell["contaminated_episodes"] = c.flagged_in(row.key)
+    return data
+
+
 def to_json(report: Report) -> dict[str, Any]:
     """The report as plain data (`runs`, `paper`, `comparisons`, `footnotes`)."""
     return {
         "layout": report.paper.name,
         "grading": report.grading,
-        "runs": [_run_json(report, c) for c in report.runs],
+        "runs": [_with_flagged(report, c, _run_json(report, c)) for c in report.runs],
         "paper": [
             {"column": p.column, "label": p.label, "published": True,
              "cells": [{"split": row.split, "template": row.template, "text": row.text,

@@ -166,6 +166,13 @@ class RunSummary:
 class RunColumn:
     """One measured run: its label, a stat per layout row, totals per split and overall."""
 
+    def flagged_in(self, key: CellKey) -> int | None:
+        """How many of the cell's episodes are flagged (None: not known, an older run)."""
+        if self.flagged is None:
+            return None
+        return sum(r.id in self.flagged for r in self.run.records
+                   if (r.split, r.template) == key)
+
     run: Run
     label: str
     cells: dict[CellKey, CellStat]
@@ -173,16 +180,9 @@ class RunColumn:
     overall: CellStat
     summary: RunSummary
     outside_layout: dict[CellKey, int]
-    contaminated: frozenset[CellKey] = frozenset()
     # Ids of the run's flagged episodes; None for an older manifest (cells only).
-    flagged: frozenset[str] | None = frozenset()
-
-    def flagged_in(self, key: CellKey) -> int | None:
-        """How many of the cell's episodes are flagged (None: not known, an older run)."""
-        if self.flagged is None:
-            return None
-        return sum(r.id in self.flagged for r in self.run.records
-                   if (r.split, r.template) == key)
+    flagged: frozenset[str] | None
+    contaminated: frozenset[CellKey] = frozenset()
 
 
 @dataclass(frozen=True)
@@ -263,8 +263,8 @@ def _run_column(run: Run, label: str, rows: tuple[LayoutRow, ...],
         overall=CellStat.count(in_layout, grading),
         summary=RunSummary.count(run, grading),
         outside_layout={key: len(recs) for key, recs in groups.items() if key not in keys},
-        contaminated=run.contaminated_cells,
         flagged=run.contaminated_episodes,
+        contaminated=run.contaminated_cells,
     )
 
 
