@@ -168,6 +168,7 @@ def test_validate_run_and_report_name_the_contamination(tmp_path: Path) -> None:
     report = cli.invoke(app, ["report", str(tmp_path / "run"), "--format", "json",
                               "--paper", "table6"])
     data = json.loads(report.output)
-    marked = [(c["split"], c["template"], c["contaminated_episodes"])
-              for c in data["runs"][0]["cells"] if c["contaminated"]]
-    assert marked == [(UNSEEN_SEEN, "pick_place", 1)]
+    marked = [(c["split"], c["template"]) for c in data["runs"][0]["cells"] if c["contaminated"]]
+    assert marked == [(UNSEEN_SEEN, "pick_place")]
+    assert data["runs"][0]["contamination"]["flagged_by_cell"] == {
+        f"{UNSEEN_SEEN}/pick_place": 1}

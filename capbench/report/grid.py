@@ -60,25 +60,6 @@ def marked(cell: str, contaminated: bool) -> str:
     return f"{head}){CONTAMINATED}{rest}" if paren else f"{cell}{CONTAMINATED}"
 
 
-def contamination_note(c: RunColumn) -> str:
-    """Which of a run's episodes and cells the prompts gave away, and the hits."""
-    found = c.run.contamination
-    assert found is not None
-    hits = f"{len(found.hits)} hits: " + "; ".join(found.lines(limit=5))
-    if c.flagged is None:
-        return (f"{c.label}: {CONTAMINATED} contaminated: the prompts in use show unseen-split "
-                f"words of these cells, so they are not unseen (an older run, marked per "
-                f"cell; {hits}).")
-    cells = "; ".join(
-        f"{split}/{template} {c.flagged_in((split, template))}/"
-        f"{sum((r.split, r.template) == (split, template) for r in c.run.records)}"
-        for split, template in c.cells if (split, template) in c.contaminated)
-    return (f"{c.label}: {CONTAMINATED} contaminated: the prompts in use show unseen words of "
-            f"their own instructions to {len(c.flagged)} of {len(c.run.records)} episodes, so "
-            f"those are not unseen; a cell is marked when any of its episodes is ({cells}; "
-            f"{hits}).")
-
-
 def pct(rate: float | None) -> str:
     return "—" if rate is None else f"{100 * rate:.1f}%"
 
@@ -232,6 +213,25 @@ def summary_grid(report: Report) -> Grid:
 
 def _fraction(k: int, n: int) -> str:
     return f"{pct(k / n if n else None)} ({k}/{n})"
+
+
+def contamination_note(c: RunColumn) -> str:
+    """Which of a run's episodes and cells the prompts gave away, and the hits."""
+    found = c.run.contamination
+    assert found is not None
+    hits = f"{len(found.hits)} hits: " + "; ".join(found.lines(limit=5))
+    if c.flagged is None:
+        return (f"{c.label}: {CONTAMINATED} contaminated: the prompts in use show unseen-split "
+                f"words of these cells, so they are not unseen (an older run, marked per "
+                f"cell; {hits}).")
+    cells = "; ".join(
+        f"{split}/{template} {c.flagged_in((split, template))}/"
+        f"{sum((r.split, r.template) == (split, template) for r in c.run.records)}"
+        for split, template in c.cells if (split, template) in c.contaminated)
+    return (f"{c.label}: {CONTAMINATED} contaminated: the prompts in use show unseen words of "
+            f"their own instructions to {len(c.flagged)} of {len(c.run.records)} episodes, so "
+            f"those are not unseen; a cell is marked when any of its episodes is ({cells}; "
+            f"{hits}).")
 
 
 def grading_grid(report: Report) -> Grid:

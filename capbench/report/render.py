@@ -126,6 +126,18 @@ def _pair_json(stat: PairStat) -> dict[str, Any]:
             "only_other": stat.only_other, "diff": stat.diff, "p_value": stat.p_value}
 
 
+def _contamination_json(report: Report, c: RunColumn) -> dict[str, Any] | None:
+    """The manifest's scan, with this run's flagged episodes counted: in all, and per cell
+    of the layout that has any (`null` counts: an older run, whose manifest marked cells)."""
+    if c.run.contamination is None:
+        return None
+    cells = {f"{row.split}/{row.template}": c.flagged_in(row.key) for row in report.rows
+             if row.key in c.contaminated}
+    return {**c.run.contamination.model_dump(),
+            "flagged_in_run": None if c.flagged is None else len(c.flagged),
+            "flagged_by_cell": cells}
+
+
 def _run_json(report: Report, c: RunColumn) -> dict[str, Any]:
     run, summary = c.run, c.summary
     return {
@@ -141,7 +153,7 @@ def _run_json(report: Report, c: RunColumn) -> dict[str, Any]:
         "failure_kinds": dict(summary.failure_kinds),
         "error_types": dict(summary.error_types),
         "unclassified_failures": summary.unclassified,
-        "contamination": None if run.contamination is None else run.contamination.model_dump(),
+        "contamination": _contamination_json(report, c),
         "llm_calls": summary.llm_calls,
         "tokens": summary.tokens,
         "prompt_tokens": summary.prompt_tokens,
@@ -157,20 +169,12 @@ def _run_json(report: Report, c: RunColumn) -> dict[str, Any]:
     }
 
 
-def _with_flagged(report: Report, c: RunColumn, data: dict[str, Any]) -> dict[str, Any]:
-    """Each cell's `contaminated_episodes`: its flagged episodes (None: an older run,
-    whose manifest marked cells only)."""
-    for cell, row in zip(data["cells"], report.rows, strict=True):
-        cell["contaminated_episodes"] = c.flagged_in(row.key)
-    return data
-
-
 def to_json(report: Report) -> dict[str, Any]:
     """The report as plain data (`runs`, `paper`, `comparisons`, `footnotes`)."""
     return {
         "layout": report.paper.name,
         "grading": report.grading,
-        "runs": [_with_flagged(report, c, _run_json(report, c)) for c in report.runs],
+        "runs": [_run_json(report, c) for c in report.runs],
         "paper": [
             {"column": p.column, "label": p.label, "published": True,
              "cells": [{"split": row.split, "template": row.template, "text": row.text,

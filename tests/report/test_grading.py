@@ -127,8 +127,9 @@ def test_flagged_episodes_are_counted_and_mark_their_cells_in_every_format(
                         strategy="cap", model="m", contamination=contamination)
     data = json.loads(cli(str(flagged), "--format", "json"))
     cells = cells_by_key(data)
-    assert (cells[NTH]["contaminated"], cells[NTH]["contaminated_episodes"]) == (True, 1)
-    assert (cells[BDOB]["contaminated"], cells[BDOB]["contaminated_episodes"]) == (False, 0)
+    assert (cells[NTH]["contaminated"], cells[BDOB]["contaminated"]) == (True, False)
+    found = data["runs"][0]["contamination"]
+    assert (found["flagged_in_run"], found["flagged_by_cell"]) == (1, {f"{NTH[0]}/{NTH[1]}": 1})
     note = next(n for n in data["footnotes"] if "contaminated" in n)
     assert "to 1 of 8 episodes" in note and f"{NTH[0]}/{NTH[1]} 1/3" in note
     report = build_report([load_run(flagged)])
@@ -138,7 +139,8 @@ def test_flagged_episodes_are_counted_and_mark_their_cells_in_every_format(
         flat = " ".join(text.split())
         assert "contaminated episodes" in flat or "1/8 episodes in 1/6 cells contaminated" in flat
     older = json.loads(cli(str(graded_run), "--format", "json"))
-    assert cells_by_key(older)[NTH]["contaminated_episodes"] is None
+    assert older["runs"][0]["contamination"]["flagged_in_run"] is None
+    assert older["runs"][0]["contamination"]["flagged_by_cell"] == {f"{NTH[0]}/{NTH[1]}": None}
     assert "older run" in " ".join(older["footnotes"])
 
 
