@@ -184,8 +184,9 @@ def scan(prompt_dir: Path | None, tools: Mapping[str, str], splits: Iterable[str
     if episodes is None:
         return found
     flagged = flagged_episodes(episodes, {hit.word for hit in hits})
-    cells = dict.fromkeys(f"{e.split}/{e.template}" for e in episodes if e.id in flagged)
-    return found.model_copy(update={"cells": list(cells), "episodes": flagged,
+    marked = {f"{e.split}/{e.template}" for e in episodes if e.id in flagged}
+    order = dict.fromkeys(f"{e.split}/{e.template}" for e in episodes)  # the suite's order
+    return found.model_copy(update={"cells": [c for c in order if c in marked], "episodes": flagged,
                                     "checked": len(episodes)})
 
 

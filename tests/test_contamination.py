@@ -73,8 +73,10 @@ def test_a_planted_pink_flags_only_the_episodes_that_ask_for_pink(tmp_path: Path
     assert found.checked == len(PLAN)
     # Unseen-colour episodes that never say pink stay unseen, though pink is in the split.
     assert len({e.id for e in PLAN if e.split != SEEN_SEEN} - pink) > 40
-    flagged_cells = [f"{e.split}/{e.template}" for e in PLAN if e.id in pink]
-    assert found.cells == list(dict.fromkeys(flagged_cells)) and len(found.cells) < 14
+    flagged_cells = {f"{e.split}/{e.template}" for e in PLAN if e.id in pink}
+    suite_order = [f"{c.split}/{c.template}" for c in TABLE6]
+    assert found.cells == [c for c in suite_order if c in flagged_cells]
+    assert len(found.cells) < 14
     assert scan(folder, {}, SPLITS).episodes is None  # hits only: episodes not checked
 
 
