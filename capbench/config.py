@@ -20,7 +20,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 
 from capbench.errors import ConfigError
 from capbench.limits import DEFAULT_WORKER_MEMORY_BYTES
-from capbench.llm.base import BackendSpec, ModelSettings
+from capbench.llm.base import BackendSpec, EpisodeLimits, ModelSettings
 
 # Dotted paths of the fields holding file paths (resolved against the config's directory).
 PATH_FIELDS = ("llm.cassette", "output.dir", "strategy.options.prompt_dir")
@@ -35,6 +35,9 @@ EXECUTION_ONLY_FIELDS = (
     "llm.max_cost_usd",
     "output.dir",
 )
+# Without `llm.max_episode_cost_usd`, the share of `llm.max_cost_usd` one episode may spend:
+# a fan-out episode cannot spend the run's whole budget (docs/config.md).
+EPISODE_BUDGET_SHARE = 0.1
 
 
 class _Section(BaseModel):
@@ -98,6 +101,16 @@ class LLMConfig(_Section):
     max_cost_usd: float | None = Field(
         default=None, gt=0, description="Budget of the run (all invocations) in USD: no new "
         "model call once spent plus in-flight cost would pass it. Needs a price per model.")
+    max_episode_cost_usd: float | None = Field(
+        default=None, gt=0, description="USD one episode's new calls may cost: no call starts "
+        "once they reach it (the policy's failure, model_limit). Default: a tenth of "
+        "max_cost_usd when that is set, else none.")
+
+    def episode_cost_cap(self) -> float | None:
+        """The USD one episode may spend: its own cap, else its share of the budget."""
+        if self.max_episode_cost_usd is not None:
+            return self.max_episode_cost_usd
+        return None if self.max_cost_usd is None else self.max_cost_usd * EPISODE_BUDGET_SHARE
 
     @model_validator(mode="after")
     def _cassette_consistent(self) -> LLMConfig:
@@ -243,6 +256,14 @@ class RunConfig(_Section):
         from capbench.policy import strategy_label
 
         return f"{strategy_label(self.strategy.name, self.strategy.options)} · {self.model_name}"
+
+    def episode_limits(self) -> EpisodeLimits:
+        """What each episode may use of the model: the strategy's caps on calls and tokens,
+        and its share of the budget."""
+        from capbench.policy import episode_limits
+
+        cost = None if self.llm is None else self.llm.episode_cost_cap()
+        return episode_limits(self.strategy.name, self.strategy.options, cost)
 
     @property
     def model_name(self) -> str:

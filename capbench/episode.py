@@ -26,12 +26,12 @@ from concurrent.futures import Future, ThreadPoolExecutor, wait
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
-from capbench.errors import BudgetExhausted, LLMError, PolicyFailure
+from capbench.errors import BudgetExhausted, LLMError, ModelUseLimit, PolicyFailure
 from capbench.llm.base import EpisodeLLM, LLMBackend
 from capbench.observe import TraceObserver, observing
 from capbench.policy.base import Exchange, llm_call_event, with_history
 from capbench.record import EpisodeRecord, ObjectRecord, Outcome, PoseRecord, Timings, Usage
-from capbench.tasks.grading import classify_policy
+from capbench.tasks.grading import MODEL_LIMIT, classify_policy
 
 if TYPE_CHECKING:
     from collections.abc import Sequence
@@ -112,6 +112,7 @@ class EpisodeRunner:
         if backend is None and config.llm is not None:
             backend = build_backend(config.llm.backend_spec())
         self._backend = backend
+        self._limits = config.episode_limits()
         self._env = TabletopEnv()
         # An episode's reset runs here, while its strategy builds the prompt and the first
         # model call is out (the call needs only the scene's names): docs/architecture.md.
@@ -150,7 +151,8 @@ class EpisodeRunner:
         from capbench.tasks import get_template
 
         start = time.perf_counter()
-        llm = None if self._backend is None else EpisodeLLM(self._backend, episode.id)
+        llm = None if self._backend is None else EpisodeLLM(self._backend, episode.id,
+                                                             limits=self._limits)
         fields: dict[str, Any] = {}
         api = None
         outcome: Outcome
@@ -192,6 +194,8 @@ class EpisodeRunner:
         except PolicyFailure as exc:
             outcome, fields["reason"] = exc.status, exc.reason
             kind, error_type = classify_policy(exc.status, exc.code, exc.reason)
+            if isinstance(exc, ModelUseLimit):
+                kind, error_type = MODEL_LIMIT, None
             fields.update(code=exc.code, trace=exc.trace + (api.trace if api else []),
                           failure_kind=kind, error_type=error_type)
         except BudgetExhausted:

@@ -78,6 +78,16 @@ class CodeProcessFailure(PolicyFailure):
     crashed, or it broke the protocol."""
 
 
+class ModelUseLimit(PolicyFailure):
+    """Raised instead of a model call (or an fgen level's new functions) past the episode's
+    own limits: calls, tokens, USD, functions per fgen level. The policy's failure, recorded
+    with everything it used so far (failure kind `model_limit`); never caught by model code,
+    since it ends the episode even when raised inside a nested LMP."""
+
+    def __init__(self, reason: str) -> None:
+        super().__init__("code_error", reason)
+
+
 class BudgetExhausted(LLMError):
     """Raised by the LLM gateway instead of a call that would take the run past its budget.
 

@@ -15,6 +15,8 @@ from typing import Any, Literal, Protocol, runtime_checkable
 
 from pydantic import BaseModel, Field
 
+from capbench.errors import ModelUseLimit
+
 
 class ToolCall(BaseModel):
     """A function call the model asked for; `arguments` is the raw JSON string."""
@@ -88,19 +90,62 @@ class CallLog:
     response: LLMResponse
 
 
+@dataclass(frozen=True)
+class EpisodeLimits:
+    """What one episode may use of the model, whatever its strategy (None: no cap).
+
+    A call starts only while the episode's calls so far number fewer than `max_calls`,
+    their tokens (prompt and completion) fewer than `max_tokens`, and the USD its new
+    (not replayed) calls cost less than `max_cost_usd`. Tokens and cost are known only
+    once a call is answered, so the call that crosses those two caps is the last one.
+    `options` names where each cap is set, for the message.
+    """
+
+    max_calls: int | None = None
+    max_tokens: int | None = None
+    max_cost_usd: float | None = None
+    options: tuple[str, str, str] = ("max_calls", "max_tokens", "max_cost_usd")
+
+    def refusal(self, calls: list[CallLog]) -> str | None:
+        """Why the episode may not start another call after `calls`, or None."""
+        calls_opt, tokens_opt, cost_opt = self.options
+        if self.max_calls is not None and len(calls) >= self.max_calls:
+            return (f"the episode made its {self.max_calls} model calls, the most one episode "
+                    f"may make ({calls_opt})")
+        if self.max_tokens is not None:
+            tokens = sum(c.response.usage.total_tokens for c in calls)
+            if tokens >= self.max_tokens:
+                return (f"the episode's model calls used {tokens:,} tokens, at or above its "
+                        f"limit of {self.max_tokens:,} ({tokens_opt})")
+        if self.max_cost_usd is not None:
+            spent = sum(c.response.cost_usd or 0.0 for c in calls if not c.response.replayed)
+            if spent >= self.max_cost_usd:
+                return (f"the episode's model calls cost ${spent:.4f}, at or above its share "
+                        f"of ${self.max_cost_usd:.4f} of the run's budget ({cost_opt})")
+        return None
+
+
 @dataclass
 class EpisodeLLM:
-    """A backend bound to one episode: numbers the calls and keeps their log.
+    """A backend bound to one episode: numbers the calls, keeps their log and holds the
+    episode to its `limits`.
 
     Strategies call `complete(request, caller=...)`; `caller` names the LMP or agent
-    ("tabletop_ui", "ObjectParser", ...) for the trace.
+    ("tabletop_ui", "ObjectParser", ...) for the trace. Every model call of an episode
+    passes here, nested LMP calls made by its running code included, so this is the one
+    place the limits are enforced: a call past them raises `ModelUseLimit` instead of
+    reaching the backend.
     """
 
     backend: LLMBackend
     episode_id: str
     calls: list[CallLog] = field(default_factory=list)
+    limits: EpisodeLimits = field(default_factory=EpisodeLimits)
 
     def complete(self, request: LLMRequest, *, caller: str) -> LLMResponse:
+        refusal = self.limits.refusal(self.calls)
+        if refusal is not None:
+            raise ModelUseLimit(refusal)
         key = CallKey(episode_id=self.episode_id, ordinal=len(self.calls))
         response = self.backend.complete(request, key)
         self.calls.append(CallLog(caller=caller, request=request, response=response))

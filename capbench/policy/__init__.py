@@ -16,6 +16,7 @@ if TYPE_CHECKING:
     from capbench.policy.registry import (
         STRATEGY_NAMES,
         build_strategy,
+        episode_limits,
         strategy_label,
         strategy_option_fields,
         validate_options,
@@ -28,6 +29,7 @@ _HOMES = {
     "llm_call_event": "capbench.policy.base",
     "STRATEGY_NAMES": "capbench.policy.registry",
     "build_strategy": "capbench.policy.registry",
+    "episode_limits": "capbench.policy.registry",
     "strategy_label": "capbench.policy.registry",
     "strategy_option_fields": "capbench.policy.registry",
     "validate_options": "capbench.policy.registry",
@@ -39,6 +41,7 @@ __all__ = [
     "PolicyStatus",
     "Strategy",
     "build_strategy",
+    "episode_limits",
     "llm_call_event",
     "strategy_label",
     "strategy_option_fields",

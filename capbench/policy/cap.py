@@ -139,6 +139,7 @@ class CapStrategy:
     prompts: CapPrompts
     fgen_depth: int
     time_limit_s: float | None
+    fgen_max_functions: int | None = None
     name: str = "cap"
     history: tuple[Exchange, ...] = ()
 
@@ -146,7 +147,7 @@ class CapStrategy:
         namespace = api.namespace()
         session = open_session(self.name, llm, self.settings, self.time_limit_s, namespace)
         fgen = FunctionGenerator(self.prompts.specs[FGEN], self.prompts.systems[FGEN],
-                                 session, self.fgen_depth)
+                                 session, self.fgen_depth, self.fgen_max_functions)
         hierarchy = _Hierarchy(self.prompts, session, fgen)
         session.code.functions.update({name: _NestedLMP(hierarchy, name) for name in NESTED_LMPS})
         context = scene_context(namespace)

@@ -13,13 +13,16 @@ code through the episode's `CodeRunner`, records each call, code and sandbox err
 trace, and remembers an `LLMError` raised inside running code so that it can propagate
 past it. A request the provider refuses (`LLMRequestRefused`) after the episode's first
 one carries model output (an oversized query of the code, a call site, an answer): it is
-the policy's failure, not the provider's.
+the policy's failure, not the provider's. A call past the episode's limits
+(`EpisodeLimits`, enforced by `EpisodeLLM`) or an fgen level past its new functions ends
+the episode at once as `ModelUseLimit`, even from inside running code.
 """
 
 from __future__ import annotations
 
 import ast
 import builtins
+from collections import Counter
 from collections.abc import Callable, Collection, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -31,6 +34,7 @@ from capbench.errors import (
     ConfigError,
     LLMError,
     LLMRequestRefused,
+    ModelUseLimit,
     PolicyFailure,
 )
 from capbench.llm.base import EpisodeLLM, LLMResponse, ModelSettings
@@ -141,6 +145,8 @@ class Session:
         request = self.settings.request(messages, agent=caller, tools=tools)
         try:
             response = self.llm.complete(request, caller=caller)
+        except ModelUseLimit as exc:
+            raise self.over_limit(caller, exc) from None
         except LLMRequestRefused as exc:
             self._refused(caller, exc)
             raise
@@ -167,6 +173,12 @@ class Session:
         ended.trace = self.trace
         raise ended from None
 
+    def over_limit(self, caller: str, exc: ModelUseLimit) -> ModelUseLimit:
+        """`exc`, traced and carrying the trace so far, to raise: it ends the episode."""
+        self.note("note", caller, outcome=f"stopped: {exc.reason}")
+        exc.trace = self.trace
+        return exc
+
     def note(self, kind: TraceKind, name: str, **detail: Any) -> None:
         self.trace.append(TraceEvent(kind=kind, name=name, detail=detail))
 
@@ -188,6 +200,9 @@ class Session:
             if not exc.trace:
                 self.note("sandbox_error", caller, status=exc.status, error=exc.reason)
                 exc.trace, exc.code = self.trace, code
+            raise
+        except ModelUseLimit as exc:
+            exc.code = code  # raised through every level of running code: the outermost wins
             raise
         finally:
             self._running -= 1
@@ -348,23 +363,41 @@ class FunctionGenerator:
 
     `max_depth` bounds the recursion (CaP's had none): 1 lets fgen write the functions
     the program calls, 2 also the functions those call, and so on; 0 turns fgen off.
-    The functions live in the code process, exported for every later run of the episode.
+    `max_per_level` bounds its breadth: the new functions of one level (depth) over the
+    whole episode, so that code calling 20 undefined names, each body calling 20 more,
+    fails before any is written instead of making 420 calls. The functions live in the
+    code process, exported for every later run of the episode.
     """
 
     spec: LMPSpec
     system: str
     session: Session
     max_depth: int
+    max_per_level: int | None = None
+    written: Counter[int] = field(default_factory=Counter)  # level -> functions written
 
     def new_functions(self, code: str, known: Collection[str], depth: int = 0) -> set[str]:
         """Define every function `code` needs that `known` lacks; return their names."""
         new: set[str] = set()
         if depth >= self.max_depth:
             return new
-        for name, signature in undefined_calls(code, lambda n: n in known):
+        needed = undefined_calls(code, lambda n: n in known)
+        self._admit(len(needed), depth + 1)
+        for name, signature in needed:
             if name not in new:
                 new |= self._write(name, signature, {*known, *new}, depth)
         return new
+
+    def _admit(self, count: int, level: int) -> None:
+        """Count `count` more functions at `level`; past `max_per_level`, none is written."""
+        if not count or self.max_per_level is None:
+            return
+        if self.written[level] + count > self.max_per_level:
+            reason = (f"fgen was asked for {count} new functions at level {level}, after "
+                      f"{self.written[level]}; one level of an episode may have at most "
+                      f"{self.max_per_level} (fgen_max_functions)")
+            raise self.session.over_limit(self.spec.name, ModelUseLimit(reason))
+        self.written[level] += count
 
     def _write(self, name: str, signature: str, known: set[str], depth: int) -> set[str]:
         messages = self.spec.messages(self.system, signature, "")

@@ -15,10 +15,15 @@ from typing import Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from capbench.errors import ConfigError
-from capbench.llm.base import ModelSettings
+from capbench.llm.base import EpisodeLimits, ModelSettings
 from capbench.policy.base import Strategy
 
 STRATEGY_NAMES = ("oracle", "cap", "cot", "multi_agent")
+# Limits on one episode's model use, set well above what the strategies' honest programs
+# were measured to need (docs/config.md, "Limits on model use per episode").
+DEFAULT_MAX_CALLS = 60
+DEFAULT_MAX_TOKENS_PER_EPISODE = 400_000
+DEFAULT_FGEN_MAX_FUNCTIONS = 10
 
 
 class OracleOptions(BaseModel):
@@ -42,6 +47,14 @@ class ModelOptions(OracleOptions):
         default=True,
         description="Tell the model the robot API and its coordinate conventions "
         "(prompts/common/robot_api.txt, where a prompt has an `@api_doc` line).")
+    max_calls: int = Field(
+        default=DEFAULT_MAX_CALLS, ge=1, le=10_000,
+        description="Model calls one episode may make in all, nested LMP calls of its code "
+        "included; the call past it ends the episode as the policy's failure (model_limit).")
+    max_tokens_per_episode: int = Field(
+        default=DEFAULT_MAX_TOKENS_PER_EPISODE, ge=1,
+        description="Tokens (prompt and completion) one episode's calls may use; no call "
+        "starts once they reach it, and the episode fails (model_limit).")
 
 
 class CapOptions(ModelOptions):
@@ -56,6 +69,10 @@ class CapOptions(ModelOptions):
     fgen_depth: int = Field(
         default=2, ge=0, le=6,
         description="How deep fgen may recurse writing undefined functions (0 turns it off).")
+    fgen_max_functions: int = Field(
+        default=DEFAULT_FGEN_MAX_FUNCTIONS, ge=1, le=1_000,
+        description="New functions fgen may write at one level (depth) of an episode; code "
+        "that needs more fails before any is written (model_limit).")
 
 
 class CotOptions(ModelOptions):
@@ -121,6 +138,20 @@ def strategy_label(name: str, options: Mapping[str, Any]) -> str:
     return f"{name} ({', '.join(parts)})"
 
 
+def episode_limits(name: str, options: Mapping[str, Any],
+                   max_cost_usd: float | None = None) -> EpisodeLimits:
+    """What one episode of strategy `name` may use of the model (the oracle uses none);
+    `max_cost_usd` is the episode's share of the run's budget, if it has one."""
+    opts = validate_options(name, options)
+    if not isinstance(opts, ModelOptions):
+        return EpisodeLimits()
+    return EpisodeLimits(
+        max_calls=opts.max_calls, max_tokens=opts.max_tokens_per_episode,
+        max_cost_usd=max_cost_usd,
+        options=("strategy.options.max_calls", "strategy.options.max_tokens_per_episode",
+                 "llm.max_episode_cost_usd"))
+
+
 def build_strategy(name: str, options: Mapping[str, Any],
                    settings: ModelSettings | None) -> Strategy:
     """The strategy `name` with validated `options`; model strategies need `settings`."""
@@ -154,6 +185,7 @@ def _cap(opts: ModelOptions, settings: ModelSettings) -> Strategy:
     assert isinstance(opts, CapOptions)
     prompts = CapPrompts.load(_prompt_dir(opts), api_doc=opts.api_doc, fewshot=opts.fewshot)
     return CapStrategy(settings=settings, prompts=prompts, fgen_depth=opts.fgen_depth,
+                       fgen_max_functions=opts.fgen_max_functions,
                        time_limit_s=opts.time_limit_s)
 
 

@@ -5,7 +5,8 @@ episode succeeds (strictly) only when its goal holds and no object the instructi
 not ask to move was displaced by more than `DISTURBED_XY`. The goal-only verdict is kept
 as `lenient`, the closest to what CaP could check. Every non-success is given exactly one
 `FailureKind`; the checker decides the kinds about the final state (here), the episode
-runner those about the code (`code_error`, `refused`, `timeout`, and "no code").
+runner those about the code (`code_error`, `refused`, `timeout`, and "no code") and
+about model use (`model_limit`: past the episode's calls, tokens or fgen functions).
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ from capbench.tasks import tolerances as tol
 
 FailureKind = Literal[
     "no_action", "wrong_object", "wrong_place", "collateral", "partial",
-    "code_error", "refused", "timeout",
+    "code_error", "refused", "timeout", "model_limit",
 ]
 FAILURE_KINDS: tuple[FailureKind, ...] = get_args(FailureKind)
 # What each kind means, for reports and docs.
@@ -35,7 +36,10 @@ FAILURE_KIND_TEXT: dict[FailureKind, str] = {
     "code_error": "the code raised an error",
     "refused": "the sandbox refused the code",
     "timeout": "the code ran out of time",
+    "model_limit": "past the episode's model calls, tokens or fgen functions",
 }
+# The kind of an episode stopped at its limits on model use (`capbench.errors.ModelUseLimit`).
+MODEL_LIMIT: FailureKind = "model_limit"
 
 # The kind implied by a policy status (and episode outcome) other than completed/success.
 POLICY_STATUS_KINDS: dict[str, FailureKind] = {
