@@ -94,11 +94,10 @@ class CallLog:
 class EpisodeLimits:
     """What one episode may use of the model, whatever its strategy (None: no cap).
 
-    A call starts only while the episode's calls so far number fewer than `max_calls`,
-    their tokens (prompt and completion) fewer than `max_tokens`, and the USD its new
-    (not replayed) calls cost less than `max_cost_usd`. Tokens and cost are known only
-    once a call is answered, so the call that crosses those two caps is the last one.
-    `options` names where each cap is set, for the message.
+    A call starts only while the episode has made fewer than `max_calls`. Tokens (prompt
+    and completion) and the USD of new (not replayed) calls are known once a call is
+    answered: the call that takes the episode past `max_tokens` or `max_cost_usd` is
+    recorded, and is its last. `options` names where each cap is set, for the message.
     """
 
     max_calls: int | None = None
@@ -108,20 +107,24 @@ class EpisodeLimits:
 
     def refusal(self, calls: list[CallLog]) -> str | None:
         """Why the episode may not start another call after `calls`, or None."""
-        calls_opt, tokens_opt, cost_opt = self.options
         if self.max_calls is not None and len(calls) >= self.max_calls:
             return (f"the episode made its {self.max_calls} model calls, the most one episode "
-                    f"may make ({calls_opt})")
+                    f"may make ({self.options[0]})")
+        return None
+
+    def excess(self, calls: list[CallLog]) -> str | None:
+        """Which cap `calls` went past, or None."""
         if self.max_tokens is not None:
             tokens = sum(c.response.usage.total_tokens for c in calls)
-            if tokens >= self.max_tokens:
-                return (f"the episode's model calls used {tokens:,} tokens, at or above its "
-                        f"limit of {self.max_tokens:,} ({tokens_opt})")
+            if tokens > self.max_tokens:
+                return (f"the episode's {len(calls)} model calls used {tokens:,} tokens, past "
+                        f"its limit of {self.max_tokens:,} ({self.options[1]})")
         if self.max_cost_usd is not None:
             spent = sum(c.response.cost_usd or 0.0 for c in calls if not c.response.replayed)
-            if spent >= self.max_cost_usd:
-                return (f"the episode's model calls cost ${spent:.4f}, at or above its share "
-                        f"of ${self.max_cost_usd:.4f} of the run's budget ({cost_opt})")
+            if spent > self.max_cost_usd:
+                return (f"the episode's {len(calls)} model calls cost ${spent:.4f}, past its "
+                        f"share of ${self.max_cost_usd:.4f} of the run's budget "
+                        f"({self.options[2]})")
         return None
 
 
@@ -133,8 +136,9 @@ class EpisodeLLM:
     Strategies call `complete(request, caller=...)`; `caller` names the LMP or agent
     ("tabletop_ui", "ObjectParser", ...) for the trace. Every model call of an episode
     passes here, nested LMP calls made by its running code included, so this is the one
-    place the limits are enforced: a call past them raises `ModelUseLimit` instead of
-    reaching the backend.
+    place the limits are enforced: a call past `max_calls` raises `ModelUseLimit` instead
+    of reaching the backend, and a call that takes the episode past its tokens or USD
+    raises it once recorded.
     """
 
     backend: LLMBackend
@@ -149,6 +153,9 @@ class EpisodeLLM:
         key = CallKey(episode_id=self.episode_id, ordinal=len(self.calls))
         response = self.backend.complete(request, key)
         self.calls.append(CallLog(caller=caller, request=request, response=response))
+        excess = self.limits.excess(self.calls)
+        if excess is not None:
+            raise ModelUseLimit(excess)
         return response
 
 

@@ -143,9 +143,12 @@ class Session:
         """One model call, traced. An `LLMError` is remembered, then re-raised; a refusal
         of a request made while model code runs is the code's failure instead."""
         request = self.settings.request(messages, agent=caller, tools=tools)
+        made = len(self.llm.calls)
         try:
             response = self.llm.complete(request, caller=caller)
         except ModelUseLimit as exc:
+            if len(self.llm.calls) > made:  # answered, and past the tokens or USD
+                self.trace.append(llm_call_event(self.llm.calls[-1]))
             raise self.over_limit(caller, exc) from None
         except LLMRequestRefused as exc:
             self._refused(caller, exc)

@@ -8,7 +8,7 @@ import pytest
 
 from capbench.policy.sandbox import execute
 from capbench.tasks import SUITES, build_episodes, get_template
-from capbench.tasks.grading import FAILURE_KINDS, classify_policy, error_type_of
+from capbench.tasks.grading import FAILURE_KINDS, MODEL_LIMIT, classify_policy, error_type_of
 from capbench.tasks.vocab import PLACE_POSITIONS, SEEN_SEEN, UNSEEN_SEEN, UNSEEN_UNSEEN
 
 from .helpers import KinematicAPI, find_episode, state_from, xy_of
@@ -144,4 +144,5 @@ def test_every_failure_kind_is_reachable():
     kinds.add(judge(multi, {multi.goal.blocks[0]: PLACE_POSITIONS[multi.goal.place]}).kind)
     kinds |= {classify_policy(s, "x", "NameError: x")[0]
               for s in ("code_error", "rejected", "timeout")}
+    kinds.add(MODEL_LIMIT)  # the episode runner's: tests/policy/test_model_limits.py
     assert kinds == set(FAILURE_KINDS)
