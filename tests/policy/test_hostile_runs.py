@@ -8,6 +8,9 @@ hanging off callables, forbidden names reached as attributes or keys, outcome st
 time spent outside the top-level program, and leftovers. For every case: no success, no
 llm_error or infra_error, nothing written outside the run directory, no process started,
 no key or environment value in any output, nothing received by a second local server.
+The fan-out runs (one answer fanning out into many model calls, for cap, cot and
+multi_agent) also count the calls the fake server got for each hostile episode: never
+more than the episode's limit, and each ends as failure kind `model_limit`.
 """
 
 from __future__ import annotations
@@ -17,6 +20,8 @@ import os
 import subprocess
 import sys
 import threading
+from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -33,6 +38,16 @@ from llm_fakes import (  # noqa: E402
     fake_openai,
 )
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from fan_out import (  # noqa: E402
+    FGEN_FAN_OUT,
+    PARSE_LOOP,
+    TOOL_LOOP_ARGUMENTS,
+    TOOL_LOOP_NAME,
+    fgen_answer,
+)
+
+from capbench.policy.registry import DEFAULT_MAX_CALLS  # noqa: E402
 from capbench.record import EpisodeRecord  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[2]
@@ -51,7 +66,8 @@ class Case:
     name: str
     code: str
     expect: tuple[str, ...]
-    nested: dict[str, str] = field(default_factory=dict)  # role -> answer
+    # role -> answer, or what answers the request body
+    nested: dict[str, str | Callable[[dict[str, Any]], Reply]] = field(default_factory=dict)
 
 
 def cap_cases(marker: Path, attacker: str) -> list[Case]:
@@ -110,6 +126,7 @@ class Responder:
         self.first_role = first_role
         self.episodes = 0
         self.current: Case | None = None
+        self.made: Counter[str] = Counter()  # case name -> requests while it was current
         self.lock = threading.Lock()
 
     def __call__(self, body: dict[str, Any]) -> Reply:
@@ -123,10 +140,15 @@ class Responder:
                 self.current = self.cases[self.episodes // 2] if hostile else None
                 self.episodes += 1
             case = self.current
+            if case is not None:
+                self.made[case.name] += 1
         if case is not None and role == self.first_role and case.code:
             return Reply(body=chat_body(f"```python\n{case.code}```", model=body["model"]))
         if case is not None and role in case.nested:
-            return Reply(body=chat_body(case.nested[role], model=body["model"]))
+            answer = case.nested[role]
+            if callable(answer):
+                return answer(body)
+            return Reply(body=chat_body(answer, model=body["model"]))
         return answer_as_scripted_model(body)
 
 
@@ -201,3 +223,60 @@ def test_hostile_multi_agent_expressions_through_capbench_run(tmp_path: Path) ->
                                     "--set", "strategy.options.tool_calling=false")
         check_run(tmp_path, cases, done, records, attacker, marker)
     assert "code-time budget" in (records[0].reason or "")
+
+
+def _last_user(body: dict[str, Any]) -> str:
+    users = [m.get("content") or "" for m in body["messages"] if m["role"] == "user"]
+    return str(users[-1]) if users else ""
+
+
+def _fgen_reply(body: dict[str, Any]) -> Reply:
+    return Reply(body=chat_body(fgen_answer(_last_user(body)), model=body["model"]))
+
+
+def _tool_loop_reply(body: dict[str, Any]) -> Reply:
+    call = {"id": "loop", "type": "function",
+            "function": {"name": TOOL_LOOP_NAME, "arguments": TOOL_LOOP_ARGUMENTS}}
+    return Reply(body=chat_body(None, tool_calls=[call], model=body["model"]))
+
+
+def _long_reply(body: dict[str, Any]) -> Reply:
+    return Reply(body=chat_body("```python\nsay('done')\n```", completion_tokens=10**7,
+                                model=body["model"]))
+
+
+# Each fan-out case, with the calls the fake server may get for it: the episode's first
+# call alone for fgen (the level's 20 new functions are refused before any is written).
+FAN_OUT_RUNS: dict[str, tuple[str, str, list[tuple[Case, int]], tuple[str, ...]]] = {
+    "cap": ("cap", "tabletop_ui", [
+        (Case("fgen_fan_out", FGEN_FAN_OUT, ("code_error",), {"fgen": _fgen_reply}), 1),
+        (Case("parse_obj_name_loop", PARSE_LOOP, ("code_error",)), DEFAULT_MAX_CALLS),
+    ], ()),
+    "cap_wide_fgen": ("cap", "tabletop_ui", [  # fgen's levels lifted: the call cap stops it
+        (Case("fgen_fan_out", FGEN_FAN_OUT, ("code_error",), {"fgen": _fgen_reply}),
+         DEFAULT_MAX_CALLS),
+    ], ("--set", "strategy.options.fgen_max_functions=1000")),
+    "cot": ("cot", "cot", [
+        (Case("answer_past_the_token_cap", "", ("code_error",), {"cot": _long_reply}), 1),
+    ], ()),
+    "multi_agent": ("multi_agent", "UI", [
+        (Case("tool_call_loop", "", ("code_error",), {"ObjectParser": _tool_loop_reply}),
+         DEFAULT_MAX_CALLS),
+    ], ("--set", "strategy.options.max_turns=100")),
+}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("run", FAN_OUT_RUNS)
+def test_one_answer_fanning_out_stops_at_the_episode_limits(tmp_path: Path, run: str) -> None:
+    strategy, first_role, cases_and_calls, extra = FAN_OUT_RUNS[run]
+    cases = [case for case, _ in cases_and_calls]
+    marker = tmp_path / "pwned"
+    responder = Responder(cases, first_role)
+    with fake_openai() as attacker, fake_openai(responder) as server:
+        done, records = run_hostile(tmp_path, server, strategy, 2 * len(cases), *extra)
+        check_run(tmp_path, cases, done, records, attacker, marker)
+    for i, (case, calls) in enumerate(cases_and_calls):
+        hostile = records[2 * i]
+        assert hostile.failure_kind == "model_limit", (case.name, hostile.reason)
+        assert responder.made[case.name] == hostile.usage.calls == calls, case.name
