@@ -22,7 +22,7 @@ STRATEGY_NAMES = ("oracle", "cap", "cot", "multi_agent")
 # Limits on one episode's model use, set well above what the strategies' honest programs
 # were measured to need (docs/config.md, "Limits on model use per episode").
 DEFAULT_MAX_CALLS = 60
-DEFAULT_MAX_TOKENS_PER_EPISODE = 400_000
+DEFAULT_MAX_TOKENS_PER_EPISODE = 200_000
 DEFAULT_FGEN_MAX_FUNCTIONS = 10
 
 

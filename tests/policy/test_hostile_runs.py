@@ -280,3 +280,41 @@ def test_one_answer_fanning_out_stops_at_the_episode_limits(tmp_path: Path, run:
         hostile = records[2 * i]
         assert hostile.failure_kind == "model_limit", (case.name, hostile.reason)
         assert responder.made[case.name] == hostile.usage.calls == calls, case.name
+
+
+# USD per million tokens, so that the loop's calls (answered by the stand-in, which
+# reports about 4 characters a token) add up to more than the whole budget.
+BUDGET_USD = 1.0
+PRICED = ("--set", "llm.prices={openai/hostile: {prompt: 20, completion: 20}}",
+          "--set", f"llm.max_cost_usd={BUDGET_USD}",
+          "--set", "strategy.options.max_calls=1000")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("share", [True, False], ids=["default_share", "no_share"])
+def test_one_fan_out_episode_cannot_spend_the_whole_budget(tmp_path: Path, share: bool) -> None:
+    """With the budget set and the call cap lifted, the loop episode stops at its share (a
+    tenth of the budget) and the three honest episodes after it are recorded; with the share
+    lifted, the same episode spends the run's budget and stops the run (exit 4)."""
+    case = Case("parse_obj_name_loop", PARSE_LOOP, ("code_error",))
+    responder = Responder([case], "tabletop_ui")
+    lifted = () if share else ("--set", "llm.max_episode_cost_usd=100")
+    with fake_openai(responder) as server:
+        done, records = run_hostile(tmp_path, server, "cap", 4, *PRICED, *lifted)
+    manifest = json.loads((tmp_path / "run" / "manifest.json").read_text())
+    if not share:
+        assert done.returncode == 4, done.stderr[-3000:]
+        assert manifest["status"] == "stopped_at_budget"
+        assert sum(r.outcome == "success" for r in records) < 3
+        assert responder.made[case.name] > DEFAULT_MAX_CALLS
+        return
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert [r.outcome for r in records] == ["code_error", "success", "success", "success"]
+    hostile = records[0]
+    assert hostile.failure_kind == "model_limit", hostile.reason
+    assert "share of $0.1000 of the run's budget (llm.max_episode_cost_usd)" in hostile.reason
+    assert hostile.usage.cost_usd is not None
+    assert BUDGET_USD / 10 < hostile.usage.cost_usd < BUDGET_USD / 5
+    assert responder.made[case.name] == hostile.usage.calls
+    assert manifest["status"] == "complete"
+    assert manifest["llm_spent_usd"] < BUDGET_USD / 2
