@@ -68,7 +68,8 @@ def test_strict_is_the_default_and_lenient_switches(graded_run: Path) -> None:
     assert (s["first_attempt_successes"], lo["first_attempt_successes"]) == (1, 3)
     kinds = strict["runs"][0]["failure_kinds"]
     assert kinds == {"no_action": 0, "wrong_object": 1, "wrong_place": 0, "collateral": 2,
-                     "partial": 0, "code_error": 1, "refused": 1, "timeout": 0}
+                     "partial": 0, "code_error": 1, "refused": 1, "timeout": 0,
+                     "model_limit": 0}
     assert strict["runs"][0]["error_types"] == {"UnknownObjectError": 1}
     # Under lenient grading collateral moves are successes, so not counted as failures.
     assert lenient["runs"][0]["failure_kinds"]["collateral"] == 0
