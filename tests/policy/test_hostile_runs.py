@@ -256,6 +256,9 @@ FAN_OUT_RUNS: dict[str, tuple[str, str, list[tuple[Case, int]], tuple[str, ...]]
         (Case("fgen_fan_out", FGEN_FAN_OUT, ("code_error",), {"fgen": _fgen_reply}),
          DEFAULT_MAX_CALLS),
     ], ("--set", "strategy.options.fgen_max_functions=1000")),
+    "cap_openai_backend": ("cap", "tabletop_ui", [  # the limits hold whatever the backend
+        (Case("parse_obj_name_loop", PARSE_LOOP, ("code_error",)), DEFAULT_MAX_CALLS),
+    ], ("--set", "llm.backend=openai")),
     "cot": ("cot", "cot", [
         (Case("answer_past_the_token_cap", "", ("code_error",), {"cot": _long_reply}), 1),
     ], ()),
