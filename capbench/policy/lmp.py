@@ -398,7 +398,7 @@ class FunctionGenerator:
         if self.written[level] + count > self.max_per_level:
             reason = (f"fgen was asked for {count} new functions at level {level}, after "
                       f"{self.written[level]}; one level of an episode may have at most "
-                      f"{self.max_per_level} (fgen_max_functions)")
+                      f"{self.max_per_level} (strategy.options.fgen_max_functions)")
             raise self.session.over_limit(self.spec.name, ModelUseLimit(reason))
         self.written[level] += count
 
