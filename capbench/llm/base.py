@@ -108,8 +108,8 @@ class EpisodeLimits:
     def refusal(self, calls: list[CallLog]) -> str | None:
         """Why the episode may not start another call after `calls`, or None."""
         if self.max_calls is not None and len(calls) >= self.max_calls:
-            return (f"the episode made its {self.max_calls} model calls, the most one episode "
-                    f"may make ({self.options[0]})")
+            return (f"the episode reached its limit of {self.max_calls} model calls "
+                    f"({self.options[0]})")
         return None
 
     def excess(self, calls: list[CallLog]) -> str | None:

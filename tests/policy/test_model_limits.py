@@ -189,7 +189,7 @@ def _log(tokens: int = 0, cost: float | None = 0.0, replayed: bool = False) -> C
 def test_limits_refuse_the_call_past_the_count_and_end_on_the_call_past_tokens_or_usd():
     limits = EpisodeLimits(max_calls=3, max_tokens=100, max_cost_usd=0.5)
     assert limits.refusal([_log()] * 2) is None
-    assert "its 3 model calls" in (limits.refusal([_log()] * 3) or "")
+    assert "its limit of 3 model calls" in (limits.refusal([_log()] * 3) or "")
     assert limits.excess([_log(tokens=100)]) is None
     assert "101 tokens" in (limits.excess([_log(tokens=100), _log(tokens=1)]) or "")
     assert limits.excess([_log(cost=0.5)]) is None
@@ -204,7 +204,7 @@ def test_the_episode_llm_never_passes_a_refused_call_to_the_backend():
     request = LLMRequest(model="m", messages=[{"role": "user", "content": "hi"}])
     llm.complete(request, caller="c")
     llm.complete(request, caller="c")
-    with pytest.raises(ModelUseLimit, match="its 2 model calls"):
+    with pytest.raises(ModelUseLimit, match="its limit of 2 model calls"):
         llm.complete(request, caller="c")
     assert backend.calls == 2 == len(llm.calls)
 
