@@ -19,6 +19,7 @@ from string import Formatter
 
 from capbench.llm.base import LLMRequest
 from capbench.policy.cap import NESTED_LMPS
+from capbench.policy.modeltext import ModelTextError, parse_python
 from capbench.standin.programs import match_wording, unknown_instruction
 from capbench.standin.reading import conversation, last_query, last_user
 from capbench.tasks import get_template
@@ -236,8 +237,8 @@ def defined_name(signature: str) -> str:
     not parse falls back to the first name before a `(`.
     """
     try:
-        body = ast.parse(signature.strip()).body
-    except SyntaxError:
+        body = parse_python(signature.strip()).body
+    except ModelTextError:
         body = []
     value = body[0].value if body and isinstance(body[0], (ast.Assign, ast.Expr)) else None
     if isinstance(value, ast.Call) and isinstance(value.func, ast.Name):

@@ -27,6 +27,7 @@ from capbench.policy.lmp import DEFAULT_PROMPT_DIR, FunctionGenerator, LMPFailur
 from capbench.policy.modeltext import ModelTextError
 from capbench.policy.multi_agent import CHAIN, ChainPrompts, _Chain
 from capbench.policy.sandbox import ExecResult, check_code
+from capbench.standin import cap as standin_cap
 from capbench.standin import reading
 
 T = TypeVar("T")
@@ -185,7 +186,7 @@ def test_answer_extraction(text: str) -> None:
     for read in (answers.clean_code, answers.split_reasoning, answers.json_object_text,
                  lambda t: answers.continuation_code(t, echoes=("#",), stops=("objects = [",)),
                  swarm._code_in, swarm._object_in,
-                 lambda t: reading.objects("objects = " + t)):
+                 lambda t: reading.objects("objects = " + t), standin_cap.defined_name):
         _below_stack(lambda r=read: r(text))
 
 
