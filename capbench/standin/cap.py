@@ -230,6 +230,11 @@ def answer(part: str, request: LLMRequest) -> str:
             or _UNRESOLVED.get(part, "ret_val = None\n"))
 
 
+# From a word's start only: `(\w+)\s*\(` alone retries from every character of a long
+# word, quadratic in a long call site.
+_CALLED = re.compile(r"\b(\w+)\s*\(")
+
+
 def defined_name(signature: str) -> str:
     """The function a fgen call site asks for: `f(...)`, `x = f(...)` or `a, b = f(k=v)`.
 
@@ -243,7 +248,7 @@ def defined_name(signature: str) -> str:
     value = body[0].value if body and isinstance(body[0], (ast.Assign, ast.Expr)) else None
     if isinstance(value, ast.Call) and isinstance(value.func, ast.Name):
         return value.func.id
-    found = re.search(r"(\w+)\s*\(", signature)
+    found = _CALLED.search(signature)
     return found.group(1) if found else signature.strip()
 
 
