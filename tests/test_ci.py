@@ -39,6 +39,18 @@ def test_the_readmes_test_command_is_what_ci_runs() -> None:
     assert "-c constraints.txt" in install
 
 
+def test_ci_runs_the_test_command_inside_a_fresh_venv() -> None:
+    """The README's command is run where a user runs it: in a venv made for the run, not
+    the machine's own Python (where tests/test_wheel.py once passed and a venv failed)."""
+    ci = [line.strip() for line in (REPO / ".ci" / "run").read_text().splitlines()]
+    made = ci.index('python -m venv "$VENV"')
+    entered = ci.index('source "$VENV/bin/activate"')
+    assert any(line.startswith('VENV="$(mktemp -d)') for line in ci[:made]), "a new folder"
+    later = [i for i, line in enumerate(ci) if line.startswith("python -m ")
+             and i != made]
+    assert later and made < entered < min(later), "install, ruff and pytest run in the venv"
+
+
 def test_every_dependency_is_pinned_in_the_constraints() -> None:
     pins = _pins()
     project = _project()

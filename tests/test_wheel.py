@@ -1,17 +1,21 @@
 """The built wheel runs on its own: from a fresh venv, outside the repository.
 
 The wheel is built from this checkout and installed with `--no-deps` into a venv that
-sees the already installed dependencies (`--system-site-packages`), so nothing is
-downloaded. Every command runs with the repository off the path and a temporary folder
-as the working directory, and the test first checks that the venv imports the wheel's
-capbench, not the checkout's. Then: `capbench init`, the offline demo, and a `cot` run
-over litellm and HTTP against a local fake provider, which needs the packaged prompts.
+sees the dependencies of the interpreter running the tests, so nothing is downloaded.
+`--system-site-packages` would not do: a venv made from inside a venv sees the base
+Python's packages, not the outer venv's, so the new venv is pointed at the running
+interpreter's own site directories instead (`_see_these_packages`). Every command runs
+with the repository off the path and a temporary folder as the working directory, and
+the test first checks that the venv imports the wheel's capbench, not the checkout's.
+Then: `capbench init`, the offline demo, and a `cot` run over litellm and HTTP against a
+local fake provider, which needs the packaged prompts.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import site
 import subprocess
 import sys
 from pathlib import Path
@@ -30,13 +34,26 @@ def venv(tmp_path_factory: pytest.TempPathFactory) -> Path:
                     "-q", "-w", str(root / "dist"), str(REPO)],
                    check=True, capture_output=True, timeout=600)
     (wheel,) = (root / "dist").glob("capbench-*.whl")
-    subprocess.run([sys.executable, "-m", "venv", "--system-site-packages", str(root / "venv")],
-                   check=True, timeout=300)
+    subprocess.run([sys.executable, "-m", "venv", str(root / "venv")], check=True, timeout=300)
     python = root / "venv" / "bin" / "python"
+    _see_these_packages(python)
     subprocess.run([str(python), "-m", "pip", "install", "-q", "--no-deps", "--no-index",
                     "--ignore-installed", str(wheel)], check=True, capture_output=True,
                    timeout=600)
     return root / "venv"
+
+
+def _see_these_packages(python: Path) -> None:
+    """Make `python`'s venv see, after its own site-packages, every site directory the
+    interpreter running the tests sees (a venv's, its base's if it inherits them, the
+    user's), with their `.pth` files processed as `site` does."""
+    dirs = [*site.getsitepackages(), *([site.getusersitepackages()] if site.ENABLE_USER_SITE
+                                       else [])]
+    probe = "import sysconfig; print(sysconfig.get_path('purelib'))"
+    own = subprocess.run([str(python), "-c", probe], check=True, capture_output=True,
+                         text=True).stdout.strip()
+    lines = [f"import site; site.addsitedir({d!r})" for d in dirs if Path(d).is_dir()]
+    (Path(own) / "zz_outer_site.pth").write_text("\n".join(lines) + "\n")
 
 
 def _env() -> dict[str, str]:

@@ -151,7 +151,6 @@ def versions_text(versions: dict[str, str]) -> str:
 def main_grid(report: Report, style: GridStyle | None = None) -> Grid:
     """Rows grouped by split in the paper's order, a total per split, then all splits."""
     style = style or GridStyle()
-    number = {c.label: i for i, c in enumerate(report.runs, 1)}
     papers = report.paper_columns if style.published else ()
     pairs = report.comparisons if style.comparisons else ()
     templates = template_order(report)
@@ -159,7 +158,7 @@ def main_grid(report: Report, style: GridStyle | None = None) -> Grid:
         "Template",
         *(style.run_header(i, c) for i, c in enumerate(report.runs, 1)),
         *(style.paper_header(i, p) for i, p in enumerate(papers, 1)),
-        *(f"Δ ({number[c.other]}) − ({number[c.base]})" for c in pairs),
+        *(c.header for c in pairs),
     )
     rows: list[GridRow] = []
     for split in report.splits:
@@ -275,7 +274,9 @@ def footnotes(report: Report, cells_note: str = CELLS_NOTE) -> tuple[str, ...]:
     if report.comparisons:
         notes.append("Δ (j) − (i): paired difference in success rate of run j over run i "
                      "(percentage points) on the episodes both attempted, with the exact "
-                     "two-sided McNemar p-value.")
+                     "two-sided McNemar p-value: " + "; ".join(
+                         f"{c.header} is {c.other} against {c.base}"
+                         for c in report.comparisons) + ".")
     if report.unpaired:
         notes.append(f"No paired test for {', '.join(report.unpaired)}: it shares no attempted "
                      f"episode with {report.runs[0].label} (different suite, seed or cells?).")

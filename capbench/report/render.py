@@ -171,7 +171,8 @@ def to_json(report: Report) -> dict[str, Any]:
             for p in report.paper_columns
         ],
         "comparisons": [
-            {"base": c.base, "other": c.other,
+            {"base": c.base, "other": c.other, "base_number": c.base_number,
+             "other_number": c.other_number,
              "cells": [{"split": row.split, "template": row.template,
                         **_pair_json(c.cells[row.key])} for row in report.rows],
              "totals": [{"split": s, **_pair_json(c.split_totals[s])} for s in report.splits],

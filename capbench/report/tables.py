@@ -178,13 +178,24 @@ class RunColumn:
 
 @dataclass(frozen=True)
 class Comparison:
-    """`other` against `base` on their shared episodes, per row, per split and overall."""
+    """`other` against `base` on their shared episodes, per row, per split and overall.
+
+    `base_number` and `other_number` are the runs' 1-based places in the report, the
+    numbers their columns are headed with: labels alone need not say which column is which.
+    """
 
     base: str
     other: str
+    base_number: int
+    other_number: int
     cells: dict[CellKey, PairStat]
     split_totals: dict[str, PairStat]
     overall: PairStat
+
+    @property
+    def header(self) -> str:
+        """`Δ (2) − (1)`: run 2's success rate minus run 1's."""
+        return f"Δ ({self.other_number}) − ({self.base_number})"
 
 
 @dataclass(frozen=True)
@@ -231,11 +242,17 @@ def choose_paper(runs: list[Run]) -> PaperName:
 
 
 def _labels(runs: list[Run]) -> list[str]:
-    """Each run's label, with the run name added where two runs would share one."""
+    """Each run's label, made unique: where several runs would share one, each gets the
+    first of its name, its directory or its place in the report that tells them apart."""
     base = [run.label for run in runs]
-    counts = Counter(base)
-    return [label if counts[label] == 1 else f"{label} ({run.name})"
-            for label, run in zip(base, runs, strict=True)]
+    ways = (lambda i: runs[i].name, lambda i: str(runs[i].path), lambda i: f"#{i + 1}")
+    labels = list(base)
+    for label in {b for b in base if base.count(b) > 1}:
+        group = [i for i, b in enumerate(base) if b == label]
+        way = next(w for w in ways if len({w(i) for i in group}) == len(group))
+        for i in group:
+            labels[i] = f"{label} ({way(i)})"
+    return labels
 
 
 def _run_column(run: Run, label: str, rows: tuple[LayoutRow, ...],
@@ -258,8 +275,8 @@ def _run_column(run: Run, label: str, rows: tuple[LayoutRow, ...],
     )
 
 
-def _comparison(base: RunColumn, other: RunColumn, rows: tuple[LayoutRow, ...],
-                grading: Grading) -> Comparison:
+def _comparison(base: RunColumn, other: RunColumn, other_number: int,
+                rows: tuple[LayoutRow, ...], grading: Grading) -> Comparison:
     keys = {row.key for row in rows}
     base_records = [r for r in base.run.records if (r.split, r.template) in keys]
     others = {r.id: r for r in other.run.records}
@@ -267,6 +284,8 @@ def _comparison(base: RunColumn, other: RunColumn, rows: tuple[LayoutRow, ...],
     return Comparison(
         base=base.label,
         other=other.label,
+        base_number=1,
+        other_number=other_number,
         cells={row.key: PairStat.count(groups.get(row.key, []), others, grading)
                for row in rows},
         split_totals={
@@ -291,7 +310,8 @@ def build_report(runs: list[Run], paper: PaperName | None = None,
     rows = layout.rows
     columns = tuple(_run_column(run, label, rows, grading)
                     for run, label in zip(runs, _labels(runs), strict=True))
-    compared = [_comparison(columns[0], other, rows, grading) for other in columns[1:]]
+    compared = [_comparison(columns[0], other, number, rows, grading)
+                for number, other in enumerate(columns[1:], 2)]
     return Report(paper=layout, rows=rows, splits=layout.splits, runs=columns,
                   comparisons=tuple(c for c in compared if c.overall.pairs),
                   unpaired=tuple(c.other for c in compared if not c.overall.pairs),
