@@ -113,6 +113,17 @@ def save_gif(frames: list[np.ndarray], path: Path, every: int) -> Path:
     return path
 
 
+def episode_stem(episode_id: str) -> str:
+    """The file-name stem of an episode's pictures, for `show -o` and `render episode`
+    alike: `/` becomes `__`, which no split or template name holds, so the id reads back."""
+    return episode_id.replace("/", "__")
+
+
+def picture_file(stem: str, moment: str) -> str:
+    """`<stem>_before.png` or `<stem>_after.png`: every before/after picture's name."""
+    return f"{stem}_{moment}.png"
+
+
 def write_replay(record: EpisodeRecord, output: Path, stem: str, image_size: int, every: int,
                  camera: Camera) -> tuple[list[Path], Replay]:
     """Replay `record`'s robot actions into `output/<stem>.gif`, with labelled pictures of
@@ -133,7 +144,7 @@ def write_replay(record: EpisodeRecord, output: Path, stem: str, image_size: int
         after = picture(env, record.instruction)
     paths = [save_gif(replay.frames, output / f"{stem}.gif", every)]
     for name, image in (("before", before), ("after", after)):
-        paths.append(output / f"{stem}_{name}.png")
+        paths.append(output / picture_file(stem, name))
         Image.fromarray(image).save(paths[-1])
     return paths, replay
 

@@ -35,6 +35,9 @@ OUTCOMES: tuple[Outcome, ...] = (
     "success", "failure", "code_error", "rejected", "timeout", "llm_error", "infra_error"
 )
 RETRYABLE_OUTCOMES: frozenset[str] = frozenset({"llm_error", "infra_error"})
+# No attempt of the policy, so out of a report's n: the retryable outcomes, and `unchecked`
+# (no checker judged it: neither a success nor a failure).
+NOT_ATTEMPTS: frozenset[str] = RETRYABLE_OUTCOMES | {"unchecked"}
 
 TraceKind = Literal["llm_call", "handoff", "code", "sandbox_error", "action", "say", "note"]
 

@@ -99,15 +99,15 @@ def episode(
     camera: Annotated[str, typer.Option(help="The GIF's camera: top or front.")] = "front",
 ) -> None:
     """Replay a recorded episode's robot actions: a GIF and before/after pictures."""
-    from capbench.media import write_replay
+    from capbench.media import episode_stem, write_replay
     from capbench.report import load_run
     from capbench.sim.camera import CAMERAS, Camera
 
     if camera not in CAMERAS:
         raise SceneError(f"--camera must be 'top' or 'front', not {camera!r}")
     record = load_run(run).record(episode_id)
-    paths, replay = write_replay(record, output, episode_id.replace("/", "__"), image_size,
-                                 every, cast(Camera, camera))
+    paths, replay = write_replay(record, output, episode_stem(record.id), image_size, every,
+                                 cast(Camera, camera))
     for path in paths:
         console.print(f"wrote {path}", highlight=False)
     console.print(f"{record.outcome}: {record.instruction} "

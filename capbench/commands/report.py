@@ -88,14 +88,22 @@ def _report(runs: list[Path], paper: PaperChoice | None, fmt: Format, output: Pa
         console.print(f"wrote {plot}", highlight=False)
 
 
-def _show(run_dir: Path, episode_id: str, images_dir: Path | None, image_size: int) -> None:
+def _show(run_dir: Path, episode_id: str | None, images_dir: Path | None,
+          image_size: int) -> None:
     from rich.panel import Panel
     from rich.syntax import Syntax
 
     from capbench import report as rep
-    from capbench.report.describe import trace_summary
+    from capbench.media import episode_stem, picture_file
+    from capbench.report.describe import episode_index, trace_summary
 
     run = rep.load_run(run_dir)
+    if episode_id is None:
+        console.print(f"{len(run.records)} episodes; `capbench show {run_dir} ID` shows one:",
+                      highlight=False, markup=False)
+        for line in episode_index(run.records, console.width):
+            console.print(line, highlight=False, markup=False, overflow="ignore", crop=False)
+        return
     record = run.record(episode_id)
     usage = record.usage
     cost = "unknown" if usage.cost_usd is None else f"${usage.cost_usd:.4f}"
@@ -122,11 +130,11 @@ def _show(run_dir: Path, episode_id: str, images_dir: Path | None, image_size: i
     finally:
         imager.close()
     images_dir.mkdir(parents=True, exist_ok=True)
-    stem = record.id.replace("/", "_")
-    written = [images_dir / f"{stem}_before.png"]
+    stem = episode_stem(record.id)
+    written = [images_dir / picture_file(stem, "before")]
     written[0].write_bytes(pictures.before)
     if pictures.after is not None:
-        written.append(images_dir / f"{stem}_after.png")
+        written.append(images_dir / picture_file(stem, "after"))
         written[1].write_bytes(pictures.after)
     else:
         console.print("no final state was recorded (the episode ended before the robot acted)")
@@ -161,12 +169,15 @@ def report(
 @app.command("show")
 def show(
     run: Annotated[Path, typer.Argument(help="A run directory.")],
-    episode_id: Annotated[str, typer.Argument(help="'<split>/<template>/<index>'.")],
+    episode_id: Annotated[str | None, typer.Argument(
+        help="'<split>/<template>/<index>'; without it, the run's ids and outcomes.")] = None,
     output: Annotated[Path | None, output_option(
         "Write before/after pictures (PNG) into this folder.")] = None,
     image_size: Annotated[int, image_size_option()] = DEFAULT_IMAGE_SIZE,
 ) -> None:
-    """One episode: instruction, code, trace and outcome (and pictures with --output)."""
+    """One episode: instruction, code, trace and outcome (and pictures with --output).
+
+    Without an episode id, lists the run's ids with their outcomes."""
     _show(run, episode_id, output, image_size)
 
 
@@ -174,6 +185,9 @@ def _grading_line(record: EpisodeRecord) -> str:
     """Strict and lenient verdicts, the failure kind and repairs, for `capbench show`."""
     from capbench.tasks.grading import FAILURE_KIND_TEXT
 
+    if record.outcome == "unchecked":
+        return (f"not judged: no checker (neither success nor failure); {record.repairs} "
+                "repairs\n")
     kind = "" if record.failure_kind is None else (
         f"; failure kind: {FAILURE_KIND_TEXT[record.failure_kind]}"
         + (f" ({record.error_type})" if record.error_type else ""))

@@ -8,6 +8,7 @@ import html
 import io
 import json
 import keyword
+import textwrap
 import tokenize
 from typing import Any
 
@@ -44,6 +45,37 @@ def event_line(event: TraceEvent) -> str:
 
 def trace_summary(record: EpisodeRecord) -> list[str]:
     return [event_line(event) for event in record.trace]
+
+
+def _ranges(numbers: list[int]) -> str:
+    """`0–4, 7, 9–10`."""
+    spans: list[list[int]] = []
+    for n in sorted(numbers):
+        if spans and n == spans[-1][1] + 1:
+            spans[-1][1] = n
+        else:
+            spans.append([n, n])
+    return ", ".join(str(a) if a == b else f"{a}–{b}" for a, b in spans)
+
+
+def episode_index(records: tuple[EpisodeRecord, ...], width: int) -> list[str]:
+    """A run's episode ids and outcomes in lines of at most `width` characters: per cell,
+    `split/template/N` and then, indented, the indices N of each outcome (`success 0–4`)."""
+    cells: dict[str, dict[str, list[int]]] = {}
+    loose: list[str] = []  # an id without a numeric index is listed whole
+    for record in records:
+        prefix, _, index = record.id.rpartition("/")
+        if prefix and index.isdigit():
+            cells.setdefault(prefix, {}).setdefault(record.outcome, []).append(int(index))
+        else:
+            loose.append(f"{record.id}  {record.outcome}")
+    lines: list[str] = []
+    for prefix, outcomes in sorted(cells.items()):
+        lines.append(f"{prefix}/N")
+        parts = [f"{outcome} {_ranges(numbers)}" for outcome, numbers in outcomes.items()]
+        lines += textwrap.wrap("; ".join(parts), max(width, 20), initial_indent="  ",
+                               subsequent_indent="  ", break_on_hyphens=False)
+    return lines + loose
 
 
 def _token_class(token: tokenize.TokenInfo) -> str | None:

@@ -64,15 +64,23 @@ def pct(rate: float | None) -> str:
     return "—" if rate is None else f"{100 * rate:.1f}%"
 
 
+def left_out(stat: CellStat, excluded: str, unchecked: str) -> str:
+    """What a cell left out of n, in the words of its format: `excluded` and `unchecked`
+    take the count, as in `+{} excl.`; empty when nothing was left out."""
+    return ((" " + excluded.format(stat.excluded) if stat.excluded else "")
+            + (" " + unchecked.format(stat.unchecked) if stat.unchecked else ""))
+
+
 def cell_text(stat: CellStat) -> str:
-    """`80.0% (12/15) [54.8–93.0]`, plus the excluded llm/infra errors when there are any."""
+    """`80.0% (12/15) [54.8–93.0]`, plus the excluded llm/infra errors and the unchecked
+    episodes when there are any."""
     if stat.n == 0:
         text = "— (0/0)"
     else:
         assert stat.ci_low is not None and stat.ci_high is not None
         text = (f"{pct(stat.rate)} ({stat.successes}/{stat.n}) "
                 f"[{100 * stat.ci_low:.1f}–{100 * stat.ci_high:.1f}]")
-    return f"{text} +{stat.excluded} excl." if stat.excluded else text
+    return text + left_out(stat, "+{} excl.", "+{} unchecked")
 
 
 def pair_text(stat: PairStat) -> str:
@@ -190,14 +198,16 @@ def main_grid(report: Report, style: GridStyle | None = None) -> Grid:
 
 def summary_grid(report: Report) -> Grid:
     """One line per run: status, outcome counts, LLM usage, cost and time."""
-    headers = ("Run", "Status", "Episodes", *OUTCOMES, "LLM calls", "Tokens", "Cost (USD)",
+    shown = (*OUTCOMES, *(("unchecked",) if any(c.summary.outcomes["unchecked"]
+                                                  for c in report.runs) else ()))
+    headers = ("Run", "Status", "Episodes", *shown, "LLM calls", "Tokens", "Cost (USD)",
                "Wall time", "Episode time", "Versions")
     rows = tuple(
         GridRow("row", (
             c.label,
             c.run.state_label,
             str(len(c.run.records)),
-            *(str(c.summary.outcomes[o]) for o in OUTCOMES),
+            *(str(c.summary.outcomes[o]) for o in shown),
             str(c.summary.llm_calls),
             f"{c.summary.tokens:,}",
             cost_text(c.summary),
@@ -291,6 +301,11 @@ def footnotes(report: Report, cells_note: str = CELLS_NOTE) -> tuple[str, ...]:
             notes.append(f"{c.label}: {errors} of {len(run.records)} episodes ended in llm_error "
                          "or infra_error and are excluded; re-run them with `capbench run "
                          "CONFIG --resume --retry-errors`.")
+        unchecked = c.summary.outcomes["unchecked"]
+        if unchecked:
+            notes.append(f"{c.label}: {unchecked} episodes are unchecked (instructions of "
+                         "`capbench try`/`chat` that no checker judged): neither successes nor "
+                         "failures, they are left out of n and shown as '+k unchecked'.")
         if c.outside_layout:
             other = "table6" if paper == "fig2" else "fig2"
             notes.append(

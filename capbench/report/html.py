@@ -148,7 +148,8 @@ def render_html(report: Report, *, imager: Imager | None,
                            "and outcome; click a run's table cell to filter."),
         "run_options": _options((str(i), label) for i, label in enumerate(labels)),
         "cell_options": _options((f"{s}/{t}", f"{s}/{t}") for s, t in cells),
-        "outcome_options": _options((o, o) for o in OUTCOMES),
+        "outcome_options": _options((o, o) for o in OUTCOMES + tuple(
+            {"unchecked"} & {r.outcome for c in report.runs for r in c.run.records})),
         "kind_options": _options((k, FAILURE_KIND_TEXT[k]) for k in FAILURE_KINDS),
         "episodes": "\n".join(_episode_html(i, labels[i], record, imager) for i, record in chosen),
     }

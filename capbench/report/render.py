@@ -65,12 +65,12 @@ def _stat_fields(stat: CellStat, contaminated: bool = False) -> list[str]:
     return [_num(None if stat.rate is None else 100 * stat.rate, 1), str(stat.successes),
             str(stat.n), _num(stat.ci_low), _num(stat.ci_high), str(stat.excluded),
             str(stat.strict), str(stat.lenient), str(stat.first_attempt),
-            "yes" if contaminated else ""]
+            "yes" if contaminated else "", str(stat.unchecked)]
 
 
 _STAT_COLUMNS = ("success %", "successes", "n", "ci95 low", "ci95 high", "excluded",
                  "strict successes", "lenient successes", "first-attempt successes",
-                 "contaminated")
+                 "contaminated", "unchecked")
 
 
 def _pair_fields(stat: PairStat) -> list[str]:
@@ -114,7 +114,8 @@ def _cell_json(split: str, template: str, stat: CellStat,
     data = {"split": split, "template": template, "n": stat.n, "successes": stat.successes,
             "success_rate": stat.rate, "ci_low": stat.ci_low, "ci_high": stat.ci_high,
             "excluded": stat.excluded, "strict_successes": stat.strict,
-            "lenient_successes": stat.lenient, "first_attempt_successes": stat.first_attempt}
+            "lenient_successes": stat.lenient, "first_attempt_successes": stat.first_attempt,
+            "unchecked": stat.unchecked}
     if contaminated is not None:
         data["contaminated"] = contaminated
     return data

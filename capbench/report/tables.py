@@ -4,11 +4,13 @@
 JSON, HTML, plot) only formats this model, so the formats cannot disagree.
 
 Counting rule: `llm_error` and `infra_error` episodes are not the policy's fault, so
-they are left out of a cell's n and shown apart (`excluded`); every other outcome is an
-attempt. Under `strict` grading (the default) an attempt succeeds when its goal holds and
-nothing else moved (`EpisodeRecord.success`); under `lenient`, when its goal holds
-(`EpisodeRecord.lenient`). Both counts are always kept, and so are first-attempt
-successes (no repairs) and, per run, the failure kind of every other attempt.
+they are left out of a cell's n and shown apart (`excluded`); so are `unchecked` ones
+(`capbench try`/`chat` instructions no checker judged: neither success nor failure).
+Every other outcome is an attempt. Under `strict` grading (the default) an attempt
+succeeds when its goal holds and nothing else moved (`EpisodeRecord.success`); under
+`lenient`, when its goal holds (`EpisodeRecord.lenient`). Both counts are always kept,
+and so are first-attempt successes (no repairs) and, per run, the failure kind of every
+other attempt.
 """
 
 from __future__ import annotations
@@ -17,7 +19,7 @@ from collections import Counter
 from dataclasses import dataclass
 from typing import Literal
 
-from capbench.record import OUTCOMES, RETRYABLE_OUTCOMES, EpisodeRecord, Outcome
+from capbench.record import NOT_ATTEMPTS, OUTCOMES, RETRYABLE_OUTCOMES, EpisodeRecord, Outcome
 from capbench.report.load import Run
 from capbench.report.paper import (
     PAPERS,
@@ -44,7 +46,8 @@ def succeeded(record: EpisodeRecord, grading: Grading) -> bool:
 class CellStat:
     """Successes out of n attempts under the report's grading, with the 95 % Wilson
     interval (None when n is 0); `strict`, `lenient` and `first_attempt` count both gradings
-    and the successes that needed no repair."""
+    and the successes that needed no repair. `excluded` (llm/infra errors) and `unchecked`
+    are outside n."""
 
     n: int
     successes: int
@@ -54,6 +57,7 @@ class CellStat:
     strict: int = 0
     lenient: int = 0
     first_attempt: int = 0
+    unchecked: int = 0
 
     @property
     def rate(self) -> float | None:
@@ -61,13 +65,14 @@ class CellStat:
 
     @classmethod
     def count(cls, records: list[EpisodeRecord], grading: Grading = "strict") -> CellStat:
-        attempts = [r for r in records if r.outcome not in RETRYABLE_OUTCOMES]
+        attempts = [r for r in records if r.outcome not in NOT_ATTEMPTS]
         successes = sum(succeeded(r, grading) for r in attempts)
         interval = wilson_interval(successes, len(attempts))
         return cls(
             n=len(attempts),
             successes=successes,
-            excluded=len(records) - len(attempts),
+            excluded=sum(r.outcome in RETRYABLE_OUTCOMES for r in records),
+            unchecked=sum(r.outcome == "unchecked" for r in records),
             ci_low=interval.low if interval else None,
             ci_high=interval.high if interval else None,
             strict=sum(r.success for r in attempts),
@@ -96,8 +101,7 @@ class PairStat:
     def count(cls, base: list[EpisodeRecord], other: dict[str, EpisodeRecord],
               grading: Grading = "strict") -> PairStat:
         pairs = [(b, other[b.id]) for b in base if b.id in other
-                 and b.outcome not in RETRYABLE_OUTCOMES
-                 and other[b.id].outcome not in RETRYABLE_OUTCOMES]
+                 and b.outcome not in NOT_ATTEMPTS and other[b.id].outcome not in NOT_ATTEMPTS]
         base_ok = [succeeded(b, grading) for b, _ in pairs]
         other_ok = [succeeded(o, grading) for _, o in pairs]
         only_base = sum(b and not o for b, o in zip(base_ok, other_ok, strict=True))
@@ -119,6 +123,7 @@ class RunSummary:
     `failure_kinds` counts the attempts that did not succeed under the report's grading;
     `error_types` splits `code_error` by exception class ("" when none was named);
     `unclassified` are failures of version-1 records, which did not say what failed.
+    `outcomes` has every outcome, `unchecked` (try/chat only) last.
     """
 
     outcomes: dict[Outcome, int]
@@ -142,12 +147,12 @@ class RunSummary:
     def count(cls, run: Run, grading: Grading = "strict") -> RunSummary:
         outcomes = Counter(r.outcome for r in run.records)
         failed = [r for r in run.records
-                  if r.outcome not in RETRYABLE_OUTCOMES and not succeeded(r, grading)]
+                  if r.outcome not in NOT_ATTEMPTS and not succeeded(r, grading)]
         kinds = Counter(r.failure_kind for r in failed)
         error_types = Counter(r.error_type or "" for r in failed if r.failure_kind == "code_error")
         usages = [r.usage for r in run.records]
         return cls(
-            outcomes={o: outcomes.get(o, 0) for o in OUTCOMES},
+            outcomes={o: outcomes.get(o, 0) for o in (*OUTCOMES, "unchecked")},
             failure_kinds={k: kinds.get(k, 0) for k in FAILURE_KINDS},
             error_types=dict(error_types.most_common()),
             unclassified=kinds.get(None, 0),

@@ -23,6 +23,7 @@ from capbench.report.grid import (
     cost_text,
     duration_text,
     footnotes,
+    left_out,
     main_grid,
     pct,
     template_order,
@@ -43,13 +44,13 @@ def compact_cell(stat: CellStat) -> str:
         assert stat.ci_low is not None and stat.ci_high is not None
         text = (f"{pct(stat.rate)} {stat.successes}/{stat.n} "
                 f"{100 * stat.ci_low:.0f}–{100 * stat.ci_high:.0f}")
-    return f"{text} +{stat.excluded}x" if stat.excluded else text
+    return text + left_out(stat, "+{}x", "+{}u")
 
 
 def bare_cell(stat: CellStat) -> str:
     """`80.0% 12/15`, for many runs side by side."""
     text = "— 0/0" if stat.n == 0 else f"{pct(stat.rate)} {stat.successes}/{stat.n}"
-    return f"{text} +{stat.excluded}x" if stat.excluded else text
+    return text + left_out(stat, "+{}x", "+{}u")
 
 
 def compact_pair(stat: PairStat) -> str:
@@ -169,10 +170,10 @@ def _outcomes(report: Report, c: RunColumn) -> str | None:
              for kind, n in c.summary.failure_kinds.items() if n]
     if kinds:
         text += f"; failures: {', '.join(kinds)}"
-    left_out = [f"{c.summary.outcomes[o]} {o}" for o in ("llm_error", "infra_error")
-                if c.summary.outcomes[o]]
-    if left_out:
-        text += f"; left out: {', '.join(left_out)}"
+    outside = [f"{c.summary.outcomes[o]} {o}" for o in ("llm_error", "infra_error", "unchecked")
+               if c.summary.outcomes[o]]
+    if outside:
+        text += f"; left out: {', '.join(outside)}"
     contaminated = len(c.contaminated & set(c.cells))
     if contaminated:
         text += f"; {contaminated}/{len(c.cells)} cells contaminated"
