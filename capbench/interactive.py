@@ -138,6 +138,7 @@ class InteractiveSession:
     runner: EpisodeRunner = field(init=False)
     turns: list[EpisodeRecord] = field(default_factory=list)  # since the last reset
     history: list[Exchange] = field(default_factory=list)
+    asked: list[EpisodeRecord] = field(default_factory=list)  # every instruction, resets too
     count: int = 0
 
     def __post_init__(self) -> None:
@@ -163,6 +164,7 @@ class InteractiveSession:
         result = self.runner.run(episode, carry_on=not fresh, history=self.history,
                                  observer=observer)
         self.record(result)
+        self.asked.append(result)
         self.turns.append(result)
         self.history.append(Exchange(instruction, before, result.code))
         return result

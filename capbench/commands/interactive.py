@@ -20,6 +20,7 @@ from rich.syntax import Syntax
 
 from capbench.commands import err_console, print_error
 from capbench.commands._options import image_size_option, output_option
+from capbench.commands.run import EXIT_EPISODE_ERRORS
 from capbench.errors import CapbenchError, ConfigError
 
 DEFAULT_SPLIT = "seen_attributes_seen_instructions"
@@ -66,6 +67,7 @@ def _start(kind: Kind, instruction: str, config_file: Path | None, strategy: str
     from capbench import interactive as it
     from capbench.config import check_runnable
     from capbench.media import load_scene
+    from capbench.preflight import preflight
 
     if sum(x is not None for x in (episode, seed, scene)) > 1:
         raise ConfigError("choose one scene: --episode, --seed or --scene")
@@ -76,6 +78,8 @@ def _start(kind: Kind, instruction: str, config_file: Path | None, strategy: str
     config = it.model_config(kind, config_file=config_file, strategy=strategy or "cap",
                              model=model, api_base=api_base, cassette=cassette, output=output)
     check_runnable(config)
+    if config.llm is not None:  # as `capbench run` does: no key, no start (exit 2)
+        preflight(config.llm.backend, config.models, config.llm.api_base)
     if episode is not None:
         start = it.suite_scene(config, episode)
     elif scene is not None:
@@ -118,9 +122,30 @@ def _xyz(point: list[float]) -> str:
 
 
 def _verdict(record: EpisodeRecord) -> None:
+    from rich.text import Text
+
+    from capbench.record import RETRYABLE_OUTCOMES
+    from capbench.textsafe import terminal_safe
+
     colour = {"success": "green", "unchecked": "yellow"}.get(record.outcome, "red")
-    console.print(f"[bold {colour}]{record.outcome}[/]: {record.reason} "
-                  f"({record.actions} robot action(s), {record.usage.calls} model call(s))")
+    console.print(Text.assemble(
+        (record.outcome, f"bold {colour}"),
+        f": {terminal_safe(record.reason)} ({record.actions} robot action(s), "
+        f"{record.usage.calls} model call(s))"))
+    if record.outcome in RETRYABLE_OUTCOMES:
+        err_console.print(f"[yellow]{record.outcome}:[/] not the policy's doing (see the reason "
+                          "above); nothing was judged", highlight=False)
+
+
+def _errored(records: list[EpisodeRecord]) -> None:
+    """Exit as `capbench run` does when instructions ended outside the policy's doing."""
+    from capbench.record import RETRYABLE_OUTCOMES
+
+    errored = [r for r in records if r.outcome in RETRYABLE_OUTCOMES]
+    if errored:
+        err_console.print(f"[yellow]{len(errored)} instruction(s) ended in llm_error or "
+                          "infra_error[/] (exit 3)", highlight=False)
+        raise typer.Exit(EXIT_EPISODE_ERRORS)
 
 
 def _pictures(record: EpisodeRecord, out: Path, stem: str, size: int) -> None:
@@ -146,6 +171,7 @@ def try_(
 ) -> None:
     """Run one instruction on one scene, watching each model call, the code and the robot."""
     from capbench import interactive as it
+    from capbench.record import RETRYABLE_OUTCOMES
     from capbench.runner import recording
 
     def go() -> None:
@@ -169,9 +195,13 @@ def try_(
             finally:
                 session.close()
         _verdict(result)
-        _pictures(result, config.output_dir, "try", image_size)
+        if result.outcome in RETRYABLE_OUTCOMES:  # the policy never got to act
+            console.print("no pictures: the robot did not act")
+        else:
+            _pictures(result, config.output_dir, "try", image_size)
         console.print(f"run directory {config.output_dir} (capbench show {config.output_dir} "
                       f"{result.id})")
+        _errored([result])
 
     _interruptible(go)
 
@@ -201,6 +231,7 @@ def chat(
                 session.close()
         console.print(f"run directory {config.output_dir} ({session.count} instruction(s); "
                       f"capbench show {config.output_dir} ID)")
+        _errored(session.asked)
 
     _interruptible(go)
 
