@@ -3,13 +3,13 @@
 from __future__ import annotations
 
 import json
+import textwrap
 from dataclasses import asdict, is_dataclass
 from enum import Enum
 from typing import Annotated, Any
 
 import typer
 from rich.console import Console
-from rich.table import Table
 
 from capbench.commands._options import format_option
 from capbench.errors import ConfigError
@@ -71,23 +71,36 @@ def overview(suite: str, seed: int, examples: int) -> dict[str, Any]:
     }
 
 
-def _print_overview(data: dict[str, Any]) -> None:
+def overview_lines(data: dict[str, Any], width: int) -> list[tuple[str, str]]:
+    """The overview as (text, style) lines no wider than `width`, words never broken: a
+    heading per split, then each template with its wording and its sampled instructions."""
+    width = max(width, 40)
+
+    def wrap(text: str, first: str, rest: str) -> list[str]:
+        return textwrap.wrap(text, width, initial_indent=first, subsequent_indent=rest,
+                             break_long_words=False, break_on_hyphens=False)
+
     suites = ", ".join(f"{name} ({n} cells)" for name, n in data["suites"].items())
-    table = Table(title=f"suite {data['suite']}, seed {data['seed']}", caption=f"suites: {suites}")
-    for column in ("split", "template", "wording", "sampled instructions"):
-        table.add_column(column, overflow="fold")
+    lines = [(line, "bold") for line in wrap(
+        f"suite {data['suite']}, seed {data['seed']}; suites: {suites}", "", "")]
     previous = None
     for cell in data["cells"]:
-        if previous is not None and cell["split"] != previous:
-            table.add_section()
-        table.add_row(
-            cell["split"] if cell["split"] != previous else "",
-            cell["template"],
-            cell["text"],
-            "\n".join(e["instruction"] for e in cell["examples"]),
-        )
-        previous = cell["split"]
-    console.print(table)
+        if cell["split"] != previous:
+            lines += [("", ""), (cell["split"], "bold cyan")]
+            previous = cell["split"]
+        lines += [(line, "") for line in wrap(f"{cell['template']}: {cell['text']}", "  ",
+                                               "      ")]
+        for example in cell["examples"]:
+            lines += [(line, "dim") for line in wrap(example["instruction"], "    - ",
+                                                      "      ")]
+    return lines
+
+
+def _print_overview(data: dict[str, Any]) -> None:
+    from rich.text import Text
+
+    for line, style in overview_lines(data, console.width):
+        console.print(Text(line, style=style), overflow="ignore", crop=False)
 
 
 def _show(episode_id: str, suite: str, seed: int, fmt: Format) -> None:

@@ -3,12 +3,17 @@
 from __future__ import annotations
 
 import json
+import os
+import subprocess
+import sys
+from pathlib import Path
 
 from typer.testing import CliRunner
 
 from capbench.cli import app
 
 runner = CliRunner()
+REPO = Path(__file__).resolve().parents[2]
 
 
 def test_overview_json_lists_cells_and_sampled_instructions():
@@ -49,3 +54,27 @@ def test_user_errors_exit_2_without_traceback():
     result = runner.invoke(app, ["tasks", "show", "pick_place/3"])
     assert result.exit_code == 2 and "<split>/<template>/<index>" in result.output
     assert "Traceback" not in result.output
+
+
+def test_the_overview_reads_at_80_columns_with_no_word_broken():
+    """In a real 80-column terminal: no line wider, every word whole, about a screenful per
+    split (the old table was 196 lines with split names broken mid-word)."""
+    env = {**os.environ, "COLUMNS": "80", "NO_COLOR": "1", "TERM": "dumb",
+           "PYTHONPATH": str(REPO)}
+    shown = subprocess.run([sys.executable, "-m", "capbench", "tasks"], env=env,
+                           capture_output=True, text=True, timeout=120)
+    assert shown.returncode == 0, shown.stderr
+    data = json.loads(runner.invoke(app, ["tasks", "--format", "json"]).output)
+    lines = shown.stdout.splitlines()
+    assert max(len(line) for line in lines) <= 80
+    assert len(lines) <= 100, len(lines)
+    words = {w for cell in data["cells"] for text in (
+        cell["split"], cell["template"] + ":", cell["text"],
+        *(e["instruction"] for e in cell["examples"])) for w in text.split()}
+    broken = {w for w in shown.stdout.split() if w not in words and w != "-"}
+    head = set(lines[0].split())  # the suite line: "suite table6, seed 0; ..."
+    assert broken <= head, sorted(broken - head)
+    for cell in data["cells"]:  # every cell and every sampled instruction, in whole
+        assert f"  {cell['template']}: " in shown.stdout
+        for example in cell["examples"]:
+            assert example["instruction"] in " ".join(shown.stdout.split())
