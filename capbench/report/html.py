@@ -54,8 +54,23 @@ def _png_img(data: bytes, alt: str) -> str:
     return f'<img alt="{_e(alt)}" src="data:image/png;base64,{base64.b64encode(data).decode()}">'
 
 
-def _table(grid: Grid, filter_columns: range | None = None) -> str:
-    head = "".join(f"<th>{_e(h)}</th>" for h in grid.headers)
+def _cell(text: str) -> str:
+    """A cell's text, escaped, to wrap at spaces and little else: a word with a dash
+    (`54.8–93.0`) stays on one line, while one with `_` (`code_error`) or a long one (a
+    run's directory) may break after `_` or `/`, so the tables fit a 1,400 px window."""
+    words = []
+    for word in text.split(" "):
+        if len(word) > 20 or "_" in word:
+            words.append(re.sub(r"([/_])", r"\1<wbr>", _e(word)))
+        elif "–" in word or "-" in word:
+            words.append(f'<span class="nw">{_e(word)}</span>')
+        else:
+            words.append(_e(word))
+    return " ".join(words)
+
+
+def _table(grid: Grid, filter_columns: range | None = None, css: str = "") -> str:
+    head = "".join(f"<th>{_cell(h)}</th>" for h in grid.headers)
     body: list[str] = []
     for row in grid.rows:
         if row.kind == "split":
@@ -67,11 +82,12 @@ def _table(grid: Grid, filter_columns: range | None = None) -> str:
             if row.cell and filter_columns is not None and j in filter_columns:
                 run = j - filter_columns.start
                 cells.append(f'<td class="filterable" data-run="{run}" data-cell="{_e(row.cell)}" '
-                             f'title="show these episodes">{_e(text)}</td>')
+                             f'title="show these episodes">{_cell(text)}</td>')
             else:
-                cells.append(f"<td>{_e(text)}</td>")
+                cells.append(f"<td>{_cell(text)}</td>")
         body.append(f'<tr class="{row.kind}">{"".join(cells)}</tr>')
-    return f"<table><thead><tr>{head}</tr></thead><tbody>{''.join(body)}</tbody></table>"
+    table = f'<table class="{css}">' if css else "<table>"
+    return f"{table}<thead><tr>{head}</tr></thead><tbody>{''.join(body)}</tbody></table>"
 
 
 def _images_html(record: EpisodeRecord, imager: Imager | None) -> str:
@@ -140,7 +156,7 @@ def render_html(report: Report, *, imager: Imager | None,
         "title": "capbench report: " + _e(" vs ".join(labels)),
         "subtitle": subtitle,
         "main_table": _table(main_grid(report), range(1, 1 + len(report.runs))),
-        "summary_table": _table(summary_grid(report)),
+        "summary_table": _table(summary_grid(report), css="runs"),
         "grading_table": _table(grading_grid(report)),
         "notes": "".join(f"<li>{_e(note)}</li>" for note in footnotes(report)),
         "chart": _png_img(plot_png(report), "success rate by template"),

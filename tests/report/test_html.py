@@ -22,6 +22,7 @@ from capbench.report import build_report, load_run, render_html, select_gallery,
 from capbench.report.describe import highlight_python
 from capbench.report.images import EpisodeImages
 from report.conftest import RunFactory
+from report.synth import TABLE6_CELLS
 
 CHROMIUM = shutil.which("chromium")
 
@@ -123,7 +124,8 @@ def test_page_in_headless_chromium(runs: list[Path], tmp_path: Path) -> None:
         done = _chromium(tmp_path, f"{page_path.as_uri()}#selftest{query}", "--dump-dom")
         result = re.search(r'<pre id="selftest-result">([^<]*)</pre>', done.stdout)
         assert result, "the self-test did not run"
-        assert json.loads(html.unescape(result.group(1))) == {"visible": visible, "errors": []}
+        shown = json.loads(html.unescape(result.group(1)))
+        assert (shown["visible"], shown["errors"]) == (visible, [])
         console = [line for line in done.stderr.splitlines()
                    if "CONSOLE" in line or "Uncaught" in line]
         assert console == [], console
@@ -133,3 +135,24 @@ def test_page_in_headless_chromium(runs: list[Path], tmp_path: Path) -> None:
     pixels = np.asarray(Image.open(shot).convert("L"))
     assert pixels.shape == (1000, 1400)
     assert (pixels < 128).mean() > 0.01 and pixels.std() > 20  # text and table lines, not blank
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(CHROMIUM is None, reason="chromium is not installed (.ci/run installs it)")
+def test_the_page_fits_1400_pixels(make_run: RunFactory, tmp_path: Path) -> None:
+    """Three runs of one config (labels that hold their directories), costs unknown and
+    replayed (the longest cost text), 22 rows: nothing is wider than a 1,400 px window."""
+    runs = [make_run("table6_multi_agent_gpt-4o-mini", "multi_agent",
+                     "openai/gpt-4o-mini-2024-07-18", seed=i, cost=None, replayed=1,
+                     cells=TABLE6_CELLS, per_cell=3).rename(tmp_path / f"results-run-{i}")
+            for i in range(3)]
+    page_path = tmp_path / "report.html"
+    page_path.write_text(render_html(build_report([load_run(p) for p in runs]),
+                                     imager=FakeImager(), gallery_max=20))
+    done = _chromium(tmp_path, f"{page_path.as_uri()}#selftest", "--dump-dom",
+                     "--window-size=1400,1000")
+    result = re.search(r'<pre id="selftest-result">([^<]*)</pre>', done.stdout)
+    assert result, "the self-test did not run"
+    shown = json.loads(html.unescape(result.group(1)))
+    assert shown["viewport"] == 1400 and shown["errors"] == []
+    assert shown["width"] <= 1400, f"the page is {shown['width']} px wide"
