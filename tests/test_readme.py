@@ -20,10 +20,11 @@ README = (REPO / "README.md").read_text()
 pytestmark = pytest.mark.slow
 
 
-def capbench(*args: str, columns: int = 80) -> subprocess.CompletedProcess[str]:
+def capbench(*args: str, cwd: Path = REPO) -> subprocess.CompletedProcess[str]:
+    """The command in an 80-column terminal, run from `cwd`."""
     env = {k: v for k, v in os.environ.items() if not k.endswith("_API_KEY")}
-    env.update(PYTHONPATH=str(REPO), COLUMNS=str(columns), NO_COLOR="1", TERM="dumb")
-    done = subprocess.run([sys.executable, "-m", "capbench", *args], cwd=REPO, env=env,
+    env.update(PYTHONPATH=str(REPO), COLUMNS="80", NO_COLOR="1", TERM="dumb")
+    done = subprocess.run([sys.executable, "-m", "capbench", *args], cwd=cwd, env=env,
                           capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stdout + done.stderr
     return done
@@ -39,13 +40,16 @@ def same_picture(written: Path, shown: str) -> None:
 
 @pytest.fixture(scope="module")
 def demo(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    out = tmp_path_factory.mktemp("demo") / "run"
-    capbench("run", "configs/demo.yaml", "--no-progress", "-o", str(out))
-    return out
+    """A folder holding the demo's run as `results/demo`, the README's path (the report
+    prints it, so its length matters)."""
+    where = tmp_path_factory.mktemp("demo")
+    capbench("run", str(REPO / "configs" / "demo.yaml"), "--no-progress", "-o", "results/demo",
+             cwd=where)
+    return where
 
 
 def test_the_report_excerpt_is_what_the_demo_report_prints(demo: Path) -> None:
-    printed = capbench("report", str(demo)).stdout.splitlines()
+    printed = capbench("report", "results/demo", cwd=demo).stdout.splitlines()
     block = re.search(r"at 80 columns it is (\d+) lines:\n\n```\n(.+?)\n```", README, re.DOTALL)
     assert block is not None
     assert int(block.group(1)) == len(printed)
@@ -57,10 +61,11 @@ def test_the_episode_picture_is_what_show_writes(demo: Path, tmp_path: Path) -> 
     command = re.search(r"\(`capbench show results/demo ID --output img/`\)", README)
     assert command is not None
     episode = "unseen_attributes_seen_instructions/block_direction_of_bowl/0"
-    shown = capbench("show", str(demo), episode, "--output", str(tmp_path))
+    shown = capbench("show", "results/demo", episode, "--output", str(tmp_path), cwd=demo)
     instruction = re.search(r"Here \*(.+?)\*, after the run", README, re.DOTALL)
     assert instruction is not None
-    assert " ".join(instruction.group(1).split()) in " ".join(shown.stdout.split())
+    words = [w for w in shown.stdout.split() if w != "│"]  # the panel's borders
+    assert " ".join(instruction.group(1).split()) in " ".join(words)
     stem = "unseen_attributes_seen_instructions__block_direction_of_bowl__0"
     same_picture(tmp_path / f"{stem}_after.png", "docs/images/episode_after.png")
     same_picture(tmp_path / f"{stem}_before.png", "docs/images/episode_before.png")

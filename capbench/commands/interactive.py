@@ -153,7 +153,7 @@ def _pictures(record: EpisodeRecord, out: Path, stem: str, size: int) -> None:
 
     paths, replay = write_replay(record, out, stem, size, 12, "front")
     for path in paths:
-        console.print(f"wrote {path}")
+        console.print(f"wrote {path}", highlight=False, soft_wrap=True)
     if replay.deviation_m is not None and replay.deviation_m >= 1e-3:
         console.print(f"[yellow]note:[/] the replay lands up to {replay.deviation_m * 1000:.1f} "
                       "mm from what happened")

@@ -86,7 +86,7 @@ def scene(
         spec, final, instruction = random_scene(seed, blocks, bowls), None, None
     for path in render_scene(spec, output, image_size, final=final, instruction=instruction,
                              gif=gif, every=every):
-        console.print(f"wrote {path}", highlight=False)
+        console.print(f"wrote {path}", highlight=False, soft_wrap=True)
 
 
 @app.command("episode")
@@ -109,7 +109,7 @@ def episode(
     paths, replay = write_replay(record, output, episode_stem(record.id), image_size, every,
                                  cast(Camera, camera))
     for path in paths:
-        console.print(f"wrote {path}", highlight=False)
+        console.print(f"wrote {path}", highlight=False, soft_wrap=True)
     console.print(f"{record.outcome}: {record.instruction} "
                   f"({replay.actions} robot action(s) replayed)", highlight=False)
     if replay.deviation_m is not None:

@@ -139,7 +139,7 @@ def _show(run_dir: Path, episode_id: str | None, images_dir: Path | None,
     else:
         console.print("no final state was recorded (the episode ended before the robot acted)")
     for path in written:
-        console.print(f"wrote {path}", highlight=False)
+        console.print(f"wrote {path}", highlight=False, soft_wrap=True)
 
 
 @app.command("report")
