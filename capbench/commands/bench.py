@@ -54,6 +54,56 @@ def sim(
     console.print(table)
 
 
+@app.command("fidelity")
+def fidelity(
+    version: Annotated[int | None, typer.Option(
+        help="Physics version to check (default: the current one).")] = None,
+    episodes_per_cell: Annotated[int, typer.Option(
+        min=1, help="Oracle episodes per table6 cell, under the physics and the reference.")] = 5,
+    tries: Annotated[int, typer.Option(min=1, help="Random pick-and-places.")] = 50,
+    tower_count: Annotated[int, typer.Option("--towers", min=1, help="Four-block towers.")] = 5,
+    fmt: Annotated[Format, format_option()] = Format.table,
+) -> None:
+    """Physics fidelity against CaP's 1/480 s step: grasps, towers, drift, determinism."""
+    from capbench.fidelity import TOWER_HOLD_S, measure
+    from capbench.sim.physics import PHYSICS
+    from capbench.versions import PHYSICS_VERSION
+
+    chosen = PHYSICS_VERSION if version is None else version
+    if chosen not in PHYSICS:
+        raise typer.BadParameter(f"physics versions: {', '.join(map(str, PHYSICS))}",
+                                 param_hint="--version")
+    result = measure(chosen, episodes_per_cell=episodes_per_cell, tries=tries,
+                     tower_count=tower_count)
+    if fmt is Format.json:
+        typer.echo(json.dumps(asdict(result), indent=2))
+        return
+    physics = result.physics
+    table = Table(title=f"physics version {chosen}: 1/{round(1 / physics.timestep)} s, "
+                        f"{physics.solver_iterations} solver iterations "
+                        f"({physics.held_iterations} while holding), settle "
+                        f"{physics.settle_steps} steps; reference 1/480 s")
+    table.add_column("figure")
+    table.add_column("value", justify="right")
+    table.add_row("pick-and-places ok", f"{result.grasps_ok}/{result.grasps}")
+    table.add_row("block from its target, mm (median / max)",
+                  f"{result.landed_mm_median:.2f} / {result.landed_mm_max:.2f}")
+    table.add_row(f"four-block towers standing after {TOWER_HOLD_S:g} s",
+                  f"{result.towers_standing}/{result.towers}")
+    table.add_row("oracle strict successes", f"{result.oracle_successes}/{result.episodes}")
+    table.add_row("worst cell", f"{result.worst_cell}: {result.worst_cell_successes}/"
+                                f"{result.episodes_per_cell}")
+    table.add_row("block drift from the reference, mm (median / p99 / max)",
+                  f"{result.drift_mm_median:.2f} / {result.drift_mm_p99:.2f} / "
+                  f"{result.drift_mm_max:.2f}")
+    table.add_row("sim steps per oracle episode (mean)", f"{result.steps_per_episode:.0f}")
+    table.add_row("CPU s per oracle episode (mean): this / reference",
+                  f"{result.cpu_s_per_episode:.3f} / {result.reference_cpu_s_per_episode:.3f}")
+    table.add_row("same final state in a second process", "yes" if result.deterministic
+                  else "NO")
+    console.print(table)
+
+
 @app.command("run")
 def run(
     episodes_per_cell: Annotated[

@@ -27,11 +27,10 @@ from capbench.scene import (
 )
 from capbench.sim import kinematics as kin
 from capbench.sim.camera import Camera, render
+from capbench.sim.physics import CURRENT, Physics
 from capbench.sim.robot import ASSETS, Motion, MotionParams, Robot, Stepper
 
-TIMESTEP = 1.0 / 240.0
-SOLVER_ITERATIONS = 50
-SETTLE_STEPS = 100  # after reset: 0.42 s of simulated time
+TIMESTEP = CURRENT.timestep
 TOOL_Z = (0.0, 0.25)  # TCP heights reachable top-down over the whole workspace
 HOVER_Z = 0.2  # CaP's hover height, above a four-block tower with a block in hand
 MIN_GRASP_Z = 0.022  # keeps the finger tips 3 mm above the table
@@ -57,9 +56,11 @@ class ActionResult:
 class TabletopEnv:
     """The tabletop scene with a UR5e; see docs/sim.md."""
 
-    def __init__(self, *, image_size: int = 240, params: MotionParams | None = None) -> None:
+    def __init__(self, *, image_size: int = 240, params: MotionParams | None = None,
+                 physics: Physics = CURRENT) -> None:
         self.image_size = image_size
         self.params = params or MotionParams()
+        self.physics = physics
         self.client = pb.connect(pb.DIRECT)
         self._stepper = Stepper(self.client)
         self._robot: Robot | None = None
@@ -72,14 +73,16 @@ class TabletopEnv:
         validate_scene(scene)
         client = self.client
         pb.resetSimulation(physicsClientId=client)
+        physics = self.physics
         pb.setPhysicsEngineParameter(
-            fixedTimeStep=TIMESTEP, numSolverIterations=SOLVER_ITERATIONS, numSubSteps=0,
+            fixedTimeStep=physics.timestep, numSolverIterations=physics.solver_iterations,
+            numSubSteps=0,
             deterministicOverlappingPairs=1, enableConeFriction=1, physicsClientId=client,
         )
         pb.setGravity(0, 0, -9.81, physicsClientId=client)
         pb.loadURDF(str(ASSETS / "table.urdf"), useFixedBase=True, physicsClientId=client)
         self._stepper.steps, self._stepper.seconds = 0, 0.0  # a recording carries on
-        self._robot = Robot(client, self._stepper, self.params, TIMESTEP)
+        self._robot = Robot(client, self._stepper, self.params, physics)
         self._bodies = {}
         for obj in scene.objects:
             if obj.kind == "block":
@@ -92,7 +95,7 @@ class TabletopEnv:
             pb.changeVisualShape(body, -1, rgbaColor=rgba, physicsClientId=client)
             self._bodies[obj.name] = body
         self._scene = scene
-        self._stepper.step(SETTLE_STEPS)
+        self._stepper.step(physics.settle_steps)
         return self.state()
 
     def close(self) -> None:
@@ -105,6 +108,10 @@ class TabletopEnv:
 
     def __exit__(self, *_: object) -> None:
         self.close()
+
+    def idle(self, seconds: float) -> None:
+        """Let the world run for `seconds` of simulated time with the arm as commanded."""
+        self._stepper.step(round(seconds / self.physics.timestep))
 
     # --- counters ----------------------------------------------------------------------
     @property

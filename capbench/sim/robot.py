@@ -17,6 +17,7 @@ import numpy as np
 import pybullet as pb
 
 from capbench.sim import kinematics as kin
+from capbench.sim.physics import Physics
 
 ASSETS = Path(__file__).parent / "assets"
 ARM_JOINTS = tuple(f"joint{i}" for i in range(1, 7))
@@ -33,11 +34,13 @@ class MotionParams:
     joint_speed: float = kin.JOINT_MAX_VELOCITY  # rad/s cap for the fastest joint
     min_joint_speed: float = 0.05  # rad/s, so a joint that barely moves still catches up
     position_gain: float = 0.3
-    check_every: int = 4  # steps between convergence / contact checks
-    extra_steps: int = 240  # cap on steps beyond a move's nominal duration
+    check_interval_s: float = 1 / 60  # simulated time between convergence / contact checks
+    extra_s: float = 1.0  # cap on simulated time beyond a move's nominal duration
     grip_force: float = 60.0  # N per finger
     finger_speed: float = 0.2  # m/s
-    gripper_steps: int = 120  # cap on closing or opening
+    gripper_s: float = 0.5  # cap on closing or opening
+    grip_settled: float = 1e-5  # m: closing ends when the gap changes less than this per check
+    released_gap: float = 2 * FINGER_TRAVEL - 1e-3  # m: opening ends at this finger gap
     empty_gap: float = 0.01  # m: fingers closer than this hold nothing
     mirror_force: float = 200.0  # N: the right finger's cap while mirroring the left
 
@@ -81,11 +84,17 @@ class Stepper:
 class Robot:
     """Arm and gripper of one loaded `ur5e_gripper.urdf`."""
 
-    def __init__(self, client: int, stepper: Stepper, params: MotionParams, dt: float) -> None:
+    def __init__(self, client: int, stepper: Stepper, params: MotionParams,
+                 physics: Physics) -> None:
         self.client = client
         self.stepper = stepper
         self.params = params
-        self.dt = dt
+        self.physics = physics
+        self.dt = dt = physics.timestep
+        # The controller's timing is in simulated seconds, so it is the same at any time step.
+        self.check_every = max(1, round(params.check_interval_s / dt))
+        self.extra_steps = round(params.extra_s / dt)
+        self.gripper_steps = round(params.gripper_s / dt)
         self.body = pb.loadURDF(str(ASSETS / "ur5e_gripper.urdf"), [0, 0, 0], useFixedBase=True,
                                 physicsClientId=client)
         index = {pb.getJointInfo(self.body, j, physicsClientId=client)[1].decode(): j
@@ -157,7 +166,7 @@ class Robot:
                                  maxVelocity=2 * p.finger_speed, physicsClientId=self.client)
 
     def _advance(self) -> None:
-        self.stepper.step(self.params.check_every)
+        self.stepper.step(self.check_every)
         if self.gripping:
             self._squeeze()
 
@@ -172,11 +181,11 @@ class Robot:
         duration = max(float(delta.max()) / p.joint_speed, tool_distance / tool_speed, 4 * self.dt)
         self._command_arm(q, np.maximum(delta / duration, p.min_joint_speed))
         goal = kin.tcp_position(q)
-        cap = int(np.ceil(duration / self.dt)) + p.extra_steps
+        cap = int(np.ceil(duration / self.dt)) + self.extra_steps
         steps = 0
         while steps < cap:
             self._advance()
-            steps += p.check_every
+            steps += self.check_every
             if stop_when is not None and stop_when():
                 self.hold()
                 return Motion(reached=False, stopped=True, steps=steps)
@@ -190,21 +199,24 @@ class Robot:
 
     def set_gripper(self, closed: bool) -> int:
         """Close (squeezing with `grip_force`) or open; return the steps taken."""
-        p = self.params
         self.gripping = closed
+        physics = self.physics
+        pb.setPhysicsEngineParameter(
+            numSolverIterations=physics.held_iterations if closed else physics.solver_iterations,
+            physicsClientId=self.client)
         if closed:
             self._squeeze()
         else:
             self._open_fingers()
         steps = 0
         previous = self.finger_gap()
-        while steps < p.gripper_steps:
+        while steps < self.gripper_steps:
             self._advance()
-            steps += p.check_every
+            steps += self.check_every
             gap = self.finger_gap()
-            if not closed and gap > 2 * FINGER_TRAVEL - 1e-3:
+            if not closed and gap > self.params.released_gap:
                 break
-            if closed and abs(gap - previous) < 1e-5:
+            if closed and abs(gap - previous) < self.params.grip_settled:
                 break
             previous = gap
         return steps
