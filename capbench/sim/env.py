@@ -28,7 +28,7 @@ from capbench.scene import (
 from capbench.sim import kinematics as kin
 from capbench.sim.camera import Camera, render
 from capbench.sim.physics import CURRENT, Physics
-from capbench.sim.robot import ASSETS, Motion, MotionParams, Robot, Stepper
+from capbench.sim.robot import ASSETS, Motion, Robot, Stepper
 
 TIMESTEP = CURRENT.timestep
 TOOL_Z = (0.0, 0.25)  # TCP heights reachable top-down over the whole workspace
@@ -56,11 +56,10 @@ class ActionResult:
 class TabletopEnv:
     """The tabletop scene with a UR5e; see docs/sim.md."""
 
-    def __init__(self, *, image_size: int = 240, params: MotionParams | None = None,
-                 physics: Physics = CURRENT) -> None:
+    def __init__(self, *, image_size: int = 240, physics: Physics = CURRENT) -> None:
         self.image_size = image_size
-        self.params = params or MotionParams()
         self.physics = physics
+        self.params = physics.motion
         self.client = pb.connect(pb.DIRECT)
         self._stepper = Stepper(self.client)
         self._robot: Robot | None = None
@@ -82,7 +81,7 @@ class TabletopEnv:
         pb.setGravity(0, 0, -9.81, physicsClientId=client)
         pb.loadURDF(str(ASSETS / "table.urdf"), useFixedBase=True, physicsClientId=client)
         self._stepper.steps, self._stepper.seconds = 0, 0.0  # a recording carries on
-        self._robot = Robot(client, self._stepper, self.params, physics)
+        self._robot = Robot(client, self._stepper, physics)
         self._bodies = {}
         for obj in scene.objects:
             if obj.kind == "block":

@@ -1,27 +1,55 @@
-"""The pinned physics, by version: what a `TabletopEnv` simulates with.
+"""The pinned physics and controller, by version: what a `TabletopEnv` simulates with.
 
 Changing any value is a new physics version (capbench/versions.py), since the same
-commands then end in other poses. `REFERENCE` is CaP's own step, the fine physics that
-`capbench bench fidelity` measures every version against (docs/sim.md).
+commands then end in other poses. `REFERENCE` is CaP's own 1/480 s step with version 1's
+controller, the fine physics that `capbench bench fidelity` measures every version
+against (docs/sim.md has the figures behind each choice).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
+from capbench.sim.kinematics import JOINT_MAX_VELOCITY
 from capbench.versions import PHYSICS_VERSION
+
+FINGER_TRAVEL = 0.0425  # each finger; the stroke is twice this (85 mm)
+
+
+@dataclass(frozen=True)
+class MotionParams:
+    """Speeds, gains and caps of the controller (pinned: they shape the trajectory).
+
+    Times are simulated seconds, so the controller is the same at any time step.
+    """
+
+    tool_speed: float = 0.6  # m/s, straight-line estimate used to time a move
+    slow_tool_speed: float = 0.25  # m/s, for descending onto a grasp or a placement
+    joint_speed: float = JOINT_MAX_VELOCITY  # rad/s cap for the fastest joint
+    min_joint_speed: float = 0.05  # rad/s, so a joint that barely moves still catches up
+    position_gain: float = 0.3
+    check_interval_s: float = 1 / 60  # between convergence / contact checks
+    extra_s: float = 1.0  # cap on a move beyond its nominal duration
+    grip_force: float = 60.0  # N per finger
+    finger_speed: float = 0.2  # m/s
+    gripper_s: float = 0.5  # cap on closing or opening
+    grip_settled: float = 1e-5  # m: closing ends when the gap changes less than this per check
+    released_gap: float = 2 * FINGER_TRAVEL - 1e-3  # m: opening ends at this finger gap
+    empty_gap: float = 0.01  # m: fingers closer than this hold nothing
+    mirror_force: float = 200.0  # N: the right finger's cap while mirroring the left
 
 
 @dataclass(frozen=True)
 class Physics:
-    """Time step, solver effort and settling of one physics version."""
+    """Time step, solver effort, settling and controller of one physics version."""
 
     timestep: float
     solver_iterations: int
     settle_s: float  # simulated seconds stepped after a reset
-    # While the gripper is closed, the solver works on the stiff finger-block contacts; these
-    # are the iterations it gets then (the same as `solver_iterations` unless set).
+    # While the gripper is closed the solver works on the stiff finger-block contacts;
+    # these are the iterations it gets then (the same as `solver_iterations` unless set).
     held_solver_iterations: int | None = None
+    motion: MotionParams = field(default_factory=MotionParams)
 
     @property
     def settle_steps(self) -> int:
@@ -32,9 +60,14 @@ class Physics:
         return self.held_solver_iterations or self.solver_iterations
 
 
+VERSION_1 = Physics(timestep=1 / 240, solver_iterations=50, settle_s=100 / 240)
 PHYSICS: dict[int, Physics] = {
-    1: Physics(timestep=1 / 240, solver_iterations=50, settle_s=100 / 240),
-    2: Physics(timestep=1 / 240, solver_iterations=50, settle_s=100 / 240),
+    1: VERSION_1,
+    # Half the steps and fewer solver iterations where no block is held, at version 1's
+    # drift from the reference (docs/sim.md, "Physics versions").
+    2: Physics(
+        timestep=1 / 240, solver_iterations=30, held_solver_iterations=50, settle_s=10 / 240,
+        motion=MotionParams(tool_speed=1.0, grip_settled=1e-4, released_gap=0.065)),
 }
 REFERENCE = Physics(timestep=1 / 480, solver_iterations=50, settle_s=100 / 240)
 CURRENT = PHYSICS[PHYSICS_VERSION]

@@ -17,32 +17,11 @@ import numpy as np
 import pybullet as pb
 
 from capbench.sim import kinematics as kin
-from capbench.sim.physics import Physics
+from capbench.sim.physics import FINGER_TRAVEL, Physics
 
 ASSETS = Path(__file__).parent / "assets"
 ARM_JOINTS = tuple(f"joint{i}" for i in range(1, 7))
 FINGER_JOINTS = ("left_finger_joint", "right_finger_joint")
-FINGER_TRAVEL = 0.0425  # each finger; the stroke is twice this (85 mm)
-
-
-@dataclass(frozen=True)
-class MotionParams:
-    """Speeds, gains and caps of the controller (pinned: they shape the trajectory)."""
-
-    tool_speed: float = 0.6  # m/s, straight-line estimate used to time a move
-    slow_tool_speed: float = 0.25  # m/s, for descending onto a grasp or a placement
-    joint_speed: float = kin.JOINT_MAX_VELOCITY  # rad/s cap for the fastest joint
-    min_joint_speed: float = 0.05  # rad/s, so a joint that barely moves still catches up
-    position_gain: float = 0.3
-    check_interval_s: float = 1 / 60  # simulated time between convergence / contact checks
-    extra_s: float = 1.0  # cap on simulated time beyond a move's nominal duration
-    grip_force: float = 60.0  # N per finger
-    finger_speed: float = 0.2  # m/s
-    gripper_s: float = 0.5  # cap on closing or opening
-    grip_settled: float = 1e-5  # m: closing ends when the gap changes less than this per check
-    released_gap: float = 2 * FINGER_TRAVEL - 1e-3  # m: opening ends at this finger gap
-    empty_gap: float = 0.01  # m: fingers closer than this hold nothing
-    mirror_force: float = 200.0  # N: the right finger's cap while mirroring the left
 
 
 @dataclass(frozen=True)
@@ -84,11 +63,10 @@ class Stepper:
 class Robot:
     """Arm and gripper of one loaded `ur5e_gripper.urdf`."""
 
-    def __init__(self, client: int, stepper: Stepper, params: MotionParams,
-                 physics: Physics) -> None:
+    def __init__(self, client: int, stepper: Stepper, physics: Physics) -> None:
         self.client = client
         self.stepper = stepper
-        self.params = params
+        self.params = params = physics.motion
         self.physics = physics
         self.dt = dt = physics.timestep
         # The controller's timing is in simulated seconds, so it is the same at any time step.

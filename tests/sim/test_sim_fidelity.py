@@ -1,0 +1,47 @@
+"""The physics-fidelity check (`capbench bench fidelity`): each of its measures can fail.
+
+The figures themselves (many seeds, 50 episodes per cell) are in docs/sim.md; these
+prove that each measure tells a good physics from a bad one.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import pytest
+
+from capbench.fidelity import drift_mm, grasps, oracle_ends, towers
+from capbench.sim.physics import CURRENT, PHYSICS, REFERENCE
+from capbench.versions import PHYSICS_VERSION
+
+# A physics too coarse to trust: a 1/30 s step with a few solver iterations.
+COARSE = replace(CURRENT, timestep=1 / 30, solver_iterations=5, held_solver_iterations=5)
+
+
+def test_the_current_physics_is_the_current_version() -> None:
+    assert PHYSICS[PHYSICS_VERSION] == CURRENT
+    assert REFERENCE.timestep == 1 / 480  # CaP's own step
+
+
+@pytest.mark.slow
+def test_a_tower_stands_under_the_current_physics_and_falls_under_a_coarse_one() -> None:
+    assert towers(CURRENT, 2) == 2
+    assert towers(COARSE, 2) < 2
+
+
+@pytest.mark.slow
+def test_grasps_land_on_target_under_the_current_physics_only() -> None:
+    ok, landed = grasps(CURRENT, 5)
+    # One of these scenes lands 4.6 mm off under version 1 and under the reference too.
+    assert ok == 5 and sorted(landed)[2] < 1.0 and max(landed) < 10.0
+    coarse_ok, coarse_landed = grasps(COARSE, 5)
+    assert coarse_ok < 5 or sorted(coarse_landed)[2] > 1.0
+
+
+@pytest.mark.slow
+def test_drift_is_zero_against_itself_and_small_against_the_reference() -> None:
+    ends = oracle_ends(CURRENT, 1)
+    assert all(e.success for e in ends)
+    assert max(drift_mm(ends, ends)) == 0.0
+    reference = oracle_ends(REFERENCE, 1)
+    assert sorted(drift_mm(ends, reference))[len(ends) // 2] < 3.0
