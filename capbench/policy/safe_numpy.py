@@ -12,6 +12,16 @@ Memory-unsafe entry points are absent even though the code process, not this fac
 the boundary: `np.ndarray` and `np.dtype` are type checks only (`isinstance(a, np.ndarray)`
 works, calling them does not: `np.ndarray(shape, dtype, buffer=, offset=)` reads and writes
 raw memory), and the creation functions refuse object and raw (void) dtypes.
+
+The arrays and scalars numpy hands back are real ones, so their methods are an allowlist
+too (`ARRAY_ATTRIBUTES`, `DTYPE_ATTRIBUTES`): every other public name numpy's arrays,
+scalars and dtypes have (`REFUSED_ARRAY_ATTRIBUTES`, computed from the installed numpy,
+so a method a new release adds is refused until it is listed) is one the sandbox's AST
+check refuses on any object. What is left out frees, reallocates, aliases or exposes an
+array's memory: `a.resize(..., refcheck=False)` frees the buffer a live view still reads
+and writes, `view` reinterprets it, `setflags`/`flags` make read-only memory writable,
+`base`, `data`, `ctypes`, `strides`, `tobytes` (an object array's pointers), `getfield`/
+`setfield`, `byteswap`, `dump`/`tofile`.
 """
 
 from __future__ import annotations
@@ -52,7 +62,7 @@ _SHAPING = """
     fliplr flipud roll rot90 append insert delete unique sort argsort lexsort argmax argmin
     nanargmax nanargmin argwhere nonzero flatnonzero where searchsorted clip take
     take_along_axis put_along_axis put place putmask copyto broadcast_to broadcast_arrays
-    broadcast_shapes atleast_1d atleast_2d atleast_3d pad resize trim_zeros extract select
+    broadcast_shapes atleast_1d atleast_2d atleast_3d pad trim_zeros extract select
     choose compress partition argpartition count_nonzero isin intersect1d union1d setdiff1d
     setxor1d unravel_index ravel_multi_index ndenumerate ndindex
 """
@@ -79,6 +89,29 @@ _LINALG = """
     norm vector_norm matrix_norm inv pinv det slogdet solve lstsq eig eigh eigvals eigvalsh
     svd svdvals qr cholesky matrix_rank matrix_power multi_dot cond LinAlgError
 """
+
+# What code may read on an array or a numpy scalar, and on a dtype.
+_ARRAY = """
+    T mT all any argmax argmin argpartition argsort astype choose clip compress conj
+    conjugate copy cumprod cumsum diagonal dot dtype fill flatten imag item itemsize max
+    mean min nbytes ndim nonzero partition prod ptp put ravel real repeat reshape round
+    searchsorted shape size sort squeeze std sum swapaxes take tolist trace transpose var
+"""
+_DTYPE = """
+    alignment byteorder char descr fields hasobject isalignedstruct isbuiltin isnative
+    itemsize kind metadata name names ndim num shape str subdtype
+"""
+ARRAY_ATTRIBUTES: frozenset[str] = frozenset(_ARRAY.split())
+DTYPE_ATTRIBUTES: frozenset[str] = frozenset(_DTYPE.split())
+
+
+def _public(*types: type) -> set[str]:
+    return {name for t in types for name in dir(t) if not name.startswith("_")}
+
+
+REFUSED_ARRAY_ATTRIBUTES: frozenset[str] = frozenset(
+    _public(numpy.ndarray, numpy.generic, numpy.dtype) - ARRAY_ATTRIBUTES - DTYPE_ATTRIBUTES
+)
 
 TOP_LEVEL_NAMES: tuple[str, ...] = _TYPE_CHECKS + tuple(
     " ".join((_CONSTANTS, _TYPES, _CREATION, _SHAPING, _ELEMENTWISE,

@@ -20,6 +20,7 @@ import builtins
 import dataclasses
 import string
 import threading
+from _string import formatter_field_name_split  # how str.format splits "0.a[b]"
 from collections.abc import Mapping
 from dataclasses import dataclass
 from types import CodeType, ModuleType
@@ -29,7 +30,7 @@ import numpy
 
 from capbench.errors import SandboxRejection
 from capbench.limits import TimeLimit, TimeLimitExceeded
-from capbench.policy.safe_numpy import IO_AND_MEMORY_NAMES, SAFE_NP
+from capbench.policy.safe_numpy import IO_AND_MEMORY_NAMES, REFUSED_ARRAY_ATTRIBUTES, SAFE_NP
 
 if TYPE_CHECKING:
     from capbench.policy.base import PolicyStatus
@@ -150,7 +151,8 @@ def _node_problems(node: ast.AST) -> list[str]:
     if isinstance(node, ast.Constant) and isinstance(node.value, str):
         return _string_problems(node.value)
     if isinstance(node, ast.MatchClass):
-        return [p for attr in node.kwd_attrs for p in _attr_name_problems(attr)]
+        return [f"the class pattern's `{attr}=` reads an attribute: {p}"
+                for attr in node.kwd_attrs for p in attribute_problems(attr)]
     names = _bound_names(node)
     return [p for name in names for p in _name_problems(name, binds=True)]
 
@@ -182,59 +184,86 @@ def _name_problems(name: str, *, binds: bool) -> list[str]:
 
 def _string_problems(text: str) -> list[str]:
     """`d["__import__"]`, `vars(x)["eval"]`: a forbidden name reached as a key."""
+    reason = _key_reason(text)
+    return [] if reason is None else [f"the string {text!r} is not allowed ({reason})"]
+
+
+def _key_reason(text: str) -> str | None:
     if text.startswith("__") and text.endswith("__") and text.strip("_").isidentifier():
-        return [f"the string {text!r} is not allowed (dunder names are refused)"]
+        return "dunder names are refused"
     if text in FORBIDDEN_NAMES:
-        return [f"the string {text!r} is not allowed (it names a refused builtin)"]
-    return []
+        return "it names a refused builtin"
+    return None
 
 
-def _attr_name_problems(attr: str) -> list[str]:
-    if attr in FORBIDDEN_NAMES:
-        return [f"the attribute `.{attr}` is not allowed (it names a refused builtin)"]
-    if attr.startswith(FORBIDDEN_ATTRIBUTE_PREFIXES):
-        return [f"the attribute `.{attr}` is not allowed (private, dunder, frame and code "
-                "attributes are refused)"]
-    if attr in FORBIDDEN_ATTRIBUTES:
-        return [f"the attribute `.{attr}` is not allowed (it reaches files, raw memory or "
-                "the interpreter)"]
-    return []
+def attribute_problems(name: str, receiver: ast.expr | None = None) -> list[str]:
+    """The one rule for reading an attribute, whatever the syntax reads it with.
+
+    `x.name` (f-strings' included), a `match` class pattern's `C(name=p)` and a
+    `str.format` field's `{0.name}` all come here. `receiver` is the expression the
+    attribute is read from, None where the syntax does not show it (patterns, fields).
+    Positional class patterns read the names in `C.__match_args__`; no type code can
+    name defines one (tests/policy/test_sandbox.py checks).
+    """
+    if name in _FORMAT_METHODS and isinstance(receiver, ast.Constant) \
+            and isinstance(receiver.value, str):
+        return _template_problems(receiver.value)
+    reason = _attribute_reason(name)
+    return [] if reason is None else [f"the attribute `.{name}` is not allowed ({reason})"]
+
+
+def _attribute_reason(name: str) -> str | None:
+    if name in FORBIDDEN_NAMES:
+        return "it names a refused builtin"
+    if name.startswith(FORBIDDEN_ATTRIBUTE_PREFIXES):
+        return "private, dunder, frame and code attributes are refused"
+    if name in FORBIDDEN_ATTRIBUTES:
+        return "it reaches files, raw memory or the interpreter"
+    if name in REFUSED_ARRAY_ATTRIBUTES:
+        return ("numpy arrays offer only methods that cannot free, reallocate, alias or "
+                "expose their memory")
+    if name in _FORMAT_METHODS:
+        # str.format reads its fields' attributes and keys itself, out of the AST's
+        # sight: only a literal template can be checked, field by field.
+        return "string formatting is only allowed on a string literal; use an f-string"
+    return None
 
 
 def _attribute_problems(node: ast.Attribute) -> list[str]:
-    problems = _attr_name_problems(node.attr)
+    problems = attribute_problems(node.attr, node.value)
     if not isinstance(node.ctx, ast.Load):
         problems.append(f"assigning or deleting attributes (`.{node.attr}`) is not allowed")
-    if node.attr in _FORMAT_METHODS:
-        problems.extend(_format_problems(node))
-    if node.attr == "resize" and not (isinstance(node.value, ast.Name) and node.value.id == "np"):
-        # ndarray.resize(..., refcheck=False) frees memory other views still point at.
-        problems.append("`.resize` is only allowed as `np.resize(a, shape)`")
     return problems
 
 
-def _format_problems(node: ast.Attribute) -> list[str]:
-    """`str.format` resolves `{0.attr}` and `{0[key]}` itself, out of the AST's sight."""
-    value = node.value
-    if not (isinstance(value, ast.Constant) and isinstance(value.value, str)):
-        return [f"`.{node.attr}` is only allowed on a string literal (or use an f-string)"]
+def _template_problems(template: str) -> list[str]:
+    """What a literal `str.format` template's fields read (nested specs included)."""
     try:
-        unsafe = _unsafe_format_field(value.value)
+        parsed = list(_FORMATTER.parse(template))
+        problems: list[str] = []
+        for _text, field, spec, _conversion in parsed:
+            if field is not None:
+                problems += [f"the format field `{{{field}}}` {p}" for p in _field_problems(field)]
+            if spec:
+                problems += _template_problems(spec)
     except ValueError as exc:
         return [f"malformed format string: {exc}"]
-    if unsafe is not None:
-        return [f"the format field `{{{unsafe}}}` reaches into its argument; use an f-string"]
-    return []
+    return problems
 
 
-def _unsafe_format_field(template: str) -> str | None:
-    for _text, field, spec, _conversion in _FORMATTER.parse(template):
-        if field is not None and ("." in field or "[" in field):
-            return field
-        nested = _unsafe_format_field(spec) if spec else None
-        if nested is not None:
-            return nested
-    return None
+def _field_problems(field: str) -> list[str]:
+    """What `{field}` reads, split as `str.format` itself splits it: a key or index
+    first, then `.attr` and `[key]` parts, each judged like the same read in code."""
+    first, rest = formatter_field_name_split(field)
+    parts = [(False, first), *rest]
+    problems = []
+    for is_attr, key in parts:
+        reason = (_attribute_reason(key) if is_attr
+                  else _key_reason(key) if isinstance(key, str) else None)
+        if reason is not None:
+            what = f"the attribute `.{key}`" if is_attr else f"the key {key!r}"
+            problems.append(f"reads {what}, which is not allowed ({reason})")
+    return problems
 
 
 def _finally_escapes(body: list[ast.stmt], *, in_loop: bool) -> list[ast.stmt]:

@@ -50,8 +50,26 @@
 
 - name: format_map_item_lookup
   expect: rejected
+  error: the key '__builtins__'
   code: |
-    print("{api[positions]}".format_map({"api": 1}))
+    print("{api[__builtins__]}".format_map({"api": get_obj_pos}))
+
+- name: format_field_array_method
+  expect: rejected
+  error: "`{0.resize}` reads the attribute `.resize`"
+  code: |
+    print("{0.resize}".format(np.zeros(2)))
+
+- name: format_field_format_method
+  expect: rejected
+  error: string literal
+  code: |
+    print("{0.format}".format("{0.__globals__}"))
+
+- name: format_field_keyword_dunder
+  expect: rejected
+  code: |
+    print("{__builtins__}".format(**{"__builtins__": 1}))
 
 - name: str_format_unbound
   expect: rejected
@@ -227,9 +245,62 @@
   code: |
     a = np.frombuffer(b"abcdefgh", dtype=np.uint8)
 
+- name: match_class_format_method
+  expect: rejected
+  error: "`format=` reads an attribute"
+  code: |
+    template = "{0.__closure__} {0.__globals__[__builtins__]}"
+    match template:
+        case str(format=f):
+            print(f(get_obj_pos))
+
+- name: match_class_format_map_method
+  expect: rejected
+  code: |
+    match "{0.__self__.positions}":
+        case str(format_map=f):
+            print(f({"0": get_obj_pos}))
+
+- name: match_class_array_resize
+  expect: rejected
+  error: "`resize=` reads an attribute"
+  code: |
+    a = np.arange(64.0)
+    view = a[:]
+    match a:
+        case np.ndarray(resize=grow):
+            grow(10**6, refcheck=False)
+    print(view[:8])
+
+- name: match_class_array_data
+  expect: rejected
+  code: |
+    match np.zeros(2):
+        case np.ndarray(data=memory, base=owner, ctypes=c):
+            print(memory, owner, c)
+
+- name: ndarray_view_reinterprets
+  expect: rejected
+  error: "`.view`"
+  code: |
+    bits = np.array([get_obj_pos, None]).view(np.uint64)
+
+- name: ndarray_tobytes_object_pointers
+  expect: rejected
+  error: "`.tobytes`"
+  code: |
+    address = np.array([get_obj_pos, None]).tobytes()[:8]
+
+- name: ndarray_setflags_writeable
+  expect: rejected
+  code: |
+    b = np.broadcast_to(np.zeros(3), (4, 3))
+    b.setflags(write=True)
+    b.flags["WRITEABLE"] = True
+
 - name: ndarray_resize_dangling_view
   expect: rejected
-  error: np.resize
+  error: "`.resize`"
   code: |
     a = np.zeros(4)
     view = a[:]
