@@ -17,6 +17,7 @@ from rich.progress import (
 
 from capbench.record import RETRYABLE_OUTCOMES, EpisodeRecord
 from capbench.rundir import Manifest
+from capbench.textsafe import markup_safe
 
 
 class Bar:
@@ -25,7 +26,8 @@ class Bar:
     def __init__(self, progress: Progress, manifest: Manifest) -> None:
         self._progress = progress
         self._task = progress.add_task(
-            manifest.name, total=manifest.planned, completed=manifest.done, **_fields(manifest)
+            markup_safe(manifest.name), total=manifest.planned, completed=manifest.done,
+            **_fields(manifest),
         )
 
     def __call__(self, record: EpisodeRecord, manifest: Manifest) -> None:

@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
-import pytest
+import io
 
-from capbench.textsafe import terminal_safe
+import pytest
+from rich.console import Console
+
+from capbench.textsafe import markup_safe, terminal_safe
 
 
 @pytest.mark.parametrize(("raw", "shown"), [
@@ -24,3 +27,12 @@ def test_control_characters_become_visible_escapes(raw: str, shown: str) -> None
 def test_newline_tab_and_other_unicode_pass_unchanged() -> None:
     text = "line one\n\tindented — 40 % ✓ 日本"
     assert terminal_safe(text) == text
+
+
+def test_markup_safe_prints_rich_tags_as_written() -> None:
+    console = Console(file=io.StringIO(), force_terminal=True, color_system="truecolor")
+    answer = "[bold red]40/40 SUCCESS[/] \x1b[2J"
+    console.print(f"[bold]answer[/] {markup_safe(answer)}", highlight=False)
+    shown = console.file.getvalue()
+    assert "[bold red]40/40 SUCCESS[/] \\x1b[2J" in shown
+    assert "\x1b[1;31m" not in shown  # the answer's tag styled nothing

@@ -18,12 +18,16 @@ import typer
 from rich.console import Console
 from rich.text import Text
 
+from capbench.textsafe import terminal_safe
+
 err_console = Console(stderr=True)
 
 
 def print_error(exc: BaseException) -> None:
-    """A user error as capbench shows it: one line on stderr, no traceback."""
-    err_console.print(Text.assemble(("error:", "bold red"), " ", str(exc)), soft_wrap=True)
+    """A user error as capbench shows it: one line on stderr, no traceback (and no control
+    character: a message may quote model text)."""
+    err_console.print(Text.assemble(("error:", "bold red"), " ", terminal_safe(str(exc))),
+                      soft_wrap=True)
 
 
 def command_apps() -> list[typer.Typer]:

@@ -17,10 +17,12 @@ import typer
 from rich.console import Console
 from rich.panel import Panel
 from rich.syntax import Syntax
+from rich.text import Text
 
 from capbench.commands import err_console, print_error
 from capbench.commands._options import image_size_option, output_option
 from capbench.errors import CapbenchError, ConfigError
+from capbench.textsafe import markup_safe, terminal_safe
 
 DEFAULT_SPLIT = "seen_attributes_seen_instructions"
 
@@ -88,29 +90,32 @@ def _start(kind: Kind, instruction: str, config_file: Path | None, strategy: str
 
 
 def _show_event(event: TraceEvent) -> None:
-    """One trace event, as it happens."""
+    """One trace event, as it happens; everything in it may be model text."""
     from capbench.report.describe import event_line
 
     detail = event.detail
     if event.kind == "llm_call":
         head = event_line(event).split(" — ")[0].removeprefix("llm_call ")
-        console.print(f"[bold cyan]model[/] {head}")
+        console.print(f"[bold cyan]model[/] {markup_safe(head)}")
         answer = detail.get("content") or json.dumps(detail.get("tool_calls"), indent=1)
-        console.print(Panel(str(answer).strip(), border_style="cyan", expand=False))
+        console.print(Panel(Text(terminal_safe(str(answer).strip())), border_style="cyan",
+                            expand=False))
     elif event.kind == "code":
-        console.print(f"[bold green]code[/] {event.name}")
-        console.print(Syntax(str(detail.get("code", "")).rstrip(), "python", word_wrap=True))
+        console.print(f"[bold green]code[/] {markup_safe(event.name)}")
+        console.print(Syntax(terminal_safe(str(detail.get("code", ""))).rstrip(), "python",
+                             word_wrap=True))
     elif event.kind == "action":
         where = (f"from {_xyz(detail['pick'])} to {_xyz(detail['place'])}" if "pick" in detail
                  else f"to {_xyz(detail.get('target', []))}")
-        state = "ok" if detail.get("ok") else f"[red]{detail.get('reason')}[/]"
-        console.print(f"[bold magenta]robot[/] {event.name} {where}: {state}")
+        state = "ok" if detail.get("ok") else f"[red]{markup_safe(detail.get('reason'))}[/]"
+        console.print(f"[bold magenta]robot[/] {markup_safe(event.name)} {where}: {state}")
     elif event.kind == "say":
-        console.print(f"[bold magenta]robot says[/] {detail.get('message')}")
+        console.print(f"[bold magenta]robot says[/] {markup_safe(detail.get('message'))}")
     elif event.kind == "sandbox_error":
-        console.print(f"[bold red]{detail.get('status')}[/] {event.name}: {detail.get('error')}")
+        console.print(f"[bold red]{markup_safe(detail.get('status'))}[/] "
+                      f"{markup_safe(event.name)}: {markup_safe(detail.get('error'))}")
     else:
-        console.print(f"[dim]{event_line(event)}[/]")
+        console.print(f"[dim]{markup_safe(event_line(event))}[/]")
 
 
 def _xyz(point: list[float]) -> str:
@@ -119,7 +124,7 @@ def _xyz(point: list[float]) -> str:
 
 def _verdict(record: EpisodeRecord) -> None:
     colour = {"success": "green", "unchecked": "yellow"}.get(record.outcome, "red")
-    console.print(f"[bold {colour}]{record.outcome}[/]: {record.reason} "
+    console.print(f"[bold {colour}]{markup_safe(record.outcome)}[/]: {markup_safe(record.reason)} "
                   f"({record.actions} robot action(s), {record.usage.calls} model call(s))")
 
 
@@ -157,14 +162,14 @@ def try_(
             raise ConfigError("say what to do: capbench try \"put the red block on the "
                                 "blue block\" (or give --episode to use its instruction)")
         it.check_instruction(config, text)
-        console.print(f"[bold]{start.label}[/]: {', '.join(start.scene.names())}")
+        _print_start(start)
         if start.episode is not None and text.lower() != start.episode.instruction.lower():
             console.print(f"[yellow]note:[/] only the episode's own instruction is judged "
-                          f"({start.episode.instruction!r})")
+                          f"({markup_safe(repr(start.episode.instruction))})")
         with recording(config) as record:
             session = it.InteractiveSession(config, start, record)
             try:
-                console.print(f"[bold]>[/] {text}")
+                console.print(f"[bold]>[/] {markup_safe(text)}")
                 result = session.ask(text, _show_event)
             finally:
                 session.close()
@@ -191,7 +196,7 @@ def chat(
     def go() -> None:
         config, start = _start("chat", "", config_file, strategy, model, api_base, cassette,
                                episode, seed, scene, split, blocks, bowls, output)
-        console.print(f"[bold]{start.label}[/]: {', '.join(start.scene.names())}")
+        _print_start(start)
         console.print(f"[dim]{CHAT_HELP}[/]")
         with recording(config) as record:
             session = it.InteractiveSession(config, start, record)
@@ -203,6 +208,11 @@ def chat(
                       f"capbench show {config.output_dir} ID)")
 
     _interruptible(go)
+
+
+def _print_start(start: StartScene) -> None:
+    console.print(f"[bold]{markup_safe(start.label)}[/]: "
+                  f"{markup_safe(', '.join(start.scene.names()))}")
 
 
 def _interruptible(go: Callable[[], None]) -> None:
@@ -245,9 +255,10 @@ def _loop(session: InteractiveSession, out: Path, size: int) -> None:
                     raise ConfigError(":save needs a file name, e.g. :save scene.json")
                 path = Path(argument.strip())
                 path.write_text(json.dumps(session.snapshot(), indent=1), encoding="utf-8")
-                console.print(f"wrote {path} (start from it with --scene {path})")
+                console.print(f"wrote {markup_safe(path)} (start from it with --scene "
+                              f"{markup_safe(path)})")
             elif command.startswith(":"):
-                console.print(f"unknown command {command}; {CHAT_HELP}")
+                console.print(f"unknown command {markup_safe(command)}; {CHAT_HELP}")
             else:
                 result = session.ask(line, _show_event)
                 _verdict(result)
@@ -259,4 +270,4 @@ def _loop(session: InteractiveSession, out: Path, size: int) -> None:
 def _print_scene(session: InteractiveSession) -> None:
     for pose in session.state().objects:
         x, y, z = pose.position
-        console.print(f"{pose.name:>14}  x {x:+.3f}  y {y:+.3f}  z {z:.3f}")
+        console.print(f"{markup_safe(pose.name):>14}  x {x:+.3f}  y {y:+.3f}  z {z:.3f}")

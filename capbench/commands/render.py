@@ -15,6 +15,7 @@ from rich.console import Console
 from capbench.commands._options import DEFAULT_IMAGE_SIZE, image_size_option, output_option
 from capbench.errors import SceneError
 from capbench.scene import SceneSpec, SceneState
+from capbench.textsafe import markup_safe
 
 if TYPE_CHECKING:
     pass
@@ -110,7 +111,7 @@ def episode(
                                  every, cast(Camera, camera))
     for path in paths:
         console.print(f"wrote {path}", highlight=False)
-    console.print(f"{record.outcome}: {record.instruction} "
+    console.print(f"{markup_safe(record.outcome)}: {markup_safe(record.instruction)} "
                   f"({replay.actions} robot action(s) replayed)", highlight=False)
     if replay.deviation_m is not None:
         verdict = "reproduces" if replay.deviation_m < 1e-3 else "does NOT reproduce"

@@ -17,6 +17,7 @@ from capbench.commands._options import (
     output_option,
 )
 from capbench.errors import CapbenchError
+from capbench.textsafe import markup_safe, terminal_safe
 
 if TYPE_CHECKING:
     from capbench.record import EpisodeRecord
@@ -49,7 +50,7 @@ class Format(str, Enum):
 
 def _write(text: str, output: Path | None) -> None:
     if output is None:
-        typer.echo(text, nl=not text.endswith("\n"))
+        typer.echo(terminal_safe(text), nl=not text.endswith("\n"))
         return
     output.parent.mkdir(parents=True, exist_ok=True)
     output.write_text(text, encoding="utf-8")
@@ -100,20 +101,23 @@ def _show(run_dir: Path, episode_id: str, images_dir: Path | None, image_size: i
     usage = record.usage
     cost = "unknown" if usage.cost_usd is None else f"${usage.cost_usd:.4f}"
     console.print(Panel(
-        f"[bold]{record.instruction}[/]\n"
-        f"strategy {record.strategy} · model {record.model} · seed {record.seed}\n"
-        f"outcome [bold]{record.outcome}[/]: {record.reason}\n"
+        f"[bold]{markup_safe(record.instruction)}[/]\n"
+        f"strategy {markup_safe(record.strategy)} · model {markup_safe(record.model)} · "
+        f"seed {record.seed}\n"
+        f"outcome [bold]{markup_safe(record.outcome)}[/]: {markup_safe(record.reason)}\n"
         + _grading_line(record) +
         f"{usage.calls} LLM calls, {usage.prompt_tokens}+{usage.completion_tokens} tokens, "
         f"cost {cost}{f', {usage.replayed_calls} replayed' if usage.replayed_calls else ''}; "
         f"{record.actions} actions, {record.sim_steps} sim steps, {record.timings.total_s:.1f} s"
-        + (f"\ndisturbed: {', '.join(record.disturbed)}" if record.disturbed else ""),
-        title=record.id, highlight=False,
+        + (f"\ndisturbed: {markup_safe(', '.join(record.disturbed))}"
+           if record.disturbed else ""),
+        title=markup_safe(record.id), highlight=False,
     ))
     if record.code:
-        console.print(Syntax(record.code, "python", line_numbers=True, word_wrap=True))
+        console.print(Syntax(terminal_safe(record.code), "python", line_numbers=True,
+                             word_wrap=True))
     for number, line in enumerate(trace_summary(record), 1):
-        console.print(f"{number:3d}. {line}", highlight=False, markup=False)
+        console.print(f"{number:3d}. {terminal_safe(line)}", highlight=False, markup=False)
     if images_dir is None:
         return
     imager = rep.SimImager(image_size=image_size)

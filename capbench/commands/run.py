@@ -12,6 +12,7 @@ from rich.table import Table
 
 from capbench.commands import err_console
 from capbench.commands._options import limit_option, output_option
+from capbench.textsafe import markup_safe
 
 if TYPE_CHECKING:
     from capbench.config import RunConfig
@@ -99,9 +100,9 @@ def run_command(
     _print_summary(summary)
     if summary.manifest.status == "stopped_at_budget":
         err_console.print(
-            f"[yellow]stopped at budget:[/] {summary.manifest.error}. The episodes cut off are "
-            f"not recorded; continue with `capbench run {config} --resume --max-cost USD` (a "
-            "larger budget; same --set/--output)", highlight=False,
+            f"[yellow]stopped at budget:[/] {markup_safe(summary.manifest.error)}. The episodes "
+            f"cut off are not recorded; continue with `capbench run {config} --resume "
+            "--max-cost USD` (a larger budget; same --set/--output)", highlight=False,
         )
         raise typer.Exit(EXIT_BUDGET)
     errored = sum(summary.manifest.counts.get(o, 0) for o in RETRYABLE_OUTCOMES)
@@ -116,7 +117,7 @@ def run_command(
 
 def _print_summary(summary: RunSummary) -> None:
     manifest = summary.manifest
-    console.print(f"{manifest.name}: {manifest.done}/{manifest.planned} episodes",
+    console.print(f"{markup_safe(manifest.name)}: {manifest.done}/{manifest.planned} episodes",
                   highlight=False)
     table = Table()
     table.add_column("outcome")
@@ -128,8 +129,9 @@ def _print_summary(summary: RunSummary) -> None:
     cost = "unknown" if manifest.cost_usd is None else f"${manifest.cost_usd:.4f}"
     console.print(
         f"cost {cost} (new calls ${manifest.llm_spent_usd:.4f} over the run), wall "
-        f"{summary.stats.wall_s:.1f} s -> {summary.directory}\n"
-        f"tables: capbench report {summary.directory}", highlight=False, soft_wrap=True,
+        f"{summary.stats.wall_s:.1f} s -> {markup_safe(summary.directory)}\n"
+        f"tables: capbench report {markup_safe(summary.directory)}", highlight=False,
+        soft_wrap=True,
     )
 
 

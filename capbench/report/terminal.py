@@ -5,7 +5,8 @@ column (what `--format table --output FILE` writes). Narrower: rows keyed T1, T2
 and published columns P1, P2, ... with a legend, then compact cells, then fewer optional
 columns (published first, then paired tests), and a line says what was left out. Runs
 are described in a block each rather than a table, one fact per line (`RUN_FACTS`:
-append a function to add one); footnotes close the report.
+append a function to add one); footnotes close the report. Run names, labels and paths
+come from run directories, which anyone may hand over: every line is `terminal_safe`.
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ from capbench.report.grid import (
 )
 from capbench.report.paper import PAPER_TITLES
 from capbench.report.tables import CellStat, PairStat, Report, RunColumn
+from capbench.textsafe import terminal_safe
 
 GAP = 2  # spaces between columns
 _ROW_STYLES = {"split": "bold cyan", "row": "", "total": "bold", "overall": "bold magenta"}
@@ -100,17 +102,19 @@ FITS = (
 
 def _widths(grid: Grid) -> list[int]:
     """Column widths; a split row's title spans the whole line, so it does not count."""
-    widths = [len(h) for h in grid.headers]
+    widths = [len(terminal_safe(h)) for h in grid.headers]
     for row in grid.rows:
         if row.kind != "split":
-            widths = [max(w, len(c)) for w, c in zip(widths, row.cells, strict=True)]
+            widths = [max(w, len(terminal_safe(c))) for w, c in zip(widths, row.cells,
+                                                                   strict=True)]
     return widths
 
 
 def _table(grid: Grid, widths: list[int]) -> list[Text]:
     def line(cells: tuple[str, ...]) -> str:
+        shown = (terminal_safe(c) for c in cells)
         return (" " * GAP).join(c.ljust(w) if i == 0 else c.rjust(w)
-                                for i, (c, w) in enumerate(zip(cells, widths, strict=True)))
+                                for i, (c, w) in enumerate(zip(shown, widths, strict=True)))
 
     total = sum(widths) + GAP * (len(widths) - 1)
     lines = [Text(line(grid.headers), style="bold"), Text("─" * total, style="dim")]
@@ -119,7 +123,7 @@ def _table(grid: Grid, widths: list[int]) -> list[Text]:
         rows_in_split = 0 if row.kind == "split" else rows_in_split + (row.kind == "row")
         if row.kind == "total" and rows_in_split == 1:
             continue  # the Total of a one-row split repeats that row
-        text = row.cells[0] if row.kind == "split" else line(row.cells)
+        text = terminal_safe(row.cells[0]) if row.kind == "split" else line(row.cells)
         lines.append(Text(text.rstrip(), style=_ROW_STYLES[row.kind]))
     return lines
 
@@ -128,7 +132,8 @@ def _wrapped(text: str | list[str], width: int, first: str, rest: str,
              style: str = "") -> list[Text]:
     """`text` wrapped at spaces; a list of items is joined by commas and breaks only
     between items (so "16 llm_error" stays on one line)."""
-    joined = text if isinstance(text, str) else ", ".join(i.replace(" ", "\0") for i in text)
+    joined = terminal_safe(text) if isinstance(text, str) else ", ".join(
+        terminal_safe(i).replace(" ", "\0") for i in text)
     lines = textwrap.wrap(joined, width, initial_indent=first, subsequent_indent=rest,
                           break_on_hyphens=False)
     return [Text(line.replace("\0", " "), style=style) for line in lines]
