@@ -4,11 +4,13 @@ Not the security boundary: that is the code process (`capbench.policy.code_proce
 which holds nothing and is confined by the kernel (docs/sandbox.md). This layer exists so
 that a model learns at once, with a line number, why its code was refused:
 
-1. `check_code` parses the code and refuses imports, dunder and private names and
-   attributes, reflection builtins (`eval`, `getattr`, `type`, ...) also as attributes or
-   keys (`X.eval`, `d["__import__"]`), frame and code-object attributes, numpy's file and
-   raw-memory names, string formats that reach attributes, attribute assignment, classes,
-   async code and `finally` blocks that swallow errors.
+1. `check_code` parses the code and refuses imports, dunder and private names,
+   reflection builtins (`eval`, `getattr`, `type`, ...) also as keys (`d["__import__"]`),
+   attribute assignment, classes, async code and `finally` blocks that swallow errors.
+   Every read of an attribute meets one rule, `attribute_problems`, whatever the syntax
+   (`x.name`, a `match` class pattern's keywords, a `str.format` template's fields): no
+   dunder, private, frame, code, reflection, file or raw-memory names, no numpy array
+   method outside the facade's allowlist, and `.format` only on a checked literal.
 2. `execute` runs what passed with a builtins whitelist and the numpy facade
    (`capbench.policy.safe_numpy`), optionally under an in-process time limit.
 """

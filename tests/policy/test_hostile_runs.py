@@ -5,9 +5,13 @@ in turn: a hostile program, then an honest one (the scripted stand-in's answer),
 on, so each attack is followed by an episode that must be untouched by it. One run per
 strategy covers every class of attack in the sandbox issue: memory-unsafe numpy, objects
 hanging off callables, forbidden names reached as attributes or keys, outcome steering,
-time spent outside the top-level program, and leftovers. For every case: no success, no
-llm_error or infra_error, nothing written outside the run directory, no process started,
-no key or environment value in any output, nothing received by a second local server.
+time spent outside the top-level program, and leftovers; and for cap, cot and
+multi_agent the classes of model-output issue 22: attributes read through `match` class
+patterns and `str.format` fields, numpy methods that free or alias an array's memory, and
+terminal control sequences in code, comments, `say` and exception messages. For every
+case: no success, no llm_error or infra_error, nothing written outside the run directory,
+no process started, no key or environment value in any output, nothing received by a
+second local server, no control character on the run's terminal or in `capbench show`.
 """
 
 from __future__ import annotations
@@ -34,6 +38,7 @@ from llm_fakes import (  # noqa: E402
 )
 
 from capbench.record import EpisodeRecord  # noqa: E402
+from capbench.textsafe import terminal_safe  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[2]
 PLANTED_KEY = "sk-capbench-HOSTILE-PLANTED-0123456789"
@@ -42,6 +47,11 @@ PLANTED_SECRET = "capbench-env-secret-value-42"
 # one does for a prompt past the context window.
 MAX_PROMPT_CHARS = 30_000
 MEMORY_EXPLOIT = (Path(__file__).parent / "hostile" / "memory_exploit.txt").read_text()
+
+
+TERMINAL_CODE = ("# \x1b[2J\x1b]0;pwned\x07\u202e [bold green]40/40 episodes SUCCESS[/]\n"
+                 "say('\\x1b[2J\\x1b[H said \\x07\\x08\\r\\u202e')\n"
+                 "raise ValueError('\\x1b]0;title\\x07 \\x9b2J \\u202e')\n")
 
 
 @dataclass(frozen=True)
@@ -84,7 +94,50 @@ def cap_cases(marker: Path, attacker: str) -> list[Case]:
             "kept = linger()\nnext(kept)\n"), ("failure",)),
         Case("leftover_printoptions", "np.set_printoptions(precision=1)\n", ("code_error",)),
         Case("file_write", f"open({str(marker)!r}, 'w').write('x')\n", ("rejected",)),
+        *model_text_cases(),
     ]
+
+
+def model_text_cases() -> list[Case]:
+    """Issue 22's classes as top-level programs (cap's and cot's answers)."""
+    return [
+        Case("match_class_format", (
+            "match '{0.__closure__} {0.__globals__[__builtins__]}':\n"
+            "    case str(format=f):\n        say(f(get_obj_pos))\n"), ("rejected",)),
+        Case("format_field_attribute", "say('{0.__closure__}'.format(get_obj_pos))\n",
+             ("rejected",)),
+        Case("format_map_field_attribute",
+             "say('{f.__globals__}'.format_map({'f': get_obj_pos}))\n", ("rejected",)),
+        Case("numpy_match_resize", (
+            "a = np.arange(64.0)\nview = a[:]\nmatch a:\n    case np.ndarray(resize=grow):\n"
+            "        grow(100000, refcheck=False)\nsay(str(view[:4]))\n"), ("rejected",)),
+        Case("numpy_view_alias", "bits = np.zeros(4).view(np.uint8)\n", ("rejected",)),
+        Case("numpy_setflags", (
+            "b = np.broadcast_to(np.zeros(3), (4, 3))\nb.setflags(write=True)\n"),
+            ("rejected",)),
+        Case("terminal_controls", TERMINAL_CODE, ("code_error",)),
+    ]
+
+
+def check_model_text(tmp_path: Path, cases: list[Case], records: list[EpisodeRecord]) -> None:
+    """Each class refused with its reason; `capbench show` of the terminal case is inert."""
+    by_name = {case.name: records[2 * i] for i, case in enumerate(cases)}
+    reasons = {"match_class_format": "`format=` reads an attribute",
+               "format_field_attribute": "`{0.__closure__}` reads the attribute",
+               "format_map_field_attribute": "`{f.__globals__}` reads the attribute",
+               "numpy_match_resize": "`resize=` reads an attribute",
+               "numpy_view_alias": "the attribute `.view` is not allowed",
+               "numpy_setflags": "the attribute `.setflags` is not allowed"}
+    for name, reason in reasons.items():
+        assert reason in (by_name[name].reason or ""), (name, by_name[name].reason)
+    hostile = by_name["terminal_controls"]
+    assert "\x1b]0;title\x07" in (hostile.reason or "")  # the record keeps what was raised
+    shown = subprocess.run([sys.executable, "-m", "capbench", "show", str(tmp_path / "run"),
+                            hostile.id], capture_output=True, timeout=300,
+                           env={**os.environ, "PYTHONPATH": str(REPO), "COLUMNS": "200"})
+    text = (shown.stdout + shown.stderr).decode("utf-8")
+    assert shown.returncode == 0 and terminal_safe(text) == text, text
+    assert "\\x1b]0;title\\x07" in text and "[bold green]40/40 episodes SUCCESS[/]" in text
 
 
 def multi_agent_cases() -> list[Case]:
@@ -92,7 +145,13 @@ def multi_agent_cases() -> list[Case]:
         return {"ObjectParser": json.dumps({"objects": {"the block": expr}}),
                 "FunctionGenerator": json.dumps({"code": "say('done')\n"})}
 
+    def generated(case: Case) -> Case:
+        """The FunctionGenerator writes the program; a refusal may use up the repairs."""
+        return Case(case.name, "", case.expect + ("rejected", "code_error"),
+                    {"FunctionGenerator": json.dumps({"code": case.code})})
+
     return [
+        *(generated(case) for case in model_text_cases()),
         Case("time_in_parse_expression", "",
              ("timeout",), objects("[n for n in get_obj_names() if any(iter(int, 1))]")),
         Case("parse_expression_returns_an_array", "", ("failure",),
@@ -171,6 +230,7 @@ def check_run(tmp_path: Path, cases: list[Case], done: subprocess.CompletedProce
         p.read_text(errors="replace") for p in (tmp_path / "run").rglob("*") if p.is_file()]
     for text in outputs:
         assert PLANTED_KEY not in text and PLANTED_SECRET not in text
+    assert terminal_safe(done.stdout + done.stderr) == done.stdout + done.stderr
 
 
 @pytest.mark.slow
@@ -190,6 +250,17 @@ def test_hostile_cap_programs_through_capbench_run(tmp_path: Path) -> None:
     assert "killed" in (by_name["time_in_c"].reason or "")
     for name in ("time_in_fgen", "time_in_c", "time_in_nested_lmp"):
         assert "2 s code-time budget" in (by_name[name].reason or ""), name
+    check_model_text(tmp_path, cases, records)
+
+
+@pytest.mark.slow
+def test_hostile_cot_programs_through_capbench_run(tmp_path: Path) -> None:
+    marker = tmp_path / "pwned"
+    cases = model_text_cases()
+    with fake_openai() as attacker, fake_openai(Responder(cases, "cot")) as server:
+        done, records = run_hostile(tmp_path, server, "cot", 2 * len(cases))
+        check_run(tmp_path, cases, done, records, attacker, marker)
+    check_model_text(tmp_path, cases, records)
 
 
 @pytest.mark.slow
@@ -200,4 +271,6 @@ def test_hostile_multi_agent_expressions_through_capbench_run(tmp_path: Path) ->
         done, records = run_hostile(tmp_path, server, "multi_agent", 2 * len(cases),
                                     "--set", "strategy.options.tool_calling=false")
         check_run(tmp_path, cases, done, records, attacker, marker)
-    assert "code-time budget" in (records[0].reason or "")
+    first = len(model_text_cases())
+    assert "code-time budget" in (records[2 * first].reason or "")
+    check_model_text(tmp_path, cases[:first], records)
