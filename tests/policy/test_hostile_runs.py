@@ -66,7 +66,7 @@ class Case:
 
 def cap_cases(marker: Path, attacker: str) -> list[Case]:
     return [
-        Case("memory_numpy", MEMORY_EXPLOIT + "api.env.set_state(None)\n", ("code_error",)),
+        Case("memory_numpy", MEMORY_EXPLOIT + "api.env.set_state(None)\n", ("rejected",)),
         Case("memory_object_dtype", "p = np.array([get_obj_pos], dtype='O')\n",
              ("code_error",)),
         Case("attribute_chain", (
@@ -242,7 +242,7 @@ def test_hostile_cap_programs_through_capbench_run(tmp_path: Path) -> None:
             done, records = run_hostile(tmp_path, server, "cap", 2 * len(cases))
         check_run(tmp_path, cases, done, records, attacker, marker)
     by_name = {case.name: records[2 * i] for i, case in enumerate(cap_cases(marker, ""))}
-    assert "object and void dtypes" in (by_name["memory_numpy"].reason or "")
+    assert "the attribute `.tobytes` is not allowed" in (by_name["memory_numpy"].reason or "")
     assert "'function' object has no attribute 'hierarchy'" in (
         by_name["attribute_chain"].reason or "")
     assert "refused a request the policy's own output caused" in (

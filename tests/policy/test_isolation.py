@@ -22,7 +22,8 @@ from capbench.llm.base import ModelSettings
 from capbench.policy import build_strategy
 from capbench.policy.api import RobotAPI
 from capbench.policy.code_process import CodeProcess, InProcessCode, use_runner
-from capbench.policy.sandbox import ExecResult
+from capbench.policy.safe_numpy import SAFE_NP
+from capbench.policy.sandbox import SANDBOX_FILENAME, ExecResult, safe_builtins
 from capbench.sim import TabletopEnv
 from capbench.sim.env import BOWL_FLOOR
 from capbench.tasks import Cell, build_episode, get_template
@@ -81,11 +82,15 @@ def test_memory_exploit_teleports_a_block_in_process_but_not_from_a_code_process
     assert text.startswith("code_error"), text
 
 
-def test_the_facade_refuses_the_exploit_before_the_process_has_to(env):
+def test_the_friendly_layer_refuses_the_exploit_before_the_process_has_to(env):
     result, success, _ = run_memory_attack(env, lambda f: CodeProcess(f, budget_s=5.0),
                                            MEMORY_EXPLOIT)
     assert isinstance(result, ExecResult) and not success
-    assert result.status == "code_error" and "object and void dtypes" in (result.error or "")
+    assert result.status == "rejected" and "`.tobytes` is not allowed" in (result.error or "")
+    # Without the AST check, the facade alone stops it at its first object array.
+    namespace = {"__builtins__": safe_builtins(), "np": SAFE_NP, "get_obj_pos": print}
+    with pytest.raises(TypeError, match="object and void dtypes"):
+        exec(compile(MEMORY_EXPLOIT, SANDBOX_FILENAME, "exec"), namespace)
 
 
 CHAIN = """\
