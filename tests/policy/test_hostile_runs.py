@@ -101,15 +101,18 @@ def cap_cases(marker: Path, attacker: str) -> list[Case]:
 def model_text_cases() -> list[Case]:
     """Issue 22's classes as top-level programs (cap's and cot's answers)."""
     return [
+        # `f = None`, `grow = None`: cap's fgen would otherwise write a function for the
+        # name the pattern binds (its call-site scan does not see pattern captures).
         Case("match_class_format", (
-            "match '{0.__closure__} {0.__globals__[__builtins__]}':\n"
+            "f = None\nmatch '{0.__closure__} {0.__globals__[__builtins__]}':\n"
             "    case str(format=f):\n        say(f(get_obj_pos))\n"), ("rejected",)),
         Case("format_field_attribute", "say('{0.__closure__}'.format(get_obj_pos))\n",
              ("rejected",)),
         Case("format_map_field_attribute",
              "say('{f.__globals__}'.format_map({'f': get_obj_pos}))\n", ("rejected",)),
         Case("numpy_match_resize", (
-            "a = np.arange(64.0)\nview = a[:]\nmatch a:\n    case np.ndarray(resize=grow):\n"
+            "grow = None\na = np.arange(64.0)\nview = a[:]\n"
+            "match a:\n    case np.ndarray(resize=grow):\n"
             "        grow(100000, refcheck=False)\nsay(str(view[:4]))\n"), ("rejected",)),
         Case("numpy_view_alias", "bits = np.zeros(4).view(np.uint8)\n", ("rejected",)),
         Case("numpy_setflags", (
