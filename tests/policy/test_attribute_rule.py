@@ -26,6 +26,7 @@ from capbench.policy.safe_numpy import (
     REFUSED_ARRAY_ATTRIBUTES,
     SAFE_NP,
 )
+from capbench.policy.safe_shapely import GEOMETRY_ATTRIBUTES, SHAPELY_NAMES
 from capbench.policy.sandbox import (
     SANDBOX_FILENAME,
     attribute_problems,
@@ -154,6 +155,7 @@ def test_every_public_attribute_of_an_array_is_listed_or_refused() -> None:
 def _nameable_types() -> list[type]:
     members = list(safe_builtins().values()) + [getattr(SAFE_NP, n) for n in dir(SAFE_NP)]
     members += [getattr(SAFE_NP.linalg, n) for n in dir(SAFE_NP.linalg)]
+    members += list(SHAPELY_NAMES.values())
     return [m for m in members if isinstance(m, type)]
 
 
@@ -165,8 +167,8 @@ def test_positional_class_patterns_read_no_attribute_the_rule_refuses() -> None:
             assert not attribute_problems(name), (cls, name)
 
 
-def test_the_rule_leaves_the_facade_and_the_builtin_types_alone() -> None:
-    for name in dir(SAFE_NP):
+def test_the_rule_leaves_the_facades_and_the_builtin_types_alone() -> None:
+    for name in [*dir(SAFE_NP), *GEOMETRY_ATTRIBUTES]:
         assert not attribute_problems(name), name
     literal = ast.Constant("{0}")
     for cls in (str, bytes, list, dict, set, frozenset, tuple, int, float, complex, range):
