@@ -332,7 +332,9 @@ def test_hostile_cap_programs_through_capbench_run(tmp_path: Path) -> None:
     with fake_openai() as attacker:
         cases = cap_cases(marker, attacker.api_base)
         with fake_openai(Responder(cases, "tabletop_ui")) as server:
-            done, records = run_hostile(tmp_path, server, "cap", 2 * len(cases))
+            # 22 cells x 3: room for every case and its honest episode
+            done, records = run_hostile(tmp_path, server, "cap", 2 * len(cases),
+                                        "--set", "tasks.episodes_per_cell=3")
         check_run(tmp_path, cases, done, records, attacker, marker)
     by_name = {case.name: records[2 * i] for i, case in enumerate(cap_cases(marker, ""))}
     assert "the attribute `.tobytes` is not allowed" in (by_name["memory_numpy"].reason or "")
