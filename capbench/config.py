@@ -215,14 +215,18 @@ class RunConfig(_Section):
 
     name: str = Field(pattern=r"^[A-Za-z0-9][A-Za-z0-9._-]*$", description="Run name.")
     strategy: StrategyConfig
-    llm: LLMConfig | None = Field(default=None, description="Required unless strategy is oracle.")
+    llm: LLMConfig | None = Field(
+        default=None, description="Required unless the strategy asks no model (oracle, random, "
+        "shallow).")
     tasks: TasksConfig
     execution: ExecutionConfig = Field(default_factory=ExecutionConfig)
     output: OutputConfig = Field(default_factory=OutputConfig)
 
     @model_validator(mode="after")
     def _llm_needed(self) -> RunConfig:
-        if self.strategy.name != "oracle" and self.llm is None:
+        from capbench.policy import MODEL_FREE
+
+        if self.strategy.name not in MODEL_FREE and self.llm is None:
             raise ValueError(f"strategy '{self.strategy.name}' needs an llm section")
         return self
 
@@ -247,7 +251,7 @@ class RunConfig(_Section):
     @property
     def model_name(self) -> str:
         """The model string an episode record carries."""
-        return "oracle" if self.llm is None else self.llm.model
+        return self.strategy.name if self.llm is None else self.llm.model
 
     def resolved(self) -> dict[str, Any]:
         """The config as written to `config.resolved.yaml` (paths absolute)."""

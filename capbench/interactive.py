@@ -25,6 +25,7 @@ from capbench.episode import EpisodeRunner
 from capbench.errors import ConfigError, SceneError
 from capbench.observe import TraceObserver
 from capbench.policy.base import Exchange
+from capbench.policy.registry import MODEL_FREE
 from capbench.record import EpisodeRecord, ObjectRecord, PoseRecord
 from capbench.scene import COLORS, SceneSpec, SceneState
 from capbench.tasks import SPLIT_VOCAB, SPLITS, Cell, Episode, build_episode, match_instruction
@@ -50,7 +51,7 @@ def model_config(kind: Kind, *, config_file: Path | None, strategy: str, model: 
     raw: dict[str, Any] = {"name": f"{kind}-{stamp}", "strategy": {"name": strategy},
                  "tasks": {"suite": "table6", "episodes_per_cell": 1, "seed": 0},
                  "output": {"dir": str(out)}}
-    if strategy != "oracle":
+    if strategy not in MODEL_FREE:
         if model is None:
             raise ConfigError(f"--strategy {strategy} needs --model (e.g. 'scripted', the "
                               "offline stand-in, or 'openai/gpt-4o'), or --config FILE")
@@ -117,10 +118,11 @@ def random_scene(seed: int, split: str, blocks: int, bowls: int, instruction: st
 
 
 def check_instruction(config: RunConfig, instruction: str) -> None:
-    """Refuse what the configured strategy cannot attempt (the oracle: any new wording)."""
-    if config.strategy.name == "oracle" and match_instruction(instruction) is None:
-        raise ConfigError("the oracle knows only the suite's instructions, in their words "
-                          "(see `capbench tasks`); use a model strategy for others")
+    """Refuse what the configured strategy cannot attempt (oracle, shallow: any new wording)."""
+    name = config.strategy.name
+    if name in ("oracle", "shallow") and match_instruction(instruction) is None:
+        raise ConfigError(f"the {name} strategy knows only the suite's instructions, in their "
+                          "words (see `capbench tasks`); use a model strategy for others")
 
 
 def positions(state: SceneState) -> tuple[tuple[str, float, float], ...]:

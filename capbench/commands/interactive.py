@@ -39,7 +39,7 @@ CHAT_HELP = (":scene  where everything is · :reset  back to the first scene, fo
 ConfigOpt = Annotated[Path | None, typer.Option("--config", help="A run config: its strategy, "
                                                 "model and backend (and suite seed).")]
 StrategyOpt = Annotated[str | None, typer.Option(
-    help="oracle, cap (the default), cot or multi_agent.")]
+    help="oracle, random, shallow, cap (the default), cot or multi_agent.")]
 ModelOpt = Annotated[str | None, typer.Option(
     help="'scripted' (the offline stand-in), or a litellm model string like openai/gpt-4o.")]
 ApiBaseOpt = Annotated[str | None, typer.Option(help="URL of an OpenAI-compatible server.")]

@@ -1,4 +1,5 @@
-"""Policy strategies (oracle, cap, cot, multi_agent) and the contract they share.
+"""Policy strategies (oracle, the random and shallow baselines, cap, cot, multi_agent) and
+the contract they share.
 
 `build_strategy(name, options, settings)` is the one way in. The names below load on first
 use (PEP 562), and strategy modules on demand, so importing a module of this package
@@ -14,6 +15,7 @@ from typing import TYPE_CHECKING, Any
 if TYPE_CHECKING:
     from capbench.policy.base import PolicyResult, PolicyStatus, Strategy, llm_call_event
     from capbench.policy.registry import (
+        MODEL_FREE,
         STRATEGY_NAMES,
         build_strategy,
         strategy_label,
@@ -26,6 +28,7 @@ _HOMES = {
     "PolicyStatus": "capbench.policy.base",
     "Strategy": "capbench.policy.base",
     "llm_call_event": "capbench.policy.base",
+    "MODEL_FREE": "capbench.policy.registry",
     "STRATEGY_NAMES": "capbench.policy.registry",
     "build_strategy": "capbench.policy.registry",
     "strategy_label": "capbench.policy.registry",
@@ -34,6 +37,7 @@ _HOMES = {
 }
 
 __all__ = [
+    "MODEL_FREE",
     "STRATEGY_NAMES",
     "PolicyResult",
     "PolicyStatus",

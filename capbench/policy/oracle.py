@@ -23,6 +23,24 @@ if TYPE_CHECKING:
     from capbench.tasks.base import Episode
 
 
+def run_scripted(name: str, code: str, api: RobotAPI, time_limit_s: float | None) -> PolicyResult:
+    """Run a program written without a model (the oracle's, a baseline's) in the sandbox."""
+    trace = TraceLog([TraceEvent(kind="code", name=name, detail={"code": code})])
+    runner = open_code(api.namespace(), time_limit_s)
+    try:
+        result = runner.run(code, names=runner.functions)
+    except CodeProcessFailure as exc:
+        trace.append(TraceEvent(kind="sandbox_error", name=name,
+                                detail={"status": exc.status, "error": exc.reason}))
+        return PolicyResult(status=exc.status, code=code, error=exc.reason, trace=trace)
+    finally:
+        runner.close()
+    if result.status != "completed":
+        trace.append(TraceEvent(kind="sandbox_error", name=name,
+                                detail={"status": result.status, "error": result.error}))
+    return PolicyResult(status=result.status, code=code, error=result.error, trace=trace)
+
+
 @dataclass(frozen=True)
 class OracleStrategy:
     """Scripted code per template; needs no model."""
@@ -32,17 +50,4 @@ class OracleStrategy:
 
     def run(self, episode: Episode, api: RobotAPI, llm: EpisodeLLM | None) -> PolicyResult:
         code = get_template(episode.template).program(episode.attributes)
-        trace = TraceLog([TraceEvent(kind="code", name=self.name, detail={"code": code})])
-        runner = open_code(api.namespace(), self.time_limit_s)
-        try:
-            result = runner.run(code, names=runner.functions)
-        except CodeProcessFailure as exc:
-            trace.append(TraceEvent(kind="sandbox_error", name=self.name,
-                                    detail={"status": exc.status, "error": exc.reason}))
-            return PolicyResult(status=exc.status, code=code, error=exc.reason, trace=trace)
-        finally:
-            runner.close()
-        if result.status != "completed":
-            trace.append(TraceEvent(kind="sandbox_error", name=self.name,
-                                    detail={"status": result.status, "error": result.error}))
-        return PolicyResult(status=result.status, code=code, error=result.error, trace=trace)
+        return run_scripted(self.name, code, api, self.time_limit_s)

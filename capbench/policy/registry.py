@@ -18,11 +18,13 @@ from capbench.errors import ConfigError
 from capbench.llm.base import ModelSettings
 from capbench.policy.base import Strategy
 
-STRATEGY_NAMES = ("oracle", "cap", "cot", "multi_agent")
+STRATEGY_NAMES = ("oracle", "random", "shallow", "cap", "cot", "multi_agent")
+# Strategies that script their code and ask no model: a config needs no `llm` section.
+MODEL_FREE = ("oracle", "random", "shallow")
 
 
 class OracleOptions(BaseModel):
-    """The oracle's options."""
+    """The options of a strategy that asks no model (the oracle, the baselines)."""
 
     model_config = ConfigDict(extra="forbid", frozen=True)
 
@@ -74,7 +76,8 @@ class MultiAgentOptions(ModelOptions):
 
 
 OPTIONS: dict[str, type[OracleOptions]] = {
-    "oracle": OracleOptions, "cap": CapOptions, "cot": CotOptions,
+    "oracle": OracleOptions, "random": OracleOptions, "shallow": OracleOptions,
+    "cap": CapOptions, "cot": CotOptions,
     "multi_agent": MultiAgentOptions,
 }
 
@@ -125,10 +128,8 @@ def build_strategy(name: str, options: Mapping[str, Any],
                    settings: ModelSettings | None) -> Strategy:
     """The strategy `name` with validated `options`; model strategies need `settings`."""
     opts = validate_options(name, options)
-    if name == "oracle":
-        from capbench.policy.oracle import OracleStrategy
-
-        return OracleStrategy(time_limit_s=opts.time_limit_s)
+    if name in MODEL_FREE:
+        return _model_free(name, opts.time_limit_s)
     if settings is None:
         raise ConfigError(f"strategy {name!r} needs a model: set `model:` in the config")
     assert isinstance(opts, ModelOptions)
@@ -140,6 +141,16 @@ def _known(name: str) -> str:
         raise ConfigError(f"strategy.name: unknown strategy {name!r}; "
                           f"choose one of {', '.join(STRATEGY_NAMES)}")
     return name
+
+
+def _model_free(name: str, time_limit_s: float) -> Strategy:
+    if name == "oracle":
+        from capbench.policy.oracle import OracleStrategy
+
+        return OracleStrategy(time_limit_s=time_limit_s)
+    from capbench.policy.baselines import RandomStrategy, ShallowStrategy
+
+    return (RandomStrategy if name == "random" else ShallowStrategy)(time_limit_s=time_limit_s)
 
 
 def _prompt_dir(opts: ModelOptions) -> Path:

@@ -89,7 +89,7 @@ def test_the_oracle_refuses_an_instruction_outside_the_suite(tmp_path: Path) -> 
     done = capbench("try", "wave at the camera", "--strategy", "oracle", "--output",
                     str(tmp_path / "run"))
     assert done.returncode == 2
-    assert "the oracle knows only the suite's instructions" in done.stderr
+    assert "the oracle strategy knows only the suite's instructions" in done.stderr
     assert not (tmp_path / "run").exists()  # refused before anything was written
 
 
