@@ -7,10 +7,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from capbench.scene import SceneState
+from capbench.scene import SceneSpec, SceneState
 from capbench.tasks import checks
 from capbench.tasks.base import Sample, TemplateBase
-from capbench.tasks.scenes import choose, spawn_random
+from capbench.tasks.scenes import Layout, choose, pick_layout_colors
 from capbench.tasks.snippets import BLOCK_NAMES, STACK_ON_PREVIOUS, lines
 from capbench.tasks.vocab import Vocabulary
 
@@ -27,15 +27,14 @@ class AllInBowl(TemplateBase):
     seen_instruction = True
     slots = {"bowl": "bowl"}
 
-    def draw(self, rng: np.random.Generator, vocab: Vocabulary) -> Sample | None:
-        scene = spawn_random(rng, vocab, blocks=(2, 4), bowls=(1, 3))
-        if scene is None:
-            return None
-        bowls = scene.names("bowl")
-        bowl = choose(rng, bowls)
-        attributes = {"bowl": bowl}
-        goal = AllInBowlGoal(tuple(scene.names("block")), bowl)
-        return Sample(self.instruction(attributes), attributes, scene, goal)
+    def layout(self, rng: np.random.Generator, vocab: Vocabulary) -> Layout:
+        blocks, bowls = pick_layout_colors(rng, vocab, blocks=(2, 3), bowls=(1, 2))
+        return Layout(blocks, bowls, {"bowl": f"{choose(rng, bowls)} bowl"})
+
+    def resolve(self, layout: Layout, scene: SceneSpec) -> Sample:
+        a = layout.attributes
+        goal = AllInBowlGoal(tuple(scene.names("block")), a["bowl"])
+        return Sample(self.instruction(a), a, scene, goal)
 
     def judge(self, goal: AllInBowlGoal, final: SceneState) -> tuple[bool, str]:
         return checks.every(checks.in_bowl(final, block, goal.bowl) for block in goal.blocks)

@@ -22,6 +22,7 @@ from capbench.errors import SceneError
 from capbench.scene import ObjectPose, SceneSpec, SceneState
 from capbench.tasks import tolerances as tol
 from capbench.tasks.grading import FailureKind, Movement, classify_state
+from capbench.tasks.scenes import Layout, arrange, spawn_points
 from capbench.tasks.vocab import (
     ALL_COLORS,
     DIRECTION_VECTORS,
@@ -127,8 +128,13 @@ class TemplateBase(ABC):
     slots: Mapping[str, SlotKind]
 
     @abstractmethod
-    def draw(self, rng: np.random.Generator, vocab: Vocabulary) -> Sample | None:
-        """One sampling attempt; None when the draw is ambiguous or cannot be placed."""
+    def layout(self, rng: np.random.Generator, vocab: Vocabulary) -> Layout:
+        """What the scene holds and what the instruction says, before any position is drawn."""
+
+    @abstractmethod
+    def resolve(self, layout: Layout, scene: SceneSpec) -> Sample | None:
+        """The episode on one draw of positions; None when the instruction would be ambiguous
+        there (or the scene breaks the template's guarantees)."""
 
     @abstractmethod
     def judge(self, goal: Any, final: SceneState) -> tuple[bool, str]:
@@ -154,18 +160,31 @@ class TemplateBase(ABC):
         """The oracle: CaP-style code through the robot API that carries out the instruction."""
 
     def sample(self, rng: np.random.Generator, vocab: Vocabulary) -> Sample:
-        """Draw until a valid episode comes out; the cap turns a bad template into an error.
+        """The layout once, then positions until the instruction is unambiguous.
 
-        A draw whose goal already holds in the spawned scene is rejected too: the robot
-        must have something to do.
+        Only positions are redrawn, never the layout: a rejection can no more shrink a
+        scene than change its instruction (docs/tasks.md, "Scene sizes"). A draw whose goal
+        already holds in the spawned scene is rejected too: the robot must have something
+        to do. The cap turns a template whose constraints cannot be met into an error.
         """
-        for _ in range(tol.MAX_SAMPLE_ATTEMPTS):
-            sample = self.draw(rng, vocab)
-            if sample is not None and not self.judge(sample.goal, resting_state(sample.scene))[0]:
-                return sample
+        layout = self.layout(rng, vocab)
+        n = len(layout.blocks) + len(layout.bowls)
+        for _ in range(0, tol.MAX_SAMPLE_ATTEMPTS, tol.ARRANGEMENTS_PER_SPAWN):
+            points = spawn_points(rng, n, layout.keep_clear)
+            if points is None:
+                continue
+            # Every object obeys the same spawn rule, so each arrangement of the points over
+            # the objects is a draw of positions as likely as the first, at no spawn cost.
+            for order in (rng.permutation(n) for _ in range(tol.ARRANGEMENTS_PER_SPAWN)):
+                scene = arrange([points[int(i)] for i in order], layout.blocks, layout.bowls)
+                sample = self.resolve(layout, scene)
+                if sample is not None and not self.judge(sample.goal,
+                                                         resting_state(sample.scene))[0]:
+                    return sample
         raise SceneError(
-            f"template {self.id!r} found no unambiguous, placeable episode in "
-            f"{tol.MAX_SAMPLE_ATTEMPTS} attempts; its sampling constraints are too tight"
+            f"template {self.id!r} found no unambiguous placement of {len(layout.blocks)} "
+            f"blocks and {len(layout.bowls)} bowls in {tol.MAX_SAMPLE_ATTEMPTS} position draws; "
+            "its sampling constraints are too tight"
         )
 
     def instruction(self, attributes: Mapping[str, str]) -> str:

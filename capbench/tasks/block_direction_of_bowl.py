@@ -11,10 +11,11 @@ from collections.abc import Mapping
 
 import numpy as np
 
+from capbench.scene import SceneSpec
 from capbench.tasks import tolerances as tol
 from capbench.tasks.base import Sample
-from capbench.tasks.relations import MoveBlockToPlace, MoveToPlaceGoal
-from capbench.tasks.scenes import choose, positions
+from capbench.tasks.relations import MoveBlockToPlace
+from capbench.tasks.scenes import Layout, positions
 from capbench.tasks.snippets import BLOCK_NAMES, lines, place_pos
 from capbench.tasks.vocab import DIRECTION_VECTORS, Vocabulary
 
@@ -33,13 +34,12 @@ class BlockDirectionOfBowl(MoveBlockToPlace):
     seen_instruction = True
     slots = {"direction": "direction", "bowl": "bowl", "place": "place"}
 
-    def draw(self, rng: np.random.Generator, vocab: Vocabulary) -> Sample | None:
-        place = choose(rng, vocab.places)
-        direction = choose(rng, vocab.directions)
-        spawned = self.spawn_around_bowl(rng, vocab, place)
-        if spawned is None:
-            return None
-        scene, bowl, bowl_xy = spawned
+    def layout(self, rng: np.random.Generator, vocab: Vocabulary) -> Layout:
+        return self.around_bowl(rng, vocab, "direction", vocab.directions)
+
+    def resolve(self, layout: Layout, scene: SceneSpec) -> Sample | None:
+        direction, bowl = layout.attributes["direction"], layout.attributes["bowl"]
+        bowl_xy = positions(scene)[bowl]
         offsets = {
             name: float(np.dot(xy - bowl_xy, DIRECTION_VECTORS[direction]))
             for name, xy in positions(scene, "block").items()
@@ -47,11 +47,22 @@ class BlockDirectionOfBowl(MoveBlockToPlace):
         if any(abs(o) < tol.RELATION_MARGIN for o in offsets.values()):
             return None
         on_side = [name for name, o in offsets.items() if o > 0]
-        if len(on_side) != 1:
+        if len(on_side) != 1 or not self._has_decoys(layout, scene, on_side[0]):
             return None
-        attributes = {"direction": direction, "bowl": bowl, "place": place}
-        goal = MoveToPlaceGoal(on_side[0], place)
-        return Sample(self.instruction(attributes), attributes, scene, goal)
+        return self.sample_for(layout, scene, on_side[0])
+
+    @staticmethod
+    def _has_decoys(layout: Layout, scene: SceneSpec, answer: str) -> bool:
+        """With two bowls, a block a reading that mixes up the bowls falls for: another block
+        on the named side of the other bowl."""
+        where = positions(scene)
+        unit = np.array(DIRECTION_VECTORS[layout.attributes["direction"]])
+        blocks = [name for name in scene.names("block") if name != answer]
+        return all(
+            any(float(np.dot(where[b] - where[other], unit)) >= tol.RELATION_MARGIN
+                for b in blocks)
+            for other in scene.names("bowl") if other != layout.attributes["bowl"]
+        )
 
     def program(self, attributes: Mapping[str, str]) -> str:
         return lines(

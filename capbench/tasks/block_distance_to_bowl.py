@@ -10,9 +10,10 @@ from collections.abc import Mapping
 
 import numpy as np
 
+from capbench.scene import SceneSpec
 from capbench.tasks.base import Sample
-from capbench.tasks.relations import ARG_EXTREME, MoveBlockToPlace, MoveToPlaceGoal
-from capbench.tasks.scenes import choose, positions, unique_extreme
+from capbench.tasks.relations import ARG_EXTREME, MoveBlockToPlace
+from capbench.tasks.scenes import Layout, positions, unique_extreme
 from capbench.tasks.snippets import BLOCK_NAMES, lines, place_pos
 from capbench.tasks.vocab import Vocabulary
 
@@ -23,21 +24,17 @@ class BlockDistanceToBowl(MoveBlockToPlace):
     seen_instruction = True
     slots = {"distance": "distance", "bowl": "bowl", "place": "place"}
 
-    def draw(self, rng: np.random.Generator, vocab: Vocabulary) -> Sample | None:
-        place = choose(rng, vocab.places)
-        distance = choose(rng, vocab.distances)
-        spawned = self.spawn_around_bowl(rng, vocab, place)
-        if spawned is None:
-            return None
-        scene, bowl, bowl_xy = spawned
+    def layout(self, rng: np.random.Generator, vocab: Vocabulary) -> Layout:
+        return self.around_bowl(rng, vocab, "distance", vocab.distances)
+
+    def resolve(self, layout: Layout, scene: SceneSpec) -> Sample | None:
+        bowl_xy = positions(scene)[layout.attributes["bowl"]]
         blocks = positions(scene, "block")
         gaps = [float(np.linalg.norm(xy - bowl_xy)) for xy in blocks.values()]
-        pick = unique_extreme(gaps, largest=distance == "farthest")
+        pick = unique_extreme(gaps, largest=layout.attributes["distance"] == "farthest")
         if pick is None:
             return None
-        attributes = {"distance": distance, "bowl": bowl, "place": place}
-        goal = MoveToPlaceGoal(list(blocks)[pick], place)
-        return Sample(self.instruction(attributes), attributes, scene, goal)
+        return self.sample_for(layout, scene, list(blocks)[pick])
 
     def program(self, attributes: Mapping[str, str]) -> str:
         return lines(

@@ -12,17 +12,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from capbench.scene import CORNERS, SceneState
+from capbench.scene import CORNERS, SceneSpec, SceneState
 from capbench.tasks import checks
 from capbench.tasks.base import Sample, TemplateBase
-from capbench.tasks.relations import ARG_EXTREME
-from capbench.tasks.scenes import (
-    choose,
-    is_clear,
-    positions,
-    spawn_block_and_bowl,
-    unique_extreme,
-)
+from capbench.tasks.relations import ARG_EXTREME, block_and_bowl
+from capbench.tasks.scenes import Layout, is_clear, positions, unique_extreme
 from capbench.tasks.snippets import lines
 from capbench.tasks.vocab import Vocabulary
 
@@ -41,22 +35,20 @@ class CornerDistanceToBowl(TemplateBase):
     seen_instruction = False
     slots = {"block": "block", "distance": "distance", "bowl": "bowl"}
 
-    def draw(self, rng: np.random.Generator, vocab: Vocabulary) -> Sample | None:
-        spawned = spawn_block_and_bowl(rng, vocab)
-        if spawned is None:
-            return None
-        scene, block, bowl = spawned
-        distance = choose(rng, vocab.distances)
-        bowl_xy = positions(scene)[bowl]
+    def layout(self, rng: np.random.Generator, vocab: Vocabulary) -> Layout:
+        return block_and_bowl(rng, vocab, {"distance": vocab.distances})
+
+    def resolve(self, layout: Layout, scene: SceneSpec) -> Sample | None:
+        a = layout.attributes
+        bowl_xy = positions(scene)[a["bowl"]]
         gaps = [float(np.linalg.norm(np.asarray(p) - bowl_xy)) for p in CORNERS.values()]
-        pick = unique_extreme(gaps, largest=distance == "farthest")
+        pick = unique_extreme(gaps, largest=a["distance"] == "farthest")
         if pick is None:
             return None
         corner = list(CORNERS)[pick]
-        if not is_clear(scene, CORNERS[corner], exclude=[block]):
+        if not is_clear(scene, CORNERS[corner], exclude=[a["block"]]):
             return None
-        attributes = {"block": block, "distance": distance, "bowl": bowl}
-        return Sample(self.instruction(attributes), attributes, scene, CornerGoal(block, corner))
+        return Sample(self.instruction(a), a, scene, CornerGoal(a["block"], corner))
 
     def judge(self, goal: CornerGoal, final: SceneState) -> tuple[bool, str]:
         return checks.at_place(final, goal.block, goal.corner, CORNERS[goal.corner])

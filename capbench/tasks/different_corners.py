@@ -7,10 +7,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from capbench.scene import CORNERS, SceneState
+from capbench.scene import CORNERS, SceneSpec, SceneState
 from capbench.tasks import checks
 from capbench.tasks.base import Sample, TemplateBase
-from capbench.tasks.scenes import spawn_random
+from capbench.tasks.scenes import Layout, pick_layout_colors
 from capbench.tasks.snippets import BLOCK_NAMES, lines
 from capbench.tasks.vocab import Vocabulary
 
@@ -26,10 +26,11 @@ class DifferentCorners(TemplateBase):
     seen_instruction = False
     slots = {}
 
-    def draw(self, rng: np.random.Generator, vocab: Vocabulary) -> Sample | None:
-        scene = spawn_random(rng, vocab, blocks=(2, 5), bowls=(0, 3), keep_clear=CORNERS.values())
-        if scene is None:
-            return None
+    def layout(self, rng: np.random.Generator, vocab: Vocabulary) -> Layout:
+        blocks, bowls = pick_layout_colors(rng, vocab, blocks=(2, 3, 4), bowls=(0, 1, 2))
+        return Layout(blocks, bowls, {}, tuple(CORNERS.values()))
+
+    def resolve(self, layout: Layout, scene: SceneSpec) -> Sample:
         return Sample(self.text, {}, scene, DifferentCornersGoal(tuple(scene.names("block"))))
 
     def _per_block(self, goal: DifferentCornersGoal, final: SceneState) -> list[checks.Verdict]:

@@ -13,11 +13,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from capbench.scene import MIDDLE, SceneState
+from capbench.scene import MIDDLE, SceneSpec, SceneState
 from capbench.tasks import checks
 from capbench.tasks import tolerances as tol
 from capbench.tasks.base import Sample, TemplateBase
-from capbench.tasks.scenes import choose, is_clear, spawn_random
+from capbench.tasks.scenes import Layout, choose, is_clear, pick_layout_colors
 from capbench.tasks.snippets import BLOCK_NAMES, lines
 from capbench.tasks.vocab import Vocabulary
 
@@ -68,17 +68,19 @@ class Line(TemplateBase):
     seen_instruction = False
     slots = {"line": "line"}
 
-    def draw(self, rng: np.random.Generator, vocab: Vocabulary) -> Sample | None:
+    def layout(self, rng: np.random.Generator, vocab: Vocabulary) -> Layout:
         line = choose(rng, vocab.lines)
-        scene = spawn_random(rng, vocab, blocks=(tol.LINE_MIN_BLOCKS, 5), bowls=(0, 2))
-        if scene is None:
-            return None
-        slots = candidate_slots(line, len(scene.names("block")))
+        blocks, bowls = pick_layout_colors(rng, vocab, blocks=(tol.LINE_MIN_BLOCKS, 4),
+                                           bowls=(0, 1))
+        return Layout(blocks, bowls, {"line": line})
+
+    def resolve(self, layout: Layout, scene: SceneSpec) -> Sample | None:
+        a = layout.attributes
+        slots = candidate_slots(a["line"], len(scene.names("block")))
         if not any(all(is_clear(scene, p) for p in candidate) for candidate in slots):
             return None
-        attributes = {"line": line}
-        goal = LineGoal(tuple(scene.names("block")), line)
-        return Sample(self.instruction(attributes), attributes, scene, goal)
+        goal = LineGoal(tuple(scene.names("block")), a["line"])
+        return Sample(self.instruction(a), a, scene, goal)
 
     def judge(self, goal: LineGoal, final: SceneState) -> tuple[bool, str]:
         ok, reason = checks.every(checks.on_table(final, block) for block in goal.blocks)

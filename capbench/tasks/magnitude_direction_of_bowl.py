@@ -1,8 +1,8 @@
 """`magnitude_direction_of_bowl`: "Pick up the {block} and place it {magnitude} to the
 {direction} of the {bowl}".
 
-"A little" is `A_LITTLE_RANGE` from the bowl's centre, "a lot" at least `A_LOT_MIN`, in
-both cases within `DIRECTION_CONE` of the direction. The sampler keeps the point at every
+"A little" is `A_LITTLE_RANGE` from the bowl's centre, "a lot" `A_LOT_RANGE`, in both
+cases within `DIRECTION_CONE` of the direction. The sampler keeps the point at every
 natural reading (`A_LITTLE_PROBES`, `A_LOT_PROBES`) reachable and free of other objects.
 """
 
@@ -13,17 +13,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from capbench.scene import SceneState
+from capbench.scene import SceneSpec, SceneState
 from capbench.tasks import checks
 from capbench.tasks import tolerances as tol
 from capbench.tasks.base import Sample, TemplateBase
-from capbench.tasks.scenes import (
-    choose,
-    is_clear,
-    positions,
-    reachable,
-    spawn_block_and_bowl,
-)
+from capbench.tasks.relations import block_and_bowl
+from capbench.tasks.scenes import Layout, is_clear, positions, reachable
 from capbench.tasks.snippets import lines
 from capbench.tasks.vocab import DIRECTION_VECTORS, Vocabulary
 
@@ -46,21 +41,19 @@ class MagnitudeDirectionOfBowl(TemplateBase):
     seen_instruction = False
     slots = {"block": "block", "magnitude": "magnitude", "direction": "direction", "bowl": "bowl"}
 
-    def draw(self, rng: np.random.Generator, vocab: Vocabulary) -> Sample | None:
-        spawned = spawn_block_and_bowl(rng, vocab)
-        if spawned is None:
-            return None
-        scene, block, bowl = spawned
-        direction = choose(rng, vocab.directions)
-        magnitude = choose(rng, vocab.magnitudes)
-        unit = np.array(DIRECTION_VECTORS[direction])
-        for reading in PROBES[magnitude]:
-            probe = positions(scene)[bowl] + reading * unit
-            if not (reachable(probe) and is_clear(scene, probe, exclude=[block, bowl])):
+    def layout(self, rng: np.random.Generator, vocab: Vocabulary) -> Layout:
+        return block_and_bowl(rng, vocab, {"direction": vocab.directions,
+                                           "magnitude": vocab.magnitudes})
+
+    def resolve(self, layout: Layout, scene: SceneSpec) -> Sample | None:
+        a = layout.attributes
+        unit = np.array(DIRECTION_VECTORS[a["direction"]])
+        for reading in PROBES[a["magnitude"]]:
+            probe = positions(scene)[a["bowl"]] + reading * unit
+            if not (reachable(probe) and is_clear(scene, probe, exclude=[a["block"], a["bowl"]])):
                 return None
-        attributes = {"block": block, "magnitude": magnitude, "direction": direction, "bowl": bowl}
-        goal = OffsetGoal(block, bowl, direction, magnitude)
-        return Sample(self.instruction(attributes), attributes, scene, goal)
+        goal = OffsetGoal(a["block"], a["bowl"], a["direction"], a["magnitude"])
+        return Sample(self.instruction(a), a, scene, goal)
 
     def judge(self, goal: OffsetGoal, final: SceneState) -> tuple[bool, str]:
         offset = checks.xy(final, goal.block) - checks.xy(final, goal.bowl)
@@ -73,11 +66,9 @@ class MagnitudeDirectionOfBowl(TemplateBase):
         )
         if angle > tol.DIRECTION_CONE:
             return False, f"{where} (needs <= {tol.DIRECTION_CONE:.0f} deg)"
-        if goal.magnitude == "a lot" and gap < tol.A_LOT_MIN:
-            return False, f"{where}: not a lot (needs >= {tol.A_LOT_MIN} m)"
-        low, high = tol.A_LITTLE_RANGE
-        if goal.magnitude == "a little" and not low <= gap <= high:
-            return False, f"{where}: not a little (needs {low}-{high} m)"
+        low, high = tol.A_LOT_RANGE if goal.magnitude == "a lot" else tol.A_LITTLE_RANGE
+        if not low <= gap <= high:
+            return False, f"{where}: not {goal.magnitude} (needs {low}-{high} m)"
         return True, where
 
     def movers(self, goal: OffsetGoal) -> tuple[str, ...]:

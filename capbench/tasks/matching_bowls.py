@@ -1,6 +1,7 @@
 """`matching_bowls`: "Put all the blocks in the bowls with matching colors".
 
-Every block has a bowl of its colour; there may be one bowl more, matching no block.
+Three or four blocks, each with the bowl of its colour; beside three pairs there may be
+one bowl more, matching no block (at most four bowls, as CaP's demo).
 """
 
 from __future__ import annotations
@@ -10,10 +11,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from capbench.scene import SceneState
+from capbench.scene import SceneSpec, SceneState
 from capbench.tasks import checks
 from capbench.tasks.base import Sample, TemplateBase
-from capbench.tasks.scenes import pick_colors, spawn
+from capbench.tasks.scenes import Layout, choose, pick_colors
 from capbench.tasks.snippets import BLOCK_NAMES, lines
 from capbench.tasks.vocab import Vocabulary
 
@@ -31,14 +32,14 @@ class MatchingBowls(TemplateBase):
     seen_instruction = True
     slots = {}
 
-    def draw(self, rng: np.random.Generator, vocab: Vocabulary) -> Sample | None:
-        n_pairs = int(rng.integers(2, 4))
-        colors = pick_colors(rng, vocab, n_pairs + int(rng.integers(0, 2)))
-        bowls = [colors[int(i)] for i in rng.permutation(len(colors))]
-        scene = spawn(rng, colors[:n_pairs], bowls)
-        if scene is None:
-            return None
-        pairs = tuple((f"{c} block", f"{c} bowl") for c in colors[:n_pairs])
+    def layout(self, rng: np.random.Generator, vocab: Vocabulary) -> Layout:
+        n_pairs, n_bowls = choose(rng, ((3, 3), (3, 4), (4, 4)))
+        colors = pick_colors(rng, vocab, n_bowls)
+        bowls = tuple(colors[int(i)] for i in rng.permutation(n_bowls))
+        return Layout(tuple(colors[:n_pairs]), bowls)
+
+    def resolve(self, layout: Layout, scene: SceneSpec) -> Sample:
+        pairs = tuple((f"{c} block", f"{c} bowl") for c in layout.blocks)
         return Sample(self.text, {}, scene, BowlAssignmentGoal(pairs))
 
     def judge(self, goal: BowlAssignmentGoal, final: SceneState) -> tuple[bool, str]:

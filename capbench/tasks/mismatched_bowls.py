@@ -1,8 +1,9 @@
 """`mismatched_bowls`: "Put the blocks in the bowls with mismatched colors".
 
-The bowls have exactly the blocks' colours (two or three of each), so a one-to-one
-mismatch exists. Success asks only that each block ends in a bowl of another colour:
-the instruction does not say one block per bowl.
+Three blocks and three bowls of exactly their colours (CaP's demo default), so a
+one-to-one mismatch exists. Success asks each block in a bowl of another colour, one
+block per bowl: "the bowls" are as many as the blocks, as in `matching_bowls`, and a
+tower of blocks in one bowl is not what was asked (docs/tasks.md, "Deviations from CaP").
 """
 
 from __future__ import annotations
@@ -12,10 +13,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from capbench.scene import SceneState
+from capbench.scene import SceneSpec, SceneState
 from capbench.tasks import checks
 from capbench.tasks.base import Sample, TemplateBase
-from capbench.tasks.scenes import pick_colors, spawn
+from capbench.tasks.scenes import Layout, pick_colors
 from capbench.tasks.snippets import BLOCK_NAMES, lines
 from capbench.tasks.vocab import Vocabulary
 
@@ -24,6 +25,12 @@ from capbench.tasks.vocab import Vocabulary
 class MismatchGoal:
     blocks: tuple[str, ...]
     bowls: tuple[str, ...]
+
+
+# Blocks (and bowls) of a scene: CaP's demo default of three of each. Any one-to-one guess
+# that ignores colour is a random permutation, right when it has no fixed point: 1/3 of
+# the time at three, the least at any size (3/8 at four, 11/30 at five).
+MISMATCH_BLOCKS = 3
 
 
 def _color(name: str) -> str:
@@ -36,17 +43,18 @@ class MismatchedBowls(TemplateBase):
     seen_instruction = False
     slots = {}
 
-    def draw(self, rng: np.random.Generator, vocab: Vocabulary) -> Sample | None:
-        colors = pick_colors(rng, vocab, int(rng.integers(2, 4)))
-        scene = spawn(rng, colors, [colors[int(i)] for i in rng.permutation(len(colors))])
-        if scene is None:
-            return None
+    def layout(self, rng: np.random.Generator, vocab: Vocabulary) -> Layout:
+        colors = pick_colors(rng, vocab, MISMATCH_BLOCKS)
+        return Layout(tuple(colors), tuple(colors[int(i)] for i in rng.permutation(len(colors))))
+
+    def resolve(self, layout: Layout, scene: SceneSpec) -> Sample:
         goal = MismatchGoal(tuple(scene.names("block")), tuple(scene.names("bowl")))
         return Sample(self.text, {}, scene, goal)
 
     def _per_block(self, goal: MismatchGoal, final: SceneState) -> list[checks.Verdict]:
-        """Each block in a bowl (its nearest) of another colour."""
+        """Each block in a bowl (its nearest) of another colour that no earlier block took."""
         bowls = {bowl: checks.xy(final, bowl) for bowl in goal.bowls}
+        taken: dict[str, str] = {}
         verdicts = []
         for block in goal.blocks:
             bowl = checks.nearest(checks.xy(final, block), bowls)
@@ -55,7 +63,10 @@ class MismatchedBowls(TemplateBase):
                 verdicts.append((False, f"{block} is in no bowl ({reason})"))
             elif _color(bowl) == _color(block):
                 verdicts.append((False, f"{block} is in the {bowl}, which matches its colour"))
+            elif bowl in taken:
+                verdicts.append((False, f"{block} and {taken[bowl]} share the {bowl}"))
             else:
+                taken[bowl] = block
                 verdicts.append((True, reason))
         return verdicts
 

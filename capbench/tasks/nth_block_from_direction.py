@@ -11,10 +11,11 @@ from collections.abc import Mapping
 
 import numpy as np
 
+from capbench.scene import SceneSpec
 from capbench.tasks import tolerances as tol
 from capbench.tasks.base import Sample
-from capbench.tasks.relations import MoveBlockToPlace, MoveToPlaceGoal
-from capbench.tasks.scenes import choose, pick_colors, positions, spawn
+from capbench.tasks.relations import CHOICE_BLOCKS, MoveBlockToPlace
+from capbench.tasks.scenes import Layout, choose, pick_colors, positions
 from capbench.tasks.snippets import BLOCK_NAMES, lines, place_pos
 from capbench.tasks.vocab import DIRECTION_VECTORS, NTH_INDEX, PLACE_POSITIONS, Vocabulary
 
@@ -33,31 +34,27 @@ class NthBlockFromDirection(MoveBlockToPlace):
     seen_instruction = True
     slots = {"nth": "nth", "direction": "direction", "place": "place"}
 
-    def draw(self, rng: np.random.Generator, vocab: Vocabulary) -> Sample | None:
+    def layout(self, rng: np.random.Generator, vocab: Vocabulary) -> Layout:
         place = choose(rng, vocab.places)
         direction = choose(rng, vocab.directions)
         nth = choose(rng, vocab.nths)
-        rank = NTH_INDEX[nth]
-        scene = spawn(
-            rng,
-            pick_colors(rng, vocab, int(rng.integers(max(3, rank + 1), 5))),
-            pick_colors(rng, vocab, int(rng.integers(0, 2))),
-            keep_clear=[PLACE_POSITIONS[place]],
-        )
-        if scene is None:
-            return None
+        # At least one block beyond the asked one, so that it is never the last in order.
+        counts = [n for n in CHOICE_BLOCKS if n >= NTH_INDEX[nth] + 2]
+        blocks = pick_colors(rng, vocab, choose(rng, counts))
+        bowls = pick_colors(rng, vocab, choose(rng, (0, 1)))
+        attributes = {"nth": nth, "direction": direction, "place": place}
+        return Layout(tuple(blocks), tuple(bowls), attributes, (PLACE_POSITIONS[place],))
+
+    def resolve(self, layout: Layout, scene: SceneSpec) -> Sample | None:
+        rank = NTH_INDEX[layout.attributes["nth"]]
+        unit = DIRECTION_VECTORS[layout.attributes["direction"]]
         # Position along the direction, negated: the block farthest toward it comes first.
-        scores = {
-            name: -float(np.dot(xy, DIRECTION_VECTORS[direction]))
-            for name, xy in positions(scene, "block").items()
-        }
+        scores = {name: -float(np.dot(xy, unit)) for name, xy in positions(scene, "block").items()}
         order = sorted(scores, key=scores.__getitem__)
         neighbours = [order[i] for i in (rank - 1, rank + 1) if 0 <= i < len(order)]
         if any(abs(scores[order[rank]] - scores[n]) < tol.RELATION_MARGIN for n in neighbours):
             return None
-        attributes = {"nth": nth, "direction": direction, "place": place}
-        goal = MoveToPlaceGoal(order[rank], place)
-        return Sample(self.instruction(attributes), attributes, scene, goal)
+        return self.sample_for(layout, scene, order[rank])
 
     def program(self, attributes: Mapping[str, str]) -> str:
         return lines(

@@ -7,10 +7,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from capbench.scene import SceneState
+from capbench.scene import SceneSpec, SceneState
 from capbench.tasks import checks
 from capbench.tasks.base import Sample, TemplateBase
-from capbench.tasks.scenes import choose, spawn_random
+from capbench.tasks.scenes import Layout, choose, pick_layout_colors
 from capbench.tasks.snippets import lines
 from capbench.tasks.vocab import Vocabulary
 
@@ -27,16 +27,16 @@ class PickPlace(TemplateBase):
     seen_instruction = True
     slots = {"block": "block", "target": "target"}
 
-    def draw(self, rng: np.random.Generator, vocab: Vocabulary) -> Sample | None:
-        scene = spawn_random(rng, vocab, blocks=(2, 5), bowls=(1, 3))
-        if scene is None:
-            return None
-        blocks = scene.names("block")
-        block = choose(rng, blocks)
-        others = [name for name in scene.names() if name != block]
-        target = choose(rng, others)
-        attributes = {"block": block, "target": target}
-        return Sample(self.instruction(attributes), attributes, scene, PickPlaceGoal(block, target))
+    def layout(self, rng: np.random.Generator, vocab: Vocabulary) -> Layout:
+        blocks, bowls = pick_layout_colors(rng, vocab, blocks=(2, 3, 4), bowls=(1, 2))
+        block = f"{choose(rng, blocks)} block"
+        others = [f"{c} block" for c in blocks if f"{c} block" != block]
+        target = choose(rng, others + [f"{c} bowl" for c in bowls])
+        return Layout(blocks, bowls, {"block": block, "target": target})
+
+    def resolve(self, layout: Layout, scene: SceneSpec) -> Sample:
+        a = layout.attributes
+        return Sample(self.instruction(a), a, scene, PickPlaceGoal(a["block"], a["target"]))
 
     def judge(self, goal: PickPlaceGoal, final: SceneState) -> tuple[bool, str]:
         if goal.target.endswith("bowl"):

@@ -15,12 +15,26 @@ import numpy as np
 from capbench.scene import SceneSpec, SceneState
 from capbench.tasks import checks
 from capbench.tasks.base import Sample, TemplateBase
-from capbench.tasks.scenes import choose, positions, spawn_random
+from capbench.tasks.scenes import Layout, choose, pick_layout_colors
 from capbench.tasks.snippets import BLOCK_NAMES, STACK_ON_PREVIOUS, lines, place_pos
 from capbench.tasks.vocab import PLACE_POSITIONS, Vocabulary
 
 # The numpy call generated code would write for "closest" / "farthest".
 ARG_EXTREME = {"closest": "np.argmin", "farthest": "np.argmax"}
+# Blocks in a scene where a relation picks one of them: any guess that ignores the
+# relation is right about 1/k of the time with k blocks, so k is the split's whole palette
+# (one more than CaP's demo allows; docs/tasks.md, "Scene sizes").
+CHOICE_BLOCKS = (5,)
+
+
+def block_and_bowl(rng: np.random.Generator, vocab: Vocabulary,
+                   words: Mapping[str, tuple[str, ...]]) -> Layout:
+    """One to three blocks and one or two bowls, the block to move and the bowl it is placed
+    relative to, and one word per slot of `words` (the block is named: its count is free)."""
+    blocks, bowls = pick_layout_colors(rng, vocab, blocks=(1, 2, 3), bowls=(1, 2))
+    attributes = {"block": f"{choose(rng, blocks)} block", "bowl": f"{choose(rng, bowls)} bowl"}
+    attributes |= {slot: choose(rng, options) for slot, options in words.items()}
+    return Layout(blocks, bowls, attributes)
 
 
 @dataclass(frozen=True)
@@ -44,15 +58,20 @@ class MoveBlockToPlace(TemplateBase):
         return {goal.block: np.array(PLACE_POSITIONS[goal.place])}
 
     @staticmethod
-    def spawn_around_bowl(rng: np.random.Generator, vocab: Vocabulary,
-                          place: str) -> tuple[SceneSpec, str, np.ndarray] | None:
-        """A scene kept clear at `place`, the bowl the relation is anchored on, and its xy."""
-        scene = spawn_random(rng, vocab, blocks=(2, 5), bowls=(1, 3),
-                             keep_clear=[PLACE_POSITIONS[place]])
-        if scene is None:
-            return None
-        bowl = choose(rng, scene.names("bowl"))
-        return scene, bowl, positions(scene)[bowl]
+    def around_bowl(rng: np.random.Generator, vocab: Vocabulary, slot: str,
+                    words: tuple[str, ...]) -> Layout:
+        """`CHOICE_BLOCKS` blocks, one or two bowls, the relation's word (`slot` from
+        `words`), the bowl it is anchored on, and the place kept clear."""
+        place = choose(rng, vocab.places)
+        word = choose(rng, words)
+        blocks, bowls = pick_layout_colors(rng, vocab, blocks=CHOICE_BLOCKS, bowls=(1, 2))
+        attributes = {slot: word, "bowl": f"{choose(rng, bowls)} bowl", "place": place}
+        return Layout(blocks, bowls, attributes, (PLACE_POSITIONS[place],))
+
+    def sample_for(self, layout: Layout, scene: SceneSpec, block: str) -> Sample:
+        """The episode that moves `block` (the relation's answer) to the layout's place."""
+        a = layout.attributes
+        return Sample(self.instruction(a), a, scene, MoveToPlaceGoal(block, a["place"]))
 
 
 @dataclass(frozen=True)
@@ -66,15 +85,15 @@ class BlocksToPlace(TemplateBase):
 
     slots = {"place": "place"}
 
-    def draw(self, rng: np.random.Generator, vocab: Vocabulary) -> Sample | None:
+    def layout(self, rng: np.random.Generator, vocab: Vocabulary) -> Layout:
         place = choose(rng, vocab.places)
-        scene = spawn_random(rng, vocab, blocks=(2, 5), bowls=(0, 3),
-                             keep_clear=[PLACE_POSITIONS[place]])
-        if scene is None:
-            return None
-        attributes = {"place": place}
-        goal = AllOnLocationGoal(tuple(scene.names("block")), place)
-        return Sample(self.instruction(attributes), attributes, scene, goal)
+        blocks, bowls = pick_layout_colors(rng, vocab, blocks=(2, 3, 4), bowls=(0, 1, 2))
+        return Layout(blocks, bowls, {"place": place}, (PLACE_POSITIONS[place],))
+
+    def resolve(self, layout: Layout, scene: SceneSpec) -> Sample:
+        a = layout.attributes
+        goal = AllOnLocationGoal(tuple(scene.names("block")), a["place"])
+        return Sample(self.instruction(a), a, scene, goal)
 
     def at_place(self, goal: AllOnLocationGoal, final: SceneState) -> list[checks.Verdict]:
         """One verdict per block: it lies at the place."""

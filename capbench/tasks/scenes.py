@@ -1,13 +1,19 @@
 """Scene sampling and the geometry samplers use to reject ambiguous draws.
 
-Objects spawn uniformly in the spawn box, at least `SPAWN_MIN_SEPARATION` apart, with a
-bounded number of tries (a scene that cannot be placed is a rejected draw, never a hang).
-Positions are rounded to 0.1 mm so episodes print and serialise exactly.
+A template first decides its `Layout` (how many blocks and bowls, their colours, the
+instruction's words); only then are positions drawn, and only positions are redrawn
+when the instruction would be ambiguous, so a rejection never shrinks a scene
+(docs/tasks.md, "Scene sizes"). Objects spawn uniformly in the spawn box, at least
+`SPAWN_MIN_SEPARATION` apart, with a bounded number of tries (a scene that cannot be
+placed is a rejected draw, never a hang). Positions are rounded to 0.1 mm so episodes
+print and serialise exactly.
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
+import math
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
 from typing import TypeVar
 
 import numpy as np
@@ -28,6 +34,18 @@ Point = tuple[float, float]
 T = TypeVar("T")
 
 
+@dataclass(frozen=True)
+class Layout:
+    """What a scene holds, decided before any position: block and bowl colours (in the
+    order the object list names them), the instruction's attributes, and the points that
+    must stay clear (where a block is to go)."""
+
+    blocks: tuple[str, ...]
+    bowls: tuple[str, ...]
+    attributes: Mapping[str, str] = field(default_factory=dict)
+    keep_clear: tuple[Point, ...] = ()
+
+
 def choose(rng: np.random.Generator, options: Sequence[T]) -> T:
     """One of `options`, uniformly (one `rng.integers` draw, so sampled episodes stay pinned)."""
     return options[int(rng.integers(len(options)))]
@@ -39,6 +57,33 @@ def pick_colors(rng: np.random.Generator, vocab: Vocabulary, n: int) -> list[str
     return [vocab.colors[int(i)] for i in picks]
 
 
+def spawn_points(
+    rng: np.random.Generator, n: int, keep_clear: Iterable[Point] = ()
+) -> list[Point] | None:
+    """`n` points in the spawn box, apart and clear of `keep_clear`; None if stuck."""
+    clear = [(float(x), float(y)) for x, y in keep_clear]
+    placed: list[Point] = []
+    for _ in range(n):
+        # All tries of one object come from one draw; the first apart from the rest is taken.
+        tries = np.round(rng.uniform((SPAWN_X[0], SPAWN_Y[0]), (SPAWN_X[1], SPAWN_Y[1]),
+                                     size=(tol.MAX_SPAWN_TRIES, 2)), 4).tolist()
+        point = next((p for p in tries if _apart(p, placed, clear)), None)
+        if point is None:
+            return None
+        placed.append((point[0], point[1]))
+    return placed
+
+
+def arrange(points: Sequence[Point], blocks: Sequence[str], bowls: Sequence[str]) -> SceneSpec:
+    """Blocks then bowls of the given colours at `points`, in that order."""
+    kinds: list[tuple[ObjectKind, str]] = [("block", c) for c in blocks] + [
+        ("bowl", c) for c in bowls
+    ]
+    return SceneSpec(objects=tuple(
+        ObjectSpec(f"{color} {kind}", kind, color, x, y)
+        for (kind, color), (x, y) in zip(kinds, points, strict=True)))
+
+
 def spawn(
     rng: np.random.Generator,
     blocks: Sequence[str],
@@ -46,53 +91,28 @@ def spawn(
     keep_clear: Iterable[Point] = (),
 ) -> SceneSpec | None:
     """Blocks then bowls of the given colours, apart and clear of `keep_clear`; None if stuck."""
-    clear = [np.asarray(p) for p in keep_clear]
-    kinds: list[tuple[ObjectKind, str]] = [("block", c) for c in blocks] + [
-        ("bowl", c) for c in bowls
-    ]
-    placed: list[np.ndarray] = []
-    objects = []
-    for kind, color in kinds:
-        for _ in range(tol.MAX_SPAWN_TRIES):
-            point = np.round(rng.uniform((SPAWN_X[0], SPAWN_Y[0]), (SPAWN_X[1], SPAWN_Y[1])), 4)
-            if all(np.linalg.norm(point - q) >= SPAWN_MIN_SEPARATION for q in placed) and all(
-                np.linalg.norm(point - c) >= tol.TARGET_CLEARANCE for c in clear
-            ):
-                break
-        else:
-            return None
-        placed.append(point)
-        objects.append(ObjectSpec(f"{color} {kind}", kind, color, float(point[0]), float(point[1])))
-    return SceneSpec(objects=tuple(objects))
+    points = spawn_points(rng, len(blocks) + len(bowls), keep_clear)
+    return None if points is None else arrange(points, blocks, bowls)
 
 
-def spawn_random(
-    rng: np.random.Generator,
-    vocab: Vocabulary,
-    *,
-    blocks: tuple[int, int],
-    bowls: tuple[int, int],
-    keep_clear: Iterable[Point] = (),
-) -> SceneSpec | None:
-    """`spawn` with a random number of blocks and of bowls (`[low, high)`) of random colours.
+def _apart(point: Sequence[float], placed: Sequence[Point], clear: Sequence[Point]) -> bool:
+    """Whether `point` keeps its distance from every placed object and every kept-clear point."""
+    x, y = point
+    return all(math.hypot(x - a, y - b) >= SPAWN_MIN_SEPARATION for a, b in placed) and all(
+        math.hypot(x - a, y - b) >= tol.TARGET_CLEARANCE for a, b in clear)
 
-    Draws in a fixed order (block count, block colours, bowl count, bowl colours, positions),
-    so every template's episodes stay pinned.
+
+def pick_layout_colors(
+    rng: np.random.Generator, vocab: Vocabulary, blocks: Sequence[int], bowls: Sequence[int]
+) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """Block and bowl colours, their counts drawn uniformly from `blocks` and `bowls`.
+
+    Colours are drawn without replacement in random order (as CaP's demo draws them), so
+    the object list's order says nothing about the scene.
     """
-    block_colors = pick_colors(rng, vocab, int(rng.integers(*blocks)))
-    bowl_colors = pick_colors(rng, vocab, int(rng.integers(*bowls)))
-    return spawn(rng, block_colors, bowl_colors, keep_clear)
-
-
-def spawn_block_and_bowl(
-    rng: np.random.Generator, vocab: Vocabulary
-) -> tuple[SceneSpec, str, str] | None:
-    """1–3 blocks and 1–2 bowls, with the block to move and the bowl it is placed relative to."""
-    scene = spawn_random(rng, vocab, blocks=(1, 4), bowls=(1, 3))
-    if scene is None:
-        return None
-    block = choose(rng, scene.names("block"))
-    return scene, block, choose(rng, scene.names("bowl"))
+    block_colors = pick_colors(rng, vocab, choose(rng, blocks))
+    bowl_colors = pick_colors(rng, vocab, choose(rng, bowls))
+    return tuple(block_colors), tuple(bowl_colors)
 
 
 def positions(scene: SceneSpec, kind: ObjectKind | None = None) -> dict[str, np.ndarray]:

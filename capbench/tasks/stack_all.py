@@ -7,10 +7,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from capbench.scene import SceneState
+from capbench.scene import SceneSpec, SceneState
 from capbench.tasks import checks
 from capbench.tasks.base import Sample, TemplateBase
-from capbench.tasks.scenes import spawn_random
+from capbench.tasks.scenes import Layout, pick_layout_colors
 from capbench.tasks.snippets import BLOCK_NAMES, STACK_ON_PREVIOUS, lines
 from capbench.tasks.vocab import Vocabulary
 
@@ -26,10 +26,10 @@ class StackAll(TemplateBase):
     seen_instruction = True
     slots = {}
 
-    def draw(self, rng: np.random.Generator, vocab: Vocabulary) -> Sample | None:
-        scene = spawn_random(rng, vocab, blocks=(2, 5), bowls=(0, 3))
-        if scene is None:
-            return None
+    def layout(self, rng: np.random.Generator, vocab: Vocabulary) -> Layout:
+        return Layout(*pick_layout_colors(rng, vocab, blocks=(2, 3, 4), bowls=(0, 1, 2)))
+
+    def resolve(self, layout: Layout, scene: SceneSpec) -> Sample:
         return Sample(self.text, {}, scene, StackGoal(tuple(scene.names("block"))))
 
     def judge(self, goal: StackGoal, final: SceneState) -> tuple[bool, str]:

@@ -30,9 +30,11 @@ LINE_AXIS_ANGLE = 15.0
 LINE_DIAGONAL_ANGLE = (30.0, 60.0)
 # "A little" / "a lot" from a bowl's centre, within DIRECTION_CONE of the direction.
 # Natural readings: "a little" 0.05 or 0.10 m (our prompts show 0.1), "a lot" 0.20, 0.25
-# or 0.30 m; each bound sits halfway between two readings, and 0.15 m is neither.
+# or 0.30 m; each bound sits halfway between two readings, and 0.15 m is neither. "A lot"
+# is bounded too: a block pushed on to the table's side or corner, 0.35 m or more from the
+# bowl, is not "a lot to the bottom of the bowl".
 A_LITTLE_RANGE = (0.025, 0.125)
-A_LOT_MIN = 0.175
+A_LOT_RANGE = (0.175, 0.325)
 DIRECTION_CONE = 30.0
 # An object the instruction did not ask to move that moved more than this in xy is
 # disturbed, and fails strict success. The oracle on table6 (1100 episodes, 2404 such
@@ -52,6 +54,9 @@ A_LOT_PROBES = (0.20, 0.25)
 # Targets must fall inside this square (the `denormalize_xy` square, well within reach).
 REACHABLE_X = (-0.25, 0.25)
 REACHABLE_Y = (-0.75, -0.25)
-# Attempts before a template gives up on a seed, and per-object spawn attempts.
-MAX_SAMPLE_ATTEMPTS = 200
+# Position draws before a template gives up on a seed (the layout is never redrawn), and
+# candidate points per object in one draw.
+MAX_SAMPLE_ATTEMPTS = 5000
 MAX_SPAWN_TRIES = 100
+# Arrangements of one spawned point set over the scene's objects, each one position draw.
+ARRANGEMENTS_PER_SPAWN = 10

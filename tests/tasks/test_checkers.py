@@ -165,6 +165,10 @@ def test_magnitude_a_lot():
     assert judge(ep, {ep.goal.block: offset_from_bowl(ep, 0.22, angle_deg=25)}).success
     result = judge(ep, {ep.goal.block: offset_from_bowl(ep, 0.10)})  # only a little
     assert not result.success and "not a lot" in result.reason
+    # Pushed on to the table's edge: too far to be "a lot".
+    assert judge(ep, {ep.goal.block: offset_from_bowl(ep, 0.30)}).success
+    result = judge(ep, {ep.goal.block: offset_from_bowl(ep, 0.40)})
+    assert not result.success and "not a lot" in result.reason
     assert not judge(ep, {ep.goal.block: offset_from_bowl(ep, 0.25, angle_deg=40)}).success
     assert not judge(ep, {ep.goal.block: offset_from_bowl(ep, 0.25, angle_deg=180)}).success
 

@@ -65,34 +65,33 @@ def test_episode_seed_is_stable():
 
 
 # Golden episodes: a change in sampling must show up here (update deliberately, not casually).
+# Re-pinned for suite version 2 (capbench/versions.py): the layout is drawn first and only
+# positions are redrawn, and relation templates hold five blocks.
 GOLDEN = {
     ("seen_attributes_seen_instructions", "pick_place", 0): (
-        "Pick up the blue block and place it on the yellow block",
-        [("red block", -0.0624, -0.3885), ("yellow block", 0.1054, -0.6197),
-         ("blue block", 0.19, -0.3236), ("orange bowl", -0.1815, -0.6634)],
+        "Pick up the yellow block and place it on the blue block",
+        [("red block", -0.1259, -0.336), ("yellow block", -0.1429, -0.6287),
+         ("blue block", 0.1858, -0.6318), ("orange bowl", 0.1115, -0.3946)],
     ),
     ("unseen_attributes_seen_instructions", "nth_block_from_direction", 3): (
-        "Pick up the fourth block from the right and place it on the bottom side",
-        [("pink block", 0.1554, -0.5986), ("brown block", -0.0774, -0.6291),
-         ("purple block", 0.0688, -0.3396), ("cyan block", -0.017, -0.4799),
-         ("gray bowl", -0.1851, -0.3918)],
+        "Pick up the fourth block from the bottom and place it on the bottom left corner",
+        [("gray block", 0.0718, -0.3093), ("pink block", 0.066, -0.477),
+         ("purple block", -0.1265, -0.5818), ("cyan block", -0.0753, -0.4131),
+         ("brown block", 0.1755, -0.5917)],
     ),
     ("unseen_attributes_unseen_instructions", "magnitude_direction_of_bowl", 1): (
-        "Pick up the brown block and place it a lot to the bottom of the brown bowl",
-        [("brown block", 0.0683, -0.5642), ("brown bowl", -0.0885, -0.4539),
-         ("cyan bowl", 0.1432, -0.328)],
+        "Pick up the brown block and place it a lot to the right of the cyan bowl",
+        [("brown block", -0.0932, -0.3662), ("brown bowl", 0.1797, -0.3934),
+         ("cyan bowl", -0.0642, -0.5885)],
     ),
-    # Re-sampled when the sampler began keeping every natural reading of "a lot" (0.20 and
-    # 0.25 m) clear: before, the 0.20 m point lay 9.8 cm from the gray block.
     ("unseen_attributes_unseen_instructions", "magnitude_direction_of_bowl", 5): (
-        "Pick up the cyan block and place it a lot to the right of the pink bowl",
-        [("cyan block", 0.1378, -0.6324), ("cyan bowl", -0.0876, -0.5329),
-         ("pink bowl", -0.1976, -0.3196)],
+        "Pick up the pink block and place it a lot to the right of the gray bowl",
+        [("pink block", -0.0137, -0.6117), ("gray bowl", -0.1574, -0.4359)],
     ),
     ("unseen_attributes_unseen_instructions", "line", 2): (
         "Put all the blocks in a diagonal line",
-        [("pink block", -0.0786, -0.4738), ("brown block", -0.1702, -0.6352),
-         ("purple block", 0.1509, -0.4938), ("gray block", 0.0149, -0.6197)],
+        [("pink block", 0.1734, -0.5852), ("brown block", -0.0206, -0.6803),
+         ("purple block", 0.1639, -0.3131), ("gray block", -0.0786, -0.4738)],
     ),
 }
 

@@ -46,8 +46,7 @@ def episode(direction: str, magnitude: str) -> Episode:
 
 
 def test_the_ranges_leave_every_reading_clear_of_a_bound():
-    low, high = tol.A_LITTLE_RANGE
-    bounds = (low, high, tol.A_LOT_MIN)
+    bounds = (*tol.A_LITTLE_RANGE, *tol.A_LOT_RANGE)
     assert all(abs(r - b) >= 0.025 - 1e-9 for r in READINGS for b in bounds)
 
 
