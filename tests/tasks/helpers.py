@@ -116,3 +116,14 @@ def xy_of(episode: Episode, name: str) -> np.ndarray:
     """An object's spawn position in the episode's scene."""
     obj = next(o for o in episode.scene.objects if o.name == name)
     return np.array([obj.x, obj.y])
+
+
+def run_kinematic(episode: Episode, program: str) -> bool:
+    """Whether `program`, run through the sandbox on a `KinematicAPI`, strictly succeeds."""
+    from capbench.policy.sandbox import execute
+    from capbench.tasks import get_template
+
+    api = KinematicAPI(episode.scene)
+    if execute(program, api.namespace()).status != "completed":
+        return False
+    return get_template(episode.template).check(episode, api.state()).success

@@ -138,6 +138,13 @@ def test_mismatched_bowls():
     assert not result.success and "matches its colour" in result.reason
     outside = dict(rotated, **{blocks[0]: (0.0, -0.8)})
     assert not judge(ep, outside).success
+    # One block per bowl: two blocks sharing a bowl of another colour do not count.
+    other = next(b for b in ep.goal.bowls if b.split()[0] not in (blocks[0].split()[0],
+                                                                  blocks[1].split()[0]))
+    shared = dict(rotated, **{blocks[0]: tuple(xy_of(ep, other)),
+                              blocks[1]: tuple(xy_of(ep, other) + 0.01)})
+    result = judge(ep, shared)
+    assert not result.success and "share" in result.reason
 
 
 def test_stack_on_location():
