@@ -2,8 +2,8 @@
 picks the block or the bowl: the shallow and random baselines stay at chance there.
 
 Six episodes per cell (54 per baseline): enough to pool each group of cells against its
-target, few enough for CI (about a minute on two idle cores). The full figures, at 50 per
-cell, are in docs/tasks.md ("The chance floor").
+target, few enough for CI (108 episodes of one to four actions in all). The full
+figures, at 50 per cell, are in docs/tasks.md ("The chance floor").
 """
 
 from __future__ import annotations
@@ -31,6 +31,7 @@ def group(template: str) -> str:
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(900)  # 54 episodes; far less on idle cores, much more on a loaded machine
 @pytest.mark.parametrize("strategy", ["shallow", "random"])
 def test_a_baseline_through_capbench_run_stays_at_chance(strategy, tmp_path):
     cells = "[" + ", ".join(f"{c.split}/{c.template}" for c in CELLS) + "]"
