@@ -68,7 +68,8 @@ def test_strict_is_the_default_and_lenient_switches(graded_run: Path) -> None:
     assert (s["first_attempt_successes"], lo["first_attempt_successes"]) == (1, 3)
     kinds = strict["runs"][0]["failure_kinds"]
     assert kinds == {"no_action": 0, "wrong_object": 1, "wrong_place": 0, "collateral": 2,
-                     "partial": 0, "code_error": 1, "refused": 1, "timeout": 0}
+                     "partial": 0, "code_error": 1, "refused": 1, "timeout": 0,
+                     "model_limit": 0}
     assert strict["runs"][0]["error_types"] == {"UnknownObjectError": 1}
     # Under lenient grading collateral moves are successes, so not counted as failures.
     assert lenient["runs"][0]["failure_kinds"]["collateral"] == 0
@@ -108,6 +109,40 @@ def test_contaminated_cells_are_marked_in_every_format(graded_run: Path) -> None
                  render_html(report, imager=None, gallery_max=10)):
         assert text.count("(1/3)†") == 1 and "(2/5)†" not in text
         assert "contaminated cells" in text or "1/6 cells contaminated" in text
+
+
+def test_flagged_episodes_are_counted_and_mark_their_cells_in_every_format(
+        graded_run: Path, tmp_path: Path) -> None:
+    """A manifest with per-episode flags: one NTH episode of three is flagged, so NTH is
+    marked with 1/3 and the run shows 1/8 episodes; the older per-cell form (the fixture's)
+    still reads, with no episode count."""
+    run = load_run(graded_run)
+    nth_one = next(r.id for r in run.records if (r.split, r.template) == NTH and r.index == 1)
+    contamination = {
+        "prompt_dir": "/p", "scanned": 3, "cells": [f"{NTH[0]}/{NTH[1]}"], "checked": 8,
+        "episodes": {nth_one: ["fourth"], "not/in/this/run": ["pink"]},
+        "hits": [{"file": "/p/cap/tabletop_ui.txt", "line": 2, "word": "fourth",
+                  "attribute": "nths"}],
+    }
+    flagged = write_run(tmp_path / "flagged", list(run.records), name="flagged",
+                        strategy="cap", model="m", contamination=contamination)
+    data = json.loads(cli(str(flagged), "--format", "json"))
+    cells = cells_by_key(data)
+    assert (cells[NTH]["contaminated"], cells[BDOB]["contaminated"]) == (True, False)
+    found = data["runs"][0]["contamination"]
+    assert (found["flagged_in_run"], found["flagged_by_cell"]) == (1, {f"{NTH[0]}/{NTH[1]}": 1})
+    note = next(n for n in data["footnotes"] if "contaminated" in n)
+    assert "to 1 of 8 episodes" in note and f"{NTH[0]}/{NTH[1]} 1/3" in note
+    report = build_report([load_run(flagged)])
+    for text in (to_text(report), to_markdown(report),
+                 render_html(report, imager=None, gallery_max=10)):
+        assert text.count("(1/3)†") == 1
+        flat = " ".join(text.split())
+        assert "contaminated episodes" in flat or "1/8 episodes in 1/6 cells contaminated" in flat
+    older = json.loads(cli(str(graded_run), "--format", "json"))
+    assert older["runs"][0]["contamination"]["flagged_in_run"] is None
+    assert older["runs"][0]["contamination"]["flagged_by_cell"] == {f"{NTH[0]}/{NTH[1]}": None}
+    assert "older run" in " ".join(older["footnotes"])
 
 
 def test_html_gallery_filters_by_failure_kind(graded_run: Path) -> None:
