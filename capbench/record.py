@@ -123,7 +123,8 @@ class EpisodeRecord(BaseModel):
     instruction: str
     scene: list[ObjectRecord]
     strategy: str
-    model: str = Field(description="The model string the strategy used ('scripted/...', 'oracle').")
+    model: str = Field(description="The model string the strategy used ('scripted/...'), or the "
+                       "strategy's name when it asks no model ('oracle', 'random', 'shallow').")
     outcome: Outcome
     success: bool = Field(
         description="Strict: the goal holds and no object the instruction did not ask to move "
