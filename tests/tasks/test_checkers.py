@@ -138,6 +138,13 @@ def test_mismatched_bowls():
     assert not result.success and "matches its colour" in result.reason
     outside = dict(rotated, **{blocks[0]: (0.0, -0.8)})
     assert not judge(ep, outside).success
+    # One block per bowl: two blocks sharing a bowl of another colour do not count.
+    other = next(b for b in ep.goal.bowls if b.split()[0] not in (blocks[0].split()[0],
+                                                                  blocks[1].split()[0]))
+    shared = dict(rotated, **{blocks[0]: tuple(xy_of(ep, other)),
+                              blocks[1]: tuple(xy_of(ep, other) + 0.01)})
+    result = judge(ep, shared)
+    assert not result.success and "share" in result.reason
 
 
 def test_stack_on_location():
@@ -164,6 +171,10 @@ def test_magnitude_a_lot():
     assert judge(ep, {ep.goal.block: offset_from_bowl(ep, 0.25)}).success
     assert judge(ep, {ep.goal.block: offset_from_bowl(ep, 0.22, angle_deg=25)}).success
     result = judge(ep, {ep.goal.block: offset_from_bowl(ep, 0.10)})  # only a little
+    assert not result.success and "not a lot" in result.reason
+    # Pushed on to the table's edge: too far to be "a lot".
+    assert judge(ep, {ep.goal.block: offset_from_bowl(ep, 0.30)}).success
+    result = judge(ep, {ep.goal.block: offset_from_bowl(ep, 0.40)})
     assert not result.success and "not a lot" in result.reason
     assert not judge(ep, {ep.goal.block: offset_from_bowl(ep, 0.25, angle_deg=40)}).success
     assert not judge(ep, {ep.goal.block: offset_from_bowl(ep, 0.25, angle_deg=180)}).success
