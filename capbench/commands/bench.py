@@ -36,13 +36,15 @@ def sim(
     """Raw stepSimulation rate, steps and wall time per pick-and-place, physics share."""
     from capbench.media import random_scene
     from capbench.sim.bench import measure
+    from capbench.versions import PHYSICS_VERSION
 
     result = measure([random_scene(seed + i, 3, 2) for i in range(tries)])
     if fmt is Format.json:
         typer.echo(json.dumps(asdict(result), indent=2))
         return
-    table = Table(title=f"simulator, {result.pick_places} pick-and-places "
-                        f"(block into bowl), timestep 1/{round(1 / result.timestep)} s")
+    table = Table(title=f"simulator (physics version {PHYSICS_VERSION}), "
+                        f"{result.pick_places} pick-and-places (block into bowl), "
+                        f"timestep 1/{round(1 / result.timestep)} s")
     table.add_column("figure")
     table.add_column("value", justify="right")
     table.add_row("raw stepSimulation rate", f"{result.raw_steps_per_s:,.0f} steps/s")
