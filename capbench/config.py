@@ -33,6 +33,7 @@ EXECUTION_ONLY_FIELDS = (
     "execution.ray_address",
     "llm.max_concurrency",
     "llm.max_cost_usd",
+    "llm.stop_after_failed_calls",
     "output.dir",
 )
 
@@ -98,6 +99,10 @@ class LLMConfig(_Section):
     max_cost_usd: float | None = Field(
         default=None, gt=0, description="Budget of the run (all invocations) in USD: no new "
         "model call once spent plus in-flight cost would pass it. Needs a price per model.")
+    stop_after_failed_calls: int = Field(
+        default=5, ge=0, description="The circuit breaker: stop the run once this many model "
+        "calls in a row have failed after their retries (at once when the key is rejected); "
+        "0: never stop.")
 
     @model_validator(mode="after")
     def _cassette_consistent(self) -> LLMConfig:
@@ -228,7 +233,14 @@ class RunConfig(_Section):
 
     @property
     def output_dir(self) -> Path:
+        """The run directory: `output.dir`, else the run's name, `results/<name>`, where
+        each run gets a fresh directory of its own (`capbench.rundir.fresh_run_dir`)."""
         return self.output.dir if self.output.dir is not None else Path("results") / self.name
+
+    def with_output(self, directory: Path) -> RunConfig:
+        """This config writing into `directory`."""
+        return self.model_copy(update={"output": self.output.model_copy(
+            update={"dir": directory})})
 
     @property
     def models(self) -> tuple[str, ...]:

@@ -4,13 +4,14 @@ Each episode slot of a worker builds one `EpisodeRunner` (one PyBullet client, o
 strategy) and reuses it for every episode it is given; the env is reset fully each
 episode, so an outcome never depends on which worker or slot ran it or what ran before.
 Runners share nothing, so a worker runs several at once in threads. Nothing an episode
-does escapes as an exception, with one exception: `BudgetExhausted` is not an outcome
-(the episode is cut off, left unrecorded and run again on resume). Otherwise the checker
-decides success/failure, the policy's own failures map to code_error/rejected/timeout,
-and so does whatever ends the episode's code process (killed at its code-time budget,
-crashed, oversized output) or a provider refusal the policy's own output caused
-(`PolicyFailure`). A model call that fails for good is llm_error, and anything else
-infra_error with the exception's last line (docs/architecture.md).
+does escapes as an exception: the checker decides success/failure, the policy's own
+failures map to code_error/rejected/timeout, and so does whatever ends the episode's code
+process (killed at its code-time budget, crashed, oversized output) or a provider refusal
+the policy's own output caused (`PolicyFailure`). A model call that fails for good is
+llm_error (failure kind `provider`, or `budget`/`circuit_breaker` when the run's gateway
+stopped and cut the episode off), and anything else infra_error with the exception's last
+line (docs/architecture.md). Whatever ends it, the record keeps every call the episode
+made, its tokens, cost and trace so far.
 
 `capbench try` and `chat` use the same runner, with three extras a run never needs: an
 observer that sees each trace event as it happens, an episode that carries on from the
@@ -26,12 +27,12 @@ from concurrent.futures import Future, ThreadPoolExecutor, wait
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
-from capbench.errors import BudgetExhausted, LLMError, PolicyFailure
-from capbench.llm.base import EpisodeLLM, LLMBackend
+from capbench.errors import BudgetExhausted, CircuitOpen, LLMError, PolicyFailure
+from capbench.llm.base import CallLog, EpisodeLLM, LLMBackend
 from capbench.observe import TraceObserver, observing
 from capbench.policy.base import Exchange, llm_call_event, with_history
 from capbench.record import EpisodeRecord, ObjectRecord, Outcome, PoseRecord, Timings, Usage
-from capbench.tasks.grading import classify_policy
+from capbench.tasks.grading import FailureKind, classify_policy
 
 if TYPE_CHECKING:
     from collections.abc import Sequence
@@ -194,17 +195,19 @@ class EpisodeRunner:
             kind, error_type = classify_policy(exc.status, exc.code, exc.reason)
             fields.update(code=exc.code, trace=exc.trace + (api.trace if api else []),
                           failure_kind=kind, error_type=error_type)
-        except BudgetExhausted:
-            raise
         except LLMError as exc:
             outcome, fields["reason"] = "llm_error", str(exc)
-            fields["trace"] = [llm_call_event(call) for call in llm.calls] if llm else []
+            fields["failure_kind"] = llm_error_kind(exc)
+            fields["trace"] = [llm_call_event(call) for call in (llm.calls if llm else [])] + (
+                api.trace if api else [])
         except Exception as exc:
             outcome, fields["reason"] = "infra_error", describe_exception(exc)
+            fields["failure_kind"] = "infra"
+            fields["trace"] = [llm_call_event(call) for call in (llm.calls if llm else [])]
         finally:
             if settling is not None:
                 wait([settling])  # the env is this runner's again before anything else
-        usage = episode_usage(llm)
+        usage = episode_usage(llm.calls if llm else [])
         timings = Timings(
             total_s=time.perf_counter() - start, llm_s=usage.latency_s,
             sim_s=self._env.physics_seconds - physics_s,
@@ -226,13 +229,25 @@ class EpisodeRunner:
         self._env.close()
 
 
+def llm_error_kind(exc: LLMError) -> FailureKind:
+    """An llm_error's kind: the provider's failure, or the run stop that cut it off."""
+    if isinstance(exc, BudgetExhausted):
+        return "budget"
+    return "circuit_breaker" if isinstance(exc, CircuitOpen) else "provider"
+
+
 def failed_record(
-    episode: Episode, config: RunConfig, outcome: Outcome, reason: str, worker: str | None
+    episode: Episode, config: RunConfig, outcome: Outcome, reason: str, worker: str | None,
+    kind: FailureKind, calls: Sequence[CallLog] = (),
 ) -> EpisodeRecord:
-    """The record of an episode its worker could not finish (killed at the time limit, died)."""
+    """The record of an episode its worker could not finish or report (past its time
+    limit, its worker died, the run was interrupted): `calls` are the calls the run's
+    gateway answered for it, so what it spent stays in the record."""
     return EpisodeRecord(
         **record_identity(episode, config), outcome=outcome, success=False, reason=reason,
-        worker=worker,
+        worker=worker, failure_kind=kind, usage=episode_usage(calls),
+        trace=[llm_call_event(call) for call in calls],
+        timings=Timings(llm_s=sum(call.response.latency_s for call in calls)),
     )
 
 
@@ -251,17 +266,15 @@ def record_identity(episode: Episode, config: RunConfig) -> dict[str, Any]:
     }
 
 
-def episode_usage(llm: EpisodeLLM | None) -> Usage:
-    if llm is None:
-        return Usage()
-    costs = [call.response.cost_usd for call in llm.calls]
+def episode_usage(calls: Sequence[CallLog]) -> Usage:
+    costs = [call.response.cost_usd for call in calls]
     return Usage(
-        calls=len(llm.calls),
-        prompt_tokens=sum(c.response.usage.prompt_tokens for c in llm.calls),
-        completion_tokens=sum(c.response.usage.completion_tokens for c in llm.calls),
+        calls=len(calls),
+        prompt_tokens=sum(c.response.usage.prompt_tokens for c in calls),
+        completion_tokens=sum(c.response.usage.completion_tokens for c in calls),
         cost_usd=None if None in costs else float(sum(c for c in costs if c is not None)),
-        replayed_calls=sum(c.response.replayed for c in llm.calls),
-        latency_s=sum(c.response.latency_s for c in llm.calls),
+        replayed_calls=sum(c.response.replayed for c in calls),
+        latency_s=sum(c.response.latency_s for c in calls),
     )
 
 

@@ -81,7 +81,22 @@ class CodeProcessFailure(PolicyFailure):
 class BudgetExhausted(LLMError):
     """Raised by the LLM gateway instead of a call that would take the run past its budget.
 
-    Not an outcome: the episode it cuts off is left unrecorded, and a resume runs it.
+    The episode it ends is recorded with what it spent and failure kind `budget`; a
+    resume runs it again.
+    """
+
+
+class LLMAuthError(LLMError):
+    """Raised when the provider rejects the key (HTTP 401 or 403): no later call can do
+    better, so the run's circuit breaker opens at once."""
+
+
+class CircuitOpen(LLMError):
+    """Raised by the LLM gateway instead of every call once the run's circuit breaker has
+    opened (calls kept failing, or the key was rejected).
+
+    The episode it ends is recorded with what it spent and failure kind `circuit_breaker`;
+    a resume runs it again.
     """
 
 

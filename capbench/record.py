@@ -35,6 +35,8 @@ OUTCOMES: tuple[Outcome, ...] = (
     "success", "failure", "code_error", "rejected", "timeout", "llm_error", "infra_error"
 )
 RETRYABLE_OUTCOMES: frozenset[str] = frozenset({"llm_error", "infra_error"})
+# The failure kind of an llm_error/infra_error that no run stop cut off.
+_STOP_KINDS: dict[str, FailureKind] = {"llm_error": "provider", "infra_error": "infra"}
 
 TraceKind = Literal["llm_call", "handoff", "code", "sandbox_error", "action", "say", "note"]
 
@@ -124,8 +126,10 @@ class EpisodeRecord(BaseModel):
     lenient: bool = Field(
         default=False, description="Goal only, ignoring collateral moves (closest to CaP's check).")
     failure_kind: FailureKind | None = Field(
-        default=None, description="Why a non-success failed; None for a success, for "
-        "llm_error/infra_error, and for version-1 failures that cannot be told apart.")
+        default=None, description="Why a non-success failed (for llm_error/infra_error: "
+        "provider, infra, or the run stop that cut it off: budget, circuit_breaker, "
+        "interrupted); None for a success and for version-1 failures that cannot be told "
+        "apart.")
     error_type: str | None = Field(
         default=None, description="The exception class of a code_error, e.g. 'NameError'.")
     repairs: int = Field(
@@ -168,7 +172,8 @@ class EpisodeRecord(BaseModel):
         if data.get("outcome") == "success" and disturbed:
             data["outcome"], data["failure_kind"] = "failure", "collateral"
         else:
-            data["failure_kind"] = POLICY_STATUS_KINDS.get(str(data.get("outcome")))
+            data["failure_kind"] = {**POLICY_STATUS_KINDS, **_STOP_KINDS}.get(
+                str(data.get("outcome")))
         if data.get("outcome") == "code_error":
             data["error_type"] = error_type_of(data.get("reason"))
         return data

@@ -8,6 +8,10 @@ The one owner of what `capbench run` writes and `capbench report` reads:
 - `config.resolved.yaml`: the validated config, paths absolute;
 - `manifest.json`: a `Manifest`, rewritten atomically as records land.
 
+A run without an explicit directory gets a fresh one, `results/<name>/<UTC time>`
+(`fresh_run_dir`), so the same config runs again and again; `resolve_run` turns a run's
+name (`results/<name>`) into its newest run for `report` and `show`.
+
 docs/config.md describes the files for users.
 """
 
@@ -15,6 +19,7 @@ from __future__ import annotations
 
 import json
 import os
+from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any, BinaryIO, Literal
 
@@ -30,7 +35,21 @@ CONFIG_FILE = "config.resolved.yaml"
 MANIFEST_FILE = "manifest.json"
 MANIFEST_VERSION = 1
 
-RunStatus = Literal["running", "complete", "interrupted", "failed", "stopped_at_budget"]
+RunStatus = Literal["running", "complete", "interrupted", "failed", "stopped_at_budget",
+                    "stopped_by_breaker"]
+# The time a fresh run directory is named after (UTC, sortable).
+RUN_STAMP = "%Y%m%d-%H%M%S"
+
+
+class Invocation(BaseModel):
+    """One `capbench run`/`resume` of the directory: when, how long, what it recorded."""
+
+    started: str = Field(description="UTC ISO time it started.")
+    ended: str | None = None
+    wall_s: float | None = Field(default=None, description="Its wall seconds (monotonic).")
+    status: RunStatus = "running"
+    recorded: int = Field(default=0, description="Episodes it recorded.")
+    command: list[str] = Field(default_factory=list)
 
 
 class Manifest(BaseModel):
@@ -49,6 +68,9 @@ class Manifest(BaseModel):
     started: str = Field(description="UTC ISO time the run first started.")
     ended: str | None = None
     resumed: list[str] = Field(default_factory=list, description="UTC times of each resume.")
+    invocations: list[Invocation] = Field(
+        default_factory=list, description="Every invocation that ran episodes, in order; "
+        "the run's wall time is the sum of theirs.")
     error: str | None = Field(default=None, description="Why the run failed or stopped.")
     limit: int | None = Field(default=None, description="--limit of the latest invocation.")
     versions: dict[str, str | None] = Field(description="capbench, pybullet, litellm, python.")
@@ -180,3 +202,47 @@ def write_atomic(path: Path, text: str) -> None:
     tmp = path.with_name(path.name + ".tmp")
     tmp.write_text(text, encoding="utf-8")
     os.replace(tmp, path)
+
+
+def is_run(directory: Path) -> bool:
+    """Whether `directory` holds a run (its manifest or its episodes)."""
+    return (directory / MANIFEST_FILE).is_file() or (directory / EPISODES_FILE).is_file()
+
+
+def runs_in(directory: Path) -> list[Path]:
+    """The runs `directory` names, oldest first: itself if it is one, and the runs in it.
+
+    Ordered by when each first started (then by name), so the last is the newest run.
+    """
+    candidates = [directory] if is_run(directory) else []
+    if directory.is_dir():
+        candidates += sorted(child for child in directory.iterdir()
+                             if child.is_dir() and is_run(child))
+
+    def started(run: Path) -> tuple[str, str]:
+        manifest = read_manifest(run)
+        return (manifest.started if manifest else "", run.name)
+
+    return sorted(candidates, key=started)
+
+
+def resolve_run(directory: Path) -> Path:
+    """The run directory `directory` names: itself, or (for a run's name such as
+    `results/demo`) the newest run in it. Unchanged when it names no run at all."""
+    runs = runs_in(directory)
+    return runs[-1] if runs else directory
+
+
+def fresh_run_dir(home: Path, now: datetime | None = None) -> Path:
+    """Create and return a new, empty run directory `home/<UTC time>` (`-2`, `-3`, ...
+    when runs start in the same second)."""
+    stamp = (now or datetime.now(timezone.utc)).strftime(RUN_STAMP)
+    home.mkdir(parents=True, exist_ok=True)
+    for n in range(1, 1000):
+        candidate = home / (stamp if n == 1 else f"{stamp}-{n}")
+        try:
+            candidate.mkdir()
+        except FileExistsError:
+            continue
+        return candidate
+    raise RunError(f"{home} already holds 999 runs started at {stamp}")

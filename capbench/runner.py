@@ -2,12 +2,16 @@
 
 The loop: plan the episodes, check the run directory (`capbench.rundir` owns its format),
 check every model can be reached (`capbench.preflight`), build the run's LLM gateway,
-hand the missing episodes to the executor and record each result as it lands. `resume`
-runs only what is missing, refuses a changed config and never duplicates an episode.
-Ctrl-C (or SIGTERM) stops scheduling, kills the workers, keeps every finished episode and
-marks the run "interrupted" before re-raising `KeyboardInterrupt`. A run whose budget
-(`llm.max_cost_usd`) ran out ends "stopped_at_budget": the episodes it cut off are not
-recorded, so a resume with a larger budget completes the run exactly.
+hand the missing episodes to the executor and record each result as it lands. A run
+without `output.dir` gets a fresh directory, `results/<name>/<UTC time>`. `resume`
+continues one named directory: it runs only what is missing (and what a stop cut off),
+refuses a changed config naming each field, never duplicates an episode, and leaves a
+complete run untouched, byte for byte. Each invocation is kept in the manifest with its
+wall time. Ctrl-C (or SIGTERM) stops scheduling, kills the workers, records the episodes
+in flight as cut off, keeps every finished one and marks the run "interrupted" before
+raising `Interrupted`. A run whose budget (`llm.max_cost_usd`) ran out ends
+"stopped_at_budget", one whose provider kept failing "stopped_by_breaker"; the episodes
+they cut off are recorded with what they spent, and a resume runs them again.
 """
 
 from __future__ import annotations
@@ -16,9 +20,10 @@ import signal
 import socket
 import sys
 import threading
+import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -36,19 +41,47 @@ from capbench.policy.code_process import probe_layers
 from capbench.progress import Bar, progress_bar
 from capbench.provenance import git_state, versions
 from capbench.record import OUTCOMES, RETRYABLE_OUTCOMES, EpisodeRecord, Outcome
-from capbench.rundir import CONFIG_FILE, EPISODES_FILE, MANIFEST_FILE, Manifest, RunStatus
+from capbench.rundir import (
+    CONFIG_FILE,
+    EPISODES_FILE,
+    MANIFEST_FILE,
+    Invocation,
+    Manifest,
+    RunStatus,
+)
+from capbench.tasks.grading import CUT_OFF_KINDS
 
 if TYPE_CHECKING:
-    from capbench.tasks import Episode
+    from collections.abc import Sequence
 
-__all__ = ["CONFIG_FILE", "EPISODES_FILE", "MANIFEST_FILE", "Manifest", "RunSummary", "run"]
+    from capbench.llm.base import CallLog
+    from capbench.tasks import Episode
+    from capbench.tasks.grading import FailureKind
+
+__all__ = ["CONFIG_FILE", "EPISODES_FILE", "MANIFEST_FILE", "Interrupted", "Manifest",
+           "RunSummary", "run"]
+
+# The run status each stop kind ends a run with.
+_STOP_STATUS: dict[str, RunStatus] = {"budget": "stopped_at_budget",
+                                      "circuit_breaker": "stopped_by_breaker"}
 
 
 @dataclass(frozen=True)
 class RunSummary:
+    """What a run did; `untouched` when it resumed a complete run and changed nothing."""
+
     directory: Path
     manifest: Manifest
     stats: ExecutionStats
+    untouched: bool = False
+
+
+class Interrupted(KeyboardInterrupt):
+    """Ctrl-C (or SIGTERM) stopped the run in `directory`; everything finished is kept."""
+
+    def __init__(self, directory: Path) -> None:
+        super().__init__(str(directory))
+        self.directory = directory
 
 
 @contextmanager
@@ -56,7 +89,8 @@ def recording(config: RunConfig) -> Iterator[Callable[[EpisodeRecord], None]]:
     """A new run directory at `config.output_dir` that appends each record it is given,
     for episodes nobody planned ahead (`capbench try` / `chat`); same files as `run`."""
     directory = config.output_dir
-    records = _prepare(directory, config, resume=False, retry_errors=False)
+    _check_directory(directory, config, resume=False)
+    records = _prepare(directory, config, [])
     manifest = _start_manifest(config, [], set(), None, None)
     recorder = _Recorder(directory, config, [], records, manifest, executor=None)
     recorder.isolation(probe_layers())  # this process runs the episodes: its own zygote
@@ -86,8 +120,14 @@ def run(
     retry_errors: bool = False,
     progress: bool = True,
     factory: RunnerFactory = EpisodeRunner,
+    preflight_call: bool = False,
 ) -> RunSummary:
-    """Run `config` into `config.output_dir`; see the module docstring for the guarantees."""
+    """Run `config`; see the module docstring for the guarantees.
+
+    `resume` needs `output.dir`: the one directory to continue. It keeps the run's
+    `--limit` unless given another. `preflight_call` makes one 1-token call per model
+    before anything starts (`capbench run` does, unless told not to).
+    """
     from capbench import standin
     from capbench.preflight import preflight
 
@@ -95,30 +135,61 @@ def run(
 
     if retry_errors and not resume:
         raise RunError("--retry-errors only makes sense with --resume")
+    if resume and config.output.dir is None:
+        raise RunError(_name_the_directory(config.output_dir))
+    explicit = config.output.dir is not None
     directory = config.output_dir
-    plan = plan_episodes(config)[:limit]
     previous = rundir.read_manifest(directory) if resume else None
+    if resume and limit is None and previous is not None:
+        limit = previous.limit
+    plan = plan_episodes(config)[:limit]
+    records = _check_directory(directory, config, resume=resume) if explicit else []
+    rerun = [r for r in records if _rerun(r, retry_errors)]
+    done = {r.id for r in records} - {r.id for r in rerun}
+    todo = [ep for ep in plan if ep.id not in done]
+    if previous is not None and previous.status == "complete" and not todo and not rerun:
+        return RunSummary(directory, previous, ExecutionStats(0.0, 0.0), untouched=True)
     gateway = gateway_plan(config, previous)
     if gateway is not None:
         gateway.warm_up()
         gateway.budget()  # an unpriced model under a budget: refuse before anything runs
         assert config.llm is not None
-        preflight(config.llm.backend, config.models, config.llm.api_base)
-    records = _prepare(directory, config, resume=resume, retry_errors=retry_errors)
-    done = {r.id for r in records}
-    todo = [ep for ep in plan if ep.id not in done]
+        spent = preflight(config.llm.backend_spec(), config.models, config.llm.api_base,
+                          call=preflight_call)
+        gateway = replace(gateway, spent_usd=gateway.spent_usd + spent)
+    if not explicit:
+        directory = rundir.fresh_run_dir(directory)
+        config = config.with_output(directory)
+    kept = _prepare(directory, config, rerun)
     manifest = _start_manifest(config, plan, done, limit, previous)
     executor = build_executor(config, factory, gateway)
-    recorder = _Recorder(directory, config, plan, records, manifest, executor)
-    with progress_bar(progress, manifest) as bar, _sigterm_interrupts():
-        recorder.on_record = bar
-        with _marking_failures(recorder):
-            stats = executor.run([key_of(ep) for ep in todo], recorder)
-    if recorder.stopped:
-        recorder.finish("stopped_at_budget", error=recorder.stop_reason)
+    recorder = _Recorder(directory, config, plan, kept, manifest, executor)
+    try:
+        with progress_bar(progress, manifest) as bar, _sigterm_interrupts():
+            recorder.on_record = bar
+            with _marking_failures(recorder):
+                stats = executor.run([key_of(ep) for ep in todo], recorder)
+    except KeyboardInterrupt:
+        raise Interrupted(directory) from None
+    if recorder.stop_kind is not None:
+        recorder.finish(_STOP_STATUS[recorder.stop_kind], error=recorder.stop_reason)
     else:
         recorder.finish("complete")
     return RunSummary(directory=directory, manifest=recorder.manifest, stats=stats)
+
+
+def _rerun(record: EpisodeRecord, retry_errors: bool) -> bool:
+    """Whether a resume runs a recorded episode again: one a run stop cut off always,
+    one that failed outside the policy when asked (--retry-errors)."""
+    return record.failure_kind in CUT_OFF_KINDS or (
+        retry_errors and record.outcome in RETRYABLE_OUTCOMES)
+
+
+def _name_the_directory(home: Path) -> str:
+    runs = rundir.runs_in(home)
+    newest = f"; the newest there is {runs[-1]}: capbench resume {runs[-1]}" if runs else ""
+    return (f"a resume continues one run directory, and each run of this config gets its own "
+            f"under {home}: name it with `capbench resume DIR` or `--resume -o DIR`{newest}")
 
 
 def gateway_plan(config: RunConfig, previous: Manifest | None = None) -> GatewayPlan | None:
@@ -129,40 +200,49 @@ def gateway_plan(config: RunConfig, previous: Manifest | None = None) -> Gateway
         spec=config.llm.backend_spec(), models=config.models,
         max_cost_usd=config.llm.max_cost_usd,
         spent_usd=0.0 if previous is None else previous.llm_spent_usd,
+        stop_after_failed_calls=config.llm.stop_after_failed_calls,
     )
 
 
-def _prepare(
-    directory: Path, config: RunConfig, *, resume: bool, retry_errors: bool
-) -> list[EpisodeRecord]:
-    """Check the run directory and return the records already done (to keep and skip)."""
+def _check_directory(directory: Path, config: RunConfig, *, resume: bool
+                     ) -> list[EpisodeRecord]:
+    """The records already in `directory` (read only): refuse to run over them without
+    `resume`, or to resume them with a config that differs from theirs."""
     episodes = directory / EPISODES_FILE
     has_records = episodes.exists() and episodes.stat().st_size > 0
     if has_records and not resume:
         raise RunError(
-            f"{directory} already holds a run; pass --resume to continue it, or --output "
-            "to write elsewhere"
+            f"{directory} already holds a run; continue it with `capbench resume "
+            f"{directory}`, or give another --output (without one, each run gets a fresh "
+            "directory)"
         )
+    if not has_records:
+        return []
+    written = rundir.read_config(directory)
+    if written is None:
+        raise RunError(f"{directory} has episodes but no {CONFIG_FILE}: cannot resume it")
+    diff = config_diff(written, config.resolved())
+    if diff:
+        raise RunError(
+            f"cannot resume {directory} with a different config; fields that differ "
+            "(run -> now):\n  " + "\n  ".join(diff)
+        )
+    return rundir.read_records(episodes)[0]
+
+
+def _prepare(directory: Path, config: RunConfig, rerun: list[EpisodeRecord]
+             ) -> list[EpisodeRecord]:
+    """Make `directory` ready to append to: cut a torn last line, drop the records to
+    run again, write the resolved config; return the records kept."""
     directory.mkdir(parents=True, exist_ok=True)
-    resolved = config.resolved()
-    if has_records:
-        written = rundir.read_config(directory)
-        if written is None:
-            raise RunError(f"{directory} has episodes but no {CONFIG_FILE}: cannot resume it")
-        diff = config_diff(written, resolved)
-        if diff:
-            raise RunError(
-                f"cannot resume {directory} with a different config; fields that differ "
-                "(run -> now):\n  " + "\n  ".join(diff)
-            )
+    episodes = directory / EPISODES_FILE
     records = rundir.repair(episodes)
-    if retry_errors:
-        kept = [r for r in records if r.outcome not in RETRYABLE_OUTCOMES]
-        if len(kept) < len(records):
-            rundir.rewrite_records(episodes, kept)
-        records = kept
-    rundir.write_config(directory, resolved)
-    return records
+    dropped = {r.id for r in rerun}
+    kept = [r for r in records if r.id not in dropped]
+    if len(kept) < len(records):
+        rundir.rewrite_records(episodes, kept)
+    rundir.write_config(directory, config.resolved())
+    return kept
 
 
 def _start_manifest(
@@ -170,9 +250,10 @@ def _start_manifest(
     previous: Manifest | None,
 ) -> Manifest:
     now = _now()
-    started, resumed = now, []
+    started, resumed, invocations = now, [], []
     if previous is not None:
         started, resumed = previous.started, [*previous.resumed, now]
+        invocations = list(previous.invocations)
     commit, dirty = git_state()
     packages = ["capbench", "pybullet", "litellm"] + (
         ["ray"] if config.execution.executor == "ray" else [])
@@ -185,6 +266,7 @@ def _start_manifest(
         llm_spent_usd=0.0 if previous is None else previous.llm_spent_usd,
         started=started,
         resumed=resumed,
+        invocations=[*invocations, Invocation(started=now, command=list(sys.argv))],
         limit=limit,
         versions=versions(packages),
         git_commit=commit,
@@ -200,7 +282,11 @@ def _start_manifest(
 
 
 class _Recorder:
-    """The executors' sink: appends each record with one write and keeps the manifest current."""
+    """The executors' sink: appends each record with one write and keeps the manifest current.
+
+    A record cut off by the budget or the circuit breaker (or the gateway's own figures)
+    stops the run: `stopped` turns true and the executor starts nothing new.
+    """
 
     def __init__(self, directory: Path, config: RunConfig, plan: list[Episode],
                  records: list[EpisodeRecord], manifest: Manifest,
@@ -210,9 +296,10 @@ class _Recorder:
         self._executor = executor
         self._episodes = {ep.id: ep for ep in plan}
         self._seen = {r.id for r in records}
+        self._clock = time.monotonic()
         self.manifest = manifest
         self.on_record: Bar | None = None
-        self.stopped = False
+        self.stop_kind: FailureKind | None = None
         self.stop_reason: str | None = None
         self._isolation_known = False
         self._appender = rundir.RecordAppender(directory / EPISODES_FILE)
@@ -220,22 +307,33 @@ class _Recorder:
             self._count(record)
         self._save()
 
+    @property
+    def stopped(self) -> bool:
+        return self.stop_kind is not None
+
     def record(self, record: EpisodeRecord) -> None:
         if record.id in self._seen:
             raise RunError(f"episode {record.id} was reported twice (an executor bug)")
         self._seen.add(record.id)
         self._appender.append(record)
         self._count(record)
+        self.manifest.invocations[-1].recorded += 1
+        if record.failure_kind in _STOP_STATUS:
+            self._stop(record.failure_kind, record.reason)
         self._save()
         if self.on_record is not None:
             self.on_record(record, self.manifest)
 
-    def failed(self, key: EpisodeKey, outcome: Outcome, reason: str, worker: str | None) -> None:
-        self.record(failed_record(self._episodes[key.id], self._config, outcome, reason, worker))
+    def failed(self, key: EpisodeKey, outcome: Outcome, reason: str, worker: str | None,
+               kind: FailureKind, calls: Sequence[CallLog] = ()) -> None:
+        if kind == "interrupted" and key.id in self._seen:  # Ctrl-C during its own record
+            return
+        self.record(failed_record(self._episodes[key.id], self._config, outcome, reason,
+                                  worker, kind, calls))
 
-    def cut_off(self, key: EpisodeKey, reason: str) -> None:
-        self.stopped = True
-        self.stop_reason = self.stop_reason or reason
+    def _stop(self, kind: FailureKind, reason: str) -> None:
+        if self.stop_kind is None:
+            self.stop_kind, self.stop_reason = kind, reason
 
     def isolation(self, layers: dict[str, bool | str]) -> None:
         """Record the code process's layers once; a missing one is said once, never fatal."""
@@ -253,8 +351,13 @@ class _Recorder:
 
     def finish(self, status: RunStatus, error: str | None = None) -> None:
         self._appender.close()
+        now = _now()
+        invocations = list(self.manifest.invocations)
+        invocations[-1] = invocations[-1].model_copy(update={
+            "ended": now, "wall_s": round(time.monotonic() - self._clock, 3),
+            "status": status})
         self.manifest = self.manifest.model_copy(update={
-            "status": status, "ended": _now(), "error": error,
+            "status": status, "ended": now, "error": error, "invocations": invocations,
         })
         self._save()
 
@@ -272,6 +375,10 @@ class _Recorder:
         stats = None if self._executor is None else self._executor.llm_stats()
         if stats is not None:
             self.manifest.llm_spent_usd = stats.spent_usd
+            if stats.breaker_open is not None:
+                self._stop("circuit_breaker", stats.breaker_open)
+            elif stats.stopped_at_budget:
+                self._stop("budget", "the run's budget is reached")
         rundir.write_manifest(self._directory, self.manifest)
 
 

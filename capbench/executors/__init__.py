@@ -2,11 +2,13 @@
 
 The contract is small so that a local process pool and a Ray cluster are interchangeable:
 an executor gets episode keys and reports every one of them it started exactly once: as a
-finished `EpisodeRecord`, as a failure the runner turns into a record (a timeout, a
-worker that died), or as cut off by the budget (not recorded); and it reports which
-isolation layers its workers' code processes hold. Once the sink says
-`stopped`, it starts no new episode. It hosts the run's LLM gateway where its workers can
-reach it, and never writes files; the runner owns the output directory.
+finished `EpisodeRecord`, or as a failure the runner turns into a record (a timeout, a
+worker that died, an episode cut off by the budget or by Ctrl-C) with the calls the
+gateway answered for it; and it reports which isolation layers its workers' code
+processes hold. Once the sink says `stopped`, it starts no new episode. It hosts the
+run's LLM gateway where its workers can reach it, and leaves the time an episode waits on
+the model out of its wall-clock limit. It never writes files; the runner owns the output
+directory.
 """
 
 from __future__ import annotations
@@ -20,8 +22,9 @@ from capbench.record import EpisodeRecord, Outcome
 
 if TYPE_CHECKING:
     from capbench.config import RunConfig
-    from capbench.llm.base import LLMBackend
+    from capbench.llm.base import CallLog, LLMBackend
     from capbench.llm.gateway import Gateway, GatewayPlan, GatewayStats
+    from capbench.tasks.grading import FailureKind
 
 # Builds, inside a worker (once per episode slot), the callable that runs one episode, given
 # the backend that reaches the run's gateway; `EpisodeRunner` in real runs.
@@ -35,11 +38,9 @@ class ResultSink(Protocol):
 
     def record(self, record: EpisodeRecord) -> None: ...
 
-    def failed(self, key: EpisodeKey, outcome: Outcome, reason: str, worker: str | None) -> None:
-        ...
-
-    def cut_off(self, key: EpisodeKey, reason: str) -> None:
-        """The budget stopped this episode: leave it unrecorded, start nothing new."""
+    def failed(self, key: EpisodeKey, outcome: Outcome, reason: str, worker: str | None,
+               kind: FailureKind, calls: Sequence[CallLog] = ()) -> None:
+        """Record an episode that could not report itself, with the calls it made."""
 
     def isolation(self, layers: dict[str, bool | str]) -> None:
         """Which layers a worker's code processes get (for the manifest; first one wins)."""

@@ -16,10 +16,12 @@ so no more episodes than that ever run at once. A thread cannot be killed, so an
 episode past its time limit is reported as `timeout` and its worker is drained: it gets no
 new episodes, its other episodes finish (or reach their own deadlines), and then it is
 killed and replaced; the keys it held but had not started run elsewhere. A timeout never
-kills a sibling episode. A worker that dies is replaced, with each of its running
-episodes recorded as `infra_error` and the keys it had not started sent elsewhere.
-Workers ignore SIGINT: Ctrl-C reaches the whole process group, and the parent alone
-decides to stop.
+kills a sibling episode. The time an episode waits on the model (the gateway counts it)
+does not count toward its limit: the per-call timeout bounds that. A worker that dies is
+replaced, with each of its running episodes recorded as `infra_error` and the keys it had
+not started sent elsewhere. Workers ignore SIGINT: Ctrl-C reaches the whole process
+group, and the parent alone decides to stop: it kills the workers and records each
+episode in flight as cut off, with the calls it had made.
 """
 
 from __future__ import annotations
@@ -48,6 +50,7 @@ from capbench.record import EpisodeRecord
 if TYPE_CHECKING:
     from capbench.config import RunConfig
     from capbench.episode import EpisodeKey
+    from capbench.llm.base import CallLog
     from capbench.llm.gateway import Gateway, GatewayStats
     from capbench.llm.remote import GatewayServer
 
@@ -63,6 +66,16 @@ _WORKER_ENV_DEFAULTS = {"MALLOC_ARENA_MAX": "2", "OPENBLAS_NUM_THREADS": "1",
 
 
 @dataclass
+class _Running:
+    """An episode a worker has started: since when, and when its time is up unless it
+    has waited on the model since (that time does not count)."""
+
+    key: EpisodeKey
+    started: float
+    deadline: float
+
+
+@dataclass
 class _Worker:
     name: str
     slots: int
@@ -71,7 +84,7 @@ class _Worker:
     ready: bool = False
     draining: bool = False
     queued: dict[str, EpisodeKey] = field(default_factory=dict)  # sent, not started
-    running: dict[str, tuple[EpisodeKey, float]] = field(default_factory=dict)  # deadline
+    running: dict[str, _Running] = field(default_factory=dict)
     abandoned: set[str] = field(default_factory=set)
 
     @property
@@ -139,6 +152,10 @@ class LocalExecutor:
                 if not ready_s and workers and all(w.ready for w in workers):
                     ready_s = time.monotonic() - start
                 self._collect(workers, pending, sink)
+        except KeyboardInterrupt:
+            self._kill(workers)
+            self._report_interrupted(workers, sink)
+            raise
         except BaseException:
             self._kill(workers)
             raise
@@ -197,11 +214,24 @@ class LocalExecutor:
                     break
                 worker.queued[key.id] = key
 
+    def _calls(self, episode_id: str) -> list[CallLog]:
+        """The calls the gateway answered for an episode now reported (and forgets them)."""
+        return [] if self._gateway is None else self._gateway.take(episode_id)
+
+    def _report_interrupted(self, workers: list[_Worker], sink: ResultSink) -> None:
+        """Record each episode Ctrl-C cut off, with what it had spent; a resume reruns it."""
+        for worker in workers:
+            for run in worker.running.values():
+                sink.failed(run.key, "infra_error", "the run was interrupted (Ctrl-C or "
+                            "SIGTERM) while the episode ran", worker.name, "interrupted",
+                            self._calls(run.key.id))
+            worker.running.clear()
+
     def _collect(
         self, workers: list[_Worker], pending: deque[EpisodeKey], sink: ResultSink
     ) -> None:
         """Wait for the next message, death or deadline, and handle every one that is due."""
-        deadlines = [d for w in workers for _, d in w.running.values()]
+        deadlines = [r.deadline for w in workers for r in w.running.values()]
         timeout = min([_POLL_S, *(d - time.monotonic() for d in deadlines)])
         wait([w.conn for w in workers], timeout=max(timeout, 0.0))
         for worker in list(workers):
@@ -219,15 +249,24 @@ class LocalExecutor:
                     workers.append(self._spawn(worker.slots))
 
     def _expire(self, worker: _Worker, sink: ResultSink) -> None:
+        """Time out the episodes past their limit, not counting their time on the model."""
         now = time.monotonic()
-        for episode_id, (key, deadline) in list(worker.running.items()):
-            if now > deadline:
-                del worker.running[episode_id]
-                worker.abandoned.add(episode_id)
-                worker.drain()
-                reason = (f"episode exceeded the {self._limit_s:g} s time limit; its worker "
-                          "is retired once its other episodes finish")
-                sink.failed(key, "timeout", reason, worker.name)
+        for episode_id, run in list(worker.running.items()):
+            if now <= run.deadline:
+                continue
+            if self._gateway is not None:
+                run.deadline = (run.started + self._limit_s
+                                + self._gateway.model_seconds(episode_id))
+                if now <= run.deadline:
+                    continue
+            del worker.running[episode_id]
+            worker.abandoned.add(episode_id)
+            worker.drain()
+            reason = (f"episode exceeded the {self._limit_s:g} s time limit (time waiting on "
+                      "the model not counted); its worker is retired once its other "
+                      "episodes finish")
+            sink.failed(run.key, "timeout", reason, worker.name, "timeout",
+                        self._calls(episode_id))
 
     def _read(self, worker: _Worker, sink: ResultSink) -> bool:
         """Handle the worker's pending messages; False when it is dead (and reported)."""
@@ -259,28 +298,33 @@ class LocalExecutor:
             if started is None:
                 raise RunError(f"worker {worker.name} started episode {episode_id} it was "
                                "not given")
-            worker.running[episode_id] = (started, time.monotonic() + self._limit_s)
+            now = time.monotonic()
+            worker.running[episode_id] = _Running(started, now, now + self._limit_s)
             return
+        calls = self._calls(episode_id)
         if episode_id in worker.abandoned:  # already reported as a timeout
             worker.abandoned.discard(episode_id)
             return
         entry = worker.running.pop(episode_id, None)
         if entry is None:
             raise RunError(f"worker {worker.name} reported episode {episode_id} it was not given")
-        key = entry[0]
+        key = entry.key
         if kind == "record":
             record = EpisodeRecord.model_validate_json(message["record"])
             if record.id != key.id:
                 raise RunError(f"worker {worker.name} sent {record.id} for episode {key.id}")
             sink.record(record)
         elif kind == "cutoff":
-            sink.cut_off(key, str(message.get("reason")))
+            sink.failed(key, "llm_error", str(message.get("reason")), worker.name, "budget",
+                        calls)
         else:  # "failed": the episode's runner raised; the worker goes on
-            sink.failed(key, "infra_error", str(message.get("reason")), worker.name)
+            sink.failed(key, "infra_error", str(message.get("reason")), worker.name, "infra",
+                        calls)
 
     def _report_death(self, worker: _Worker, sink: ResultSink, reason: str) -> None:
-        for key, _ in worker.running.values():
-            sink.failed(key, "infra_error", reason, worker.name)
+        for run in worker.running.values():
+            sink.failed(run.key, "infra_error", reason, worker.name, "infra",
+                        self._calls(run.key.id))
         if not worker.running and not worker.ready:
             self._startup_deaths += 1
             if self._startup_deaths >= MAX_STARTUP_DEATHS:

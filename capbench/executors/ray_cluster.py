@@ -9,9 +9,11 @@ actor. When this process starts the Ray instance (`ray_address: local`), it star
 with the provider variables removed from the environment, so the Ray workers that host
 episodes never inherit them. On an existing cluster the nodes' own environments apply.
 
-A task past the time limit is reported as `timeout` and its host is drained like a local
-worker: no new episodes, then killed and replaced once its other episodes are done. A
-host that dies has its episodes reported as `infra_error`. The cluster's nodes need
+A task past the time limit (time waiting on the model not counted, as the gateway actor
+measures it) is reported as `timeout` and its host is drained like a local worker: no
+new episodes, then killed and replaced once its other episodes are done. A host that dies
+has its episodes reported as `infra_error`; Ctrl-C records the episodes in flight as cut
+off; each such record carries the calls the gateway answered for it. The cluster's nodes need
 capbench installed, and any cassette path must be readable where the gateway actor runs.
 `memory_limit_mb` is not applied: Ray's workers map shared memory far beyond their real
 use, so an address-space limit would break them; Ray's own memory monitor guards them.
@@ -36,7 +38,7 @@ from capbench.record import EpisodeRecord
 
 if TYPE_CHECKING:
     from capbench.config import RunConfig
-    from capbench.llm.base import CallKey, LLMRequest, LLMResponse
+    from capbench.llm.base import CallKey, CallLog, LLMRequest, LLMResponse
     from capbench.llm.gateway import GatewayPlan, GatewayStats
 
 _POLL_S = 0.5
@@ -68,6 +70,12 @@ class _GatewayActor:
 
     def stats(self) -> GatewayStats:
         return self.gateway.stats()
+
+    def model_seconds(self, episode_id: str) -> float:
+        return self.gateway.model_seconds(episode_id)
+
+    def take(self, episode_id: str) -> list[CallLog]:
+        return self.gateway.take(episode_id)
 
 
 class _RayGatewayClient:
@@ -105,10 +113,17 @@ class _EpisodeHost:
 
 
 @dataclass
+class _Task:
+    key: EpisodeKey
+    started: float
+    deadline: float
+
+
+@dataclass
 class _Host:
     actor: Any
     draining: bool = False
-    running: dict[Any, tuple[EpisodeKey, float]] = field(default_factory=dict)
+    running: dict[Any, _Task] = field(default_factory=dict)
 
 
 @contextlib.contextmanager
@@ -171,9 +186,15 @@ class RayExecutor:
             while any(h.running for h in hosts) or (pending and not sink.stopped):
                 self._dispatch(hosts, pending, sink)
                 self._collect(ray, hosts, pending, sink)
-        except BaseException:
+        except BaseException as exc:
             for host in hosts:
                 ray.kill(host.actor)
+            if isinstance(exc, KeyboardInterrupt):
+                for host in hosts:
+                    for task in host.running.values():
+                        sink.failed(task.key, "infra_error", "the run was interrupted (Ctrl-C "
+                                    "or SIGTERM) while the episode ran", None, "interrupted",
+                                    self._calls(ray, task.key.id))
             raise
         finally:
             self.llm_stats()  # keep the last figures: the actor goes with the instance
@@ -195,50 +216,80 @@ class RayExecutor:
             while (not host.draining and pending and not sink.stopped
                    and len(host.running) < self._slots and running < self._in_flight):
                 key = pending.pop()
-                host.running[host.actor.run.remote(key)] = (key, time.monotonic() + self._limit_s)
+                now = time.monotonic()
+                host.running[host.actor.run.remote(key)] = _Task(key, now, now + self._limit_s)
                 running += 1
 
     def _collect(self, ray: Any, hosts: list[_Host], pending: list[EpisodeKey],
                  sink: ResultSink) -> None:
         refs = [ref for h in hosts for ref in h.running]
-        deadlines = [d for h in hosts for _, d in h.running.values()]
+        deadlines = [t.deadline for h in hosts for t in h.running.values()]
         timeout = min([_POLL_S, *(d - time.monotonic() for d in deadlines)])
         done, _ = ray.wait(refs, num_returns=1, timeout=max(timeout, 0.0)) if refs else ([], [])
         done_set = set(done)
         for host in list(hosts):
             dead = False
             for ref in [r for r in host.running if r in done_set]:
-                key, _ = host.running.pop(ref)
-                dead = self._report(ray, ref, key, sink) or dead
+                task = host.running.pop(ref)
+                dead = self._report(ray, ref, task.key, sink) or dead
             now = time.monotonic()
-            for ref, (key, deadline) in list(host.running.items()):
-                if now > deadline:
-                    del host.running[ref]
-                    host.draining = True
-                    reason = (f"episode exceeded the {self._limit_s:g} s time limit; its Ray "
-                              "host is retired once its other episodes finish")
-                    sink.failed(key, "timeout", reason, None)
+            for ref, task in list(host.running.items()):
+                if now <= task.deadline:
+                    continue
+                task.deadline = task.started + self._limit_s + self._model_seconds(ray, task)
+                if now <= task.deadline:
+                    continue
+                del host.running[ref]
+                host.draining = True
+                reason = (f"episode exceeded the {self._limit_s:g} s time limit (time waiting "
+                          "on the model not counted); its Ray host is retired once its other "
+                          "episodes finish")
+                sink.failed(task.key, "timeout", reason, None, "timeout",
+                            self._calls(ray, task.key.id))
             if dead or (host.draining and not host.running):
-                for key, _ in host.running.values():
-                    sink.failed(key, "infra_error", "its Ray host died", None)
+                for task in host.running.values():
+                    sink.failed(task.key, "infra_error", "its Ray host died", None, "infra",
+                                self._calls(ray, task.key.id))
                 ray.kill(host.actor)
                 hosts.remove(host)
                 if pending and not sink.stopped:
                     hosts.append(self._new_host(ray))
 
-    @staticmethod
-    def _report(ray: Any, ref: Any, key: EpisodeKey, sink: ResultSink) -> bool:
+    def _model_seconds(self, ray: Any, task: _Task) -> float:
+        """The task's time waiting on the model so far, as the gateway actor counts it."""
+        if self._gateway is None:
+            return 0.0
+        try:
+            return float(ray.get(self._gateway.model_seconds.remote(task.key.id), timeout=10))
+        except ray.exceptions.RayError:
+            return 0.0
+
+    def _calls(self, ray: Any, episode_id: str) -> list[CallLog]:
+        """The calls the gateway actor answered for a reported episode (and forgets them)."""
+        if self._gateway is None:
+            return []
+        try:
+            return list(ray.get(self._gateway.take.remote(episode_id), timeout=10))
+        except ray.exceptions.RayError:
+            return []
+
+    def _report(self, ray: Any, ref: Any, key: EpisodeKey, sink: ResultSink) -> bool:
         """Report one finished task; True when its host died."""
         try:
             message = json.loads(ray.get(ref))
         except ray.exceptions.RayError as exc:
-            sink.failed(key, "infra_error", f"ray task failed: {describe_exception(exc)}", None)
+            sink.failed(key, "infra_error", f"ray task failed: {describe_exception(exc)}", None,
+                        "infra", self._calls(ray, key.id))
             return isinstance(exc, ray.exceptions.RayActorError)
         kind = message["kind"]
         if kind == "record":
+            if self._gateway is not None:  # it reported itself: the gateway may forget it
+                self._gateway.take.remote(key.id)
             sink.record(EpisodeRecord.model_validate_json(message["record"]))
         elif kind == "cutoff":
-            sink.cut_off(key, str(message["reason"]))
+            sink.failed(key, "llm_error", str(message["reason"]), None, "budget",
+                        self._calls(ray, key.id))
         else:
-            sink.failed(key, "infra_error", str(message["reason"]), None)
+            sink.failed(key, "infra_error", str(message["reason"]), None, "infra",
+                        self._calls(ray, key.id))
         return False

@@ -80,7 +80,7 @@ def classify(exc: Exception) -> Failure:
     if isinstance(exc, (litellm.AuthenticationError, litellm.PermissionDeniedError)):
         return Failure(
             f"authentication failed (HTTP {status}); check the provider's API key: {message}",
-            False,
+            False, auth=True,
         )
     if isinstance(exc, litellm.RateLimitError):
         return Failure(f"rate limited (HTTP 429): {message}", True, _retry_after(exc))

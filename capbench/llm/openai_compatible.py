@@ -136,7 +136,8 @@ def _classify_status(exc: _StatusError) -> Failure:
                        refused=True)
     if status in _AUTH_STATUS:
         return Failure(
-            f"authentication failed (HTTP {status}); check {API_KEY_VARIABLE}: {message}", False
+            f"authentication failed (HTTP {status}); check {API_KEY_VARIABLE}: {message}", False,
+            auth=True,
         )
     if status == 429:
         return Failure(f"rate limited (HTTP 429): {message}", True, retry_after)

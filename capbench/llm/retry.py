@@ -21,7 +21,7 @@ from dataclasses import dataclass
 from datetime import datetime, timezone
 from typing import TypeVar
 
-from capbench.errors import LLMError, LLMRequestRefused
+from capbench.errors import LLMAuthError, LLMError, LLMRequestRefused
 from capbench.llm.secrets import redact
 
 log = logging.getLogger("capbench.llm")
@@ -84,6 +84,7 @@ class Failure:
     retryable: bool
     retry_after_s: float | None = None
     refused: bool = False  # the provider refused this request itself (400, 422, too long)
+    auth: bool = False  # the provider rejected the key (401, 403)
 
 
 @dataclass(frozen=True)
@@ -156,7 +157,8 @@ def call_with_retries(
         except Exception as exc:  # noqa: BLE001 (classify decides what each failure means)
             failure = classify(exc)
         if not failure.retryable:
-            error = LLMRequestRefused if failure.refused else LLMError
+            error = (LLMAuthError if failure.auth else
+                     LLMRequestRefused if failure.refused else LLMError)
             raise error(redact(f"{what} failed (not retried): {failure.cause}"))
         if retry == policy.max_retries:
             tries = policy.max_retries + 1

@@ -56,6 +56,8 @@ class Run:
                          in (key.partition("/") for key in self.contamination.cells))
     options: dict[str, Any] = field(default_factory=dict)
     versions: dict[str, str] = field(default_factory=dict)  # from the manifest
+    # Wall seconds of each invocation that ran episodes (run, then each resume).
+    invocations_s: tuple[float, ...] = ()
 
     @property
     def limited(self) -> bool:
@@ -78,7 +80,8 @@ class Run:
             return f"limited by --limit {self.limit}, {len(self.records)} episodes"
         progress = f"{len(self.records)}/{self.planned}" if self.planned else str(len(self.records))
         words = {"running": "in progress", "interrupted": "interrupted", "failed": "failed",
-                 "stopped_at_budget": "stopped at budget"}
+                 "stopped_at_budget": "stopped at budget",
+                 "stopped_by_breaker": "stopped by the circuit breaker"}
         return f"{words.get(self.status, 'incomplete')}, {progress} episodes"
 
     @property
@@ -94,7 +97,10 @@ class Run:
 
     @property
     def wall_s(self) -> float | None:
-        """Seconds from the run's first start to its end (pauses between resumes included)."""
+        """Seconds the run ran: the sum of its invocations' (pauses between resumes left
+        out); for a manifest without invocations, from its first start to its end."""
+        if self.invocations_s:
+            return sum(self.invocations_s)
         if self.start is None or self.end is None:
             return None
         return (self.end - self.start).total_seconds()
@@ -115,8 +121,9 @@ def _time(value: str | None) -> datetime | None:
 
 
 def load_run(path: Path | str) -> Run:
-    """Read the run in directory `path`; `RunLoadError` when it is not a readable run."""
-    run_dir = Path(path)
+    """Read the run in directory `path`, or the newest run of a run's name (`results/demo`,
+    where each run of the config has a directory); `RunLoadError` when there is none."""
+    run_dir = rundir.resolve_run(Path(path))
     if not run_dir.is_dir():
         raise RunLoadError(
             f"run directory {run_dir} does not exist; pass the output directory of "
@@ -161,5 +168,7 @@ def load_run(path: Path | str) -> Run:
         contamination=manifest.contamination if manifest else None,
         options=dict(strategy.get("options") or {}),
         versions={k: v for k, v in manifest.versions.items() if v is not None} if manifest else {},
+        invocations_s=tuple(i.wall_s for i in manifest.invocations if i.wall_s is not None)
+        if manifest else (),
     )
 

@@ -151,6 +151,7 @@ def _run_json(report: Report, c: RunColumn) -> dict[str, Any]:
         "replayed_calls": summary.replayed_calls,
         "versions": dict(run.versions),
         "wall_s": summary.wall_s,
+        "invocations_wall_s": list(summary.invocations_s),
         "episode_s": summary.episode_s,
         "outside_layout": [{"split": s, "template": t, "episodes": k}
                            for (s, t), k in c.outside_layout.items()],

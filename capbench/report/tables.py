@@ -133,6 +133,7 @@ class RunSummary:
     replayed_calls: int
     wall_s: float | None
     episode_s: float
+    invocations_s: tuple[float, ...] = ()
 
     @property
     def tokens(self) -> int:
@@ -159,6 +160,7 @@ class RunSummary:
             replayed_calls=sum(u.replayed_calls for u in usages),
             wall_s=run.wall_s,
             episode_s=sum(r.timings.total_s for r in run.records),
+            invocations_s=run.invocations_s,
         )
 
 

@@ -181,8 +181,12 @@ def _outcomes(report: Report, c: RunColumn) -> str | None:
 
 def _usage(_: Report, c: RunColumn) -> list[str] | None:
     s = c.summary
-    return [f"{s.llm_calls} LLM calls", f"{s.tokens:,} tokens", cost_text(s),
-            f"wall time {duration_text(s.wall_s)}", f"episode time {duration_text(s.episode_s)}"]
+    wall = f"wall time {duration_text(s.wall_s)}"
+    if len(s.invocations_s) > 1:
+        wall += (f" ({len(s.invocations_s)} invocations: "
+                 f"{' + '.join(duration_text(w) for w in s.invocations_s)})")
+    return [f"{s.llm_calls} LLM calls", f"{s.tokens:,} tokens", cost_text(s), wall,
+            f"episode time {duration_text(s.episode_s)}"]
 
 
 def _versions(_: Report, c: RunColumn) -> list[str] | None:

@@ -20,11 +20,18 @@ import numpy as np
 from capbench.scene import SceneSpec, SceneState
 from capbench.tasks import tolerances as tol
 
-FailureKind = Literal[
+PolicyFailureKind = Literal[
     "no_action", "wrong_object", "wrong_place", "collateral", "partial",
     "code_error", "refused", "timeout",
 ]
-FAILURE_KINDS: tuple[FailureKind, ...] = get_args(FailureKind)
+# Why an llm_error or infra_error episode ended: not the policy's doing. `budget`,
+# `circuit_breaker` and `interrupted` episodes were cut off by the run stopping, and a
+# resume runs them again without being asked.
+StopKind = Literal["provider", "infra", "budget", "circuit_breaker", "interrupted"]
+FailureKind = Literal[PolicyFailureKind, StopKind]
+# The policy's failure kinds: reports break the judged failures down by these.
+FAILURE_KINDS: tuple[PolicyFailureKind, ...] = get_args(PolicyFailureKind)
+CUT_OFF_KINDS: frozenset[str] = frozenset({"budget", "circuit_breaker", "interrupted"})
 # What each kind means, for reports and docs.
 FAILURE_KIND_TEXT: dict[FailureKind, str] = {
     "no_action": "no code, no robot action, or nothing moved",
@@ -35,6 +42,11 @@ FAILURE_KIND_TEXT: dict[FailureKind, str] = {
     "code_error": "the code raised an error",
     "refused": "the sandbox refused the code",
     "timeout": "the code ran out of time",
+    "provider": "the model provider failed (after retries)",
+    "infra": "capbench's own fault (a worker died, a bug)",
+    "budget": "cut off: the run's budget ran out",
+    "circuit_breaker": "cut off: the provider kept failing and the run stopped",
+    "interrupted": "cut off: the run was interrupted",
 }
 
 # The kind implied by a policy status (and episode outcome) other than completed/success.
