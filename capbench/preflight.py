@@ -42,7 +42,7 @@ def preflight(spec: BackendSpec, models: tuple[str, ...], api_base: str | None, 
     for model in models:
         if api_base is None:
             _need_key(model, _missing_keys(spec.kind, model))
-        elif not call:
+        else:
             _probe(model, api_base)
     if not call:
         console.print("[dim]preflight: keys and servers checked; no test call "

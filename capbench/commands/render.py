@@ -91,7 +91,8 @@ def scene(
 
 @app.command("episode")
 def episode(
-    run: Annotated[Path, typer.Argument(help="Run directory (holds episodes.jsonl).")],
+    run: Annotated[Path, typer.Argument(
+        help="Run directory (holds episodes.jsonl), or a run's name: its newest run.")],
     episode_id: Annotated[str, typer.Argument(help="'<split>/<template>/<index>'.")],
     output: OutputFolder = Path("renders"),
     image_size: ImageSize = DEFAULT_IMAGE_SIZE,

@@ -136,7 +136,8 @@ def _show(run_dir: Path, episode_id: str, images_dir: Path | None, image_size: i
 
 @app.command("report")
 def report(
-    runs: Annotated[list[Path], typer.Argument(help="Run directories of `capbench run`.")],
+    runs: Annotated[list[Path], typer.Argument(
+        help="Run directories of `capbench run`, or a run's name (results/demo): its newest run.")],
     paper: Annotated[PaperChoice | None, typer.Option(
         help="Layout and published columns; default: fig2 when the runs fit in it, "
         "else table6.")] = None,
@@ -160,7 +161,8 @@ def report(
 
 @app.command("show")
 def show(
-    run: Annotated[Path, typer.Argument(help="A run directory.")],
+    run: Annotated[Path, typer.Argument(
+        help="A run directory, or a run's name (results/demo): its newest run.")],
     episode_id: Annotated[str, typer.Argument(help="'<split>/<template>/<index>'.")],
     output: Annotated[Path | None, output_option(
         "Write before/after pictures (PNG) into this folder.")] = None,

@@ -273,7 +273,7 @@ def test_the_backend_preflight_and_budget_never_import_litellm(server: FakeOpenA
         "from capbench.preflight import preflight\n"
         f"api_base = {server.api_base!r}\n"
         "spec = BackendSpec(kind='openai', prices={'openai/m': (1.0, 1.0)})\n"
-        "preflight('openai', ('openai/m',), api_base)\n"
+        "preflight(spec, ('openai/m',), api_base, call=True)\n"
         "GatewayPlan(spec, models=('openai/m',), max_cost_usd=1.0).budget()\n"
         "request = LLMRequest(model='openai/m', messages=[{'role': 'user', 'content': 'hi'}],\n"
         "                     api_base=api_base)\n"
@@ -285,7 +285,8 @@ def test_the_backend_preflight_and_budget_never_import_litellm(server: FakeOpenA
                           timeout=120)
     assert done.returncode == 0, done.stderr
     assert json.loads(done.stdout) == ["hello", []]
-    assert len(server.received) == 1
+    assert len(server.received) == 2  # the preflight's 1-token call, then the call
+    assert server.received[0].body["max_tokens"] == 1
 
 
 def test_build_backend_wraps_it_in_a_cassette(tmp_path: Path) -> None:

@@ -103,15 +103,17 @@ def test_resume_truncates_a_torn_line_and_runs_only_what_is_missing(tmp_path: Pa
     first = records_of(config.output_dir)
     with episodes.open("a", encoding="utf-8") as handle:
         handle.write('{"version": 1, "id": "seen_attri')  # a writer killed mid-line
-    with pytest.raises(RunError, match="--resume"):
+    with pytest.raises(RunError, match="capbench resume"):
         runner.run(config, progress=False, factory=FakeRunner)
-    runner.run(config, resume=True, progress=False, factory=FakeRunner)
+    runner.run(config, resume=True, progress=False, factory=FakeRunner)  # keeps its --limit
+    assert len(records_of(config.output_dir)) == 3
+    runner.run(config, resume=True, limit=FIG2_EPISODES, progress=False, factory=FakeRunner)
     records = records_of(config.output_dir)
     assert [r.id for r in records[:3]] == [r.id for r in first]
     assert sorted(r.id for r in records) == sorted(ep.id for ep in plan_episodes(config))
     manifest = manifest_of(config.output_dir)
     assert manifest["status"] == "complete" and manifest["done"] == FIG2_EPISODES
-    assert len(manifest["resumed"]) == 1
+    assert len(manifest["resumed"]) == 2
 
 
 def test_resume_refuses_a_different_config_and_names_the_fields(tmp_path: Path) -> None:
@@ -121,7 +123,8 @@ def test_resume_refuses_a_different_config_and_names_the_fields(tmp_path: Path) 
         runner.run(changed, resume=True, progress=False, factory=FakeRunner)
     assert "execution.episode_time_limit_s: 60.0 -> 5.0" in str(info.value)
     more_workers = fake_config(tmp_path, workers=3)  # execution-only: allowed
-    runner.run(more_workers, resume=True, progress=False, factory=FakeRunner)
+    runner.run(more_workers, resume=True, limit=FIG2_EPISODES, progress=False,
+               factory=FakeRunner)
     assert len(records_of(more_workers.output_dir)) == FIG2_EPISODES
 
 
@@ -165,5 +168,5 @@ def test_resume_keeps_a_whole_last_record_that_lost_its_newline(tmp_path: Path) 
     episodes.write_bytes(episodes.read_bytes().rstrip(b"\n"))
     assert len(rundir.read_records(episodes)[0]) == 2  # reading never changes the file
     assert not episodes.read_bytes().endswith(b"\n")
-    runner.run(config, resume=True, progress=False, factory=FakeRunner)
+    runner.run(config, resume=True, limit=FIG2_EPISODES, progress=False, factory=FakeRunner)
     assert len(records_of(config.output_dir)) == FIG2_EPISODES

@@ -13,6 +13,7 @@ from capbench import runner
 from capbench.config import parse_config
 from capbench.dryrun import estimate
 from capbench.errors import ConfigError
+from capbench.llm.base import BackendSpec
 from capbench.llm.pricing import price_of
 
 REPO = Path(__file__).resolve().parents[2]
@@ -37,7 +38,7 @@ def test_a_missing_key_stops_the_run_before_anything_is_written(
     monkeypatch.setenv("OPENAI_API_KEY", "sk-capbench-PLANTED-preflight-0123")
     from capbench.preflight import preflight
 
-    preflight("litellm", ("openai/gpt-4o",), None)  # with the key, nothing to say
+    preflight(BackendSpec(kind="litellm"), ("openai/gpt-4o",), None)  # with the key: no error
 
 
 def test_an_agent_model_is_checked_too(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
