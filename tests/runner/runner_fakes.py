@@ -1,4 +1,5 @@
-"""Test helpers for the runner: configs on disk, and a fake episode runner.
+"""Test helpers for the runner: configs on disk, the CLI as a user starts it, and a fake
+episode runner.
 
 `FakeRunner` runs in real worker processes (it is imported there by name, so it lives in
 this module, not in a test file) and misbehaves on request: the episode ids listed in the
@@ -13,6 +14,11 @@ from __future__ import annotations
 
 import json
 import os
+import re
+import shlex
+import signal
+import subprocess
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -46,6 +52,49 @@ def write_config(path: Path, raw: dict[str, Any]) -> Path:
 
 
 BEHAVIOUR_VAR = "CAPBENCH_FAKE_BEHAVIOUR"
+REPO = Path(__file__).resolve().parents[2]
+
+
+def user_env(**extra: str) -> dict[str, str]:
+    """The environment a user's shell gives capbench: no provider keys, this checkout first."""
+    env = {k: v for k, v in os.environ.items() if not k.endswith("_API_KEY")}
+    env["PYTHONPATH"] = os.pathsep.join([str(REPO), env.get("PYTHONPATH", "")]).rstrip(os.pathsep)
+    return {**env, **extra}
+
+
+def _default_sigint() -> None:
+    """A job started with `&` inherits SIGINT ignored; a terminal's capbench does not."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
+def start_capbench(*args: str, cwd: Path = REPO, env: dict[str, str] | None = None
+                   ) -> subprocess.Popen[str]:
+    """`capbench ARGS` in its own session (so a signal can reach its whole group)."""
+    return subprocess.Popen([sys.executable, "-m", "capbench", *args], cwd=cwd,
+                            env=env or user_env(), start_new_session=True,
+                            preexec_fn=_default_sigint, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+
+
+def capbench(*args: str, cwd: Path = REPO, env: dict[str, str] | None = None,
+             timeout_s: float = 600) -> subprocess.CompletedProcess[str]:
+    """Run `capbench ARGS` to its end."""
+    process = start_capbench(*args, cwd=cwd, env=env)
+    out, err = process.communicate(timeout=timeout_s)
+    return subprocess.CompletedProcess(process.args, process.returncode, out, err)
+
+
+def resume_hint(text: str) -> list[str]:
+    """The `capbench resume ...` command a message names (between backticks), as argv."""
+    found = re.findall(r"`(capbench resume [^`]*)`", " ".join(text.split()))
+    assert len(found) == 1, f"no single resume command in: {text}"
+    return shlex.split(found[0])[1:]  # without the leading "capbench"
+
+
+def tree_bytes(directory: Path) -> dict[str, tuple[bytes, int]]:
+    """Every file below `directory`: its bytes and modification time (ns)."""
+    return {str(p.relative_to(directory)): (p.read_bytes(), p.stat().st_mtime_ns)
+            for p in sorted(directory.rglob("*")) if p.is_file()}
 
 
 def fake_config(tmp_path: Path, **execution: Any) -> RunConfig:
