@@ -2,15 +2,25 @@
 
 from __future__ import annotations
 
+import contextlib
 import threading
+import time
 from pathlib import Path
 
 import pytest
 from llm_fakes import EchoBackend, user_request
 
-from capbench.errors import BudgetExhausted, ConfigError, LLMError, ReplayMissError
+from capbench.errors import (
+    BudgetExhausted,
+    CircuitOpen,
+    ConfigError,
+    LLMAuthError,
+    LLMError,
+    LLMRequestRefused,
+    ReplayMissError,
+)
 from capbench.llm.base import BackendSpec, CallKey, LLMRequest, LLMResponse, Usage
-from capbench.llm.gateway import Budget, Gateway, GatewayPlan
+from capbench.llm.gateway import LEDGER_CALLER, Budget, CircuitBreaker, Gateway, GatewayPlan
 from capbench.llm.pricing import Price, estimate_tokens
 from capbench.llm.remote import GatewayClient, GatewayServer
 
@@ -170,3 +180,78 @@ def test_the_socket_serves_threads_side_by_side() -> None:
     finally:
         server.close()
     assert answers == {i: f"echo e{i}#0: q{i}" for i in range(64)}
+
+
+class Scripted:
+    """Raises the listed errors in turn (None: answers), then answers; counts calls."""
+
+    name = "scripted-failures"
+
+    def __init__(self, *outcomes: Exception | None, wait: threading.Event | None = None) -> None:
+        self.outcomes = list(outcomes)
+        self.calls = 0
+        self.wait = wait
+
+    def complete(self, request: LLMRequest, key: CallKey) -> LLMResponse:
+        self.calls += 1
+        if self.wait is not None:
+            self.wait.wait(10)
+        outcome = self.outcomes.pop(0) if self.outcomes else None
+        if outcome is not None:
+            raise outcome
+        return Priced().complete(request, key)
+
+
+def test_the_breaker_opens_after_n_failures_in_a_row_and_a_success_resets_the_count() -> None:
+    down = LLMError("HTTP 503: the provider is down")
+    backend = Scripted(down, down, None, down, down, down)
+    gateway = Gateway(backend, breaker=CircuitBreaker(3))
+    for ordinal in range(5):  # two failures, an answer, two failures
+        try:
+            gateway.complete(request(), CallKey("e", ordinal))
+        except LLMError as exc:
+            assert not isinstance(exc, CircuitOpen)
+    with pytest.raises(CircuitOpen, match="3 model calls in a row failed.*provider is down"):
+        gateway.complete(request(), CallKey("e", 5))
+    assert gateway.stats().breaker_open is not None
+    with pytest.raises(CircuitOpen):
+        gateway.complete(request(), CallKey("e", 6))
+    assert backend.calls == 6  # the call after it opened never reached the provider
+
+
+def test_the_breaker_opens_at_once_on_a_rejected_key_and_ignores_the_requests_own_faults(
+) -> None:
+    quiet = Scripted(ReplayMissError("no answer recorded"), LLMRequestRefused("too long"),
+                     ReplayMissError("no answer recorded"), None)
+    gateway = Gateway(quiet, breaker=CircuitBreaker(2))
+    for ordinal in range(4):
+        with contextlib.suppress(LLMError):
+            gateway.complete(request(), CallKey("e", ordinal))
+    assert gateway.stats().breaker_open is None
+    keyless = Gateway(Scripted(LLMAuthError("authentication failed (HTTP 401)")),
+                      breaker=CircuitBreaker(5))
+    with pytest.raises(CircuitOpen, match="rejected the key.*HTTP 401"):
+        keyless.complete(request(), CallKey("e", 0))
+    never = Gateway(Scripted(*[LLMError("down")] * 10), breaker=CircuitBreaker(0))
+    for ordinal in range(10):
+        with pytest.raises(LLMError) as info:
+            never.complete(request(), CallKey("e", ordinal))
+        assert not isinstance(info.value, CircuitOpen)
+
+
+def test_the_gateway_counts_each_episodes_model_time_and_keeps_its_calls() -> None:
+    release = threading.Event()
+    gateway = Gateway(Scripted(wait=release))
+    worker = threading.Thread(target=gateway.complete, args=(request(), CallKey("slow", 0)))
+    worker.start()
+    time.sleep(0.3)
+    assert gateway.model_seconds("slow") >= 0.3  # a call in progress counts
+    assert gateway.model_seconds("other") == 0.0
+    release.set()
+    worker.join()
+    waited = gateway.model_seconds("slow")
+    time.sleep(0.1)
+    assert gateway.model_seconds("slow") == waited  # no call, no time
+    (call,) = gateway.take("slow")
+    assert call.response.usage.prompt_tokens == 100 and call.caller == LEDGER_CALLER
+    assert gateway.take("slow") == [] and gateway.model_seconds("slow") == 0.0

@@ -11,7 +11,7 @@ import time
 from pathlib import Path
 
 import pytest
-from runner_fakes import base_config, write_config
+from runner_fakes import base_config, resume_hint, write_config
 
 from capbench import rundir, runner
 from capbench.config import load_config
@@ -25,6 +25,7 @@ def capbench(*args: str, **kwargs) -> subprocess.Popen:
     """Start `capbench ARGS` in its own session (so a signal can reach its whole group)."""
     env = {k: v for k, v in os.environ.items() if not k.endswith("_API_KEY")}
     return subprocess.Popen([*CLI, *args], cwd=REPO, env=env, start_new_session=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kwargs)
 
 
@@ -99,7 +100,7 @@ def test_ctrl_c_exits_130_and_keeps_finished_episodes(tmp_path: Path) -> None:
     os.killpg(process.pid, signal.SIGINT)  # what a terminal's Ctrl-C does
     _, err = process.communicate(timeout=60)
     assert process.returncode == 130, err
-    assert "interrupted" in err and "--resume" in err
+    assert "interrupted" in err and resume_hint(err) == ["resume", str(out_dir)]
     wait_group_gone(process.pid)
     kept = outcomes(out_dir)
     assert 2 <= len(kept) < 18
@@ -134,6 +135,7 @@ def test_episodes_failing_outside_the_policy_exit_3_and_say_how_to_retry(tmp_pat
                        "--output", str(out_dir), "--no-progress")
     out, err = process.communicate(timeout=300)
     assert process.returncode == 3, err
-    assert "--resume --retry-errors" in " ".join(err.split())
+    assert resume_hint(err) == ["resume", str(out_dir), "--retry-errors"]
     (record,) = rundir.read_records(out_dir / rundir.EPISODES_FILE)[0]
     assert record.outcome == "llm_error" and "replay miss" in record.reason
+    assert record.failure_kind == "provider"
