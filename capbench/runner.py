@@ -143,11 +143,13 @@ def run(
     if resume and limit is None and previous is not None:
         limit = previous.limit
     plan = plan_episodes(config)[:limit]
-    records = _check_directory(directory, config, resume=resume) if explicit else []
+    records, torn = _check_directory(directory, config, resume=resume) if explicit else ([],
+                                                                                        False)
     rerun = [r for r in records if _rerun(r, retry_errors)]
     done = {r.id for r in records} - {r.id for r in rerun}
     todo = [ep for ep in plan if ep.id not in done]
-    if previous is not None and previous.status == "complete" and not todo and not rerun:
+    if (previous is not None and previous.status == "complete" and not todo and not rerun
+            and not torn):
         return RunSummary(directory, previous, ExecutionStats(0.0, 0.0), untouched=True)
     gateway = gateway_plan(config, previous)
     if gateway is not None:
@@ -205,9 +207,10 @@ def gateway_plan(config: RunConfig, previous: Manifest | None = None) -> Gateway
 
 
 def _check_directory(directory: Path, config: RunConfig, *, resume: bool
-                     ) -> list[EpisodeRecord]:
-    """The records already in `directory` (read only): refuse to run over them without
-    `resume`, or to resume them with a config that differs from theirs."""
+                     ) -> tuple[list[EpisodeRecord], bool]:
+    """The records already in `directory` (read only) and whether a torn last line follows
+    them: refuse to run over them without `resume`, or to resume them with a config that
+    differs from theirs."""
     episodes = directory / EPISODES_FILE
     has_records = episodes.exists() and episodes.stat().st_size > 0
     if has_records and not resume:
@@ -217,7 +220,7 @@ def _check_directory(directory: Path, config: RunConfig, *, resume: bool
             "directory)"
         )
     if not has_records:
-        return []
+        return [], False
     written = rundir.read_config(directory)
     if written is None:
         raise RunError(f"{directory} has episodes but no {CONFIG_FILE}: cannot resume it")
@@ -227,7 +230,7 @@ def _check_directory(directory: Path, config: RunConfig, *, resume: bool
             f"cannot resume {directory} with a different config; fields that differ "
             "(run -> now):\n  " + "\n  ".join(diff)
         )
-    return rundir.read_records(episodes)[0]
+    return rundir.read_records(episodes)
 
 
 def _prepare(directory: Path, config: RunConfig, rerun: list[EpisodeRecord]

@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import os
+import shlex
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -80,3 +84,24 @@ def test_init_into_a_file_is_a_clean_error(tmp_path: Path) -> None:
     target.write_text("not a folder")
     result = runner.invoke(app, ["init", str(target)])
     assert result.exit_code == 1 and "is a file, not a folder" in result.output
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(1200)
+def test_the_next_line_runs_again_and_again(tmp_path: Path) -> None:
+    """`init`'s "next:" line (the README's quick start, with the starter demo) works on a
+    second try: each run gets its own directory and the report reads the newest."""
+    init = subprocess.run([sys.executable, "-m", "capbench", "init", "mine"], cwd=tmp_path,
+                          capture_output=True, text=True, timeout=120,
+                          env={**os.environ, "COLUMNS": "400"})
+    assert init.returncode == 0, init.stderr
+    (line,) = [text for text in init.stdout.splitlines() if text.startswith("next: ")]
+    commands = [shlex.split(part) for part in line.removeprefix("next: ").split("&&")]
+    assert [c[:2] for c in commands] == [["capbench", "run"], ["capbench", "report"]]
+    for attempt in range(2):
+        for command in commands:
+            done = subprocess.run([sys.executable, "-m", "capbench", *command[1:]],
+                                  cwd=tmp_path, capture_output=True, text=True, timeout=600)
+            assert done.returncode == 0, (attempt, command, done.stderr)
+        assert "multi_agent" in done.stdout  # the report of the newest run
+    assert len(list((tmp_path / "results" / "demo").iterdir())) == 2

@@ -92,19 +92,28 @@ def test_budget_stops_the_run_and_a_resume_completes_it_exactly(tmp_path: Path) 
         served = len(server.received)
         env = {k: v for k, v in os.environ.items() if not k.endswith("_API_KEY")}
         done = subprocess.run(["capbench", "run", str(path), "--max-cost", repr(cap),
-                               "--no-progress"], cwd=REPO, env=env, capture_output=True,
-                              text=True, timeout=600)
+                               "--no-progress", "--no-preflight-call"], cwd=REPO, env=env,
+                              capture_output=True, text=True, timeout=600)
         assert done.returncode == 4, done.stderr
-        assert "stopped at budget" in done.stderr and "--resume --max-cost" in done.stderr
+        assert "stopped at budget" in done.stderr
+        assert f"capbench resume {out} --max-cost" in " ".join(done.stderr.split())
         stopped = records_of(out)
-        assert [r.id for r in stopped] == plan[:k]  # the cut-off episode is not recorded
-        assert all(r.outcome == "success" for r in stopped)  # nothing counted as a failure
+        judged = [r for r in stopped if r.outcome == "success"]
+        assert [r.id for r in judged] == plan[:k]
+        # The cut-off episode (and one its worker had already started) is recorded as cut
+        # off, with the nothing it spent: out of n, not a failure.
+        cut = [r for r in stopped if r not in judged]
+        assert [r.id for r in cut] == plan[k:k + len(cut)] and 1 <= len(cut) <= 2
+        assert all(r.outcome == "llm_error" and r.failure_kind == "budget"
+                   and r.usage.calls == 0 for r in cut)
         assert len(server.received) - served == k  # the refused call never left the gateway
         manifest = rundir.read_manifest(out)
         assert manifest is not None and manifest.status == "stopped_at_budget"
-        assert manifest.llm_spent_usd == pytest.approx(sum(costs[:k])) and manifest.done == k
+        assert manifest.llm_spent_usd == pytest.approx(sum(costs[:k]))
+        assert manifest.done == len(stopped)
         assert manifest.llm_spent_usd <= cap
-        assert load_run(out).state_label == f"stopped at budget, {k}/{len(plan)} episodes"
+        assert load_run(out).state_label == (
+            f"stopped at budget, {len(stopped)}/{len(plan)} episodes")
 
         # Resuming with the same budget stops at once; with a larger one it completes.
         again = parse_config(config_for(server, out) | {
