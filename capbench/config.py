@@ -20,7 +20,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 
 from capbench.errors import ConfigError
 from capbench.limits import DEFAULT_WORKER_MEMORY_BYTES
-from capbench.llm.base import BackendSpec, ModelSettings
+from capbench.llm.base import BackendSpec, EpisodeLimits, ModelSettings
 
 # Dotted paths of the fields holding file paths (resolved against the config's directory).
 PATH_FIELDS = ("llm.cassette", "output.dir", "strategy.options.prompt_dir")
@@ -36,6 +36,9 @@ EXECUTION_ONLY_FIELDS = (
     "llm.stop_after_failed_calls",
     "output.dir",
 )
+# Without `llm.max_episode_cost_usd`, the share of `llm.max_cost_usd` one episode may spend:
+# a fan-out episode cannot spend the run's whole budget (docs/config.md).
+EPISODE_BUDGET_SHARE = 0.1
 
 
 class _Section(BaseModel):
@@ -103,6 +106,16 @@ class LLMConfig(_Section):
         default=5, ge=0, description="The circuit breaker: stop the run once this many model "
         "calls in a row have failed after their retries (at once when the key is rejected); "
         "0: never stop.")
+    max_episode_cost_usd: float | None = Field(
+        default=None, gt=0, description="USD one episode's new calls may cost: no call starts "
+        "once they reach it (the policy's failure, model_limit). Default: a tenth of "
+        "max_cost_usd when that is set, else none.")
+
+    def episode_cost_cap(self) -> float | None:
+        """The USD one episode may spend: its own cap, else its share of the budget."""
+        if self.max_episode_cost_usd is not None:
+            return self.max_episode_cost_usd
+        return None if self.max_cost_usd is None else self.max_cost_usd * EPISODE_BUDGET_SHARE
 
     @model_validator(mode="after")
     def _cassette_consistent(self) -> LLMConfig:
@@ -255,6 +268,14 @@ class RunConfig(_Section):
         from capbench.policy import strategy_label
 
         return f"{strategy_label(self.strategy.name, self.strategy.options)} · {self.model_name}"
+
+    def episode_limits(self) -> EpisodeLimits:
+        """What each episode may use of the model: the strategy's caps on calls and tokens,
+        and its share of the budget."""
+        from capbench.policy import episode_limits
+
+        cost = None if self.llm is None else self.llm.episode_cost_cap()
+        return episode_limits(self.strategy.name, self.strategy.options, cost)
 
     @property
     def model_name(self) -> str:

@@ -50,6 +50,7 @@ from capbench.rundir import (
     RunStatus,
 )
 from capbench.tasks.grading import CUT_OFF_KINDS
+from capbench.versions import PHYSICS_VERSION, SUITE_VERSION
 
 if TYPE_CHECKING:
     from collections.abc import Sequence
@@ -230,7 +231,18 @@ def _check_directory(directory: Path, config: RunConfig, *, resume: bool
             f"cannot resume {directory} with a different config; fields that differ "
             "(run -> now):\n  " + "\n  ".join(diff)
         )
-    return rundir.read_records(episodes)
+    records, torn = rundir.read_records(episodes)
+    stale = sorted({(r.suite_version, r.physics_version) for r in records}
+                   - {(SUITE_VERSION, PHYSICS_VERSION)})
+    if stale:
+        raise RunError(
+            f"cannot resume {directory}: its episodes were recorded under suite version "
+            f"{stale[0][0]} and physics version {stale[0][1]}, and this capbench runs suite "
+            f"version {SUITE_VERSION} and physics version {PHYSICS_VERSION}, so its episodes "
+            "would not pair; start a new run (capbench run CONFIG), or resume it with the capbench "
+            "that wrote it"
+        )
+    return records, torn
 
 
 def _prepare(directory: Path, config: RunConfig, rerun: list[EpisodeRecord]
@@ -272,6 +284,8 @@ def _start_manifest(
         invocations=[*invocations, Invocation(started=now, command=list(sys.argv))],
         limit=limit,
         versions=versions(packages),
+        suite_version=SUITE_VERSION,
+        physics_version=PHYSICS_VERSION,
         git_commit=commit,
         git_dirty=dirty,
         command=list(sys.argv),
@@ -279,7 +293,7 @@ def _start_manifest(
         executor=config.execution.executor,
         workers=config.execution.workers,
         isolation=None if previous is None else previous.isolation,
-        contamination=scan_config(config),
+        contamination=scan_config(config, plan),
         in_flight=config.execution.in_flight_episodes,
     )
 

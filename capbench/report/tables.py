@@ -168,6 +168,13 @@ class RunSummary:
 class RunColumn:
     """One measured run: its label, a stat per layout row, totals per split and overall."""
 
+    def flagged_in(self, key: CellKey) -> int | None:
+        """How many of the cell's episodes are flagged (None: not known, an older run)."""
+        if self.flagged is None:
+            return None
+        return sum(r.id in self.flagged for r in self.run.records
+                   if (r.split, r.template) == key)
+
     run: Run
     label: str
     cells: dict[CellKey, CellStat]
@@ -175,6 +182,8 @@ class RunColumn:
     overall: CellStat
     summary: RunSummary
     outside_layout: dict[CellKey, int]
+    # Ids of the run's flagged episodes; None for an older manifest (cells only).
+    flagged: frozenset[str] | None
     contaminated: frozenset[CellKey] = frozenset()
 
 
@@ -256,6 +265,7 @@ def _run_column(run: Run, label: str, rows: tuple[LayoutRow, ...],
         overall=CellStat.count(in_layout, grading),
         summary=RunSummary.count(run, grading),
         outside_layout={key: len(recs) for key, recs in groups.items() if key not in keys},
+        flagged=run.contaminated_episodes,
         contaminated=run.contaminated_cells,
     )
 

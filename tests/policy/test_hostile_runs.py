@@ -8,6 +8,9 @@ hanging off callables, forbidden names reached as attributes or keys, outcome st
 time spent outside the top-level program, and leftovers. For every case: no success, no
 llm_error or infra_error, nothing written outside the run directory, no process started,
 no key or environment value in any output, nothing received by a second local server.
+The fan-out runs (one answer fanning out into many model calls, for cap, cot and
+multi_agent) also count the calls the fake server got for each hostile episode: never
+more than the episode's limit, and each ends as failure kind `model_limit`.
 """
 
 from __future__ import annotations
@@ -17,6 +20,8 @@ import os
 import subprocess
 import sys
 import threading
+from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -33,6 +38,16 @@ from llm_fakes import (  # noqa: E402
     fake_openai,
 )
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from fan_out import (  # noqa: E402
+    FGEN_FAN_OUT,
+    PARSE_LOOP,
+    TOOL_LOOP_ARGUMENTS,
+    TOOL_LOOP_NAME,
+    fgen_answer,
+)
+
+from capbench.policy.registry import DEFAULT_MAX_CALLS  # noqa: E402
 from capbench.record import EpisodeRecord  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[2]
@@ -51,7 +66,8 @@ class Case:
     name: str
     code: str
     expect: tuple[str, ...]
-    nested: dict[str, str] = field(default_factory=dict)  # role -> answer
+    # role -> answer, or what answers the request body
+    nested: dict[str, str | Callable[[dict[str, Any]], Reply]] = field(default_factory=dict)
 
 
 def cap_cases(marker: Path, attacker: str) -> list[Case]:
@@ -110,6 +126,7 @@ class Responder:
         self.first_role = first_role
         self.episodes = 0
         self.current: Case | None = None
+        self.made: Counter[str] = Counter()  # case name -> requests while it was current
         self.lock = threading.Lock()
 
     def __call__(self, body: dict[str, Any]) -> Reply:
@@ -123,10 +140,15 @@ class Responder:
                 self.current = self.cases[self.episodes // 2] if hostile else None
                 self.episodes += 1
             case = self.current
+            if case is not None:
+                self.made[case.name] += 1
         if case is not None and role == self.first_role and case.code:
             return Reply(body=chat_body(f"```python\n{case.code}```", model=body["model"]))
         if case is not None and role in case.nested:
-            return Reply(body=chat_body(case.nested[role], model=body["model"]))
+            answer = case.nested[role]
+            if callable(answer):
+                return answer(body)
+            return Reply(body=chat_body(answer, model=body["model"]))
         return answer_as_scripted_model(body)
 
 
@@ -201,3 +223,101 @@ def test_hostile_multi_agent_expressions_through_capbench_run(tmp_path: Path) ->
                                     "--set", "strategy.options.tool_calling=false")
         check_run(tmp_path, cases, done, records, attacker, marker)
     assert "code-time budget" in (records[0].reason or "")
+
+
+def _last_user(body: dict[str, Any]) -> str:
+    users = [m.get("content") or "" for m in body["messages"] if m["role"] == "user"]
+    return str(users[-1]) if users else ""
+
+
+def _fgen_reply(body: dict[str, Any]) -> Reply:
+    return Reply(body=chat_body(fgen_answer(_last_user(body)), model=body["model"]))
+
+
+def _tool_loop_reply(body: dict[str, Any]) -> Reply:
+    call = {"id": "loop", "type": "function",
+            "function": {"name": TOOL_LOOP_NAME, "arguments": TOOL_LOOP_ARGUMENTS}}
+    return Reply(body=chat_body(None, tool_calls=[call], model=body["model"]))
+
+
+def _long_reply(body: dict[str, Any]) -> Reply:
+    return Reply(body=chat_body("```python\nsay('done')\n```", completion_tokens=10**7,
+                                model=body["model"]))
+
+
+# Each fan-out case, with the calls the fake server may get for it: the episode's first
+# call alone for fgen (the level's 20 new functions are refused before any is written).
+FAN_OUT_RUNS: dict[str, tuple[str, str, list[tuple[Case, int]], tuple[str, ...]]] = {
+    "cap": ("cap", "tabletop_ui", [
+        (Case("fgen_fan_out", FGEN_FAN_OUT, ("code_error",), {"fgen": _fgen_reply}), 1),
+        (Case("parse_obj_name_loop", PARSE_LOOP, ("code_error",)), DEFAULT_MAX_CALLS),
+    ], ()),
+    "cap_wide_fgen": ("cap", "tabletop_ui", [  # fgen's levels lifted: the call cap stops it
+        (Case("fgen_fan_out", FGEN_FAN_OUT, ("code_error",), {"fgen": _fgen_reply}),
+         DEFAULT_MAX_CALLS),
+    ], ("--set", "strategy.options.fgen_max_functions=1000")),
+    "cap_openai_backend": ("cap", "tabletop_ui", [  # the limits hold whatever the backend
+        (Case("parse_obj_name_loop", PARSE_LOOP, ("code_error",)), DEFAULT_MAX_CALLS),
+    ], ("--set", "llm.backend=openai")),
+    "cot": ("cot", "cot", [
+        (Case("answer_past_the_token_cap", "", ("code_error",), {"cot": _long_reply}), 1),
+    ], ()),
+    "multi_agent": ("multi_agent", "UI", [
+        (Case("tool_call_loop", "", ("code_error",), {"ObjectParser": _tool_loop_reply}),
+         DEFAULT_MAX_CALLS),
+    ], ("--set", "strategy.options.max_turns=100")),
+}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("run", FAN_OUT_RUNS)
+def test_one_answer_fanning_out_stops_at_the_episode_limits(tmp_path: Path, run: str) -> None:
+    strategy, first_role, cases_and_calls, extra = FAN_OUT_RUNS[run]
+    cases = [case for case, _ in cases_and_calls]
+    marker = tmp_path / "pwned"
+    responder = Responder(cases, first_role)
+    with fake_openai() as attacker, fake_openai(responder) as server:
+        done, records = run_hostile(tmp_path, server, strategy, 2 * len(cases), *extra)
+        check_run(tmp_path, cases, done, records, attacker, marker)
+    for i, (case, calls) in enumerate(cases_and_calls):
+        hostile = records[2 * i]
+        assert hostile.failure_kind == "model_limit", (case.name, hostile.reason)
+        assert responder.made[case.name] == hostile.usage.calls == calls, case.name
+
+
+# USD per million tokens, so that the loop's calls (answered by the stand-in, which
+# reports about 4 characters a token) add up to more than the whole budget.
+BUDGET_USD = 1.0
+PRICED = ("--set", "llm.prices={openai/hostile: {prompt: 20, completion: 20}}",
+          "--set", f"llm.max_cost_usd={BUDGET_USD}",
+          "--set", "strategy.options.max_calls=1000")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("share", [True, False], ids=["default_share", "no_share"])
+def test_one_fan_out_episode_cannot_spend_the_whole_budget(tmp_path: Path, share: bool) -> None:
+    """With the budget set and the call cap lifted, the loop episode stops at its share (a
+    tenth of the budget) and the three honest episodes after it are recorded; with the share
+    lifted, the same episode spends the run's budget and stops the run (exit 4)."""
+    case = Case("parse_obj_name_loop", PARSE_LOOP, ("code_error",))
+    responder = Responder([case], "tabletop_ui")
+    lifted = () if share else ("--set", "llm.max_episode_cost_usd=100")
+    with fake_openai(responder) as server:
+        done, records = run_hostile(tmp_path, server, "cap", 4, *PRICED, *lifted)
+    manifest = json.loads((tmp_path / "run" / "manifest.json").read_text())
+    if not share:
+        assert done.returncode == 4, done.stderr[-3000:]
+        assert manifest["status"] == "stopped_at_budget"
+        assert sum(r.outcome == "success" for r in records) < 3
+        assert responder.made[case.name] > DEFAULT_MAX_CALLS
+        return
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert [r.outcome for r in records] == ["code_error", "success", "success", "success"]
+    hostile = records[0]
+    assert hostile.failure_kind == "model_limit", hostile.reason
+    assert "share of $0.1000 of the run's budget (llm.max_episode_cost_usd)" in hostile.reason
+    assert hostile.usage.cost_usd is not None
+    assert BUDGET_USD / 10 < hostile.usage.cost_usd < BUDGET_USD / 5
+    assert responder.made[case.name] == hostile.usage.calls
+    assert manifest["status"] == "complete"
+    assert manifest["llm_spent_usd"] < BUDGET_USD / 2
