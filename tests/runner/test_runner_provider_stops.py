@@ -183,8 +183,8 @@ def test_a_budget_stop_records_what_each_cut_off_episode_spent(tmp_path: Path) -
         config = provider_config(
             tmp_path, fake.api_base, strategy="multi_agent",
             tasks={"cells": [PICK_PLACE], "episodes_per_cell": 6},
-            llm={"max_cost_usd": 1.2, "cassette": str(tmp_path / "cache.jsonl"),
-                 "cassette_mode": "cache"})
+            llm={"max_cost_usd": 1.2, "max_episode_cost_usd": 100.0,  # no episode's cap
+                 "cassette": str(tmp_path / "cache.jsonl"), "cassette_mode": "cache"})
         directory = tmp_path / "budget"
         done = capbench("run", str(config), "-o", str(directory), "--no-progress",
                         "--no-preflight-call")
