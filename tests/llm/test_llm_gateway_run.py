@@ -44,7 +44,9 @@ def config_for(server: FakeOpenAI, out: Path, **execution: Any) -> dict[str, Any
         "name": "gw",
         "strategy": {"name": "cot"},
         "llm": {"backend": "litellm", "model": MODEL, "api_base": server.api_base,
-                "max_tokens": 200, "prices": {MODEL: {"prompt": 1.0, "completion": 1.0}}},
+                "max_tokens": 200, "prices": {MODEL: {"prompt": 1.0, "completion": 1.0}},
+                # the run's budget is under test, not an episode's share of it
+                "max_episode_cost_usd": 1.0},
         "tasks": {"suite": "fig2", "episodes_per_cell": 1, "seed": 0},
         "execution": {"workers": 1, "episode_time_limit_s": 120, "memory_limit_mb": None,
                       **execution},
