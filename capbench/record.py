@@ -40,6 +40,9 @@ OUTCOMES: tuple[Outcome, ...] = (
 RETRYABLE_OUTCOMES: frozenset[str] = frozenset({"llm_error", "infra_error"})
 # The failure kind of an llm_error/infra_error that no run stop cut off.
 _STOP_KINDS: dict[str, FailureKind] = {"llm_error": "provider", "infra_error": "infra"}
+# No attempt of the policy, so out of a report's n: the retryable outcomes, and `unchecked`
+# (no checker judged it: neither a success nor a failure).
+NOT_ATTEMPTS: frozenset[str] = RETRYABLE_OUTCOMES | {"unchecked"}
 
 TraceKind = Literal["llm_call", "handoff", "code", "sandbox_error", "action", "say", "note"]
 

@@ -21,6 +21,7 @@ from rich.table import Table
 from capbench.commands import err_console
 from capbench.commands._options import limit_option, output_option
 from capbench.errors import RunError
+from capbench.textsafe import markup_safe
 
 if TYPE_CHECKING:
     from collections.abc import Sequence
@@ -201,7 +202,7 @@ def _execute(cfg: RunConfig, *, limit: int | None, resume: bool, retry_errors: b
     except runner.Interrupted as stop:
         err_console.print(
             "[yellow]interrupted:[/] finished episodes are kept, the ones cut off are "
-            f"recorded and run again; continue with `{resume_hint(stop.directory)}`",
+            f"recorded and run again; continue with `{markup_safe(resume_hint(stop.directory))}`",
             highlight=False, soft_wrap=True)
         raise typer.Exit(EXIT_INTERRUPTED) from None
     except KeyboardInterrupt:
@@ -210,16 +211,17 @@ def _execute(cfg: RunConfig, *, limit: int | None, resume: bool, retry_errors: b
         raise typer.Exit(EXIT_INTERRUPTED) from None
     manifest = summary.manifest
     if summary.untouched:
-        console.print(f"{summary.directory} is complete ({manifest.done}/{manifest.planned} "
-                      "episodes): nothing to run, nothing changed", highlight=False,
-                      soft_wrap=True)
+        console.print(f"{markup_safe(summary.directory)} is complete ({manifest.done}/"
+                      f"{manifest.planned} episodes): nothing to run, nothing changed",
+                      highlight=False, soft_wrap=True)
     else:
         _print_summary(summary)
     errored = sum(manifest.counts.get(o, 0) for o in RETRYABLE_OUTCOMES)
     if manifest.status == "stopped_by_breaker":
         err_console.print(
-            f"[red]stopped by the circuit breaker:[/] {manifest.error}\nFix the provider (or "
-            f"the key), then continue with `{resume_hint(summary.directory, retry_errors=True)}`"
+            f"[red]stopped by the circuit breaker:[/] {markup_safe(manifest.error)}\nFix the "
+            "provider (or the key), then continue with "
+            f"`{markup_safe(resume_hint(summary.directory, retry_errors=True))}`"
             " (it reruns the episodes that failed and the ones cut off)",
             highlight=False, soft_wrap=True, markup=True)
         raise typer.Exit(EXIT_BREAKER)
@@ -227,23 +229,23 @@ def _execute(cfg: RunConfig, *, limit: int | None, resume: bool, retry_errors: b
         cap = cfg.llm.max_cost_usd if cfg.llm is not None else None
         larger = None if cap is None else math.ceil(cap * 200) / 100  # twice, in cents
         err_console.print(
-            f"[yellow]stopped at budget:[/] {manifest.error}. The episodes cut off are "
-            f"recorded as such and run again; continue with a larger budget: "
-            f"`{resume_hint(summary.directory, max_cost=larger)}`", highlight=False,
-            soft_wrap=True)
+            f"[yellow]stopped at budget:[/] {markup_safe(manifest.error)}. The episodes cut "
+            f"off are recorded as such and run again; continue with a larger budget: "
+            f"`{markup_safe(resume_hint(summary.directory, max_cost=larger))}`",
+            highlight=False, soft_wrap=True)
         raise typer.Exit(EXIT_BUDGET)
     if errored:
         err_console.print(
             f"[yellow]{errored} episode(s) ended in llm_error or infra_error[/] (not the "
             f"policy's fault; see their `reason`): retry them with "
-            f"`{resume_hint(summary.directory, retry_errors=True)}`", highlight=False,
+            f"`{markup_safe(resume_hint(summary.directory, retry_errors=True))}`", highlight=False,
             soft_wrap=True)
         raise typer.Exit(EXIT_EPISODE_ERRORS)
 
 
 def _print_summary(summary: RunSummary) -> None:
     manifest = summary.manifest
-    console.print(f"{manifest.name}: {manifest.done}/{manifest.planned} episodes",
+    console.print(f"{markup_safe(manifest.name)}: {manifest.done}/{manifest.planned} episodes",
                   highlight=False)
     table = Table()
     table.add_column("outcome")
@@ -262,8 +264,8 @@ def _print_summary(summary: RunSummary) -> None:
                           + ", ".join(found.cells), highlight=False, soft_wrap=True)
     console.print(
         f"cost {cost} (new calls ${manifest.llm_spent_usd:.4f} over the run), {wall} -> "
-        f"{summary.directory}\ntables: capbench report {_shown(summary.directory)}",
-        highlight=False, soft_wrap=True,
+        f"{markup_safe(summary.directory)}\ntables: capbench report "
+        f"{markup_safe(_shown(summary.directory))}", highlight=False, soft_wrap=True,
     )
 
 
