@@ -81,7 +81,7 @@ def _start(kind: Kind, instruction: str, config_file: Path | None, strategy: str
                              model=model, api_base=api_base, cassette=cassette, output=output)
     check_runnable(config)
     if config.llm is not None:  # as `capbench run` does: no key, no start (exit 2)
-        preflight(config.llm.backend, config.models, config.llm.api_base)
+        preflight(config.llm.backend_spec(), config.models, config.llm.api_base)
     if episode is not None:
         start = it.suite_scene(config, episode)
     elif scene is not None:
