@@ -148,7 +148,8 @@ def _show(run_dir: Path, episode_id: str | None, images_dir: Path | None,
 
 @app.command("report")
 def report(
-    runs: Annotated[list[Path], typer.Argument(help="Run directories of `capbench run`.")],
+    runs: Annotated[list[Path], typer.Argument(
+        help="Run directories of `capbench run`, or a run's name (results/demo): its newest run.")],
     paper: Annotated[PaperChoice | None, typer.Option(
         help="Layout and published columns; default: fig2 when the runs fit in it, "
         "else table6.")] = None,
@@ -172,7 +173,8 @@ def report(
 
 @app.command("show")
 def show(
-    run: Annotated[Path, typer.Argument(help="A run directory.")],
+    run: Annotated[Path, typer.Argument(
+        help="A run directory, or a run's name (results/demo): its newest run.")],
     episode_id: Annotated[str | None, typer.Argument(
         help="'<split>/<template>/<index>'; without it, the run's ids and outcomes.")] = None,
     output: Annotated[Path | None, output_option(

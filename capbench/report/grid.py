@@ -321,8 +321,8 @@ def footnotes(report: Report, cells_note: str = CELLS_NOTE) -> tuple[str, ...]:
         errors = c.summary.outcomes["llm_error"] + c.summary.outcomes["infra_error"]
         if errors:
             notes.append(f"{c.label}: {errors} of {len(run.records)} episodes ended in llm_error "
-                         "or infra_error and are excluded; re-run them with `capbench run "
-                         "CONFIG --resume --retry-errors`.")
+                         f"or infra_error and are excluded; re-run them with `capbench resume "
+                         f"{run.path} --retry-errors`.")
         unchecked = c.summary.outcomes["unchecked"]
         if unchecked:
             notes.append(f"{c.label}: {unchecked} episodes are unchecked (instructions of "

@@ -121,8 +121,8 @@ def test_csv_markdown_and_table_match_json(two_runs: tuple[Path, Path]) -> None:
                                      if c["split"] == total["split"])
     assert "in progress, 90/120 episodes" in markdown and "in progress, 90/120" in text
     assert "torn and skipped" in markdown
-    retry = "are excluded; re-run them with `capbench run CONFIG --resume --retry-errors`"
-    assert retry in markdown
+    assert any(f"are excluded; re-run them with `capbench resume {run} --retry-errors`"
+               in markdown for run in runs)  # the exact command, for that run
 
 
 def test_table6_layout_and_cells_outside_it(make_run: RunFactory) -> None:
