@@ -12,6 +12,8 @@ from decimal import ROUND_HALF_UP, Decimal
 from typing import Literal
 
 from capbench.record import OUTCOMES
+from capbench.report.floor import ALPHA, FloorStat
+from capbench.report.load import Run
 from capbench.report.paper import (
     PAPER_CITATIONS,
     PAPER_EPISODES_PER_CELL,
@@ -25,6 +27,8 @@ from capbench.tasks.tolerances import DISTURBED_XY
 
 # Marks a run's cell whose prompts showed the cell's unseen words (see the footnote).
 CONTAMINATED = "†"
+# Marks a run's cell that is not significantly above its chance floor (see the footnote).
+AT_FLOOR = "‡"
 
 RowKind = Literal["split", "row", "total", "overall"]
 
@@ -58,6 +62,32 @@ def marked(cell: str, contaminated: bool) -> str:
         return cell
     head, paren, rest = cell.partition(")")
     return f"{head}){CONTAMINATED}{rest}" if paren else f"{cell}{CONTAMINATED}"
+
+
+def at_floor(stat: FloorStat | None) -> bool:
+    """Whether a cell gets the floor mark: it has a floor and is not significantly above it."""
+    return stat is not None and stat.above is False
+
+
+def floor_marked(cell: str, stat: FloorStat | None) -> str:
+    """A run's cell text with the floor mark after its count (and any other mark)."""
+    if not at_floor(stat):
+        return cell
+    head, paren, rest = cell.partition(")")
+    if paren:
+        marks = rest[:len(rest) - len(rest.lstrip(CONTAMINATED))]
+        return f"{head}){marks}{AT_FLOOR}{rest[len(marks):]}"
+    return f"{cell}{AT_FLOOR}"
+
+
+def floor_text(stat: FloorStat) -> str:
+    """`shallow 40.0% (6/15), p=0.274`: the stronger baseline on the same episodes and the
+    one-sided p of the run against it; `on k/n` when some attempts have no floor."""
+    if stat.rate is None:
+        return "—"
+    text = (f"{stat.baseline} {pct(stat.rate)} ({stat.floor_successes}/{stat.pairs}), "
+            f"p={stat.p_value:.3f}")
+    return f"{text}, on {stat.pairs}/{stat.attempts}" if stat.missing else text
 
 
 def pct(rate: float | None) -> str:
@@ -132,6 +162,8 @@ class GridStyle:
     paper_header: Callable[[int, PaperColumn], str] = lambda _, p: f"{p.label} (published)"
     published: bool = True
     comparisons: bool = True
+    floor: Callable[[FloorStat], str] = floor_text
+    floor_header: Callable[[int, RunColumn], str] = lambda i, _: f"({i}) floor"
 
 
 def template_order(report: Report) -> list[str]:
@@ -148,16 +180,45 @@ def versions_text(versions: dict[str, str]) -> str:
     return ", ".join(shown) if shown else "versions: not recorded in the manifest"
 
 
+def run_versions(run: Run) -> list[tuple[int, int]]:
+    """The (suite version, physics version) pairs of a run's records, oldest first."""
+    return sorted({(r.suite_version, r.physics_version) for r in run.records})
+
+
+def suite_physics_text(run: Run) -> str:
+    """`suite v2, physics v2` (both listed when a run's records mix versions)."""
+    found = run_versions(run)
+    suites = "+".join(f"v{s}" for s in sorted({s for s, _ in found}))
+    physics = "+".join(f"v{p}" for p in sorted({p for _, p in found}))
+    return f"suite {suites}, physics {physics}"
+
+
+def _floored(report: Report) -> list[tuple[int, RunColumn]]:
+    return [(i, c) for i, c in enumerate(report.runs, 1) if c.floor is not None]
+
+
+def _cell_floor(column: RunColumn, key: tuple[str, str]) -> FloorStat | None:
+    return None if column.floor is None else column.floor.cells[key]
+
+
+def _total_floor(column: RunColumn, split: str) -> FloorStat | None:
+    return None if column.floor is None else column.floor.split_totals[split]
+
+
 def main_grid(report: Report, style: GridStyle | None = None) -> Grid:
-    """Rows grouped by split in the paper's order, a total per split, then all splits."""
+    """Rows grouped by split in the paper's order, a total per split, then all splits; the
+    floor columns follow the runs' columns."""
     style = style or GridStyle()
     number = {c.label: i for i, c in enumerate(report.runs, 1)}
     papers = report.paper_columns if style.published else ()
     pairs = report.comparisons if style.comparisons else ()
+    floored = _floored(report)
+    floors = [c.floor for _, c in floored if c.floor is not None]
     templates = template_order(report)
     headers = (
         "Template",
         *(style.run_header(i, c) for i, c in enumerate(report.runs, 1)),
+        *(style.floor_header(i, c) for i, c in floored),
         *(style.paper_header(i, p) for i, p in enumerate(papers, 1)),
         *(f"Δ ({number[c.other]}) − ({number[c.base]})" for c in pairs),
     )
@@ -168,21 +229,26 @@ def main_grid(report: Report, style: GridStyle | None = None) -> Grid:
         for row in report.rows_of(split):
             rows.append(GridRow("row", (
                 style.row_label(templates.index(row.template) + 1, row),
-                *(marked(style.cell(c.cells[row.key]), row.key in c.contaminated)
-                  for c in report.runs),
+                *(floor_marked(marked(style.cell(c.cells[row.key]), row.key in c.contaminated),
+                               _cell_floor(c, row.key)) for c in report.runs),
+                *(style.floor(f.cells[row.key]) for f in floors),
                 *(published_text(p.values[row.key]) for p in papers),
                 *(style.pair(c.cells[row.key]) for c in pairs),
             ), cell=f"{row.split}/{row.template}"))
         paper_means = [report.paper_split_mean(p, split) for p in papers]
         rows.append(GridRow("total", (
             "Total",
-            *(style.cell(c.split_totals[split]) for c in report.runs),
+            *(floor_marked(style.cell(c.split_totals[split]), _total_floor(c, split))
+              for c in report.runs),
+            *(style.floor(f.split_totals[split]) for f in floors),
             *(mean_text(mean, count, len(report.rows_of(split))) for mean, count in paper_means),
             *(style.pair(c.split_totals[split]) for c in pairs),
         )))
     rows.append(GridRow("overall", (
         "All splits",
-        *(style.cell(c.overall) for c in report.runs),
+        *(floor_marked(style.cell(c.overall), None if c.floor is None else c.floor.overall)
+          for c in report.runs),
+        *(style.floor(f.overall) for f in floors),
         *("" for _ in papers),
         *(style.pair(c.overall) for c in pairs),
     )))
@@ -204,7 +270,7 @@ def summary_grid(report: Report) -> Grid:
             cost_text(c.summary),
             duration_text(c.summary.wall_s),
             duration_text(c.summary.episode_s),
-            versions_text(c.run.versions),
+            f"{suite_physics_text(c.run)}; {versions_text(c.run.versions)}",
         ))
         for c in report.runs
     )
@@ -258,11 +324,47 @@ def published_note(report: Report) -> str:
             "per cell); their totals are row means")
 
 
-def footnotes(report: Report, cells_note: str = CELLS_NOTE) -> tuple[str, ...]:
+def floor_notes(report: Report, legend: str | None = None) -> list[str]:
+    """How to read the floor columns and the mark (`legend` replaces the default text), and
+    each run's attempts without a floor."""
+    if not report.floor_baselines:
+        return []
+    names = " and ".join(report.floor_baselines)
+    notes = [legend or f"{AT_FLOOR} not significantly above the chance floor. Floor (i): the "
+             f"stronger of the no-model baselines {names} on run i's own episodes (same id, episode "
+             "seed, suite and physics version), its successes, and the one-sided exact "
+             "McNemar p-value of the run against it; a cell with p ≥ "
+             f"{ALPHA:g} gets {AT_FLOOR}."]
+    for c in report.runs:
+        if c.floor is not None and c.floor.missing:
+            notes.append(f"{c.label}: {c.floor.missing} of {c.overall.n} attempts have no "
+                         f"floor, so their cells' floor and {AT_FLOOR} leave them out: "
+                         f"{c.floor.gap}.")
+    return notes
+
+
+def version_notes(report: Report) -> list[str]:
+    """Runs of different suite or physics versions side by side, and pairs refused."""
+    notes = []
+    if len({v for c in report.runs for v in run_versions(c.run)}) > 1:
+        shown = "; ".join(f"{c.label}: {suite_physics_text(c.run)}" for c in report.runs)
+        notes.append(f"Runs of different suite or physics versions are side by side ({shown}): "
+                     "their numbers come from other scenes or other physics and do not "
+                     "compare; only episodes of the same versions are paired.")
+    for comparison in report.comparisons:
+        if comparison.overall.refused:
+            notes.append(f"{comparison.other} vs {comparison.base}: "
+                         f"{comparison.overall.refused} episodes share an id but not the "
+                         "episode seed, suite or physics version, so they are not paired.")
+    return notes
+
+
+def footnotes(report: Report, cells_note: str = CELLS_NOTE,
+              floor_legend: str | None = None) -> tuple[str, ...]:
     """What a reader needs to read the tables right, including every caveat about a run.
 
-    `cells_note`, the first, says how to read a cell; a renderer with another cell format
-    passes its own."""
+    `cells_note`, the first, says how to read a cell, and `floor_legend` the floor; a
+    renderer with other cell formats passes its own."""
     paper = report.paper.name
     notes = [
         cells_note,
@@ -278,7 +380,11 @@ def footnotes(report: Report, cells_note: str = CELLS_NOTE) -> tuple[str, ...]:
                      "two-sided McNemar p-value.")
     if report.unpaired:
         notes.append(f"No paired test for {', '.join(report.unpaired)}: it shares no attempted "
-                     f"episode with {report.runs[0].label} (different suite, seed or cells?).")
+                     f"episode with {report.runs[0].label} (an episode pairs only with the "
+                     "same id, episode seed, suite and physics version: different suite "
+                     "seed, versions or cells?).")
+    notes += version_notes(report)
+    notes += floor_notes(report, floor_legend)
     for c in report.runs:
         run = c.run
         if not run.complete:

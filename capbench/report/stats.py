@@ -55,3 +55,17 @@ def mcnemar_exact(only_first: int, only_second: int) -> float:
     smaller = min(only_first, only_second)
     tail = sum(math.comb(total, i) for i in range(smaller + 1))
     return min(1.0, 2 * tail / 2**total)
+
+
+def mcnemar_one_sided(wins: int, losses: int) -> float:
+    """One-sided exact McNemar p-value that the first run beats the second.
+
+    `wins` are discordant pairs where only the first succeeded, `losses` where only the
+    second did. Under the null each discordant pair is a fair coin, so the p-value is the
+    chance of at least `wins` heads in `wins + losses` tosses; 1 when nothing is discordant
+    (a run equal to its floor is not above it).
+    """
+    if wins < 0 or losses < 0:
+        raise ValueError(f"discordant counts must be >= 0, got {wins}, {losses}")
+    total = wins + losses
+    return sum(math.comb(total, i) for i in range(wins, total + 1)) / 2**total

@@ -18,6 +18,14 @@ from dataclasses import dataclass
 from typing import Literal
 
 from capbench.record import OUTCOMES, RETRYABLE_OUTCOMES, EpisodeRecord, Outcome
+from capbench.report.floor import (
+    FLOOR_BASELINES,
+    FloorBook,
+    FloorStat,
+    RunFloor,
+    floor_key,
+    gap_reason,
+)
 from capbench.report.load import Run
 from capbench.report.paper import (
     PAPERS,
@@ -78,7 +86,11 @@ class CellStat:
 
 @dataclass(frozen=True)
 class PairStat:
-    """Two runs on the same episodes: `only_base`/`only_other` are the discordant pairs."""
+    """Two runs on the same episodes: `only_base`/`only_other` are the discordant pairs.
+
+    An episode pairs only when both records have the same id, episode seed, suite version
+    and physics version; `refused` counts ids both attempted that differ in one of those
+    (other scenes or other physics: not the same episode)."""
 
     pairs: int
     base_successes: int
@@ -86,6 +98,7 @@ class PairStat:
     only_base: int
     only_other: int
     p_value: float | None  # None when no episode is shared: there is nothing to test
+    refused: int = 0
 
     @property
     def diff(self) -> float | None:
@@ -95,9 +108,10 @@ class PairStat:
     @classmethod
     def count(cls, base: list[EpisodeRecord], other: dict[str, EpisodeRecord],
               grading: Grading = "strict") -> PairStat:
-        pairs = [(b, other[b.id]) for b in base if b.id in other
-                 and b.outcome not in RETRYABLE_OUTCOMES
-                 and other[b.id].outcome not in RETRYABLE_OUTCOMES]
+        shared = [(b, other[b.id]) for b in base if b.id in other
+                  and b.outcome not in RETRYABLE_OUTCOMES
+                  and other[b.id].outcome not in RETRYABLE_OUTCOMES]
+        pairs = [(b, o) for b, o in shared if floor_key(b) == floor_key(o)]
         base_ok = [succeeded(b, grading) for b, _ in pairs]
         other_ok = [succeeded(o, grading) for _, o in pairs]
         only_base = sum(b and not o for b, o in zip(base_ok, other_ok, strict=True))
@@ -109,6 +123,7 @@ class PairStat:
             only_base=only_base,
             only_other=only_other,
             p_value=mcnemar_exact(only_base, only_other) if pairs else None,
+            refused=len(shared) - len(pairs),
         )
 
 
@@ -174,6 +189,7 @@ class RunColumn:
     summary: RunSummary
     outside_layout: dict[CellKey, int]
     contaminated: frozenset[CellKey] = frozenset()
+    floor: RunFloor | None = None  # None: the report was built without floors
 
 
 @dataclass(frozen=True)
@@ -198,6 +214,7 @@ class Report:
     comparisons: tuple[Comparison, ...]
     unpaired: tuple[str, ...] = ()  # runs sharing no attempted episode with the first
     grading: Grading = "strict"
+    floor_baselines: tuple[str, ...] = ()  # () when built without floors
 
     @property
     def paper_columns(self) -> tuple[PaperColumn, ...]:
@@ -238,11 +255,30 @@ def _labels(runs: list[Run]) -> list[str]:
             for label, run in zip(base, runs, strict=True)]
 
 
+def _run_floor(run: Run, rows: tuple[LayoutRow, ...], in_layout: list[EpisodeRecord],
+               book: FloorBook, grading: Grading) -> RunFloor:
+    groups = _group(tuple(in_layout))
+    lenient = grading == "lenient"
+    missing = [r for r in book.missing(run) if (r.split, r.template) in groups]
+    return RunFloor(
+        cells={row.key: FloorStat.count(groups.get(row.key, []), book, lenient) for row in rows},
+        split_totals={
+            split: FloorStat.count([r for r in in_layout if r.split == split], book, lenient)
+            for split in dict.fromkeys(row.split for row in rows)
+        },
+        overall=FloorStat.count(in_layout, book, lenient),
+        missing=len(missing),
+        gap=gap_reason(run, missing) if missing else None,
+    )
+
+
 def _run_column(run: Run, label: str, rows: tuple[LayoutRow, ...],
-                grading: Grading) -> RunColumn:
+                grading: Grading, floor_baselines: tuple[str, ...]) -> RunColumn:
     groups = _group(run.records)
     keys = {row.key for row in rows}
     in_layout = [r for r in run.records if (r.split, r.template) in keys]
+    floor = None if not floor_baselines else _run_floor(
+        run, rows, in_layout, FloorBook.for_run(run, floor_baselines), grading)
     return RunColumn(
         run=run,
         label=label,
@@ -255,6 +291,7 @@ def _run_column(run: Run, label: str, rows: tuple[LayoutRow, ...],
         summary=RunSummary.count(run, grading),
         outside_layout={key: len(recs) for key, recs in groups.items() if key not in keys},
         contaminated=run.contaminated_cells,
+        floor=floor,
     )
 
 
@@ -278,10 +315,13 @@ def _comparison(base: RunColumn, other: RunColumn, rows: tuple[LayoutRow, ...],
 
 
 def build_report(runs: list[Run], paper: PaperName | None = None,
-                 grading: Grading = "strict") -> Report:
+                 grading: Grading = "strict",
+                 floor_baselines: tuple[str, ...] = FLOOR_BASELINES) -> Report:
     """Count every cell of every run in the layout of `paper` (chosen from the runs if None).
 
-    Each run after the first is compared with the first on the episodes they share.
+    Each run after the first is compared with the first on the episodes they share. Each
+    cell gets its floor from the baselines' floors known for the run (shipped, or cached
+    in the run directory; `capbench report` computes missing ones first); `()` for none.
     """
     if paper is not None and paper not in PAPERS:
         raise ValueError(f"unknown paper {paper!r}; expected one of {', '.join(PAPERS)}")
@@ -289,10 +329,10 @@ def build_report(runs: list[Run], paper: PaperName | None = None,
         raise ValueError(f"unknown grading {grading!r}; expected one of {', '.join(GRADINGS)}")
     layout = load_paper(paper or choose_paper(runs))
     rows = layout.rows
-    columns = tuple(_run_column(run, label, rows, grading)
+    columns = tuple(_run_column(run, label, rows, grading, tuple(floor_baselines))
                     for run, label in zip(runs, _labels(runs), strict=True))
     compared = [_comparison(columns[0], other, rows, grading) for other in columns[1:]]
     return Report(paper=layout, rows=rows, splits=layout.splits, runs=columns,
                   comparisons=tuple(c for c in compared if c.overall.pairs),
                   unpaired=tuple(c.other for c in compared if not c.overall.pairs),
-                  grading=grading)
+                  grading=grading, floor_baselines=tuple(floor_baselines))

@@ -17,7 +17,9 @@ from dataclasses import dataclass, replace
 from rich.console import Group
 from rich.text import Text
 
+from capbench.report.floor import ALPHA, FloorStat
 from capbench.report.grid import (
+    AT_FLOOR,
     Grid,
     GridStyle,
     cost_text,
@@ -44,6 +46,18 @@ def compact_cell(stat: CellStat) -> str:
         text = (f"{pct(stat.rate)} {stat.successes}/{stat.n} "
                 f"{100 * stat.ci_low:.0f}–{100 * stat.ci_high:.0f}")
     return f"{text} +{stat.excluded}x" if stat.excluded else text
+
+
+def compact_floor(stat: FloorStat) -> str:
+    """`60% p=0.50`: the floor's rate in whole percent and the run's one-sided p."""
+    if stat.rate is None or stat.p_value is None:
+        return "—"
+    return f"{100 * stat.rate:.0f}% p={stat.p_value:.2f}" + ("*" if stat.missing else "")
+
+
+def bare_floor(stat: FloorStat) -> str:
+    """`60%`."""
+    return "—" if stat.rate is None else f"{100 * stat.rate:.0f}%" + ("*" if stat.missing else "")
 
 
 def bare_cell(stat: CellStat) -> str:
@@ -73,7 +87,12 @@ _KEYED = GridStyle(
     run_header=lambda i, _: f"({i})",
     paper_header=lambda i, _: f"P{i}",
     pair=compact_pair,
+    floor=compact_floor,
 )
+# The terminal's short form of the floor footnote (every other format gives the whole of it).
+_FLOOR_NOTE = ("{mark} not above the floor: p ≥ {alpha:g}, one-sided exact McNemar against "
+               "floor (i), the stronger of the no-model baselines {names} on the same "
+               "episodes{star}.")
 
 
 @dataclass(frozen=True)
@@ -95,6 +114,8 @@ FITS = (
     Fit(replace(_KEYED, cell=bare_cell, published=False), keyed=True, cells_note=_BARE_NOTE),
     Fit(replace(_KEYED, cell=bare_cell, published=False, comparisons=False), keyed=True,
         cells_note=_BARE_NOTE),
+    Fit(replace(_KEYED, cell=bare_cell, published=False, comparisons=False, floor=bare_floor),
+        keyed=True, cells_note=_BARE_NOTE),
 )
 
 
@@ -228,6 +249,10 @@ def render_terminal(report: Report, width: int) -> Group:
     lines += _left_out(report, fit, width)
     lines += _runs(report, width)
     shown = report if fit.style.comparisons else replace(report, comparisons=())
-    for i, note in enumerate(footnotes(shown, fit.cells_note), 1):
+    star = "; * on only some of the cell's attempts" if any(
+        c.floor is not None and c.floor.missing for c in report.runs) else ""
+    floor_note = _FLOOR_NOTE.format(mark=AT_FLOOR, alpha=ALPHA, star=star,
+                                    names=" and ".join(report.floor_baselines))
+    for i, note in enumerate(footnotes(shown, fit.cells_note, floor_note), 1):
         lines += _wrapped(note, width, f"{i}. ", "   ", "dim")
     return Group(*lines)

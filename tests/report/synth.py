@@ -144,3 +144,19 @@ def direct_counts(run_dir: Path) -> dict[str, dict]:
             "tokens": sum(d["usage"]["prompt_tokens"] + d["usage"]["completion_tokens"]
                           for d in by_id.values()),
             "cost": sum(d["usage"]["cost_usd"] or 0.0 for d in by_id.values())}
+
+
+def write_floor_cache(run_dir: Path, baseline: str, successes: dict[str, bool]) -> Path:
+    """A run's floor cache for `baseline`, as `capbench report` writes it: one record per
+    episode id of the run (its seed and versions), succeeding where `successes` says."""
+    runs = {r.id: r for r in (EpisodeRecord.model_validate_json(line) for line in
+                              (run_dir / "episodes.jsonl").read_text().splitlines() if line)}
+    records = []
+    for episode_id, ok in successes.items():
+        record = runs[episode_id]
+        records.append(record.model_copy(update={
+            "strategy": baseline, "model": "oracle", "outcome": "success" if ok else "failure",
+            "success": ok, "lenient": ok, "failure_kind": None if ok else "wrong_place",
+            "error_type": None, "code": None, "trace": [], "usage": Usage()}))
+    return write_run(run_dir / "floor" / baseline, records, name=f"floor_{baseline}",
+                     strategy=baseline, model="oracle")
