@@ -35,9 +35,9 @@ from capbench.llm.gateway import GatewayPlan
 from capbench.policy.code_process import probe_layers
 from capbench.progress import Bar, progress_bar
 from capbench.provenance import git_state, versions
-from capbench.versions import PHYSICS_VERSION, SUITE_VERSION
 from capbench.record import OUTCOMES, RETRYABLE_OUTCOMES, EpisodeRecord, Outcome
 from capbench.rundir import CONFIG_FILE, EPISODES_FILE, MANIFEST_FILE, Manifest, RunStatus
+from capbench.versions import PHYSICS_VERSION, SUITE_VERSION
 
 if TYPE_CHECKING:
     from capbench.tasks import Episode
@@ -53,12 +53,16 @@ class RunSummary:
 
 
 @contextmanager
-def recording(config: RunConfig) -> Iterator[Callable[[EpisodeRecord], None]]:
-    """A new run directory at `config.output_dir` that appends each record it is given,
-    for episodes nobody planned ahead (`capbench try` / `chat`); same files as `run`."""
+def recording(config: RunConfig, *, resume: bool = False
+              ) -> Iterator[Callable[[EpisodeRecord], None]]:
+    """A run directory at `config.output_dir` that appends each record it is given, for
+    episodes nobody planned ahead (`capbench try` / `chat`, a report's missing floors);
+    same files as `run`. `resume` adds to the directory's run (same config and versions;
+    its llm/infra errors are dropped, to be run again) instead of refusing it."""
     directory = config.output_dir
-    records = _prepare(directory, config, resume=False, retry_errors=False)
-    manifest = _start_manifest(config, [], set(), None, None)
+    records = _prepare(directory, config, resume=resume, retry_errors=resume)
+    previous = rundir.read_manifest(directory) if resume else None
+    manifest = _start_manifest(config, [], {r.id for r in records}, None, previous)
     recorder = _Recorder(directory, config, [], records, manifest, executor=None)
     recorder.isolation(probe_layers())  # this process runs the episodes: its own zygote
     with _marking_failures(recorder):

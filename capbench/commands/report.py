@@ -20,8 +20,10 @@ from capbench.errors import CapbenchError
 
 if TYPE_CHECKING:
     from capbench.record import EpisodeRecord
+    from capbench.report import Run
 
 console = Console()
+err_console = Console(stderr=True)
 app = typer.Typer()
 ORDER = 20
 # The gallery shows a picture (two views) 32rem wide, about 256 px per view: 320 px per
@@ -56,13 +58,57 @@ def _write(text: str, output: Path | None) -> None:
     console.print(f"wrote {output}", highlight=False)
 
 
+def _fill_floors(runs: list[Run], baselines: tuple[str, ...]) -> None:
+    """Compute the floors each run lacks (its attempts of this capbench's versions that
+    neither the shipped floors nor its cache hold) into `RUN/floor/<baseline>/`, saying so
+    on stderr. Attempts that cannot get one keep none; the report's footnote says why."""
+    import shutil
+    import time
+
+    from capbench import rundir
+    from capbench.baselines import baseline_config, run_here
+    from capbench.errors import RunError
+    from capbench.report.floor import FloorBook, cache_dir, computable, episode_source
+    from capbench.tasks import Cell, build_episode
+
+    for run in runs:
+        source = episode_source(run)
+        config_tasks = (rundir.read_config(run.path) or {}).get("tasks")
+        if isinstance(source, str) or not isinstance(config_tasks, dict):
+            continue
+        _, seed = source
+        for baseline in baselines:
+            todo = [r for r in FloorBook.for_run(run, (baseline,)).missing(run) if computable(r)]
+            if not todo:
+                continue
+            directory = cache_dir(run.path, baseline)
+            err_console.print(f"computing the {baseline} floor of {len(todo)} episodes of "
+                              f"{run.path} into {directory} (--no-floor skips this)",
+                              highlight=False)
+            episodes = [build_episode(r.suite, seed, Cell(r.split, r.template), r.index)
+                        for r in todo]
+            config = baseline_config(baseline, config_tasks, directory)
+            start = time.perf_counter()
+            try:
+                run_here(config, episodes)
+            except RunError as exc:  # a cache of another config or capbench: made anew
+                err_console.print(f"{directory} is stale ({str(exc).splitlines()[0]}); "
+                                  "computing it anew", highlight=False)
+                shutil.rmtree(directory)
+                run_here(config, episodes)
+            err_console.print(f"  done in {time.perf_counter() - start:.1f} s", highlight=False)
+
+
 def _report(runs: list[Path], paper: PaperChoice | None, fmt: Format, output: Path | None,
             plot: Path | None, images: bool, gallery_max: int, image_size: int,
-            grading: GradingChoice) -> None:
+            grading: GradingChoice, floor: bool = True) -> None:
     from capbench import report as rep
+    from capbench.report.floor import FLOOR_BASELINES
 
-    report = rep.build_report([rep.load_run(path) for path in runs],
-                              paper.value if paper else None, grading.value)
+    loaded = [rep.load_run(path) for path in runs]
+    if floor:
+        _fill_floors(loaded, FLOOR_BASELINES)
+    report = rep.build_report(loaded, paper.value if paper else None, grading.value)
     if fmt is Format.table and output is None:
         console.print(rep.to_rich(report, console.width))
     elif fmt is Format.table:
@@ -153,9 +199,14 @@ def report(
         min=0, help="HTML: at most this many episodes in the gallery.")] = 60,
     image_size: Annotated[int, image_size_option(
         "HTML: side of each view, pixels.")] = HTML_IMAGE_SIZE,
+    floor: Annotated[bool, typer.Option(
+        help="Compute the chance floor of episodes the shipped floors and the run's cache "
+        "(RUN/floor/) lack, by running the no-model baselines on them here; --no-floor "
+        "shows only the floors already known.")] = True,
 ) -> None:
-    """Success per template, beside the paper's numbers, with 95 % intervals."""
-    _report(runs, paper, fmt, output, plot, images, gallery_max, image_size, grading)
+    """Success per template, beside the paper's numbers and the chance floor, with 95 %
+    intervals."""
+    _report(runs, paper, fmt, output, plot, images, gallery_max, image_size, grading, floor)
 
 
 @app.command("show")

@@ -330,11 +330,11 @@ def floor_notes(report: Report, legend: str | None = None) -> list[str]:
     if not report.floor_baselines:
         return []
     names = " and ".join(report.floor_baselines)
-    notes = [legend or f"{AT_FLOOR} not significantly above the chance floor. Floor (i): the "
-             f"stronger of the no-model baselines {names} on run i's own episodes (same id, episode "
-             "seed, suite and physics version), its successes, and the one-sided exact "
-             "McNemar p-value of the run against it; a cell with p ≥ "
-             f"{ALPHA:g} gets {AT_FLOOR}."]
+    notes = [legend or (
+        f"{AT_FLOOR} not significantly above the chance floor. Floor (i): the stronger of the "
+        f"no-model baselines {names} on run i's own episodes (same id, episode seed, suite and "
+        "physics version), its successes, and the one-sided exact McNemar p-value of the run "
+        f"against it; a cell with p ≥ {ALPHA:g} gets {AT_FLOOR}.")]
     for c in report.runs:
         if c.floor is not None and c.floor.missing:
             notes.append(f"{c.label}: {c.floor.missing} of {c.overall.n} attempts have no "

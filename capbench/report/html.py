@@ -54,7 +54,8 @@ def _png_img(data: bytes, alt: str) -> str:
     return f'<img alt="{_e(alt)}" src="data:image/png;base64,{base64.b64encode(data).decode()}">'
 
 
-def _table(grid: Grid, filter_columns: range | None = None) -> str:
+def _table(grid: Grid, filter_columns: range | None = None,
+           floor_columns: range = range(0)) -> str:
     head = "".join(f"<th>{_e(h)}</th>" for h in grid.headers)
     body: list[str] = []
     for row in grid.rows:
@@ -68,6 +69,8 @@ def _table(grid: Grid, filter_columns: range | None = None) -> str:
                 run = j - filter_columns.start
                 cells.append(f'<td class="filterable" data-run="{run}" data-cell="{_e(row.cell)}" '
                              f'title="show these episodes">{_e(text)}</td>')
+            elif j in floor_columns:  # may wrap, so the floors keep the page narrow
+                cells.append(f'<td class="floor">{_e(text)}</td>')
             else:
                 cells.append(f"<td>{_e(text)}</td>")
         body.append(f'<tr class="{row.kind}">{"".join(cells)}</tr>')
@@ -136,10 +139,12 @@ def render_html(report: Report, *, imager: Imager | None,
         subtitle += (f' <span class="incomplete">Not final: {_e(", ".join(incomplete))} '
                      "incomplete.</span>")
     cells = sorted({(r.split, r.template) for _, r in chosen})
+    floors = sum(c.floor is not None for c in report.runs)
     fields = {
         "title": "capbench report: " + _e(" vs ".join(labels)),
         "subtitle": subtitle,
-        "main_table": _table(main_grid(report), range(1, 1 + len(report.runs))),
+        "main_table": _table(main_grid(report), range(1, 1 + len(report.runs)),
+                             range(1 + len(report.runs), 1 + len(report.runs) + floors)),
         "summary_table": _table(summary_grid(report)),
         "grading_table": _table(grading_grid(report)),
         "notes": "".join(f"<li>{_e(note)}</li>" for note in footnotes(report)),

@@ -13,7 +13,15 @@ from typing import Any
 
 from rich.console import Console, Group
 
-from capbench.report.grid import Grid, footnotes, grading_grid, main_grid, summary_grid
+from capbench.report.floor import ALPHA, FloorStat
+from capbench.report.grid import (
+    Grid,
+    footnotes,
+    grading_grid,
+    main_grid,
+    run_versions,
+    summary_grid,
+)
 from capbench.report.paper import SPLIT_TITLES
 from capbench.report.tables import CellStat, PairStat, Report, RunColumn
 from capbench.report.terminal import render_terminal
@@ -73,6 +81,20 @@ _STAT_COLUMNS = ("success %", "successes", "n", "ci95 low", "ci95 high", "exclud
                  "contaminated")
 
 
+_FLOOR_COLUMNS = ("floor baseline", "floor %", "floor successes", "floor pairs", "floor p",
+                  "above floor")
+
+
+def _floor_fields(stat: FloorStat | None) -> list[str]:
+    """The stronger baseline on the cell's own episodes, the run's one-sided p against it,
+    and `yes`/`no` (blank when the cell has no floor)."""
+    if stat is None:
+        return [""] * len(_FLOOR_COLUMNS)
+    above = "" if stat.above is None else "yes" if stat.above else "no"
+    return [stat.baseline or "", _num(None if stat.rate is None else 100 * stat.rate, 1),
+            str(stat.floor_successes), str(stat.pairs), _num(stat.p_value), above]
+
+
 def _pair_fields(stat: PairStat) -> list[str]:
     return [_num(None if stat.diff is None else 100 * stat.diff, 1), _num(stat.p_value),
             str(stat.pairs)]
@@ -83,6 +105,7 @@ def to_csv(report: Report) -> str:
     header = ["split", "template", "text"]
     for c in report.runs:
         header += [f"{c.label} {field}" for field in _STAT_COLUMNS]
+        header += [f"{c.label} {field}" for field in _FLOOR_COLUMNS] if c.floor else []
     header += [f"{p.label} (published) %" for p in report.paper_columns]
     for c in report.comparisons:
         header += [f"{c.other} vs {c.base} {field}" for field in ("diff pts", "p", "pairs")]
@@ -94,6 +117,7 @@ def to_csv(report: Report) -> str:
             line = [split, row.template, row.text]
             for c in report.runs:
                 line += _stat_fields(c.cells[row.key], row.key in c.contaminated)
+                line += _floor_fields(c.floor.cells[row.key]) if c.floor else []
             line += [_num(p.values[row.key], 1) for p in report.paper_columns]
             for comparison in report.comparisons:
                 line += _pair_fields(comparison.cells[row.key])
@@ -101,6 +125,7 @@ def to_csv(report: Report) -> str:
         line = [split, "total", f"Total: {SPLIT_TITLES.get(split, split)}"]
         for c in report.runs:
             line += _stat_fields(c.split_totals[split])
+            line += _floor_fields(c.floor.split_totals[split]) if c.floor else []
         line += [_num(report.paper_split_mean(p, split)[0], 1) for p in report.paper_columns]
         for comparison in report.comparisons:
             line += _pair_fields(comparison.split_totals[split])
@@ -123,20 +148,42 @@ def _cell_json(split: str, template: str, stat: CellStat,
 def _pair_json(stat: PairStat) -> dict[str, Any]:
     return {"pairs": stat.pairs, "base_successes": stat.base_successes,
             "other_successes": stat.other_successes, "only_base": stat.only_base,
-            "only_other": stat.only_other, "diff": stat.diff, "p_value": stat.p_value}
+            "only_other": stat.only_other, "diff": stat.diff, "p_value": stat.p_value,
+            "refused": stat.refused}
+
+
+def _floor_json(stat: FloorStat | None) -> dict[str, Any]:
+    """`floor` (None when the report has none) and `above_floor` (None without a floor)."""
+    if stat is None:
+        return {"floor": None, "above_floor": None}
+    return {"floor": {
+        "baseline": stat.baseline, "pairs": stat.pairs, "attempts": stat.attempts,
+        "successes": stat.floor_successes, "success_rate": stat.rate,
+        "run_successes": stat.run_successes, "wins": stat.wins, "losses": stat.losses,
+        "p_value": stat.p_value,
+        "baselines": {b: {"successes": k, "success_rate": k / stat.pairs if stat.pairs else None}
+                      for b, k in stat.successes.items()},
+    }, "above_floor": stat.above}
 
 
 def _run_json(report: Report, c: RunColumn) -> dict[str, Any]:
-    run, summary = c.run, c.summary
+    run, summary, floor = c.run, c.summary, c.floor
     return {
         "path": str(run.path), "name": run.name, "label": c.label, "strategy": run.strategy,
         "model": run.model, "backend": run.backend, "status": run.status,
         "complete": run.complete, "planned": run.planned, "limit": run.limit,
         "episodes": len(run.records),
-        "cells": [_cell_json(row.split, row.template, c.cells[row.key], row.key in c.contaminated)
-                  for row in report.rows],
-        "totals": [_cell_json(split, "total", c.split_totals[split]) for split in report.splits],
-        "overall": _cell_json("all", "total", c.overall),
+        "cells": [{**_cell_json(row.split, row.template, c.cells[row.key],
+                                row.key in c.contaminated),
+                   **_floor_json(floor and floor.cells[row.key])} for row in report.rows],
+        "totals": [{**_cell_json(split, "total", c.split_totals[split]),
+                    **_floor_json(floor and floor.split_totals[split])} for split in report.splits],
+        "overall": {**_cell_json("all", "total", c.overall),
+                    **_floor_json(floor and floor.overall)},
+        "suite_versions": sorted({s for s, _ in run_versions(run)}),
+        "physics_versions": sorted({p for _, p in run_versions(run)}),
+        "floor_missing": floor and floor.missing,
+        "floor_gap": floor and floor.gap,
         "outcomes": dict(summary.outcomes),
         "failure_kinds": dict(summary.failure_kinds),
         "error_types": dict(summary.error_types),
@@ -162,6 +209,8 @@ def to_json(report: Report) -> dict[str, Any]:
     return {
         "layout": report.paper.name,
         "grading": report.grading,
+        "floor_baselines": list(report.floor_baselines),
+        "floor_alpha": ALPHA,
         "runs": [_run_json(report, c) for c in report.runs],
         "paper": [
             {"column": p.column, "label": p.label, "published": True,
