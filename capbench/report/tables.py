@@ -18,8 +18,8 @@ from dataclasses import dataclass
 from typing import Literal
 
 from capbench.record import OUTCOMES, RETRYABLE_OUTCOMES, EpisodeRecord, Outcome
+from capbench.report import floor
 from capbench.report.floor import (
-    FLOOR_BASELINES,
     FloorBook,
     FloorStat,
     RunFloor,
@@ -277,7 +277,7 @@ def _run_column(run: Run, label: str, rows: tuple[LayoutRow, ...],
     groups = _group(run.records)
     keys = {row.key for row in rows}
     in_layout = [r for r in run.records if (r.split, r.template) in keys]
-    floor = None if not floor_baselines else _run_floor(
+    run_floor = None if not floor_baselines else _run_floor(
         run, rows, in_layout, FloorBook.for_run(run, floor_baselines), grading)
     return RunColumn(
         run=run,
@@ -291,7 +291,7 @@ def _run_column(run: Run, label: str, rows: tuple[LayoutRow, ...],
         summary=RunSummary.count(run, grading),
         outside_layout={key: len(recs) for key, recs in groups.items() if key not in keys},
         contaminated=run.contaminated_cells,
-        floor=floor,
+        floor=run_floor,
     )
 
 
@@ -316,13 +316,16 @@ def _comparison(base: RunColumn, other: RunColumn, rows: tuple[LayoutRow, ...],
 
 def build_report(runs: list[Run], paper: PaperName | None = None,
                  grading: Grading = "strict",
-                 floor_baselines: tuple[str, ...] = FLOOR_BASELINES) -> Report:
+                 floor_baselines: tuple[str, ...] | None = None) -> Report:
     """Count every cell of every run in the layout of `paper` (chosen from the runs if None).
 
     Each run after the first is compared with the first on the episodes they share. Each
     cell gets its floor from the baselines' floors known for the run (shipped, or cached
-    in the run directory; `capbench report` computes missing ones first); `()` for none.
+    in the run directory; `capbench report` computes missing ones first); None means
+    `FLOOR_BASELINES`, `()` no floor.
     """
+    if floor_baselines is None:
+        floor_baselines = floor.FLOOR_BASELINES
     if paper is not None and paper not in PAPERS:
         raise ValueError(f"unknown paper {paper!r}; expected one of {', '.join(PAPERS)}")
     if grading not in GRADINGS:
