@@ -36,7 +36,7 @@ def build_floor(baseline: str, suite: str, seed: int, episodes_per_cell: int, wo
     """Run `baseline` on the suite (resuming its run directory when there) and write its
     floor file from the run's records; every episode must have ended in a verdict."""
     from capbench import rundir
-    from capbench.baselines import baseline_config
+    from capbench.floorrun import baseline_config
     from capbench.provenance import git_state, versions
     from capbench.record import RETRYABLE_OUTCOMES
     from capbench.report.floor import FloorEpisode, FloorHeader, write_floor_file

@@ -66,8 +66,8 @@ def _fill_floors(runs: list[Run], baselines: tuple[str, ...]) -> None:
     import time
 
     from capbench import rundir
-    from capbench.baselines import baseline_config, run_here
     from capbench.errors import RunError
+    from capbench.floorrun import baseline_config, run_here
     from capbench.report.floor import FloorBook, cache_dir, computable, episode_source
     from capbench.tasks import Cell, build_episode
 
