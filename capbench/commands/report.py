@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 from enum import Enum
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 from rich.console import Console
@@ -21,6 +21,7 @@ from capbench.errors import CapbenchError
 if TYPE_CHECKING:
     from capbench.record import EpisodeRecord
     from capbench.report import Run
+    from capbench.tasks import Episode
 
 console = Console()
 err_console = Console(stderr=True)
@@ -62,12 +63,7 @@ def _fill_floors(runs: list[Run], baselines: tuple[str, ...]) -> None:
     """Compute the floors each run lacks (its attempts of this capbench's versions that
     neither the shipped floors nor its cache hold) into `RUN/floor/<baseline>/`, saying so
     on stderr. Attempts that cannot get one keep none; the report's footnote says why."""
-    import shutil
-    import time
-
     from capbench import rundir
-    from capbench.errors import RunError
-    from capbench.floorrun import baseline_config, run_here
     from capbench.report.floor import FloorBook, cache_dir, computable, episode_source
     from capbench.tasks import Cell, build_episode
 
@@ -79,24 +75,41 @@ def _fill_floors(runs: list[Run], baselines: tuple[str, ...]) -> None:
         _, seed = source
         for baseline in baselines:
             todo = [r for r in FloorBook.for_run(run, (baseline,)).missing(run) if computable(r)]
-            if not todo:
-                continue
-            directory = cache_dir(run.path, baseline)
-            err_console.print(f"computing the {baseline} floor of {len(todo)} episodes of "
-                              f"{run.path} into {directory} (--no-floor skips this)",
-                              highlight=False)
-            episodes = [build_episode(r.suite, seed, Cell(r.split, r.template), r.index)
-                        for r in todo]
-            config = baseline_config(baseline, config_tasks, directory)
-            start = time.perf_counter()
-            try:
-                run_here(config, episodes)
-            except RunError as exc:  # a cache of another config or capbench: made anew
-                err_console.print(f"{directory} is stale ({str(exc).splitlines()[0]}); "
-                                  "computing it anew", highlight=False)
-                shutil.rmtree(directory)
-                run_here(config, episodes)
-            err_console.print(f"  done in {time.perf_counter() - start:.1f} s", highlight=False)
+            if todo:
+                _compute_floor(baseline, config_tasks, cache_dir(run.path, baseline), [
+                    build_episode(r.suite, seed, Cell(r.split, r.template), r.index)
+                    for r in todo])
+
+
+def _compute_floor(baseline: str, tasks: dict[str, Any], directory: Path,
+                   episodes: list[Episode]) -> None:
+    """Run `baseline` on `episodes` here, into the cache `directory` (a stale cache, of
+    another config or capbench version, is made anew)."""
+    import itertools
+    import shutil
+    import time
+
+    from capbench.errors import RunError
+    from capbench.floorrun import baseline_config, run_here
+
+    err_console.print(f"computing the {baseline} floor of {len(episodes)} episodes into "
+                      f"{directory} (--no-floor skips this)", highlight=False)
+    config = baseline_config(baseline, tasks, directory)
+    counter = itertools.count(1)
+
+    def tick(_: EpisodeRecord) -> None:
+        if (done := next(counter)) % 100 == 0:
+            err_console.print(f"  {done}/{len(episodes)}", highlight=False)
+
+    start = time.perf_counter()
+    try:
+        run_here(config, episodes, tick)
+    except RunError as exc:
+        err_console.print(f"{directory} is stale ({str(exc).splitlines()[0]}); computing it "
+                          "anew", highlight=False)
+        shutil.rmtree(directory)
+        run_here(config, episodes, tick)
+    err_console.print(f"  done in {time.perf_counter() - start:.1f} s", highlight=False)
 
 
 def _report(runs: list[Path], paper: PaperChoice | None, fmt: Format, output: Path | None,

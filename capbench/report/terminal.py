@@ -27,6 +27,7 @@ from capbench.report.grid import (
     footnotes,
     main_grid,
     pct,
+    suite_physics_text,
     template_order,
     versions_text,
 )
@@ -90,9 +91,8 @@ _KEYED = GridStyle(
     floor=compact_floor,
 )
 # The terminal's short form of the floor footnote (every other format gives the whole of it).
-_FLOOR_NOTE = ("{mark} not above the floor: p ≥ {alpha:g}, one-sided exact McNemar against "
-               "floor (i), the stronger of the no-model baselines {names} on the same "
-               "episodes{star}.")
+_FLOOR_NOTE = ("{mark} not above floor (i), the stronger of the no-model baselines {names} "
+               "on the same episodes: p ≥ {alpha:g}, one-sided exact McNemar{star}.")
 
 
 @dataclass(frozen=True)
@@ -207,7 +207,7 @@ def _usage(_: Report, c: RunColumn) -> list[str] | None:
 
 
 def _versions(_: Report, c: RunColumn) -> list[str] | None:
-    return versions_text(c.run.versions).split(", ")
+    return [*suite_physics_text(c.run).split(", "), *versions_text(c.run.versions).split(", ")]
 
 
 # A line of a run's block: text, a list of items (wrapped between items), or None to skip.

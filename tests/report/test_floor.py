@@ -108,7 +108,7 @@ def test_every_format_shows_the_floor_and_the_mark(floored: Path) -> None:
         t1 = [line for line in lines if line.startswith("T1 ")]
         assert any(re.search(r"7% p=0\.00|random 6\.7%", line) and AT_FLOOR not in line
                    for line in t1), t1
-        assert any("not above the floor" in line or "above the chance floor" in line
+        assert any("not above floor (i)" in line or "above the chance floor" in line
                    for line in lines)
     rows_csv = list(csv.DictReader(io.StringIO(cli(str(floored), "--format", "csv"))))
     label = "cot (api_doc) · m"

@@ -14,7 +14,7 @@ from capbench.cli import app
 from capbench.report import build_report, load_paper, load_run, to_json
 from capbench.report.terminal import RUN_FACTS, choose_fit
 from report.conftest import RunFactory
-from report.synth import FIG2_CELLS, SYNTH_VERSIONS, make_record, write_run
+from report.synth import FIG2_CELLS, SYNTH_VERSIONS, make_record, write_floor_cache, write_run
 
 TABLE6 = [r.key for r in load_paper("table6").rows]
 
@@ -40,19 +40,23 @@ def test_one_fig2_run_fits_in_about_forty_lines(tmp_path: Path, width: int,
     records = [make_record(split, template, i, "success" if i else "failure",
                            strategy="multi_agent", model="scripted", cost=0.0, replayed=1)
                for split, template in FIG2_CELLS for i in range(5)]
-    write_run(tmp_path / "results" / "demo", records, name="demo",
-              strategy="multi_agent", model="scripted")
+    demo = write_run(tmp_path / "results" / "demo", records, name="demo",
+                     strategy="multi_agent", model="scripted")
+    for baseline, below in (("random", 1), ("shallow", 2)):  # as the shipped floors give
+        write_floor_cache(demo, baseline, {r.id: r.index < below for r in records})
     monkeypatch.chdir(tmp_path)
     run = Path("results/demo")
     lines = render([run], width)
     assert max(map(len, lines)) <= width
-    assert len(lines) <= 40
+    assert len(lines) <= 43
     data = to_json(build_report([load_run(run)]))["runs"][0]
-    # One line per cell: the row key, the measured cell and the four published numbers.
+    # One line per cell: the row key, the measured cell, its floor and the four published
+    # numbers.
     for cell, key in zip(data["cells"], ["T1", "T1", "T2", "T3", "T4", "T5"], strict=True):
-        shown = f"{100 * cell['success_rate']:.1f}% ({cell['successes']}/{cell['n']}) ["
-        assert sum(line.startswith(key) and shown in line and line.count("%") == 5
-                   for line in lines) >= 1, (key, shown)
+        shown = f"{100 * cell['success_rate']:.1f}% ({cell['successes']}/{cell['n']})‡ ["
+        floor = f"{100 * cell['floor']['success_rate']:.0f}% p="
+        assert sum(line.startswith(key) and shown in line and floor in line
+                   and line.count("%") == 6 for line in lines) >= 1, (key, shown, lines)
     # The seen split has one row, so its Total (the same numbers) is left out; two remain.
     assert sum(line.startswith("Total ") for line in lines) == 2
     legend = [line for line in lines if re.match(r"T\d  [A-Z]", line)]
