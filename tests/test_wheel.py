@@ -71,6 +71,9 @@ def test_init_then_the_demo_from_outside_the_repository(venv: Path, tmp_path: Pa
     report = capbench(venv, tmp_path, "report", "results/demo", "--format", "json")
     assert report.returncode == 0, report.stderr
     assert json.loads(report.stdout)["runs"][0]["overall"]["successes"] == 3
+    # The demo's episodes are in the wheel's shipped floors: none is computed.
+    assert json.loads(report.stdout)["runs"][0]["overall"]["floor"]["pairs"] == 3
+    assert "computing" not in report.stderr
 
 
 def test_a_cot_config_against_a_local_provider(venv: Path, tmp_path: Path) -> None:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 from enum import Enum
 from pathlib import Path
@@ -62,8 +63,12 @@ def _write(text: str, output: Path | None) -> None:
 def _fill_floors(runs: list[Run], baselines: tuple[str, ...]) -> None:
     """Compute the floors each run lacks (its attempts of this capbench's versions that
     neither the shipped floors nor its cache hold) into `RUN/floor/<baseline>/`, saying so
-    on stderr. Attempts that cannot get one keep none; the report's footnote says why."""
+    on stderr. Attempts that cannot get one keep none; the report's footnote says why. A
+    stale cache (of another config or capbench version) is removed and made anew."""
+    import shutil
+
     from capbench import rundir
+    from capbench.errors import RunError
     from capbench.report.floor import FloorBook, cache_dir, computable, episode_source
     from capbench.tasks import Cell, build_episode
 
@@ -74,27 +79,34 @@ def _fill_floors(runs: list[Run], baselines: tuple[str, ...]) -> None:
             continue
         _, seed = source
         for baseline in baselines:
-            todo = [r for r in FloorBook.for_run(run, (baseline,)).missing(run) if computable(r)]
-            if todo:
-                _compute_floor(baseline, config_tasks, cache_dir(run.path, baseline), [
-                    build_episode(r.suite, seed, Cell(r.split, r.template), r.index)
-                    for r in todo])
+            directory = cache_dir(run.path, baseline)
+            for retry in (False, True):
+                todo = [r for r in FloorBook.for_run(run, (baseline,)).missing(run)
+                        if computable(r)]
+                if not todo:
+                    break
+                try:
+                    _compute_floor(baseline, config_tasks, directory, [
+                        build_episode(r.suite, seed, Cell(r.split, r.template), r.index)
+                        for r in todo])
+                    break
+                except RunError as exc:
+                    if retry:
+                        raise
+                    err_console.print(f"{directory} is stale ({str(exc).splitlines()[0]}); "
+                                      "computing it anew", highlight=False)
+                    shutil.rmtree(directory)
 
 
 def _compute_floor(baseline: str, tasks: dict[str, Any], directory: Path,
                    episodes: list[Episode]) -> None:
-    """Run `baseline` on `episodes` here, into the cache `directory` (a stale cache, of
-    another config or capbench version, is made anew)."""
-    import itertools
-    import shutil
+    """Run `baseline` on `episodes` here, into the cache `directory`."""
     import time
 
-    from capbench.errors import RunError
     from capbench.floorrun import baseline_config, run_here
 
     err_console.print(f"computing the {baseline} floor of {len(episodes)} episodes into "
                       f"{directory} (--no-floor skips this)", highlight=False)
-    config = baseline_config(baseline, tasks, directory)
     counter = itertools.count(1)
 
     def tick(_: EpisodeRecord) -> None:
@@ -102,13 +114,7 @@ def _compute_floor(baseline: str, tasks: dict[str, Any], directory: Path,
             err_console.print(f"  {done}/{len(episodes)}", highlight=False)
 
     start = time.perf_counter()
-    try:
-        run_here(config, episodes, tick)
-    except RunError as exc:
-        err_console.print(f"{directory} is stale ({str(exc).splitlines()[0]}); computing it "
-                          "anew", highlight=False)
-        shutil.rmtree(directory)
-        run_here(config, episodes, tick)
+    run_here(baseline_config(baseline, tasks, directory), episodes, tick)
     err_console.print(f"  done in {time.perf_counter() - start:.1f} s", highlight=False)
 
 

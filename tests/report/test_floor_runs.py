@@ -61,6 +61,17 @@ def test_report_computes_missing_floors_in_the_sim_and_caches_them(tmp_path: Pat
     assert data["runs"][0]["floor_missing"] == 0
     again, said = _report(str(run))
     assert "computing" not in said and again["runs"][0]["cells"] == data["runs"][0]["cells"]
+    # A cache of another config (here: renamed by hand) is made anew.
+    stale = run / "floor" / FLOOR_BASELINES[0]
+    config = (stale / rundir.CONFIG_FILE).read_text()
+    assert f"name: floor_{FLOOR_BASELINES[0]}\n" in config
+    (stale / rundir.CONFIG_FILE).write_text(
+        config.replace(f"name: floor_{FLOOR_BASELINES[0]}\n", "name: another\n"))
+    (stale / rundir.EPISODES_FILE).write_text(
+        (stale / rundir.EPISODES_FILE).read_text().splitlines()[0] + "\n")
+    remade, said = _report(str(run))
+    assert "is stale" in said and "computing it anew" in " ".join(said.split())
+    assert remade["runs"][0]["cells"] == data["runs"][0]["cells"]
     skipped, said = _report(str(untouched), "--no-floor")
     assert "computing" not in said and not (untouched / "floor").exists()
     assert "not computed (--no-floor)" in skipped["runs"][0]["floor_gap"]
