@@ -1,5 +1,5 @@
 """The grouped bar chart: one group per template, one bar per run with its Wilson interval
-as an error bar, and the published values as markers.
+as an error bar and its chance floor as a dash, and the published values as markers.
 
 matplotlib is imported inside `plot_png` with the Agg backend, so reports that do not
 plot never pay for it and no display is ever needed.
@@ -47,6 +47,13 @@ def plot_png(report: Report, dpi: int = 110) -> bytes:
         run = column.run
         label = column.label if run.complete else f"{column.label} ({run.state_label})"
         ax.bar(xs, heights, width=width, yerr=[low, high], capsize=2, label=label)
+        floors = [] if column.floor is None else [
+            (x, 100 * f.rate) for x, row in zip(xs, rows, strict=True)
+            if (f := column.floor.cells[row.key]).rate is not None]
+        if floors:  # the chance floor of each bar, on the bar's own episodes
+            ax.scatter([x for x, _ in floors], [y for _, y in floors], marker="_",
+                       s=max(60.0, 500 * width), color="#d62728", linewidths=2.5, zorder=4,
+                       label="chance floor" if i == 0 else None)
     for marker, paper in zip(_MARKERS, report.paper_columns, strict=False):
         # Published values sit in the gap right of their group, clear of the bars.
         points = [(x + 0.42, v) for x, row in zip(positions, rows, strict=True)
