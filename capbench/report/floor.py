@@ -1,8 +1,10 @@
 """The chance floor: what the no-model baselines score on the very episodes a run attempted.
 
 Floors are ordinary runs of the baseline strategies (`FLOOR_BASELINES`), matched to a
-run's episodes one by one on (id, episode seed, suite version, physics version), so a
-floor is never taken from other scenes or other physics. Two sources, in this order:
+run's episodes one by one on (id, episode seed, suite version, physics version) and the
+digest of the episode's instruction and scene, so a floor is never taken from other
+scenes (even under a suite version someone forgot to bump) or other physics. Two
+sources, in this order:
 
 - the shipped reference floors, `floors/<baseline>.jsonl` in this package: Table VI at
   the default suite seed, 50 episodes per cell, written by `capbench floor build` (Fig. 2's
@@ -17,6 +19,7 @@ chance floor").
 
 from __future__ import annotations
 
+import hashlib
 import json
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
@@ -58,6 +61,13 @@ class FloorHeader(BaseModel):
     git_commit: str | None = None
 
 
+def scene_digest(record: EpisodeRecord) -> str:
+    """12 hex digits of SHA-256 over the episode's instruction and initial scene."""
+    scene = [(o.name, o.kind, o.color, round(o.x, 5), round(o.y, 5)) for o in record.scene]
+    text = json.dumps([record.instruction, scene], separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()[:12]
+
+
 class FloorEpisode(BaseModel):
     """A baseline's verdicts on one episode, and what identifies that episode."""
 
@@ -65,6 +75,7 @@ class FloorEpisode(BaseModel):
     seed: int
     suite_version: int
     physics_version: int
+    scene: str  # `scene_digest` of the episode the baseline ran
     success: bool
     lenient: bool
 
@@ -75,8 +86,8 @@ class FloorEpisode(BaseModel):
     @classmethod
     def of(cls, record: EpisodeRecord) -> FloorEpisode:
         return cls(id=record.id, seed=record.seed, suite_version=record.suite_version,
-                   physics_version=record.physics_version, success=record.success,
-                   lenient=record.lenient)
+                   physics_version=record.physics_version, scene=scene_digest(record),
+                   success=record.success, lenient=record.lenient)
 
 
 def floor_key(record: EpisodeRecord) -> FloorKey:
@@ -144,9 +155,11 @@ class FloorBook:
         return cls(tuple(baselines), {b: baseline_floors(run.path, b) for b in baselines})
 
     def verdicts(self, record: EpisodeRecord) -> dict[str, FloorEpisode] | None:
-        """Every baseline's verdict on the record's episode; None unless all have one."""
-        key = floor_key(record)
-        found = {b: self.floors[b][key] for b in self.baselines if key in self.floors[b]}
+        """Every baseline's verdict on the record's episode (the same scene, too); None
+        unless all have one."""
+        key, digest = floor_key(record), scene_digest(record)
+        found = {b: found for b in self.baselines
+                 if (found := self.floors[b].get(key)) is not None and found.scene == digest}
         return found if len(found) == len(self.baselines) else None
 
     def missing(self, run: Run) -> list[EpisodeRecord]:

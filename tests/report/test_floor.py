@@ -139,12 +139,16 @@ def _with(record: EpisodeRecord, **update: object) -> EpisodeRecord:
     return record.model_copy(update=update)
 
 
-def test_floors_of_other_seeds_or_versions_do_not_count(floored: Path, tmp_path: Path) -> None:
-    """The same ids under another episode seed or physics version are other episodes."""
+def test_floors_of_other_seeds_versions_or_scenes_do_not_count(floored: Path,
+                                                               tmp_path: Path) -> None:
+    """The same ids under another episode seed, physics version or scene (a suite change
+    nobody versioned) are other episodes: the floor cache copied beside them is unused."""
     run = load_run(floored)
-    for field, value in (("seed", 1), ("physics_version", 1)):
-        other = write_run(tmp_path / field, [_with(r, **{field: getattr(r, field) + value})
-                                             for r in run.records],
+    changes = {"seed": lambda r: {"seed": r.seed + 1},
+               "physics": lambda r: {"physics_version": r.physics_version + 1},
+               "scene": lambda r: {"instruction": r.instruction + " again"}}
+    for field, change in changes.items():
+        other = write_run(tmp_path / field, [_with(r, **change(r)) for r in run.records],
                           name=field, strategy="cot", model="m")
         for baseline in ("shallow", "random"):
             (other / "floor" / baseline).mkdir(parents=True)

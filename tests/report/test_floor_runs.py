@@ -14,9 +14,10 @@ from typer.testing import CliRunner
 
 from capbench import rundir
 from capbench.cli import app
+from capbench.record import EpisodeRecord, ObjectRecord
 from capbench.report import floor
-from capbench.report.floor import FLOOR_BASELINES, read_floor_file
-from capbench.tasks import build_episodes
+from capbench.report.floor import FLOOR_BASELINES, read_floor_file, scene_digest
+from capbench.tasks import Episode, build_episodes
 from capbench.versions import PHYSICS_VERSION, SUITE_VERSION
 
 CELL = "unseen_attributes_seen_instructions/nth_block_from_direction"
@@ -98,8 +99,8 @@ def test_floor_build_writes_the_floor_file_a_report_reads(tmp_path: Path,
             (SUITE_VERSION, PHYSICS_VERSION)}
         run_records, _ = rundir.read_records(
             runs / f"fig2_seed0_{baseline}" / rundir.EPISODES_FILE)
-        assert {e.id: (e.success, e.lenient) for e in lines} == {
-            r.id: (r.success, r.lenient) for r in run_records}
+        assert {e.id: (e.success, e.lenient, e.scene) for e in lines} == {
+            r.id: (r.success, r.lenient, scene_digest(r)) for r in run_records}
     before = (folder / "random.jsonl").read_text()
     assert CliRunner().invoke(app, command).exit_code == 0  # resumes: nothing new to run
     assert (folder / "random.jsonl").read_text().splitlines()[1:] == before.splitlines()[1:]
@@ -116,16 +117,31 @@ def test_floor_build_writes_the_floor_file_a_report_reads(tmp_path: Path,
     assert overall["floor"]["pairs"] == 6 and overall["above_floor"] is False
 
 
+def _as_record(episode: Episode) -> EpisodeRecord:
+    """The record fields a scene digest reads, from a freshly sampled episode."""
+    return EpisodeRecord(
+        id=episode.id, suite=episode.suite, split=episode.split, template=episode.template,
+        index=episode.index, seed=episode.seed, instruction=episode.instruction,
+        scene=[ObjectRecord.from_spec(o) for o in episode.scene.objects], strategy="none",
+        model="none", outcome="failure", success=False, reason="")
+
+
 def test_the_shipped_floors_are_of_this_capbench() -> None:
     """The shipped files cover Table VI at suite seed 0, 50 per cell, under this capbench's
-    suite and physics versions: after a version bump, `capbench floor build` must run."""
-    expected = {e.id: e.seed for e in build_episodes("table6", 0, 50)}
+    suite and physics versions and its scenes: after a suite or physics change, `capbench
+    floor build` must run."""
+    episodes = build_episodes("table6", 0, 50)
+    expected = {e.id: e.seed for e in episodes}
+    scenes = {e.id: scene_digest(_as_record(e)) for e in episodes}
     for baseline in FLOOR_BASELINES:
         path = floor.shipped_floor_path(baseline)
         assert path.is_file(), f"{path} is missing: run `capbench floor build`"
         header, lines = read_floor_file(path.read_text(), str(path))
         assert (header.suite, header.suite_seed, header.episodes_per_cell) == ("table6", 0, 50)
         assert {e.id: e.seed for e in lines} == expected
+        changed = [e.id for e in lines if e.scene != scenes[e.id]]
+        assert not changed, f"{path}: {len(changed)} scenes changed (e.g. {changed[0]}): " \
+            "run `capbench floor build`"
         stale = {(e.suite_version, e.physics_version) for e in lines} - {
             (SUITE_VERSION, PHYSICS_VERSION)}
         assert not stale, f"{path} is of versions {stale}: run `capbench floor build`"
