@@ -215,23 +215,22 @@ class FloorStat:
 
         tried = attempts(records)
         paired = [(r, v) for r in tried if (v := book.verdicts(r)) is not None]
-        best: tuple[int, float, str, int, int] | None = None
-        for baseline in book.baselines:
-            wins = sum(ok(r) and not ok(v[baseline]) for r, v in paired)
-            losses = sum(ok(v[baseline]) and not ok(r) for r, v in paired)
-            successes = sum(ok(v[baseline]) for _, v in paired)
-            candidate = (successes, mcnemar_one_sided(wins, losses), baseline, wins, losses)
-            best = candidate if best is None or candidate[:2] > best[:2] else best
-        assert best is not None or not book.baselines
+        # per baseline: (its successes, wins of the run, losses of the run) on the pairs
+        against = {b: (sum(ok(v[b]) for _, v in paired),
+                       sum(ok(r) and not ok(v[b]) for r, v in paired),
+                       sum(ok(v[b]) and not ok(r) for r, v in paired)) for b in book.baselines}
+        p_values = {b: mcnemar_one_sided(wins, losses) for b, (_, wins, losses) in against.items()}
+        strongest = max(book.baselines, key=lambda b: (against[b][0], p_values[b]),
+                        default=None) if paired else None
         return cls(
             attempts=len(tried),
             pairs=len(paired),
             run_successes=sum(ok(r) for r, _ in paired),
-            successes={b: sum(ok(v[b]) for _, v in paired) for b in book.baselines},
-            baseline=best[2] if best and paired else None,
-            wins=best[3] if best else 0,
-            losses=best[4] if best else 0,
-            p_value=best[1] if best and paired else None,
+            successes={b: k for b, (k, _, _) in against.items()},
+            baseline=strongest,
+            wins=0 if strongest is None else against[strongest][1],
+            losses=0 if strongest is None else against[strongest][2],
+            p_value=None if strongest is None else p_values[strongest],
         )
 
 

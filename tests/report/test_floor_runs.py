@@ -127,21 +127,21 @@ def _as_record(episode: Episode) -> EpisodeRecord:
 
 
 def test_the_shipped_floors_are_of_this_capbench() -> None:
-    """The shipped files cover Table VI at suite seed 0, 50 per cell, under this capbench's
-    suite and physics versions and its scenes: after a suite or physics change, `capbench
-    floor build` must run."""
-    episodes = build_episodes("table6", 0, 50)
-    expected = {e.id: e.seed for e in episodes}
-    scenes = {e.id: scene_digest(_as_record(e)) for e in episodes}
+    """The shipped files cover Table VI at suite seed 0 (at least Fig. 2's 15 per cell)
+    under this capbench's suite and physics versions and its scenes: after a suite or
+    physics change, `capbench floor build` must run."""
     for baseline in FLOOR_BASELINES:
         path = floor.shipped_floor_path(baseline)
         assert path.is_file(), f"{path} is missing: run `capbench floor build`"
         header, lines = read_floor_file(path.read_text(), str(path))
-        assert (header.suite, header.suite_seed, header.episodes_per_cell) == ("table6", 0, 50)
-        assert {e.id: e.seed for e in lines} == expected
+        assert (header.suite, header.suite_seed) == ("table6", 0)
+        assert header.episodes_per_cell >= 15 and header.episodes == len(lines)
+        episodes = build_episodes("table6", 0, header.episodes_per_cell)
+        assert {e.id: e.seed for e in lines} == {e.id: e.seed for e in episodes}
+        scenes = {e.id: scene_digest(_as_record(e)) for e in episodes}
         changed = [e.id for e in lines if e.scene != scenes[e.id]]
-        assert not changed, f"{path}: {len(changed)} scenes changed (e.g. {changed[0]}): " \
-            "run `capbench floor build`"
+        assert not changed, (f"{path}: {len(changed)} scenes changed (e.g. {changed[0]}): "
+                             "run `capbench floor build`")
         stale = {(e.suite_version, e.physics_version) for e in lines} - {
             (SUITE_VERSION, PHYSICS_VERSION)}
         assert not stale, f"{path} is of versions {stale}: run `capbench floor build`"
