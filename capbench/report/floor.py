@@ -168,7 +168,9 @@ class FloorBook:
 
 
 def attempts(records: Iterable[EpisodeRecord]) -> list[EpisodeRecord]:
-    return [r for r in records if r.outcome not in RETRYABLE_OUTCOMES]
+    """The records a floor is about: judged attempts (not llm/infra errors, nor the
+    `unchecked` instructions of `capbench try`/`chat`, which no suite episode backs)."""
+    return [r for r in records if r.outcome not in RETRYABLE_OUTCOMES and r.outcome != "unchecked"]
 
 
 @dataclass(frozen=True)
