@@ -15,6 +15,8 @@ from typing import Any, Literal, Protocol, runtime_checkable
 
 from pydantic import BaseModel, Field
 
+from capbench.errors import ModelUseLimit
+
 
 class ToolCall(BaseModel):
     """A function call the model asked for; `arguments` is the raw JSON string."""
@@ -88,22 +90,72 @@ class CallLog:
     response: LLMResponse
 
 
+@dataclass(frozen=True)
+class EpisodeLimits:
+    """What one episode may use of the model, whatever its strategy (None: no cap).
+
+    A call starts only while the episode has made fewer than `max_calls`. Tokens (prompt
+    and completion) and the USD of new (not replayed) calls are known once a call is
+    answered: the call that takes the episode past `max_tokens` or `max_cost_usd` is
+    recorded, and is its last. `options` names where each cap is set, for the message.
+    """
+
+    max_calls: int | None = None
+    max_tokens: int | None = None
+    max_cost_usd: float | None = None
+    options: tuple[str, str, str] = ("max_calls", "max_tokens", "max_cost_usd")
+
+    def refusal(self, calls: list[CallLog]) -> str | None:
+        """Why the episode may not start another call after `calls`, or None."""
+        if self.max_calls is not None and len(calls) >= self.max_calls:
+            return (f"the episode reached its limit of {self.max_calls} model calls "
+                    f"({self.options[0]})")
+        return None
+
+    def excess(self, calls: list[CallLog]) -> str | None:
+        """Which cap `calls` went past, or None."""
+        if self.max_tokens is not None:
+            tokens = sum(c.response.usage.total_tokens for c in calls)
+            if tokens > self.max_tokens:
+                return (f"the episode's {len(calls)} model calls used {tokens:,} tokens, past "
+                        f"its limit of {self.max_tokens:,} ({self.options[1]})")
+        if self.max_cost_usd is not None:
+            spent = sum(c.response.cost_usd or 0.0 for c in calls if not c.response.replayed)
+            if spent > self.max_cost_usd:
+                return (f"the episode's {len(calls)} model calls cost ${spent:.4f}, past its "
+                        f"share of ${self.max_cost_usd:.4f} of the run's budget "
+                        f"({self.options[2]})")
+        return None
+
+
 @dataclass
 class EpisodeLLM:
-    """A backend bound to one episode: numbers the calls and keeps their log.
+    """A backend bound to one episode: numbers the calls, keeps their log and holds the
+    episode to its `limits`.
 
     Strategies call `complete(request, caller=...)`; `caller` names the LMP or agent
-    ("tabletop_ui", "ObjectParser", ...) for the trace.
+    ("tabletop_ui", "ObjectParser", ...) for the trace. Every model call of an episode
+    passes here, nested LMP calls made by its running code included, so this is the one
+    place the limits are enforced: a call past `max_calls` raises `ModelUseLimit` instead
+    of reaching the backend, and a call that takes the episode past its tokens or USD
+    raises it once recorded.
     """
 
     backend: LLMBackend
     episode_id: str
     calls: list[CallLog] = field(default_factory=list)
+    limits: EpisodeLimits = field(default_factory=EpisodeLimits)
 
     def complete(self, request: LLMRequest, *, caller: str) -> LLMResponse:
+        refusal = self.limits.refusal(self.calls)
+        if refusal is not None:
+            raise ModelUseLimit(refusal)
         key = CallKey(episode_id=self.episode_id, ordinal=len(self.calls))
         response = self.backend.complete(request, key)
         self.calls.append(CallLog(caller=caller, request=request, response=response))
+        excess = self.limits.excess(self.calls)
+        if excess is not None:
+            raise ModelUseLimit(excess)
         return response
 
 

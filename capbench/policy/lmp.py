@@ -13,13 +13,16 @@ code through the episode's `CodeRunner`, records each call, code and sandbox err
 trace, and remembers an `LLMError` raised inside running code so that it can propagate
 past it. A request the provider refuses (`LLMRequestRefused`) after the episode's first
 one carries model output (an oversized query of the code, a call site, an answer): it is
-the policy's failure, not the provider's.
+the policy's failure, not the provider's. A call past the episode's limits
+(`EpisodeLimits`, enforced by `EpisodeLLM`) or an fgen level past its new functions ends
+the episode at once as `ModelUseLimit`, even from inside running code.
 """
 
 from __future__ import annotations
 
 import ast
 import builtins
+from collections import Counter
 from collections.abc import Callable, Collection, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -31,6 +34,7 @@ from capbench.errors import (
     ConfigError,
     LLMError,
     LLMRequestRefused,
+    ModelUseLimit,
     PolicyFailure,
 )
 from capbench.llm.base import EpisodeLLM, LLMResponse, ModelSettings
@@ -38,7 +42,7 @@ from capbench.observe import TraceLog
 from capbench.policy.answers import continuation_code
 from capbench.policy.base import PolicyResult, PolicyStatus, llm_call_event
 from capbench.policy.code_process import CodeRunner, open_code
-from capbench.policy.sandbox import ExecResult
+from capbench.policy.sandbox import PROVIDED_NAMES, ExecResult
 from capbench.record import TraceEvent, TraceKind
 
 DEFAULT_PROMPT_DIR = data_dir("prompts")
@@ -139,8 +143,13 @@ class Session:
         """One model call, traced. An `LLMError` is remembered, then re-raised; a refusal
         of a request made while model code runs is the code's failure instead."""
         request = self.settings.request(messages, agent=caller, tools=tools)
+        made = len(self.llm.calls)
         try:
             response = self.llm.complete(request, caller=caller)
+        except ModelUseLimit as exc:
+            if len(self.llm.calls) > made:  # answered, and past the tokens or USD
+                self.trace.append(llm_call_event(self.llm.calls[-1]))
+            raise self.over_limit(caller, exc) from None
         except LLMRequestRefused as exc:
             self._refused(caller, exc)
             raise
@@ -167,6 +176,12 @@ class Session:
         ended.trace = self.trace
         raise ended from None
 
+    def over_limit(self, caller: str, exc: ModelUseLimit) -> ModelUseLimit:
+        """`exc`, traced and carrying the trace so far, to raise: it ends the episode."""
+        self.note("note", caller, outcome=f"stopped: {exc.reason}")
+        exc.trace = self.trace
+        return exc
+
     def note(self, kind: TraceKind, name: str, **detail: Any) -> None:
         self.trace.append(TraceEvent(kind=kind, name=name, detail=detail))
 
@@ -188,6 +203,9 @@ class Session:
             if not exc.trace:
                 self.note("sandbox_error", caller, status=exc.status, error=exc.reason)
                 exc.trace, exc.code = self.trace, code
+            raise
+        except ModelUseLimit as exc:
+            exc.code = code  # raised through every level of running code: the outermost wins
             raise
         finally:
             self._running -= 1
@@ -233,28 +251,39 @@ class LMPSpec:
     def query_line(self, query: str) -> str:
         return f"{self.query_prefix}{query}{self.query_suffix}"
 
-    def messages(self, system: str, query: str, context: str,
+    def messages(self, system: str | None, query: str, context: str,
                  history: str = "") -> list[dict[str, Any]]:
         """`script`: the whole few-shot script and the query as one user message to
         continue, as CaP's completion prompts were. `turns`: each example as a user /
         assistant pair, then the query (the usual chat port); the script's import lines
         go to the system message, where `{imports}` marks their place. `history`, the
-        session's earlier exchanges (`capbench chat`), comes after the examples."""
+        session's earlier exchanges (`capbench chat`), comes after the examples.
+
+        Without a system message (`system` None: a prompt folder with no system file, as
+        CaP's own), the script alone is sent, and in `turns` its import lines open the
+        first user message."""
         ask = self.query_line(query)
         if self.include_context and context:
             ask = f"{context}\n{ask}"
         if history:
             ask = f"{history.rstrip()}\n\n{ask}"
+        opening = [] if system is None else [{"role": "system", "content": system}]
         if self.fewshot == "script":
             gap = "\n\n" if (self.include_context and context) or history else "\n"
             user = self.prompt.rstrip("\n") + gap + ask
-            return [{"role": "system", "content": system}, {"role": "user", "content": user}]
+            return [*opening, {"role": "user", "content": user}]
         header, examples = split_examples(self.prompt, include_context=self.include_context,
                                           query_prefix=self.query_prefix)
-        messages = [{"role": "system", "content": system.replace("{imports}", header)}]
-        for example in examples:
-            messages += [{"role": "user", "content": example.query},
-                         {"role": "assistant", "content": example.code}]
+        if system is not None:
+            opening = [{"role": "system", "content": system.replace("{imports}", header)}]
+        turns = [(example.query, example.code) for example in examples]
+        if system is None and header:
+            turns = [(f"{header}\n\n{query}", code) for query, code in turns[:1]] + turns[1:]
+            ask = ask if turns else f"{header}\n\n{ask}"
+        messages = list(opening)
+        for user, code in turns:
+            messages += [{"role": "user", "content": user},
+                         {"role": "assistant", "content": code}]
         return [*messages, {"role": "user", "content": ask}]
 
     def code_from(self, text: str, query: str, context: str) -> str:
@@ -339,7 +368,9 @@ def undefined_calls(code: str, known: Callable[[str], bool]) -> list[tuple[str, 
         return []
     sites = _CallSites()
     sites.visit(tree)
-    return [(n, s) for n, s in sites.signatures() if not known(n) and not hasattr(builtins, n)]
+    # Builtins and what the sandbox provides (`np`, `LineString`, `rotate`, ...) are known.
+    return [(n, s) for n, s in sites.signatures()
+            if not known(n) and not hasattr(builtins, n) and n not in PROVIDED_NAMES]
 
 
 @dataclass
@@ -348,23 +379,41 @@ class FunctionGenerator:
 
     `max_depth` bounds the recursion (CaP's had none): 1 lets fgen write the functions
     the program calls, 2 also the functions those call, and so on; 0 turns fgen off.
-    The functions live in the code process, exported for every later run of the episode.
+    `max_per_level` bounds its breadth: the new functions of one level (depth) over the
+    whole episode, so that code calling 20 undefined names, each body calling 20 more,
+    fails before any is written instead of making 420 calls. The functions live in the
+    code process, exported for every later run of the episode.
     """
 
     spec: LMPSpec
-    system: str
+    system: str | None
     session: Session
     max_depth: int
+    max_per_level: int | None = None
+    written: Counter[int] = field(default_factory=Counter)  # level -> functions written
 
     def new_functions(self, code: str, known: Collection[str], depth: int = 0) -> set[str]:
         """Define every function `code` needs that `known` lacks; return their names."""
         new: set[str] = set()
         if depth >= self.max_depth:
             return new
-        for name, signature in undefined_calls(code, lambda n: n in known):
+        needed = undefined_calls(code, lambda n: n in known)
+        self._admit(len(needed), depth + 1)
+        for name, signature in needed:
             if name not in new:
                 new |= self._write(name, signature, {*known, *new}, depth)
         return new
+
+    def _admit(self, count: int, level: int) -> None:
+        """Count `count` more functions at `level`; past `max_per_level`, none is written."""
+        if not count or self.max_per_level is None:
+            return
+        if self.written[level] + count > self.max_per_level:
+            reason = (f"fgen was asked for {count} new functions at level {level}, after "
+                      f"{self.written[level]}; one level of an episode may have at most "
+                      f"{self.max_per_level} (strategy.options.fgen_max_functions)")
+            raise self.session.over_limit(self.spec.name, ModelUseLimit(reason))
+        self.written[level] += count
 
     def _write(self, name: str, signature: str, known: set[str], depth: int) -> set[str]:
         messages = self.spec.messages(self.system, signature, "")

@@ -166,6 +166,18 @@ def _floor_json(stat: FloorStat | None) -> dict[str, Any]:
     }, "above_floor": stat.above}
 
 
+def _contamination_json(report: Report, c: RunColumn) -> dict[str, Any] | None:
+    """The manifest's scan, with this run's flagged episodes counted: in all, and per cell
+    of the layout that has any (`null` counts: an older run, whose manifest marked cells)."""
+    if c.run.contamination is None:
+        return None
+    cells = {f"{row.split}/{row.template}": c.flagged_in(row.key) for row in report.rows
+             if row.key in c.contaminated}
+    return {**c.run.contamination.model_dump(),
+            "flagged_in_run": None if c.flagged is None else len(c.flagged),
+            "flagged_by_cell": cells}
+
+
 def _run_json(report: Report, c: RunColumn) -> dict[str, Any]:
     run, summary, floor = c.run, c.summary, c.floor
     return {
@@ -188,7 +200,7 @@ def _run_json(report: Report, c: RunColumn) -> dict[str, Any]:
         "failure_kinds": dict(summary.failure_kinds),
         "error_types": dict(summary.error_types),
         "unclassified_failures": summary.unclassified,
-        "contamination": None if run.contamination is None else run.contamination.model_dump(),
+        "contamination": _contamination_json(report, c),
         "llm_calls": summary.llm_calls,
         "tokens": summary.tokens,
         "prompt_tokens": summary.prompt_tokens,
