@@ -55,24 +55,31 @@ def _png_img(data: bytes, alt: str) -> str:
 
 
 def _table(grid: Grid, filter_columns: range | None = None,
-           floor_columns: range = range(0)) -> str:
-    head = "".join(f"<th>{_e(h)}</th>" for h in grid.headers)
+           floor_of: dict[int, int] | None = None) -> str:
+    """The grid as an HTML table. `floor_of` maps a run's column to its floor's column:
+    the floor is shown under the run's numbers in the same cell (wrapping there), so the
+    floors add no width to the page."""
+    floor_of = floor_of or {}
+    hidden = set(floor_of.values())
+    shown = [j for j in range(len(grid.headers)) if j not in hidden]
+    head = "".join(f"<th>{_e(grid.headers[j])}</th>" for j in shown)
     body: list[str] = []
     for row in grid.rows:
         if row.kind == "split":
-            body.append(f'<tr class="split"><td colspan="{len(grid.headers)}">'
+            body.append(f'<tr class="split"><td colspan="{len(shown)}">'
                         f"{_e(row.cells[0])}</td></tr>")
             continue
         cells: list[str] = []
-        for j, text in enumerate(row.cells):
+        for j in shown:
+            inner = _e(row.cells[j])
+            if j in floor_of:
+                inner += f'<span class="floor">floor {_e(row.cells[floor_of[j]])}</span>'
             if row.cell and filter_columns is not None and j in filter_columns:
                 run = j - filter_columns.start
                 cells.append(f'<td class="filterable" data-run="{run}" data-cell="{_e(row.cell)}" '
-                             f'title="show these episodes">{_e(text)}</td>')
-            elif j in floor_columns:  # may wrap, so the floors keep the page narrow
-                cells.append(f'<td class="floor">{_e(text)}</td>')
+                             f'title="show these episodes">{inner}</td>')
             else:
-                cells.append(f"<td>{_e(text)}</td>")
+                cells.append(f"<td>{inner}</td>")
         body.append(f'<tr class="{row.kind}">{"".join(cells)}</tr>')
     return f"<table><thead><tr>{head}</tr></thead><tbody>{''.join(body)}</tbody></table>"
 
@@ -139,12 +146,12 @@ def render_html(report: Report, *, imager: Imager | None,
         subtitle += (f' <span class="incomplete">Not final: {_e(", ".join(incomplete))} '
                      "incomplete.</span>")
     cells = sorted({(r.split, r.template) for _, r in chosen})
-    floors = sum(c.floor is not None for c in report.runs)
+    floored = [i for i, c in enumerate(report.runs, 1) if c.floor is not None]
+    floor_of = {run: len(report.runs) + k for k, run in enumerate(floored, 1)}
     fields = {
         "title": "capbench report: " + _e(" vs ".join(labels)),
         "subtitle": subtitle,
-        "main_table": _table(main_grid(report), range(1, 1 + len(report.runs)),
-                             range(1 + len(report.runs), 1 + len(report.runs) + floors)),
+        "main_table": _table(main_grid(report), range(1, 1 + len(report.runs)), floor_of),
         "summary_table": _table(summary_grid(report)),
         "grading_table": _table(grading_grid(report)),
         "notes": "".join(f"<li>{_e(note)}</li>" for note in footnotes(report)),

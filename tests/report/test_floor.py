@@ -118,7 +118,8 @@ def test_every_format_shows_the_floor_and_the_mark(floored: Path) -> None:
     assert by_key[ABOVE][f"{label} above floor"] == "yes"
     page = render_html(build_report([load_run(floored)]), imager=None, gallery_max=4)
     assert f"60.0% (9/15){AT_FLOOR}" in page and f"100.0% (15/15){AT_FLOOR}" not in page
-    assert '<td class="floor">shallow 60.0% (9/15), p=1.000</td>' in page
+    assert '<span class="floor">floor shallow 60.0% (9/15), p=1.000</span>' in page
+    assert "(1) floor" not in page  # in the run's own cell, not a column of its own
 
 
 def test_a_run_without_floors_says_so_and_marks_nothing(tmp_path: Path) -> None:
