@@ -15,6 +15,7 @@ from rich.console import Console
 from capbench.commands._options import DEFAULT_IMAGE_SIZE, image_size_option, output_option
 from capbench.errors import SceneError
 from capbench.scene import SceneSpec, SceneState
+from capbench.textsafe import markup_safe
 
 if TYPE_CHECKING:
     pass
@@ -86,7 +87,7 @@ def scene(
         spec, final, instruction = random_scene(seed, blocks, bowls), None, None
     for path in render_scene(spec, output, image_size, final=final, instruction=instruction,
                              gif=gif, every=every):
-        console.print(f"wrote {path}", highlight=False)
+        console.print(f"wrote {path}", highlight=False, soft_wrap=True)
 
 
 @app.command("episode")
@@ -99,18 +100,18 @@ def episode(
     camera: Annotated[str, typer.Option(help="The GIF's camera: top or front.")] = "front",
 ) -> None:
     """Replay a recorded episode's robot actions: a GIF and before/after pictures."""
-    from capbench.media import write_replay
+    from capbench.media import episode_stem, write_replay
     from capbench.report import load_run
     from capbench.sim.camera import CAMERAS, Camera
 
     if camera not in CAMERAS:
         raise SceneError(f"--camera must be 'top' or 'front', not {camera!r}")
     record = load_run(run).record(episode_id)
-    paths, replay = write_replay(record, output, episode_id.replace("/", "__"), image_size,
-                                 every, cast(Camera, camera))
+    paths, replay = write_replay(record, output, episode_stem(record.id), image_size, every,
+                                 cast(Camera, camera))
     for path in paths:
-        console.print(f"wrote {path}", highlight=False)
-    console.print(f"{record.outcome}: {record.instruction} "
+        console.print(f"wrote {path}", highlight=False, soft_wrap=True)
+    console.print(f"{markup_safe(record.outcome)}: {markup_safe(record.instruction)} "
                   f"({replay.actions} robot action(s) replayed)", highlight=False)
     if replay.deviation_m is not None:
         verdict = "reproduces" if replay.deviation_m < 1e-3 else "does NOT reproduce"
