@@ -62,7 +62,7 @@ def test_csv_columns_are_unique_per_run(three_runs: list[Path]) -> None:
     header = next(csv.reader(io.StringIO(text)))
     assert len(header) == len(set(header)), [h for h in header if header.count(h) > 1]
     firsts = [h for h in header if h.endswith(" successes") and "strict" not in h
-              and "lenient" not in h and "first-attempt" not in h]
+              and "lenient" not in h and "first-attempt" not in h and "floor" not in h]
     assert len(firsts) == 2 and all("demo-" in h for h in firsts), firsts
 
 
