@@ -86,13 +86,17 @@ class Interrupted(KeyboardInterrupt):
 
 
 @contextmanager
-def recording(config: RunConfig) -> Iterator[Callable[[EpisodeRecord], None]]:
-    """A new run directory at `config.output_dir` that appends each record it is given,
-    for episodes nobody planned ahead (`capbench try` / `chat`); same files as `run`."""
+def recording(config: RunConfig, *, resume: bool = False
+              ) -> Iterator[Callable[[EpisodeRecord], None]]:
+    """A run directory at `config.output_dir` that appends each record it is given, for
+    episodes nobody planned ahead (`capbench try` / `chat`, a report's missing floors);
+    same files as `run`. `resume` adds to the directory's run (same config and versions;
+    its llm/infra errors are dropped, to be run again) instead of refusing it."""
     directory = config.output_dir
-    _check_directory(directory, config, resume=False)
-    records = _prepare(directory, config, [])
-    manifest = _start_manifest(config, [], set(), None, None)
+    found, _ = _check_directory(directory, config, resume=resume)
+    records = _prepare(directory, config, [r for r in found if _rerun(r, retry_errors=True)])
+    previous = rundir.read_manifest(directory) if resume else None
+    manifest = _start_manifest(config, [], {r.id for r in records}, None, previous)
     recorder = _Recorder(directory, config, [], records, manifest, executor=None)
     recorder.isolation(probe_layers())  # this process runs the episodes: its own zygote
     with _marking_failures(recorder):

@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 from enum import Enum
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 from rich.console import Console
@@ -21,8 +22,11 @@ from capbench.textsafe import markup_safe, terminal_safe
 
 if TYPE_CHECKING:
     from capbench.record import EpisodeRecord
+    from capbench.report import Run
+    from capbench.tasks import Episode
 
 console = Console()
+err_console = Console(stderr=True)
 app = typer.Typer()
 ORDER = 20
 # The gallery shows a picture (two views) 32rem wide, about 256 px per view: 320 px per
@@ -57,13 +61,74 @@ def _write(text: str, output: Path | None) -> None:
     console.print(f"wrote {output}", highlight=False)
 
 
+def _fill_floors(runs: list[Run], baselines: tuple[str, ...]) -> None:
+    """Compute the floors each run lacks (its attempts of this capbench's versions that
+    neither the shipped floors nor its cache hold) into `RUN/floor/<baseline>/`, saying so
+    on stderr. Attempts that cannot get one keep none; the report's footnote says why. A
+    stale cache (of another config or capbench version) is removed and made anew."""
+    import shutil
+
+    from capbench import rundir
+    from capbench.errors import RunError
+    from capbench.report.floor import FloorBook, cache_dir, computable, episode_source
+    from capbench.tasks import Cell, build_episode
+
+    for run in runs:
+        source = episode_source(run)
+        config_tasks = (rundir.read_config(run.path) or {}).get("tasks")
+        if isinstance(source, str) or not isinstance(config_tasks, dict):
+            continue
+        _, seed = source
+        for baseline in baselines:
+            directory = cache_dir(run.path, baseline)
+            for retry in (False, True):
+                todo = [r for r in FloorBook.for_run(run, (baseline,)).missing(run)
+                        if computable(r)]
+                if not todo:
+                    break
+                try:
+                    _compute_floor(baseline, config_tasks, directory, [
+                        build_episode(r.suite, seed, Cell(r.split, r.template), r.index)
+                        for r in todo])
+                    break
+                except RunError as exc:
+                    if retry:
+                        raise
+                    err_console.print(f"{directory} is stale ({str(exc).splitlines()[0]}); "
+                                      "computing it anew", highlight=False)
+                    shutil.rmtree(directory)
+
+
+def _compute_floor(baseline: str, tasks: dict[str, Any], directory: Path,
+                   episodes: list[Episode]) -> None:
+    """Run `baseline` on `episodes` here, into the cache `directory`."""
+    import time
+
+    from capbench.floorrun import baseline_config, run_here
+
+    err_console.print(f"computing the {baseline} floor of {len(episodes)} episodes into "
+                      f"{directory} (--no-floor skips this)", highlight=False)
+    counter = itertools.count(1)
+
+    def tick(_: EpisodeRecord) -> None:
+        if (done := next(counter)) % 100 == 0:
+            err_console.print(f"  {done}/{len(episodes)}", highlight=False)
+
+    start = time.perf_counter()
+    run_here(baseline_config(baseline, tasks, directory), episodes, tick)
+    err_console.print(f"  done in {time.perf_counter() - start:.1f} s", highlight=False)
+
+
 def _report(runs: list[Path], paper: PaperChoice | None, fmt: Format, output: Path | None,
             plot: Path | None, images: bool, gallery_max: int, image_size: int,
-            grading: GradingChoice) -> None:
+            grading: GradingChoice, floor: bool = True) -> None:
     from capbench import report as rep
+    from capbench.report.floor import FLOOR_BASELINES
 
-    report = rep.build_report([rep.load_run(path) for path in runs],
-                              paper.value if paper else None, grading.value)
+    loaded = [rep.load_run(path) for path in runs]
+    if floor:
+        _fill_floors(loaded, FLOOR_BASELINES)
+    report = rep.build_report(loaded, paper.value if paper else None, grading.value)
     if fmt is Format.table and output is None:
         console.print(rep.to_rich(report, console.width))
     elif fmt is Format.table:
@@ -166,9 +231,14 @@ def report(
         min=0, help="HTML: at most this many episodes in the gallery.")] = 60,
     image_size: Annotated[int, image_size_option(
         "HTML: side of each view, pixels.")] = HTML_IMAGE_SIZE,
+    floor: Annotated[bool, typer.Option(
+        help="Compute the chance floor of episodes the shipped floors and the run's cache "
+        "(RUN/floor/) lack, by running the no-model baselines on them here; --no-floor "
+        "shows only the floors already known.")] = True,
 ) -> None:
-    """Success per template, beside the paper's numbers, with 95 % intervals."""
-    _report(runs, paper, fmt, output, plot, images, gallery_max, image_size, grading)
+    """Success per template, beside the paper's numbers and the chance floor, with 95 %
+    intervals."""
+    _report(runs, paper, fmt, output, plot, images, gallery_max, image_size, grading, floor)
 
 
 @app.command("show")

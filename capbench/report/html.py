@@ -69,22 +69,32 @@ def _cell(text: str) -> str:
     return " ".join(words)
 
 
-def _table(grid: Grid, filter_columns: range | None = None, css: str = "") -> str:
-    head = "".join(f"<th>{_cell(h)}</th>" for h in grid.headers)
+def _table(grid: Grid, filter_columns: range | None = None, css: str = "",
+           floor_of: dict[int, int] | None = None) -> str:
+    """The grid as an HTML table. `floor_of` maps a run's column to its floor's column:
+    the floor is shown under the run's numbers in the same cell (wrapping there), so the
+    floors add no width to the page."""
+    floor_of = floor_of or {}
+    hidden = set(floor_of.values())
+    shown = [j for j in range(len(grid.headers)) if j not in hidden]
+    head = "".join(f"<th>{_cell(grid.headers[j])}</th>" for j in shown)
     body: list[str] = []
     for row in grid.rows:
         if row.kind == "split":
-            body.append(f'<tr class="split"><td colspan="{len(grid.headers)}">'
+            body.append(f'<tr class="split"><td colspan="{len(shown)}">'
                         f"{_e(row.cells[0])}</td></tr>")
             continue
         cells: list[str] = []
-        for j, text in enumerate(row.cells):
+        for j in shown:
+            inner = _cell(row.cells[j])
+            if j in floor_of:
+                inner += f'<span class="floor">floor {_cell(row.cells[floor_of[j]])}</span>'
             if row.cell and filter_columns is not None and j in filter_columns:
                 run = j - filter_columns.start
                 cells.append(f'<td class="filterable" data-run="{run}" data-cell="{_e(row.cell)}" '
-                             f'title="show these episodes">{_cell(text)}</td>')
+                             f'title="show these episodes">{inner}</td>')
             else:
-                cells.append(f"<td>{_cell(text)}</td>")
+                cells.append(f"<td>{inner}</td>")
         body.append(f'<tr class="{row.kind}">{"".join(cells)}</tr>')
     table = f'<table class="{css}">' if css else "<table>"
     return f"{table}<thead><tr>{head}</tr></thead><tbody>{''.join(body)}</tbody></table>"
@@ -152,10 +162,13 @@ def render_html(report: Report, *, imager: Imager | None,
         subtitle += (f' <span class="incomplete">Not final: {_e(", ".join(incomplete))} '
                      "incomplete.</span>")
     cells = sorted({(r.split, r.template) for _, r in chosen})
+    floored = [i for i, c in enumerate(report.runs, 1) if c.floor is not None]
+    floor_of = {run: len(report.runs) + k for k, run in enumerate(floored, 1)}
     fields = {
         "title": "capbench report: " + _e(" vs ".join(labels)),
         "subtitle": subtitle,
-        "main_table": _table(main_grid(report), range(1, 1 + len(report.runs))),
+        "main_table": _table(main_grid(report), range(1, 1 + len(report.runs)),
+                             floor_of=floor_of),
         "summary_table": _table(summary_grid(report), css="runs"),
         "grading_table": _table(grading_grid(report)),
         "notes": "".join(f"<li>{_e(note)}</li>" for note in footnotes(report)),
