@@ -20,6 +20,14 @@ from dataclasses import dataclass
 from typing import Literal
 
 from capbench.record import NOT_ATTEMPTS, OUTCOMES, RETRYABLE_OUTCOMES, EpisodeRecord, Outcome
+from capbench.report import floor
+from capbench.report.floor import (
+    FloorBook,
+    FloorStat,
+    RunFloor,
+    floor_key,
+    gap_reason,
+)
 from capbench.report.load import Run
 from capbench.report.paper import (
     PAPERS,
@@ -83,7 +91,11 @@ class CellStat:
 
 @dataclass(frozen=True)
 class PairStat:
-    """Two runs on the same episodes: `only_base`/`only_other` are the discordant pairs."""
+    """Two runs on the same episodes: `only_base`/`only_other` are the discordant pairs.
+
+    An episode pairs only when both records have the same id, episode seed, suite version
+    and physics version; `refused` counts ids both attempted that differ in one of those
+    (other scenes or other physics: not the same episode)."""
 
     pairs: int
     base_successes: int
@@ -91,6 +103,7 @@ class PairStat:
     only_base: int
     only_other: int
     p_value: float | None  # None when no episode is shared: there is nothing to test
+    refused: int = 0
 
     @property
     def diff(self) -> float | None:
@@ -100,8 +113,9 @@ class PairStat:
     @classmethod
     def count(cls, base: list[EpisodeRecord], other: dict[str, EpisodeRecord],
               grading: Grading = "strict") -> PairStat:
-        pairs = [(b, other[b.id]) for b in base if b.id in other
-                 and b.outcome not in NOT_ATTEMPTS and other[b.id].outcome not in NOT_ATTEMPTS]
+        shared = [(b, other[b.id]) for b in base if b.id in other
+                  and b.outcome not in NOT_ATTEMPTS and other[b.id].outcome not in NOT_ATTEMPTS]
+        pairs = [(b, o) for b, o in shared if floor_key(b) == floor_key(o)]
         base_ok = [succeeded(b, grading) for b, _ in pairs]
         other_ok = [succeeded(o, grading) for _, o in pairs]
         only_base = sum(b and not o for b, o in zip(base_ok, other_ok, strict=True))
@@ -113,6 +127,7 @@ class PairStat:
             only_base=only_base,
             only_other=only_other,
             p_value=mcnemar_exact(only_base, only_other) if pairs else None,
+            refused=len(shared) - len(pairs),
         )
 
 
@@ -138,6 +153,7 @@ class RunSummary:
     replayed_calls: int
     wall_s: float | None
     episode_s: float
+    invocations_s: tuple[float, ...] = ()
 
     @property
     def tokens(self) -> int:
@@ -164,6 +180,7 @@ class RunSummary:
             replayed_calls=sum(u.replayed_calls for u in usages),
             wall_s=run.wall_s,
             episode_s=sum(r.timings.total_s for r in run.records),
+            invocations_s=run.invocations_s,
         )
 
 
@@ -188,6 +205,7 @@ class RunColumn:
     # Ids of the run's flagged episodes; None for an older manifest (cells only).
     flagged: frozenset[str] | None
     contaminated: frozenset[CellKey] = frozenset()
+    floor: RunFloor | None = None  # None: the report was built without floors
 
 
 @dataclass(frozen=True)
@@ -223,6 +241,7 @@ class Report:
     comparisons: tuple[Comparison, ...]
     unpaired: tuple[str, ...] = ()  # runs sharing no attempted episode with the first
     grading: Grading = "strict"
+    floor_baselines: tuple[str, ...] = ()  # () when built without floors
 
     @property
     def paper_columns(self) -> tuple[PaperColumn, ...]:
@@ -269,11 +288,30 @@ def _labels(runs: list[Run]) -> list[str]:
     return labels
 
 
+def _run_floor(run: Run, rows: tuple[LayoutRow, ...], in_layout: list[EpisodeRecord],
+               book: FloorBook, grading: Grading) -> RunFloor:
+    groups = _group(tuple(in_layout))
+    lenient = grading == "lenient"
+    missing = [r for r in book.missing(run) if (r.split, r.template) in groups]
+    return RunFloor(
+        cells={row.key: FloorStat.count(groups.get(row.key, []), book, lenient) for row in rows},
+        split_totals={
+            split: FloorStat.count([r for r in in_layout if r.split == split], book, lenient)
+            for split in dict.fromkeys(row.split for row in rows)
+        },
+        overall=FloorStat.count(in_layout, book, lenient),
+        missing=len(missing),
+        gap=gap_reason(run, missing) if missing else None,
+    )
+
+
 def _run_column(run: Run, label: str, rows: tuple[LayoutRow, ...],
-                grading: Grading) -> RunColumn:
+                grading: Grading, floor_baselines: tuple[str, ...]) -> RunColumn:
     groups = _group(run.records)
     keys = {row.key for row in rows}
     in_layout = [r for r in run.records if (r.split, r.template) in keys]
+    run_floor = None if not floor_baselines else _run_floor(
+        run, rows, in_layout, FloorBook.for_run(run, floor_baselines), grading)
     return RunColumn(
         run=run,
         label=label,
@@ -287,6 +325,7 @@ def _run_column(run: Run, label: str, rows: tuple[LayoutRow, ...],
         outside_layout={key: len(recs) for key, recs in groups.items() if key not in keys},
         flagged=run.contaminated_episodes,
         contaminated=run.contaminated_cells,
+        floor=run_floor,
     )
 
 
@@ -312,22 +351,28 @@ def _comparison(base: RunColumn, other: RunColumn, other_number: int,
 
 
 def build_report(runs: list[Run], paper: PaperName | None = None,
-                 grading: Grading = "strict") -> Report:
+                 grading: Grading = "strict",
+                 floor_baselines: tuple[str, ...] | None = None) -> Report:
     """Count every cell of every run in the layout of `paper` (chosen from the runs if None).
 
-    Each run after the first is compared with the first on the episodes they share.
+    Each run after the first is compared with the first on the episodes they share. Each
+    cell gets its floor from the baselines' floors known for the run (shipped, or cached
+    in the run directory; `capbench report` computes missing ones first); None means
+    `FLOOR_BASELINES`, `()` no floor.
     """
+    if floor_baselines is None:
+        floor_baselines = floor.FLOOR_BASELINES
     if paper is not None and paper not in PAPERS:
         raise ValueError(f"unknown paper {paper!r}; expected one of {', '.join(PAPERS)}")
     if grading not in GRADINGS:
         raise ValueError(f"unknown grading {grading!r}; expected one of {', '.join(GRADINGS)}")
     layout = load_paper(paper or choose_paper(runs))
     rows = layout.rows
-    columns = tuple(_run_column(run, label, rows, grading)
+    columns = tuple(_run_column(run, label, rows, grading, tuple(floor_baselines))
                     for run, label in zip(runs, _labels(runs), strict=True))
     compared = [_comparison(columns[0], other, number, rows, grading)
                 for number, other in enumerate(columns[1:], 2)]
     return Report(paper=layout, rows=rows, splits=layout.splits, runs=columns,
                   comparisons=tuple(c for c in compared if c.overall.pairs),
                   unpaired=tuple(c.other for c in compared if not c.overall.pairs),
-                  grading=grading)
+                  grading=grading, floor_baselines=tuple(floor_baselines))
