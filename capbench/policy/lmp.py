@@ -42,6 +42,7 @@ from capbench.observe import TraceLog
 from capbench.policy.answers import continuation_code
 from capbench.policy.base import PolicyResult, PolicyStatus, llm_call_event
 from capbench.policy.code_process import CodeRunner, open_code
+from capbench.policy.modeltext import ModelTextError, parse_python
 from capbench.policy.sandbox import PROVIDED_NAMES, ExecResult
 from capbench.record import TraceEvent, TraceKind
 
@@ -157,6 +158,8 @@ class Session:
             self.llm_error = self.llm_error or exc
             raise
         self.trace.append(llm_call_event(self.llm.calls[-1]))
+        if response.unusable is not None:
+            self._policy_fault(caller, f"the model's answer cannot be used: {response.unusable}")
         return response
 
     def _refused(self, caller: str, exc: LLMRequestRefused) -> None:
@@ -166,7 +169,12 @@ class Session:
         if not any(event.kind == "llm_call" for event in self.trace):
             self.llm_error = self.llm_error or exc
             return
-        reason = f"the provider refused a request the policy's own output caused: {exc}"
+        self._policy_fault(caller,
+                           f"the provider refused a request the policy's own output caused: {exc}")
+
+    def _policy_fault(self, caller: str, reason: str) -> None:
+        """The policy's failure, counted even if running code catches it: raised into the
+        code as an `LMPFailure`, or ending the episode as a code error."""
         if self._running:
             failure = LMPFailure(caller, "code_error", reason)
             self.root_failure = self.root_failure or failure
@@ -360,11 +368,12 @@ class _CallSites(ast.NodeVisitor):
 def undefined_calls(code: str, known: Callable[[str], bool]) -> list[tuple[str, str]]:
     """(name, signature) of every function `code` calls that neither it nor `known` defines.
 
-    Code that does not parse has none: the sandbox will report its syntax error.
+    Code that cannot be read has none: the sandbox will report why (a syntax error, or
+    code too large or too deep, `modeltext`), when it is run.
     """
     try:
-        tree = ast.parse(code)
-    except SyntaxError:
+        tree = parse_python(code)
+    except ModelTextError:
         return []
     sites = _CallSites()
     sites.visit(tree)
@@ -433,8 +442,8 @@ class FunctionGenerator:
 def _body_of(source: str, name: str) -> str:
     """The body of function `name` in `source` (where its own callees are found)."""
     try:
-        tree = ast.parse(source)
-    except SyntaxError:
+        tree = parse_python(source)
+    except ModelTextError:
         return ""
     for node in tree.body:
         if isinstance(node, ast.FunctionDef) and node.name == name:
