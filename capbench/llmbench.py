@@ -14,8 +14,10 @@ Figures:
 - the time from the start of the run to its first finished episode;
 - peak resident memory of all capbench processes together (the runner and its workers;
   not the fake provider), sampled every 0.25 s from /proc;
-- CPU seconds per episode of those processes: with C cores, C ÷ that is the ceiling the
-  CPU puts on episodes/s, whatever the latency;
+- CPU seconds per episode of the whole tree (the runner, its workers, their zygotes and
+  code processes; `capbench.throughput.tree_cpu_s`, not the fake provider, which is reaped
+  after every run): with C cores, C ÷ that is the ceiling the CPU puts on episodes/s,
+  whatever the latency;
 - the time the fake provider takes to answer one call, measured before the runs: the
   ideal holds only if that is the set latency.
 """
@@ -26,7 +28,6 @@ import contextlib
 import os
 import statistics
 import subprocess
-import sys
 import tempfile
 import threading
 import time
@@ -35,11 +36,12 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from capbench.config import parse_config
+from capbench.interpreter import module_command
 from capbench.runner import run
+from capbench.throughput import tree_cpu_s
 
 _SAMPLE_S = 0.25
 _PAGE = os.sysconf("SC_PAGE_SIZE")
-_TICKS = os.sysconf("SC_CLK_TCK")
 
 
 # The backends `bench` can measure, in the order it measures them (see the docstring).
@@ -95,7 +97,7 @@ def provider_answer_s(api_base: str, calls: int = 3) -> float:
 @contextlib.contextmanager
 def fake_provider(latency_s: float) -> Iterator[str]:
     """Start the fake provider; yields its api_base. Always stopped on the way out."""
-    process = subprocess.Popen([sys.executable, "-m", "capbench.fake_provider", str(latency_s)],
+    process = subprocess.Popen(module_command("capbench.fake_provider", str(latency_s)),
                                stdout=subprocess.PIPE, text=True)
     try:
         assert process.stdout is not None
@@ -125,25 +127,22 @@ def _tree(root: int, skip: int) -> list[int]:
     return found
 
 
-def _rss_and_cpu(pids: list[int]) -> tuple[int, dict[int, float]]:
-    rss, cpu = 0, {}
+def _rss(pids: list[int]) -> int:
+    rss = 0
     for pid in pids:
         with contextlib.suppress(OSError, IndexError, ValueError):
             rss += int(Path(f"/proc/{pid}/statm").read_text().split()[1]) * _PAGE
-            fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-            cpu[pid] = (int(fields[11]) + int(fields[12])) / _TICKS
-    return rss, cpu
+    return rss
 
 
 class _Watch:
-    """Samples finished episodes (lines of episodes.jsonl), memory and CPU of the tree."""
+    """Samples finished episodes (lines of episodes.jsonl) and the tree's memory."""
 
     def __init__(self, episodes: Path, skip_pid: int) -> None:
         self.episodes = episodes
         self.skip_pid = skip_pid
         self.times: list[float] = []
         self.peak_rss = 0
-        self.cpu: dict[int, float] = {}
         self.own_cpu_s = 0.0  # the watch's own CPU, not the run's
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._loop, daemon=True)
@@ -159,9 +158,7 @@ class _Watch:
                 self.times.extend([now] * new.count(b"\n"))
             if now - last_sample >= _SAMPLE_S:
                 last_sample = now
-                rss, cpu = _rss_and_cpu(_tree(os.getpid(), self.skip_pid))
-                self.peak_rss = max(self.peak_rss, rss)
-                self.cpu.update(cpu)  # dead workers keep their last reading
+                self.peak_rss = max(self.peak_rss, _rss(_tree(os.getpid(), self.skip_pid)))
         self.own_cpu_s = time.thread_time()
 
     def __enter__(self) -> _Watch:
@@ -189,13 +186,10 @@ def measure(api_base: str, provider_pid: int, backend: str, in_flight: int, work
     from capbench import rundir
 
     start = time.monotonic()
-    cpu_before = os.times()
+    cpu_before = tree_cpu_s()
     with _Watch(directory / rundir.EPISODES_FILE, provider_pid) as watch:
         summary = run(config, limit=episodes, progress=False)
-    cpu_after = os.times()
-    own_cpu = ((cpu_after.user - cpu_before.user) + (cpu_after.system - cpu_before.system)
-               - watch.own_cpu_s)
-    workers_cpu = sum(c for pid, c in watch.cpu.items() if pid != os.getpid())
+    cpu_s = tree_cpu_s() - cpu_before - watch.own_cpu_s
     times = watch.times
     wave_end = times[min(in_flight, len(times)) - 1]
     later = len(times) - min(in_flight, len(times))
@@ -204,7 +198,7 @@ def measure(api_base: str, provider_pid: int, backend: str, in_flight: int, work
         backend=backend, in_flight=in_flight, workers=workers, episodes=summary.manifest.done,
         latency_s=latency_s, steady_per_s=steady, first_s=times[0] - start,
         wall_s=time.monotonic() - start, peak_rss_bytes=watch.peak_rss,
-        cpu_s=own_cpu + workers_cpu,
+        cpu_s=cpu_s,
     )
 
 

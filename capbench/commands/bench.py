@@ -73,18 +73,20 @@ def run(
     with tempfile.TemporaryDirectory(prefix="capbench-bench-") as tmp:
         results = [measure_throughput(config, n, Path(tmp) / f"w{n}") for n in (1, 2)]
     table = Table(title="runner throughput, oracle on table6 (worker start-up excluded)")
-    for column in ("workers", "episodes", "ok", "wall s", "start s", "ep/s", "cores",
-                   "load"):
+    for column in ("workers", "episodes", "ok", "wall s", "start s", "ep/s", "CPU s/ep",
+                   "cores", "load"):
         table.add_column(column, justify="right")
     for r in results:
         table.add_row(str(r.workers), str(r.episodes), str(r.successes), f"{r.wall_s:.1f}",
                       f"{r.startup_s:.1f}", f"{r.episodes_per_s:.2f}",
-                      f"{r.cores_used:.2f}", f"{r.load_avg:.1f}")
+                      f"{r.cpu_per_episode_s:.3f}", f"{r.cores_used:.2f}", f"{r.load_avg:.1f}")
     console.print(table)
     speedup = results[1].episodes_per_s / results[0].episodes_per_s
     console.print(f"2 workers / 1 worker: {speedup:.2f}x. ok: successes; start s: until "
-                  "every worker was up (excluded from ep/s); cores: the workers' CPU s / "
-                  "wall s (below the worker count, other load took the CPU); load: 1-min "
+                  "every worker was up (excluded from ep/s); CPU s/ep: CPU of the whole "
+                  "process tree (runner, workers, zygotes, code processes) per episode, "
+                  "start-up included; cores: that CPU / wall s (below the worker count, "
+                  "other load took the CPU); load: 1-min "
                   "load average at the start.", highlight=False)
     iso = measure()
     held = ", ".join(k for k, v in iso.layers.items() if v is True) or "none"
@@ -147,7 +149,8 @@ def llm(
         "/ latency; first s: start of the run to its first finished episode; peak RSS: the "
         "runner and its workers together (not the fake provider); CPU s/ep: their CPU "
         f"seconds per episode (with {os.cpu_count()} cores the CPU caps ep/s near "
-        "cores / CPU s/ep). The openai runs come first, before litellm is imported here.",
+        "cores / CPU s/ep; the whole process tree: runner, workers, zygotes, code "
+        "processes). The openai runs come first, before litellm is imported here.",
         highlight=False)
     console.print(f"The fake provider answered a call in {measured.provider_s:.3f} s "
                   f"(median of 3, before the runs; its set latency is {latency:g} s).",

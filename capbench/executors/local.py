@@ -4,8 +4,9 @@
 `execution.in_flight` episodes run at once, spread over them as threads (slots), so a
 latency-bound run keeps many episodes waiting on the model without a process each. The
 run's model calls go to the gateway in this process (`capbench.llm.remote`); workers are
-started with `python -m capbench.executors.worker` and an environment without provider
-keys or settings (`capbench.llm.secrets.worker_environment`).
+started as `capbench.executors.worker` (through `capbench.interpreter.module_command`, so
+they import this process's capbench whatever the current directory holds) with an
+environment without provider keys or settings (`capbench.llm.secrets.worker_environment`).
 
 Not a `multiprocessing.Pool`, which cannot kill one task. The parent sends episode keys,
 collects records and watches every episode's deadline. Each worker holds a few keys more
@@ -42,6 +43,7 @@ from typing import TYPE_CHECKING, Any
 from capbench.errors import RunError
 from capbench.executors import ExecutionStats, ResultSink, RunnerFactory
 from capbench.executors.worker import DRAIN, WorkerSetup
+from capbench.interpreter import CAPBENCH_ROOT, module_command
 from capbench.llm.secrets import worker_environment
 from capbench.record import EpisodeRecord
 
@@ -84,6 +86,13 @@ class _Worker:
             self.draining = True
             with contextlib.suppress(OSError):
                 self.conn.send(DRAIN)
+
+
+def worker_path() -> list[str]:
+    """The `sys.path` a worker takes on: this process's, absolute (a relative entry would
+    mean the worker's current directory), with the capbench this process imported first."""
+    entries = [os.path.abspath(p) if p else os.getcwd() for p in sys.path]
+    return [CAPBENCH_ROOT, *(p for p in entries if p != CAPBENCH_ROOT)]
 
 
 def slot_counts(workers: int, in_flight: int) -> list[int]:
@@ -154,8 +163,8 @@ class LocalExecutor:
         ours, theirs = socket.socketpair()
         env = {**_WORKER_ENV_DEFAULTS, **worker_environment()}
         process = subprocess.Popen(
-            [sys.executable, "-m", "capbench.executors.worker", str(theirs.fileno()),
-             str(os.getpid())],
+            module_command("capbench.executors.worker", str(theirs.fileno()),
+                           str(os.getpid())),
             pass_fds=(theirs.fileno(),), env=env, cwd=os.getcwd(),
         )
         theirs.close()
@@ -166,7 +175,7 @@ class LocalExecutor:
             gateway=None if self._server is None else self._server.address,
         )
         with contextlib.suppress(OSError):  # a worker dead at birth is seen by _read
-            conn.send(list(sys.path))
+            conn.send(worker_path())
             conn.send(setup)
         return _Worker(name=name, slots=slots, process=process, conn=conn)
 

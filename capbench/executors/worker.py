@@ -1,6 +1,7 @@
 """A local worker process: several episode slots, one PyBullet client each, in threads.
 
-Started by `capbench.executors.local` as `python -m capbench.executors.worker FD PPID`
+Started by `capbench.executors.local` as `capbench.executors.worker FD PPID`
+(`capbench.interpreter.module_command`: the current directory is not on its path)
 with an environment stripped of provider keys and settings (`worker_environment`), so
 nothing in it can reach a provider: its episodes reach a model only through the run's
 gateway (`GatewayClient`). FD is its end of a socket pair to the runner. The runner sends
@@ -151,7 +152,7 @@ def main(fd: int, parent_pid: int) -> None:
     try:
         from capbench.limits import apply_worker_limits
         from capbench.policy.code_process import probe_layers
-        from capbench.policy.zygote import zygote
+        from capbench.policy.zygote import close_zygote, zygote
 
         apply_worker_limits(setup.memory_bytes)
         # Every episode needs the zygote: it starts (a Python importing numpy) while this
@@ -188,6 +189,7 @@ def main(fd: int, parent_pid: int) -> None:
         worker.keys.put(None)
     for thread in threads:
         thread.join()
+    close_zygote()  # reaped here, its code processes' CPU reaches the runner's usage
 
 
 if __name__ == "__main__":

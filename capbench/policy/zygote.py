@@ -12,6 +12,11 @@ one. A code process closes every descriptor but its socket, confines itself
 answers with the worker's end of the socket, the pid and, on Linux, a pidfd the worker
 kills it by. Never `os.fork()` from a worker itself: it has threads and a
 PyBullet client; forking this small single-threaded process costs about a millisecond.
+
+The zygote reaps every code process it forked (`waitpid` on SIGCHLD, and all of them
+when it ends), so their CPU time is added to its usage and, once the worker reaps the
+zygote (`Zygote.close`), to the worker's and the runner's (`RUSAGE_CHILDREN`): a
+process the kernel reaps on its own (SIGCHLD ignored) is counted by nobody.
 """
 
 from __future__ import annotations
@@ -22,10 +27,10 @@ import json
 import os
 import signal
 import socket
+import subprocess
 import sys
 import threading
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 _CONTROL_FD_ENV = "CAPBENCH_ZYGOTE_FD"
@@ -56,11 +61,21 @@ def main() -> None:
     seccomp = confine.SeccompFilter()
     host_network = confine.enter_network_namespace()
     devnull = os.open(os.devnull, os.O_RDWR)
-    signal.signal(signal.SIGCHLD, signal.SIG_IGN)  # the kernel reaps code processes
+    children: set[int] = set()
+    signal.signal(signal.SIGCHLD, lambda *_: _reap(children))
     # Everything loaded so far is permanent: a code process's garbage collector then never
     # walks (and so never copies) the zygote's objects.
     gc.freeze()
     control.send(json.dumps({"op": "ready"}).encode())  # seccomp.error goes in each hello
+    try:
+        _serve(control, devnull, seccomp, host_network, children)
+    finally:
+        _end_children(children)
+
+
+def _serve(control: socket.socket, devnull: int, seccomp: Any, host_network: int | None,
+           children: set[int]) -> None:
+    """Hand over a code process per request until the worker closes the control socket."""
     spare: _Spare | None = None
     while True:
         try:
@@ -73,7 +88,7 @@ def main() -> None:
         if spare is not None and (spare.request != request or not _alive(spare.pid)):
             spare.discard()
             spare = None
-        handed = spare or _Spare.fork(request, devnull, seccomp, host_network)
+        handed = spare or _Spare.fork(request, devnull, seccomp, host_network, children)
         pidfds = _pidfd(handed.pid)
         socket.send_fds(control, [json.dumps({"pid": handed.pid}).encode()],
                         [handed.channel.fileno(), *pidfds])
@@ -81,7 +96,28 @@ def main() -> None:
         for fd in pidfds:
             os.close(fd)
         # The next episode's process starts now, while this one runs: ready when asked.
-        spare = _Spare.fork(request, devnull, seccomp, host_network)
+        spare = _Spare.fork(request, devnull, seccomp, host_network, children)
+
+
+def _reap(children: set[int]) -> None:
+    """Collect every code process that has exited (the SIGCHLD handler)."""
+    for pid in list(children):
+        with contextlib.suppress(ChildProcessError):
+            if os.waitpid(pid, os.WNOHANG)[0] == 0:
+                continue
+        children.discard(pid)
+
+
+def _end_children(children: set[int]) -> None:
+    """Kill and reap the code processes still alive as the zygote ends (the spare, or one
+    its worker left behind), so their CPU is counted too."""
+    signal.signal(signal.SIGCHLD, signal.SIG_DFL)
+    for pid in list(children):
+        with contextlib.suppress(OSError):
+            os.kill(pid, signal.SIGKILL)
+        with contextlib.suppress(ChildProcessError):
+            os.waitpid(pid, 0)
+    children.clear()
 
 
 @dataclass
@@ -94,11 +130,12 @@ class _Spare:
 
     @classmethod
     def fork(cls, request: dict[str, Any], devnull: int, seccomp: Any,
-             host_network: int | None) -> _Spare:
+             host_network: int | None, children: set[int]) -> _Spare:
         ours, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_STREAM)
         pid = os.fork()
         if pid == 0:
             _code_process(theirs.fileno(), devnull, seccomp, request, host_network)
+        children.add(pid)
         theirs.close()
         return cls(pid=pid, channel=ours, request=request)
 
@@ -109,11 +146,11 @@ class _Spare:
 
 
 def _alive(pid: int) -> bool:
+    """Whether our child `pid` still runs (a zombie does not: it is reaped here)."""
     try:
-        os.kill(pid, 0)
-    except OSError:
+        return os.waitpid(pid, os.WNOHANG)[0] == 0
+    except ChildProcessError:  # reaped already
         return False
-    return True
 
 
 def _code_process(channel_fd: int, devnull: int, seccomp: Any,
@@ -196,16 +233,14 @@ class Zygote:
 
     def __init__(self) -> None:
         ours, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_DGRAM)
-        root = str(Path(__file__).resolve().parents[2])
+        from capbench.interpreter import CAPBENCH_ROOT, module_command
         from capbench.policy.confine import child_environment
 
-        path = os.pathsep.join([root, *filter(None, [os.environ.get("PYTHONPATH")])])
+        path = os.pathsep.join([CAPBENCH_ROOT, *filter(None, [os.environ.get("PYTHONPATH")])])
         env = child_environment(os.environ, path)
         env[_CONTROL_FD_ENV] = str(theirs.fileno())
-        import subprocess
-
         self._process = subprocess.Popen(
-            [sys.executable, "-m", "capbench.policy.zygote"], env=env,
+            module_command("capbench.policy.zygote"), env=env,
             pass_fds=(theirs.fileno(),), stdin=subprocess.DEVNULL,
             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, cwd="/",
         )
@@ -247,10 +282,15 @@ class Zygote:
     def alive(self) -> bool:
         return self._process.poll() is None
 
-    def close(self) -> None:
+    def close(self, timeout_s: float = 5.0) -> None:
+        """End the zygote and reap it: closing its socket makes it kill and reap its code
+        processes and exit, so their CPU reaches this process's `RUSAGE_CHILDREN`."""
         self._control.close()
-        self._process.kill()
-        self._process.wait()
+        try:
+            self._process.wait(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            self._process.kill()
+            self._process.wait()
 
 
 _ZYGOTE: Zygote | None = None
@@ -265,6 +305,15 @@ def zygote() -> Zygote:
             _make_undumpable()
             _ZYGOTE = Zygote()
         return _ZYGOTE
+
+
+def close_zygote() -> None:
+    """End and reap this process's zygote, if it has one (a worker, as it stops)."""
+    global _ZYGOTE
+    with _ZYGOTE_LOCK:
+        if _ZYGOTE is not None:
+            _ZYGOTE.close()
+            _ZYGOTE = None
 
 
 def zygote_running() -> bool:

@@ -90,3 +90,25 @@ class FakeRunner:
             **record_identity(episode, self._config), outcome=outcome,
             success=outcome == "success", reason=reason, worker=self._worker,
         )
+
+
+# A program that keeps a code process busy on the CPU for about `BURN_LOOPS` iterations.
+BURN_PROGRAM = "total = 0\nfor i in range({loops}):\n    total += i * i\n"
+BURN_LOOPS_VAR = "CAPBENCH_FAKE_BURN_LOOPS"
+
+
+class BurnRunner(FakeRunner):
+    """Runs `BURN_PROGRAM` (the loop count from the environment) in the episode's code
+    process, so the run's CPU includes a known amount that only a code process spent."""
+
+    def __call__(self, key: EpisodeKey) -> EpisodeRecord:
+        from capbench.policy.code_process import CodeProcess
+
+        code = CodeProcess({}, budget_s=60.0)
+        try:
+            result = code.run(BURN_PROGRAM.format(loops=int(os.environ[BURN_LOOPS_VAR])),
+                              names=())
+        finally:
+            code.close()
+        record = super().__call__(key)
+        return record.model_copy(update={"reason": result.status})
