@@ -110,7 +110,7 @@ def estimate(config: RunConfig, *, limit: int | None = None) -> Estimate:
 
     standin.register()
 
-    plan = plan_episodes(config)[:limit]
+    plan = plan_episodes(config, limit)
     cells = Counter(f"{ep.split}/{ep.template}" for ep in plan)
     llm = config.llm
     if llm is None:

@@ -69,17 +69,27 @@ def build_episode_for(config: RunConfig, key: EpisodeKey) -> Episode:
     return build_episode(tasks.suite, tasks.seed, Cell(key.split, key.template), key.index)
 
 
-def plan_episodes(config: RunConfig) -> list[Episode]:
-    """The run's episodes, index-major (every cell's episode 0, then 1, ...).
+def plan_episodes(config: RunConfig, limit: int | None = None) -> list[Episode]:
+    """The run's first `limit` episodes (all without one), index-major: every cell's
+    episode 0, then 1, ...
 
     Index-major order makes `--limit K` and the running success rate cover every cell.
+    Only the episodes taken are sampled: a one-episode run of table6 samples one scene,
+    not 1,100 (seconds of CPU).
     """
-    from capbench.tasks import Cell, build_episodes
+    from capbench.errors import ConfigError
+    from capbench.tasks import Cell, build_episode, suite_cells
+    from capbench.tasks.episodes import validate_cell
 
     tasks = config.tasks
-    cells = None if tasks.cells is None else [Cell(c.split, c.template) for c in tasks.cells]
-    episodes = build_episodes(tasks.suite, tasks.seed, tasks.episodes_per_cell, cells)
-    return sorted(episodes, key=lambda ep: ep.index)  # stable: cells keep the suite's order
+    if tasks.episodes_per_cell < 1:
+        raise ConfigError(f"episodes_per_cell must be at least 1, got {tasks.episodes_per_cell}")
+    cells = (suite_cells(tasks.suite) if tasks.cells is None
+             else [Cell(c.split, c.template) for c in tasks.cells])
+    for cell in cells:
+        validate_cell(cell)
+    order = [(cell, i) for i in range(tasks.episodes_per_cell) for cell in cells][:limit]
+    return [build_episode(tasks.suite, tasks.seed, cell, i) for cell, i in order]
 
 
 def key_of(episode: Episode) -> EpisodeKey:

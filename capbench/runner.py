@@ -97,7 +97,7 @@ def run(
     if retry_errors and not resume:
         raise RunError("--retry-errors only makes sense with --resume")
     directory = config.output_dir
-    plan = plan_episodes(config)[:limit]
+    plan = plan_episodes(config, limit)
     previous = rundir.read_manifest(directory) if resume else None
     gateway = gateway_plan(config, previous)
     if gateway is not None:

@@ -146,19 +146,22 @@ def main(fd: int, parent_pid: int) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the runner's to handle
     sys.setswitchinterval(_SWITCH_INTERVAL_S)
     _die_with_parent(parent_pid)
+    from capbench.policy.zygote import close_zygote, zygote
+
+    # Every episode needs the zygote: it starts (a Python importing numpy) first, while
+    # this process reads its setup and builds its first runner. It runs no model code, so
+    # the worker's address-space limit (applied below) need not cover it. Started from
+    # this, the main, thread: the kernel kills it when the thread that started it ends
+    # (PR_SET_PDEATHSIG).
+    zygote()
     conn = Connection(fd)
     sys.path[:] = conn.recv()  # the runner's path, so its factory unpickles here
     setup: WorkerSetup = conn.recv()
     try:
         from capbench.limits import apply_worker_limits
         from capbench.policy.code_process import probe_layers
-        from capbench.policy.zygote import close_zygote, zygote
 
         apply_worker_limits(setup.memory_bytes)
-        # Every episode needs the zygote: it starts (a Python importing numpy) while this
-        # process builds its first runner. Started from this, the main, thread: the kernel
-        # kills it when the thread that started it ends (PR_SET_PDEATHSIG).
-        zygote()
         worker = _Worker(conn, setup)
         first = worker.slots.build()  # a start-up failure is the run's, not an episode's
         layers = probe_layers()  # waits for the zygote
@@ -190,6 +193,8 @@ def main(fd: int, parent_pid: int) -> None:
     for thread in threads:
         thread.join()
     close_zygote()  # reaped here, its code processes' CPU reaches the runner's usage
+    sys.stderr.flush()
+    os._exit(0)  # nothing left to finalize: skip tearing down the simulators
 
 
 if __name__ == "__main__":

@@ -38,6 +38,8 @@ _MAX_REQUEST = 65536
 _PR_SET_PDEATHSIG = 1
 _PR_SET_DUMPABLE = 4
 _READY_TIMEOUT_S = 60.0
+# The worker's last request: a datagram socket shows no end-of-file when its peer closes.
+_STOP = {"op": "stop"}
 
 
 def _warm() -> None:
@@ -85,6 +87,10 @@ def _serve(control: socket.socket, devnull: int, seccomp: Any, host_network: int
         if not data:
             return
         request = json.loads(data)
+        if request == _STOP:
+            if spare is not None:
+                spare.discard()
+            return
         if spare is not None and (spare.request != request or not _alive(spare.pid)):
             spare.discard()
             spare = None
@@ -283,8 +289,10 @@ class Zygote:
         return self._process.poll() is None
 
     def close(self, timeout_s: float = 5.0) -> None:
-        """End the zygote and reap it: closing its socket makes it kill and reap its code
+        """End the zygote and reap it: told to stop, it kills and reaps its code
         processes and exit, so their CPU reaches this process's `RUSAGE_CHILDREN`."""
+        with self._lock, contextlib.suppress(OSError):
+            self._control.send(json.dumps(_STOP).encode())
         self._control.close()
         try:
             self._process.wait(timeout=timeout_s)
