@@ -70,6 +70,9 @@ class Manifest(BaseModel):
         default=None, description="Which layers around model code held on this machine "
                                   "(process, seccomp, rlimits, namespaces), as the first worker's "
                                   "code process reported them.")
+    node_isolation: dict[str, dict[str, bool | str]] | None = Field(
+        default=None, description="Under Ray: the layers each node's code processes hold, "
+                                  "by Ray node id (the run's own node included).")
     contamination: Contamination | None = Field(
         default=None, description="Unseen-split words in the prompts in use and the cells they "
         "affect (None: the strategy shows no prompt).")

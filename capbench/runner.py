@@ -250,8 +250,13 @@ class _Recorder:
         self.stopped = True
         self.stop_reason = self.stop_reason or reason
 
-    def isolation(self, layers: dict[str, bool | str]) -> None:
-        """Record the code process's layers once; a missing one is said once, never fatal."""
+    def isolation(self, layers: dict[str, bool | str], node: str | None = None) -> None:
+        """Record the code process's layers once (and each Ray node's); a missing one is
+        said once, never fatal."""
+        if node is not None:
+            self.manifest.node_isolation = {**(self.manifest.node_isolation or {}),
+                                            node: layers}
+            self._save()
         if self._isolation_known:
             return
         self._isolation_known = True

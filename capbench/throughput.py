@@ -71,3 +71,70 @@ def measure_throughput(config: RunConfig, workers: int, directory: Path) -> Thro
         cpu_s=cpu_s,
         load_avg=load_avg,
     )
+
+
+@dataclass(frozen=True)
+class WholeRun:
+    """One `capbench run` as a user starts it (a new Python): wall and CPU seconds of the
+    whole process tree, start-up and exit included."""
+
+    label: str
+    wall_s: float
+    cpu_s: float
+
+
+def time_whole_run(label: str, config: Path, directory: Path, *args: str) -> WholeRun:
+    """Run `capbench run CONFIG -o DIRECTORY ARGS...` in a new process and time it."""
+    import subprocess
+    import time
+
+    from capbench.interpreter import module_command
+
+    command = module_command("capbench", "run", str(config), "-o", str(directory),
+                             "--no-progress", *args)
+    before = os.times()
+    started = time.monotonic()
+    done = subprocess.run(command, capture_output=True, text=True, check=False)
+    wall = time.monotonic() - started
+    after = os.times()
+    if done.returncode != 0:
+        raise RuntimeError(f"{label}: capbench run exited {done.returncode}: "
+                           f"{done.stderr.strip()[-500:]}")
+    cpu = ((after.children_user + after.children_system)
+           - (before.children_user + before.children_system))
+    return WholeRun(label=label, wall_s=wall, cpu_s=cpu)
+
+
+@dataclass(frozen=True)
+class StartupBench:
+    """`capbench bench startup`: every round of each whole run, and the load around them."""
+
+    runs: dict[str, list[WholeRun]]
+    load_before: float
+    load_after: float
+
+
+# The whole runs `bench startup` times: label -> (shipped config, extra arguments).
+STARTUP_RUNS: dict[str, tuple[str, tuple[str, ...]]] = {
+    "oracle table6, 1 episode, 1 worker": ("oracle_table6.yaml", ("-n", "1", "--workers", "1")),
+    "oracle table6, 24 episodes, 1 worker": ("oracle_table6.yaml",
+                                             ("-n", "24", "--workers", "1")),
+    "oracle table6, 24 episodes, 2 workers": ("oracle_table6.yaml",
+                                              ("-n", "24", "--workers", "2")),
+    "replayed demo (30 multi-agent episodes, 2 workers)": ("demo.yaml", ()),
+}
+
+
+def measure_startup(rounds: int, directory: Path) -> StartupBench:
+    """`rounds` rounds of every run of `STARTUP_RUNS`, interleaved (one of each per round),
+    so a change in the machine's load spreads over all of them alike."""
+    from capbench.data import data_dir
+
+    configs = data_dir("configs")
+    load_before = os.getloadavg()[0]
+    runs: dict[str, list[WholeRun]] = {label: [] for label in STARTUP_RUNS}
+    for round_ in range(rounds):
+        for i, (label, (name, args)) in enumerate(STARTUP_RUNS.items()):
+            runs[label].append(time_whole_run(label, configs / name,
+                                              directory / f"r{round_}-{i}", *args))
+    return StartupBench(runs=runs, load_before=load_before, load_after=os.getloadavg()[0])

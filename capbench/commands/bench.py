@@ -1,5 +1,5 @@
 """`capbench bench`: measured speed figures: the simulator, the runner and what isolating
-model code costs per episode, the LLM path."""
+model code costs per episode, whole runs' start-up, the LLM path."""
 
 from __future__ import annotations
 
@@ -98,6 +98,36 @@ def run(
         f"process (start {iso.median_start_ms:.1f} ms) - {iso.median_in_process_ms:.1f} ms "
         f"in-process; {zygote}; load {iso.load_avg:.1f}; layers: {held}.",
         highlight=False)
+
+
+@app.command("startup")
+def startup(
+    rounds: Annotated[int, typer.Option(min=1, help="Rounds of every run (medians).")] = 3,
+) -> None:
+    """Whole `capbench run`s as a user starts them: one oracle episode, 24 on 1 and 2
+    workers, the replayed demo; wall and whole-tree CPU, start-up and exit included."""
+    import statistics
+
+    from capbench.throughput import measure_startup
+
+    with tempfile.TemporaryDirectory(prefix="capbench-bench-startup-") as tmp:
+        measured = measure_startup(rounds, Path(tmp))
+    table = Table(title=f"whole runs, median of {rounds} interleaved rounds")
+    for column in ("run", "wall s", "CPU s", "wall s, every round"):
+        table.add_column(column, justify="left" if column == "run" else "right")
+    wall = {label: statistics.median(r.wall_s for r in runs)
+            for label, runs in measured.runs.items()}
+    for label, runs in measured.runs.items():
+        table.add_row(label, f"{wall[label]:.2f}",
+                      f"{statistics.median(r.cpu_s for r in runs):.2f}",
+                      " ".join(f"{r.wall_s:.2f}" for r in runs))
+    console.print(table)
+    one, two = (wall[f"oracle table6, 24 episodes, {n}"] for n in ("1 worker", "2 workers"))
+    console.print(f"24 episodes, 1 worker / 2 workers (wall): {one / two:.2f}x. CPU s: the "
+                  "whole process tree (CLI, runner, workers, zygotes, code processes). Load "
+                  f"(1-min average) {measured.load_before:.1f} before, "
+                  f"{measured.load_after:.1f} after, on {os.cpu_count()} cores.",
+                  highlight=False)
 
 
 class Backend(str, Enum):

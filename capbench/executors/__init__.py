@@ -41,8 +41,9 @@ class ResultSink(Protocol):
     def cut_off(self, key: EpisodeKey, reason: str) -> None:
         """The budget stopped this episode: leave it unrecorded, start nothing new."""
 
-    def isolation(self, layers: dict[str, bool | str]) -> None:
-        """Which layers a worker's code processes get (for the manifest; first one wins)."""
+    def isolation(self, layers: dict[str, bool | str], node: str | None = None) -> None:
+        """Which layers a worker's code processes get (for the manifest; first one wins),
+        and under Ray on which node (every node's is kept)."""
 
 
 @dataclass(frozen=True)

@@ -15,6 +15,13 @@ host that dies has its episodes reported as `infra_error`. The cluster's nodes n
 capbench installed, and any cassette path must be readable where the gateway actor runs.
 `memory_limit_mb` is not applied: Ray's workers map shared memory far beyond their real
 use, so an address-space limit would break them; Ray's own memory monitor guards them.
+
+The gateway actor is pinned to the driver's node (the head, where the run directory and
+the cassette are). Each episode host reports its node and the isolation layers its code
+processes hold there; the manifest keeps every node's (`node_isolation`). The driver's
+node address is `RAY_NODE_IP_ADDRESS` when set (e.g. 127.0.0.1 for a cluster bound to
+loopback; without it Ray picks the machine's outward address and a driver cannot find a
+loopback cluster's local node).
 """
 
 from __future__ import annotations
@@ -91,14 +98,25 @@ class _RayGatewayClient:
 
 
 class _EpisodeHost:
-    """Runs episodes in its threads (a threaded actor), one runner per thread."""
+    """Runs episodes in its threads (a threaded actor), one runner per thread; named after
+    its node and process, so a record says where it ran."""
 
     def __init__(self, config: RunConfig, factory: RunnerFactory, gateway: Any,
                  backend_name: str) -> None:
+        import ray
+
         from capbench.executors.worker import EpisodeSlots
 
+        self.node = ray.get_runtime_context().get_node_id()
         backend = None if gateway is None else _RayGatewayClient(gateway, backend_name)
-        self.slots = EpisodeSlots(config, factory, f"ray-{os.getpid()}", backend)
+        self.slots = EpisodeSlots(config, factory, f"ray-{self.node[:8]}-{os.getpid()}",
+                                  backend)
+
+    def layers(self) -> str:
+        """This node's id and the layers a code process gets here (JSON)."""
+        from capbench.policy.code_process import probe_layers
+
+        return json.dumps({"node": self.node, "layers": probe_layers()})
 
     def run(self, key: EpisodeKey) -> str:
         return json.dumps(self.slots.run(key))
@@ -107,8 +125,15 @@ class _EpisodeHost:
 @dataclass
 class _Host:
     actor: Any
+    layers: Any = None  # the ref of its layers() until reported
     draining: bool = False
     running: dict[Any, tuple[EpisodeKey, float]] = field(default_factory=dict)
+
+
+def _node_address() -> dict[str, str]:
+    """`ray.init`'s address for this node: `RAY_NODE_IP_ADDRESS` when set."""
+    address = os.environ.get("RAY_NODE_IP_ADDRESS")
+    return {"_node_ip_address": address} if address else {}
 
 
 @contextlib.contextmanager
@@ -152,19 +177,25 @@ class RayExecutor:
 
         ray = import_ray()
         start = time.monotonic()
-        sink.isolation(probe_layers())  # this node's; a Ray host reports nothing back
+        layers = probe_layers()
         address = self._config.execution.ray_address
         started_here = not ray.is_initialized()
         with _without_provider_variables() as secrets:
             if started_here:
                 ray.init(address=None if address == "local" else address,
-                         include_dashboard=False, log_to_driver=False, configure_logging=False)
+                         include_dashboard=False, log_to_driver=False, configure_logging=False,
+                         **_node_address())
+        head = ray.get_runtime_context().get_node_id()
+        sink.isolation(layers, head)  # this node's; each host reports its own
         hosts: list[_Host] = []
         try:
             if self._plan is not None:
+                from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
+
                 self._gateway = ray.remote(_GatewayActor).options(
                     num_cpus=0, max_concurrency=self._in_flight + 4,
                     runtime_env={"env_vars": secrets},
+                    scheduling_strategy=NodeAffinitySchedulingStrategy(head, soft=False),
                 ).remote(self._plan)
             pending = list(reversed(keys))
             hosts.extend(self._new_host(ray) for _ in range(min(self._hosts, len(keys))))
@@ -187,7 +218,7 @@ class RayExecutor:
         actor = ray.remote(_EpisodeHost).options(
             num_cpus=1, max_concurrency=self._slots, max_restarts=0,
         ).remote(self._config, self._factory, self._gateway, name)
-        return _Host(actor=actor)
+        return _Host(actor=actor, layers=actor.layers.remote())
 
     def _dispatch(self, hosts: list[_Host], pending: list[EpisodeKey], sink: ResultSink) -> None:
         running = sum(len(h.running) for h in hosts)
@@ -205,6 +236,7 @@ class RayExecutor:
         timeout = min([_POLL_S, *(d - time.monotonic() for d in deadlines)])
         done, _ = ray.wait(refs, num_returns=1, timeout=max(timeout, 0.0)) if refs else ([], [])
         done_set = set(done)
+        self._report_layers(ray, hosts, sink)
         for host in list(hosts):
             dead = False
             for ref in [r for r in host.running if r in done_set]:
@@ -225,6 +257,19 @@ class RayExecutor:
                 hosts.remove(host)
                 if pending and not sink.stopped:
                     hosts.append(self._new_host(ray))
+
+    @staticmethod
+    def _report_layers(ray: Any, hosts: list[_Host], sink: ResultSink) -> None:
+        """Record the layers of each host that has said them (never waits for one)."""
+        refs = [h.layers for h in hosts if h.layers is not None]
+        ready, _ = ray.wait(refs, num_returns=len(refs), timeout=0) if refs else ([], [])
+        for host in hosts:
+            if host.layers is not None and host.layers in ready:
+                with contextlib.suppress(ray.exceptions.RayError, ValueError, KeyError):
+                    said = json.loads(ray.get(host.layers))
+                    sink.isolation({k: v for k, v in said["layers"].items()
+                                    if isinstance(v, (bool, str))}, str(said["node"]))
+                host.layers = None
 
     @staticmethod
     def _report(ray: Any, ref: Any, key: EpisodeKey, sink: ResultSink) -> bool:
