@@ -76,6 +76,12 @@ class _GatewayActor:
     def stats(self) -> GatewayStats:
         return self.gateway.stats()
 
+    def node(self) -> str:
+        """The Ray node this actor runs on."""
+        import ray
+
+        return str(ray.get_runtime_context().get_node_id())
+
 
 class _RayGatewayClient:
     """The `LLMBackend` of episodes on Ray: each call is a call of the gateway actor."""
@@ -163,6 +169,8 @@ class RayExecutor:
         self._slots = math.ceil(self._in_flight / self._hosts)
         self._stats: GatewayStats | None = None
         self._gateway: Any = None
+        self.head_node: str | None = None  # the driver's Ray node, once connected
+        self.gateway_node: str | None = None  # where the gateway actor runs (the head)
 
     def llm_stats(self) -> GatewayStats | None:
         if self._gateway is not None:
@@ -185,7 +193,7 @@ class RayExecutor:
                 ray.init(address=None if address == "local" else address,
                          include_dashboard=False, log_to_driver=False, configure_logging=False,
                          **_node_address())
-        head = ray.get_runtime_context().get_node_id()
+        head = self.head_node = ray.get_runtime_context().get_node_id()
         sink.isolation(layers, head)  # this node's; each host reports its own
         hosts: list[_Host] = []
         try:
@@ -197,6 +205,7 @@ class RayExecutor:
                     runtime_env={"env_vars": secrets},
                     scheduling_strategy=NodeAffinitySchedulingStrategy(head, soft=False),
                 ).remote(self._plan)
+                self.gateway_node = ray.get(self._gateway.node.remote())
             pending = list(reversed(keys))
             hosts.extend(self._new_host(ray) for _ in range(min(self._hosts, len(keys))))
             while any(h.running for h in hosts) or (pending and not sink.stopped):

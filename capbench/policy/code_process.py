@@ -252,8 +252,8 @@ class InProcessCode:
 
 def probe_layers() -> dict[str, bool | str]:
     """Which isolation layers a code process gets on this machine (for the manifest)."""
-    try:
-        process = CodeProcess({}, budget_s=1.0)
+    try:  # an episode's settings: the zygote's spare then serves the first episode
+        process = CodeProcess({}, budget_s=DEFAULT_BUDGET_S)
     except (OSError, RuntimeError) as exc:
         return {"process": False, "note": f"no code process could start: {exc}"}
     process.close()

@@ -15,6 +15,14 @@ from capbench.episode import plan_episodes
 pytest.importorskip("ray", reason="ray is not installed (optional extra: pip install -e '.[ray]')")
 
 HERE = Path(__file__).resolve().parent
+# Every node and the driver bind to loopback: by default Ray binds to the machine's other
+# interface (capbench honours RAY_NODE_IP_ADDRESS for the driver's node).
+LOOPBACK = "127.0.0.1"
+
+
+@pytest.fixture(autouse=True)
+def _loopback(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("RAY_NODE_IP_ADDRESS", LOOPBACK)
 
 
 @pytest.mark.slow
@@ -65,3 +73,50 @@ def test_ray_with_the_gateway_actor_runs_episodes_like_the_local_pool(tmp_path: 
         assert summary.manifest.status == "complete"
     assert outcomes[0] == outcomes[1] and len(outcomes[0]) == 4
     assert all(outcome == "success" for outcome, *_ in outcomes[0].values())
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(900)  # two Ray nodes on a loaded machine
+def test_ray_on_a_two_node_cluster_spreads_episodes_and_keeps_the_gateway_on_the_head(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A head and one worker node on this machine, both on 127.0.0.1: cot episodes on the
+    scripted stand-in land on both nodes, the gateway actor runs on the driver's node
+    (the head), and the manifest holds each node's isolation layers."""
+    from ray.cluster_utils import Cluster
+
+    from capbench.executors import ray_cluster
+
+    monkeypatch.setenv("RAY_NODE_IP_ADDRESS", LOOPBACK)
+    cluster = Cluster(initialize_head=True, head_node_args={
+        "num_cpus": 1, "node_ip_address": LOOPBACK, "include_dashboard": False})
+    try:
+        cluster.add_node(num_cpus=1, node_ip_address=LOOPBACK)
+        raw = base_config(tmp_path, strategy={"name": "cot"},
+                          llm={"backend": "scripted", "model": "scripted"},
+                          execution={"executor": "ray", "ray_address": cluster.address,
+                                     "workers": 2, "in_flight": 2})
+        config = parse_config(raw)
+        made: list[ray_cluster.RayExecutor] = []
+        real_build = runner.build_executor
+
+        def build(*args: object, **kwargs: object) -> object:
+            made.append(real_build(*args, **kwargs))  # type: ignore[arg-type]
+            return made[-1]
+
+        monkeypatch.setattr(runner, "build_executor", build)
+        summary = runner.run(config, limit=6, progress=False)
+    finally:
+        cluster.shutdown()
+    records = rundir.read_records(config.output_dir / rundir.EPISODES_FILE)[0]
+    assert len(records) == 6 and all(r.outcome == "success" for r in records)
+    nodes = {r.worker.split("-")[1] for r in records}  # ray-<node prefix>-<pid>
+    assert len(nodes) == 2, [r.worker for r in records]
+    executor = made[0]
+    assert executor.head_node is not None and executor.gateway_node == executor.head_node
+    manifest = rundir.read_manifest(config.output_dir)
+    assert manifest is not None and manifest.node_isolation is not None
+    assert set(manifest.node_isolation) >= {executor.head_node}
+    assert {n[:8] for n in manifest.node_isolation} >= nodes
+    assert all("seccomp" in layers for layers in manifest.node_isolation.values())
+    assert summary.manifest.status == "complete"
