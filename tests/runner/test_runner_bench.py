@@ -48,3 +48,18 @@ def test_bench_llm_prints_throughput_against_the_ideal() -> None:
     assert "litellm backend" not in result.output
     answered = re.search(r"answered a call in ([\d.]+) s", result.output)
     assert answered and 0.2 <= float(answered[1]) < 0.225, result.output
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(900)  # four whole runs on a loaded machine
+def test_bench_startup_prints_whole_runs_and_the_two_worker_ratio() -> None:
+    result = CliRunner().invoke(app, ["bench", "startup", "--rounds", "1"],
+                                env={"COLUMNS": "200"})
+    assert result.exit_code == 0, result.output
+    for label in ("oracle table6, 1 episode, 1 worker", "24 episodes, 1 worker",
+                  "24 episodes, 2 workers", "replayed demo"):
+        row = re.search(re.escape(label) + r"[^│]*│\s+([\d.]+)\s+│\s+([\d.]+)\s+│",
+                        result.output)
+        assert row and float(row[1]) > 0 and float(row[2]) > 0, (label, result.output)
+    assert re.search(r"1 worker / 2 workers \(wall\): \d+\.\d\dx", result.output)
+    assert re.search(r"Load \(1-min average\) [\d.]+ before", result.output)
