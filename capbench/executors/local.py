@@ -32,7 +32,6 @@ import os
 import signal
 import socket
 import subprocess
-import sys
 import time
 from collections import deque
 from collections.abc import Callable, Sequence
@@ -43,7 +42,7 @@ from typing import TYPE_CHECKING, Any
 from capbench.errors import RunError
 from capbench.executors import ExecutionStats, ResultSink, RunnerFactory
 from capbench.executors.worker import DRAIN, WorkerSetup
-from capbench.interpreter import CAPBENCH_ROOT, module_command
+from capbench.interpreter import child_path, module_command
 from capbench.llm.secrets import worker_environment
 from capbench.record import EpisodeRecord
 
@@ -86,13 +85,6 @@ class _Worker:
             self.draining = True
             with contextlib.suppress(OSError):
                 self.conn.send(DRAIN)
-
-
-def worker_path() -> list[str]:
-    """The `sys.path` a worker takes on: this process's, absolute (a relative entry would
-    mean the worker's current directory), with the capbench this process imported first."""
-    entries = [os.path.abspath(p) if p else os.getcwd() for p in sys.path]
-    return [CAPBENCH_ROOT, *(p for p in entries if p != CAPBENCH_ROOT)]
 
 
 def slot_counts(workers: int, in_flight: int) -> list[int]:
@@ -175,7 +167,7 @@ class LocalExecutor:
             gateway=None if self._server is None else self._server.address,
         )
         with contextlib.suppress(OSError):  # a worker dead at birth is seen by _read
-            conn.send(worker_path())
+            conn.send(child_path())
             conn.send(setup)
         return _Worker(name=name, slots=slots, process=process, conn=conn)
 
