@@ -207,7 +207,7 @@ def _start_manifest(
         executor=config.execution.executor,
         workers=config.execution.workers,
         isolation=None if previous is None else previous.isolation,
-        contamination=scan_config(config),
+        contamination=scan_config(config, plan),
         in_flight=config.execution.in_flight_episodes,
     )
 

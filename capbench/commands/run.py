@@ -12,10 +12,14 @@ from rich.table import Table
 
 from capbench.commands import err_console
 from capbench.commands._options import limit_option, output_option
+from capbench.textsafe import markup_safe
 
 if TYPE_CHECKING:
+    from collections.abc import Sequence
+
     from capbench.config import RunConfig
     from capbench.runner import RunSummary
+    from capbench.tasks.base import Episode
 
 console = Console()
 app = typer.Typer()
@@ -99,9 +103,9 @@ def run_command(
     _print_summary(summary)
     if summary.manifest.status == "stopped_at_budget":
         err_console.print(
-            f"[yellow]stopped at budget:[/] {summary.manifest.error}. The episodes cut off are "
-            f"not recorded; continue with `capbench run {config} --resume --max-cost USD` (a "
-            "larger budget; same --set/--output)", highlight=False,
+            f"[yellow]stopped at budget:[/] {markup_safe(summary.manifest.error)}. The episodes "
+            f"cut off are not recorded; continue with `capbench run {config} --resume "
+            "--max-cost USD` (a larger budget; same --set/--output)", highlight=False,
         )
         raise typer.Exit(EXIT_BUDGET)
     errored = sum(summary.manifest.counts.get(o, 0) for o in RETRYABLE_OUTCOMES)
@@ -116,7 +120,7 @@ def run_command(
 
 def _print_summary(summary: RunSummary) -> None:
     manifest = summary.manifest
-    console.print(f"{manifest.name}: {manifest.done}/{manifest.planned} episodes",
+    console.print(f"{markup_safe(manifest.name)}: {manifest.done}/{manifest.planned} episodes",
                   highlight=False)
     table = Table()
     table.add_column("outcome")
@@ -126,10 +130,15 @@ def _print_summary(summary: RunSummary) -> None:
             table.add_row(outcome, str(count))
     console.print(table)
     cost = "unknown" if manifest.cost_usd is None else f"${manifest.cost_usd:.4f}"
+    found = manifest.contamination
+    if found is not None and found.hits:
+        err_console.print(f"[yellow]contamination:[/] {found.summary()}: "
+                          + ", ".join(found.cells), highlight=False, soft_wrap=True)
     console.print(
         f"cost {cost} (new calls ${manifest.llm_spent_usd:.4f} over the run), wall "
-        f"{summary.stats.wall_s:.1f} s -> {summary.directory}\n"
-        f"tables: capbench report {summary.directory}", highlight=False, soft_wrap=True,
+        f"{summary.stats.wall_s:.1f} s -> {markup_safe(summary.directory)}\n"
+        f"tables: capbench report {markup_safe(summary.directory)}", highlight=False,
+        soft_wrap=True,
     )
 
 
@@ -153,22 +162,26 @@ def validate_command(
         f"output {cfg.output_dir}",
         highlight=False, soft_wrap=True,
     )
-    _warn_contamination(cfg)
+    _warn_contamination(cfg, episodes)
     if show:
         console.print(yaml.safe_dump(cfg.resolved(), sort_keys=False), highlight=False,
                       soft_wrap=True)
 
 
-def _warn_contamination(cfg: RunConfig) -> None:
-    """Name each unseen-split word in the prompts in use; a warning, never a failure."""
+def _warn_contamination(cfg: RunConfig, episodes: Sequence[Episode] | None = None) -> None:
+    """Name each unseen-split word in the prompts in use, and with `episodes` how many of
+    them it flags; a warning, never a failure."""
     from capbench.contamination import scan_config
 
-    found = scan_config(cfg)
+    found = scan_config(cfg, episodes)
     if found is None or not found.hits:
         return
+    flagged = (f"{found.summary()} (those whose own instruction holds a word shown): "
+               + ", ".join(found.cells) if found.episodes is not None else
+               "the run flags each episode whose own instruction holds one")
     err_console.print(
         f"[yellow]contamination:[/] the prompts in use show {len(found.hits)} unseen-split "
-        f"word(s); {len(found.cells)} cell(s) are marked contaminated in the manifest and the "
-        "report: " + ", ".join(found.cells), highlight=False, soft_wrap=True)
+        f"word(s); {flagged}; the manifest and the report keep it", highlight=False,
+        soft_wrap=True)
     for line in found.lines():
         err_console.print(f"  {line}", highlight=False, markup=False, soft_wrap=True)

@@ -64,15 +64,23 @@ def pct(rate: float | None) -> str:
     return "—" if rate is None else f"{100 * rate:.1f}%"
 
 
+def left_out(stat: CellStat, excluded: str, unchecked: str) -> str:
+    """What a cell left out of n, in the words of its format: `excluded` and `unchecked`
+    take the count, as in `+{} excl.`; empty when nothing was left out."""
+    return ((" " + excluded.format(stat.excluded) if stat.excluded else "")
+            + (" " + unchecked.format(stat.unchecked) if stat.unchecked else ""))
+
+
 def cell_text(stat: CellStat) -> str:
-    """`80.0% (12/15) [54.8–93.0]`, plus the excluded llm/infra errors when there are any."""
+    """`80.0% (12/15) [54.8–93.0]`, plus the excluded llm/infra errors and the unchecked
+    episodes when there are any."""
     if stat.n == 0:
         text = "— (0/0)"
     else:
         assert stat.ci_low is not None and stat.ci_high is not None
         text = (f"{pct(stat.rate)} ({stat.successes}/{stat.n}) "
                 f"[{100 * stat.ci_low:.1f}–{100 * stat.ci_high:.1f}]")
-    return f"{text} +{stat.excluded} excl." if stat.excluded else text
+    return text + left_out(stat, "+{} excl.", "+{} unchecked")
 
 
 def pair_text(stat: PairStat) -> str:
@@ -151,7 +159,6 @@ def versions_text(versions: dict[str, str]) -> str:
 def main_grid(report: Report, style: GridStyle | None = None) -> Grid:
     """Rows grouped by split in the paper's order, a total per split, then all splits."""
     style = style or GridStyle()
-    number = {c.label: i for i, c in enumerate(report.runs, 1)}
     papers = report.paper_columns if style.published else ()
     pairs = report.comparisons if style.comparisons else ()
     templates = template_order(report)
@@ -159,7 +166,7 @@ def main_grid(report: Report, style: GridStyle | None = None) -> Grid:
         "Template",
         *(style.run_header(i, c) for i, c in enumerate(report.runs, 1)),
         *(style.paper_header(i, p) for i, p in enumerate(papers, 1)),
-        *(f"Δ ({number[c.other]}) − ({number[c.base]})" for c in pairs),
+        *(c.header for c in pairs),
     )
     rows: list[GridRow] = []
     for split in report.splits:
@@ -191,14 +198,16 @@ def main_grid(report: Report, style: GridStyle | None = None) -> Grid:
 
 def summary_grid(report: Report) -> Grid:
     """One line per run: status, outcome counts, LLM usage, cost and time."""
-    headers = ("Run", "Status", "Episodes", *OUTCOMES, "LLM calls", "Tokens", "Cost (USD)",
+    shown = (*OUTCOMES, *(("unchecked",) if any(c.summary.outcomes["unchecked"]
+                                                  for c in report.runs) else ()))
+    headers = ("Run", "Status", "Episodes", *shown, "LLM calls", "Tokens", "Cost (USD)",
                "Wall time", "Episode time", "Versions")
     rows = tuple(
         GridRow("row", (
             c.label,
             c.run.state_label,
             str(len(c.run.records)),
-            *(str(c.summary.outcomes[o]) for o in OUTCOMES),
+            *(str(c.summary.outcomes[o]) for o in shown),
             str(c.summary.llm_calls),
             f"{c.summary.tokens:,}",
             cost_text(c.summary),
@@ -213,6 +222,25 @@ def summary_grid(report: Report) -> Grid:
 
 def _fraction(k: int, n: int) -> str:
     return f"{pct(k / n if n else None)} ({k}/{n})"
+
+
+def contamination_note(c: RunColumn) -> str:
+    """Which of a run's episodes and cells the prompts gave away, and the hits."""
+    found = c.run.contamination
+    assert found is not None
+    hits = f"{len(found.hits)} hits: " + "; ".join(found.lines(limit=5))
+    if c.flagged is None:
+        return (f"{c.label}: {CONTAMINATED} contaminated: the prompts in use show unseen-split "
+                f"words of these cells, so they are not unseen (an older run, marked per "
+                f"cell; {hits}).")
+    cells = "; ".join(
+        f"{split}/{template} {c.flagged_in((split, template))}/"
+        f"{sum((r.split, r.template) == (split, template) for r in c.run.records)}"
+        for split, template in c.cells if (split, template) in c.contaminated)
+    return (f"{c.label}: {CONTAMINATED} contaminated: the prompts in use show unseen words of "
+            f"their own instructions to {len(c.flagged)} of {len(c.run.records)} episodes, so "
+            f"those are not unseen; a cell is marked when any of its episodes is ({cells}; "
+            f"{hits}).")
 
 
 def grading_grid(report: Report) -> Grid:
@@ -230,6 +258,9 @@ def grading_grid(report: Report) -> Grid:
                         *(_fraction(c.overall.first_attempt, c.overall.n) for c in report.runs))),
         GridRow("row", ("contaminated cells", *(
             f"{len(c.contaminated & set(c.cells))}/{len(c.cells)}" for c in report.runs))),
+        GridRow("row", ("contaminated episodes", *(
+            "— (older run)" if c.flagged is None else f"{len(c.flagged)}/{len(c.run.records)}"
+            for c in report.runs))),
         GridRow("split", (f"Failure kinds ({report.grading})",) + ("",) * len(report.runs)),
     ]
     for kind in FAILURE_KINDS:
@@ -275,7 +306,9 @@ def footnotes(report: Report, cells_note: str = CELLS_NOTE) -> tuple[str, ...]:
     if report.comparisons:
         notes.append("Δ (j) − (i): paired difference in success rate of run j over run i "
                      "(percentage points) on the episodes both attempted, with the exact "
-                     "two-sided McNemar p-value.")
+                     "two-sided McNemar p-value: " + "; ".join(
+                         f"{c.header} is {c.other} against {c.base}"
+                         for c in report.comparisons) + ".")
     if report.unpaired:
         notes.append(f"No paired test for {', '.join(report.unpaired)}: it shares no attempted "
                      f"episode with {report.runs[0].label} (different suite, seed or cells?).")
@@ -290,6 +323,11 @@ def footnotes(report: Report, cells_note: str = CELLS_NOTE) -> tuple[str, ...]:
             notes.append(f"{c.label}: {errors} of {len(run.records)} episodes ended in llm_error "
                          "or infra_error and are excluded; re-run them with `capbench run "
                          "CONFIG --resume --retry-errors`.")
+        unchecked = c.summary.outcomes["unchecked"]
+        if unchecked:
+            notes.append(f"{c.label}: {unchecked} episodes are unchecked (instructions of "
+                         "`capbench try`/`chat` that no checker judged): neither successes nor "
+                         "failures, they are left out of n and shown as '+k unchecked'.")
         if c.outside_layout:
             other = "table6" if paper == "fig2" else "fig2"
             notes.append(
@@ -298,11 +336,7 @@ def footnotes(report: Report, cells_note: str = CELLS_NOTE) -> tuple[str, ...]:
                 f"(try --paper {other})."
             )
         if c.contaminated & set(c.cells) and c.run.contamination is not None:
-            found = c.run.contamination
-            notes.append(
-                f"{c.label}: {CONTAMINATED} contaminated: the prompts in use show unseen-split "
-                f"words of these cells, so they are not unseen ({len(found.hits)} hits: "
-                + "; ".join(found.lines(limit=5)) + ").")
+            notes.append(contamination_note(c))
         if c.summary.cost_unknown_episodes:
             notes.append(f"{c.label}: some calls had no known price, so the cost is a lower "
                          "bound.")

@@ -65,12 +65,12 @@ def _stat_fields(stat: CellStat, contaminated: bool = False) -> list[str]:
     return [_num(None if stat.rate is None else 100 * stat.rate, 1), str(stat.successes),
             str(stat.n), _num(stat.ci_low), _num(stat.ci_high), str(stat.excluded),
             str(stat.strict), str(stat.lenient), str(stat.first_attempt),
-            "yes" if contaminated else ""]
+            "yes" if contaminated else "", str(stat.unchecked)]
 
 
 _STAT_COLUMNS = ("success %", "successes", "n", "ci95 low", "ci95 high", "excluded",
                  "strict successes", "lenient successes", "first-attempt successes",
-                 "contaminated")
+                 "contaminated", "unchecked")
 
 
 def _pair_fields(stat: PairStat) -> list[str]:
@@ -114,7 +114,8 @@ def _cell_json(split: str, template: str, stat: CellStat,
     data = {"split": split, "template": template, "n": stat.n, "successes": stat.successes,
             "success_rate": stat.rate, "ci_low": stat.ci_low, "ci_high": stat.ci_high,
             "excluded": stat.excluded, "strict_successes": stat.strict,
-            "lenient_successes": stat.lenient, "first_attempt_successes": stat.first_attempt}
+            "lenient_successes": stat.lenient, "first_attempt_successes": stat.first_attempt,
+            "unchecked": stat.unchecked}
     if contaminated is not None:
         data["contaminated"] = contaminated
     return data
@@ -124,6 +125,18 @@ def _pair_json(stat: PairStat) -> dict[str, Any]:
     return {"pairs": stat.pairs, "base_successes": stat.base_successes,
             "other_successes": stat.other_successes, "only_base": stat.only_base,
             "only_other": stat.only_other, "diff": stat.diff, "p_value": stat.p_value}
+
+
+def _contamination_json(report: Report, c: RunColumn) -> dict[str, Any] | None:
+    """The manifest's scan, with this run's flagged episodes counted: in all, and per cell
+    of the layout that has any (`null` counts: an older run, whose manifest marked cells)."""
+    if c.run.contamination is None:
+        return None
+    cells = {f"{row.split}/{row.template}": c.flagged_in(row.key) for row in report.rows
+             if row.key in c.contaminated}
+    return {**c.run.contamination.model_dump(),
+            "flagged_in_run": None if c.flagged is None else len(c.flagged),
+            "flagged_by_cell": cells}
 
 
 def _run_json(report: Report, c: RunColumn) -> dict[str, Any]:
@@ -141,7 +154,7 @@ def _run_json(report: Report, c: RunColumn) -> dict[str, Any]:
         "failure_kinds": dict(summary.failure_kinds),
         "error_types": dict(summary.error_types),
         "unclassified_failures": summary.unclassified,
-        "contamination": None if run.contamination is None else run.contamination.model_dump(),
+        "contamination": _contamination_json(report, c),
         "llm_calls": summary.llm_calls,
         "tokens": summary.tokens,
         "prompt_tokens": summary.prompt_tokens,
@@ -171,7 +184,8 @@ def to_json(report: Report) -> dict[str, Any]:
             for p in report.paper_columns
         ],
         "comparisons": [
-            {"base": c.base, "other": c.other,
+            {"base": c.base, "other": c.other, "base_number": c.base_number,
+             "other_number": c.other_number,
              "cells": [{"split": row.split, "template": row.template,
                         **_pair_json(c.cells[row.key])} for row in report.rows],
              "totals": [{"split": s, **_pair_json(c.split_totals[s])} for s in report.splits],
