@@ -33,6 +33,7 @@ EXECUTION_ONLY_FIELDS = (
     "execution.ray_address",
     "llm.max_concurrency",
     "llm.max_cost_usd",
+    "llm.stop_after_failed_calls",
     "output.dir",
 )
 # Without `llm.max_episode_cost_usd`, the share of `llm.max_cost_usd` one episode may spend:
@@ -101,6 +102,10 @@ class LLMConfig(_Section):
     max_cost_usd: float | None = Field(
         default=None, gt=0, description="Budget of the run (all invocations) in USD: no new "
         "model call once spent plus in-flight cost would pass it. Needs a price per model.")
+    stop_after_failed_calls: int = Field(
+        default=5, ge=0, description="The circuit breaker: stop the run once this many model "
+        "calls in a row have failed after their retries (at once when the key is rejected); "
+        "0: never stop.")
     max_episode_cost_usd: float | None = Field(
         default=None, gt=0, description="USD one episode's new calls may cost: no call starts "
         "once they reach it (the policy's failure, model_limit). Default: a tenth of "
@@ -228,20 +233,31 @@ class RunConfig(_Section):
 
     name: str = Field(pattern=r"^[A-Za-z0-9][A-Za-z0-9._-]*$", description="Run name.")
     strategy: StrategyConfig
-    llm: LLMConfig | None = Field(default=None, description="Required unless strategy is oracle.")
+    llm: LLMConfig | None = Field(
+        default=None, description="Required unless the strategy asks no model (oracle, random, "
+        "shallow).")
     tasks: TasksConfig
     execution: ExecutionConfig = Field(default_factory=ExecutionConfig)
     output: OutputConfig = Field(default_factory=OutputConfig)
 
     @model_validator(mode="after")
     def _llm_needed(self) -> RunConfig:
-        if self.strategy.name != "oracle" and self.llm is None:
+        from capbench.policy import MODEL_FREE
+
+        if self.strategy.name not in MODEL_FREE and self.llm is None:
             raise ValueError(f"strategy '{self.strategy.name}' needs an llm section")
         return self
 
     @property
     def output_dir(self) -> Path:
+        """The run directory: `output.dir`, else the run's name, `results/<name>`, where
+        each run gets a fresh directory of its own (`capbench.rundir.fresh_run_dir`)."""
         return self.output.dir if self.output.dir is not None else Path("results") / self.name
+
+    def with_output(self, directory: Path) -> RunConfig:
+        """This config writing into `directory`."""
+        return self.model_copy(update={"output": self.output.model_copy(
+            update={"dir": directory})})
 
     @property
     def models(self) -> tuple[str, ...]:
@@ -268,7 +284,7 @@ class RunConfig(_Section):
     @property
     def model_name(self) -> str:
         """The model string an episode record carries."""
-        return "oracle" if self.llm is None else self.llm.model
+        return self.strategy.name if self.llm is None else self.llm.model
 
     def resolved(self) -> dict[str, Any]:
         """The config as written to `config.resolved.yaml` (paths absolute)."""

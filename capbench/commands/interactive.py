@@ -42,7 +42,7 @@ CHAT_HELP = (":scene  where everything is · :reset  back to the first scene, fo
 ConfigOpt = Annotated[Path | None, typer.Option("--config", help="A run config: its strategy, "
                                                 "model and backend (and suite seed).")]
 StrategyOpt = Annotated[str | None, typer.Option(
-    help="oracle, cap (the default), cot or multi_agent.")]
+    help="oracle, random, shallow, cap (the default), cot or multi_agent.")]
 ModelOpt = Annotated[str | None, typer.Option(
     help="'scripted' (the offline stand-in), or a litellm model string like openai/gpt-4o.")]
 ApiBaseOpt = Annotated[str | None, typer.Option(help="URL of an OpenAI-compatible server.")]
@@ -81,7 +81,7 @@ def _start(kind: Kind, instruction: str, config_file: Path | None, strategy: str
                              model=model, api_base=api_base, cassette=cassette, output=output)
     check_runnable(config)
     if config.llm is not None:  # as `capbench run` does: no key, no start (exit 2)
-        preflight(config.llm.backend, config.models, config.llm.api_base)
+        preflight(config.llm.backend_spec(), config.models, config.llm.api_base)
     if episode is not None:
         start = it.suite_scene(config, episode)
     elif scene is not None:

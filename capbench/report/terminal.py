@@ -18,7 +18,9 @@ from dataclasses import dataclass, replace
 from rich.console import Group
 from rich.text import Text
 
+from capbench.report.floor import ALPHA, FloorStat
 from capbench.report.grid import (
+    AT_FLOOR,
     Grid,
     GridStyle,
     cost_text,
@@ -27,6 +29,7 @@ from capbench.report.grid import (
     left_out,
     main_grid,
     pct,
+    suite_physics_text,
     template_order,
     versions_text,
 )
@@ -47,6 +50,18 @@ def compact_cell(stat: CellStat) -> str:
         text = (f"{pct(stat.rate)} {stat.successes}/{stat.n} "
                 f"{100 * stat.ci_low:.0f}–{100 * stat.ci_high:.0f}")
     return text + left_out(stat, "+{}x", "+{}u")
+
+
+def compact_floor(stat: FloorStat) -> str:
+    """`60% p=0.50`: the floor's rate in whole percent and the run's one-sided p."""
+    if stat.rate is None or stat.p_value is None:
+        return "—"
+    return f"{100 * stat.rate:.0f}% p={stat.p_value:.2f}" + ("*" if stat.missing else "")
+
+
+def bare_floor(stat: FloorStat) -> str:
+    """`60%`."""
+    return "—" if stat.rate is None else f"{100 * stat.rate:.0f}%" + ("*" if stat.missing else "")
 
 
 def bare_cell(stat: CellStat) -> str:
@@ -76,7 +91,11 @@ _KEYED = GridStyle(
     run_header=lambda i, _: f"({i})",
     paper_header=lambda i, _: f"P{i}",
     pair=compact_pair,
+    floor=compact_floor,
 )
+# The terminal's short form of the floor footnote (every other format gives the whole of it).
+_FLOOR_NOTE = ("{mark} not above floor (i), the stronger of the no-model baselines {names} "
+               "on the same episodes: p ≥ {alpha:g}, one-sided exact McNemar{star}.")
 
 
 @dataclass(frozen=True)
@@ -98,6 +117,8 @@ FITS = (
     Fit(replace(_KEYED, cell=bare_cell, published=False), keyed=True, cells_note=_BARE_NOTE),
     Fit(replace(_KEYED, cell=bare_cell, published=False, comparisons=False), keyed=True,
         cells_note=_BARE_NOTE),
+    Fit(replace(_KEYED, cell=bare_cell, published=False, comparisons=False, floor=bare_floor),
+        keyed=True, cells_note=_BARE_NOTE),
 )
 
 
@@ -189,12 +210,16 @@ def _outcomes(report: Report, c: RunColumn) -> str | None:
 
 def _usage(_: Report, c: RunColumn) -> list[str] | None:
     s = c.summary
-    return [f"{s.llm_calls} LLM calls", f"{s.tokens:,} tokens", cost_text(s),
-            f"wall time {duration_text(s.wall_s)}", f"episode time {duration_text(s.episode_s)}"]
+    wall = f"wall time {duration_text(s.wall_s)}"
+    if len(s.invocations_s) > 1:
+        wall += (f" ({len(s.invocations_s)} invocations: "
+                 f"{' + '.join(duration_text(w) for w in s.invocations_s)})")
+    return [f"{s.llm_calls} LLM calls", f"{s.tokens:,} tokens", cost_text(s), wall,
+            f"episode time {duration_text(s.episode_s)}"]
 
 
 def _versions(_: Report, c: RunColumn) -> list[str] | None:
-    return versions_text(c.run.versions).split(", ")
+    return [*suite_physics_text(c.run).split(", "), *versions_text(c.run.versions).split(", ")]
 
 
 # A line of a run's block: text, a list of items (wrapped between items), or None to skip.
@@ -236,6 +261,10 @@ def render_terminal(report: Report, width: int) -> Group:
     lines += _left_out(report, fit, width)
     lines += _runs(report, width)
     shown = report if fit.style.comparisons else replace(report, comparisons=())
-    for i, note in enumerate(footnotes(shown, fit.cells_note), 1):
+    star = "; * on only some of the cell's attempts" if any(
+        c.floor is not None and c.floor.missing for c in report.runs) else ""
+    floor_note = _FLOOR_NOTE.format(mark=AT_FLOOR, alpha=ALPHA, star=star,
+                                    names=" and ".join(report.floor_baselines))
+    for i, note in enumerate(footnotes(shown, fit.cells_note, floor_note), 1):
         lines += _wrapped(note, width, f"{i}. ", "   ", "dim")
     return Group(*lines)

@@ -229,10 +229,12 @@ def test_a_missing_key_without_api_base_names_the_variable(
 
 def test_a_body_that_is_not_a_completion_is_an_error(server: FakeOpenAI,
                                                      make_openai: Factory) -> None:
-    server.script = [Reply(body={"choices": "none"}), Reply(body={"object": "list"})]
-    with pytest.raises(LLMError, match="not a chat completion.*choices"):
-        make_openai().complete(ask(server), KEY)
+    """No `choices` at all is the server's fault; `choices` that are malformed are the
+    model's answer (tests/llm/test_llm_unusable.py)."""
+    server.script = [Reply(body={"object": "list"}), Reply(body={"model": 5})]
     with pytest.raises(LLMError, match="returned no choices"):
+        make_openai().complete(ask(server), KEY)
+    with pytest.raises(LLMError, match="not a chat completion"):
         make_openai().complete(ask(server), KEY)
 
 
@@ -273,7 +275,7 @@ def test_the_backend_preflight_and_budget_never_import_litellm(server: FakeOpenA
         "from capbench.preflight import preflight\n"
         f"api_base = {server.api_base!r}\n"
         "spec = BackendSpec(kind='openai', prices={'openai/m': (1.0, 1.0)})\n"
-        "preflight('openai', ('openai/m',), api_base)\n"
+        "preflight(spec, ('openai/m',), api_base, call=True)\n"
         "GatewayPlan(spec, models=('openai/m',), max_cost_usd=1.0).budget()\n"
         "request = LLMRequest(model='openai/m', messages=[{'role': 'user', 'content': 'hi'}],\n"
         "                     api_base=api_base)\n"
@@ -285,7 +287,8 @@ def test_the_backend_preflight_and_budget_never_import_litellm(server: FakeOpenA
                           timeout=120)
     assert done.returncode == 0, done.stderr
     assert json.loads(done.stdout) == ["hello", []]
-    assert len(server.received) == 1
+    assert len(server.received) == 2  # the preflight's 1-token call, then the call
+    assert server.received[0].body["max_tokens"] == 1
 
 
 def test_build_backend_wraps_it_in_a_cassette(tmp_path: Path) -> None:
