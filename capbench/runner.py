@@ -147,7 +147,7 @@ def run(
     previous = rundir.read_manifest(directory) if resume else None
     if resume and limit is None and previous is not None:
         limit = previous.limit
-    plan = plan_episodes(config)[:limit]
+    plan = plan_episodes(config, limit)
     records, torn = _check_directory(directory, config, resume=resume) if explicit else ([],
                                                                                         False)
     rerun = [r for r in records if _rerun(r, retry_errors)]
@@ -356,8 +356,13 @@ class _Recorder:
         if self.stop_kind is None:
             self.stop_kind, self.stop_reason = kind, reason
 
-    def isolation(self, layers: dict[str, bool | str]) -> None:
-        """Record the code process's layers once; a missing one is said once, never fatal."""
+    def isolation(self, layers: dict[str, bool | str], node: str | None = None) -> None:
+        """Record the code process's layers once (and each Ray node's); a missing one is
+        said once, never fatal."""
+        if node is not None:
+            self.manifest.node_isolation = {**(self.manifest.node_isolation or {}),
+                                            node: layers}
+            self._save()
         if self._isolation_known:
             return
         self._isolation_known = True

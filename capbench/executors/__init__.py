@@ -42,8 +42,9 @@ class ResultSink(Protocol):
                kind: FailureKind, calls: Sequence[CallLog] = ()) -> None:
         """Record an episode that could not report itself, with the calls it made."""
 
-    def isolation(self, layers: dict[str, bool | str]) -> None:
-        """Which layers a worker's code processes get (for the manifest; first one wins)."""
+    def isolation(self, layers: dict[str, bool | str], node: str | None = None) -> None:
+        """Which layers a worker's code processes get (for the manifest; first one wins),
+        and under Ray on which node (every node's is kept)."""
 
 
 @dataclass(frozen=True)
