@@ -1,6 +1,11 @@
 """A real small model's recorded answers, fed through answer parsing, the sandbox, the
 simulator and the checker. They are messy in ways nobody here wrote, and keyed by episode,
-caller and ordinal rather than by prompt, so a prompt edit keeps them usable."""
+caller and ordinal rather than by prompt, so a prompt edit keeps them usable.
+
+They were recorded on suite version 1 and physics version 1 (capbench/versions.py);
+EXPECTED is what they give replayed on the current suite version 2 and physics version 2,
+whose scenes differ, so an answer may name an object its new scene lacks
+(UnknownObjectError). docs/cassettes.md says how to re-record them."""
 
 from __future__ import annotations
 
@@ -22,34 +27,34 @@ FILES = sorted((FIXTURES / MODEL).glob("*.jsonl"))
 # error).
 EXPECTED: dict[str, dict[str, str]] = {
     "qwen_cap_script": {
-        "SS/block_direction_of_bowl/0": "code_error: UnknownObjectError",
+        "SS/block_direction_of_bowl/0": "failure",
         "SS/block_direction_of_bowl/1": "code_error: NameError",
         "US/block_direction_of_bowl/0": "code_error: UnknownObjectError",
         "US/block_direction_of_bowl/1": "code_error: UnknownObjectError",
         "US/nth_block_from_direction/0": "code_error: UnknownObjectError",
         "US/nth_block_from_direction/1": "code_error: UnknownObjectError",
-        "UU/corner_distance_to_bowl/0": "failure",
+        "UU/corner_distance_to_bowl/0": "code_error: UnknownObjectError",
         "UU/corner_distance_to_bowl/1": "failure",
-        "UU/magnitude_direction_of_bowl/0": "failure",
+        "UU/magnitude_direction_of_bowl/0": "code_error: UnknownObjectError",
         "UU/magnitude_direction_of_bowl/1": "code_error: UnknownObjectError",
         "UU/mismatched_bowls/0": "code_error: NameError",
         "UU/mismatched_bowls/1": "code_error: NameError",
     },
     "qwen_cap_turns": {
-        "SS/block_direction_of_bowl/0": "failure",
-        "US/block_direction_of_bowl/0": "failure",
+        "SS/block_direction_of_bowl/0": "code_error: LMPFailure",
+        "US/block_direction_of_bowl/0": "code_error: LMPFailure",
         "US/nth_block_from_direction/0": "failure",
-        "UU/corner_distance_to_bowl/0": "code_error: WorkspaceError",
-        "UU/magnitude_direction_of_bowl/0": "code_error: WorkspaceError",
+        "UU/corner_distance_to_bowl/0": "code_error: UnknownObjectError",
+        "UU/magnitude_direction_of_bowl/0": "code_error: LMPFailure",
         "UU/mismatched_bowls/0": "failure",
     },
     "qwen_cot": {
         "SS/block_direction_of_bowl/0": "code_error: SyntaxError",
         "SS/block_direction_of_bowl/1": "code_error: SyntaxError",
-        "US/block_direction_of_bowl/0": "failure",
+        "US/block_direction_of_bowl/0": "code_error: UnknownObjectError",
         "US/block_direction_of_bowl/1": "code_error: SyntaxError",
         "US/nth_block_from_direction/0": "code_error: SyntaxError",
-        "US/nth_block_from_direction/1": "code_error: NameError",
+        "US/nth_block_from_direction/1": "code_error: UnknownObjectError",
         "UU/corner_distance_to_bowl/0": "code_error: SyntaxError",
         "UU/corner_distance_to_bowl/1": "code_error: SyntaxError",
         "UU/magnitude_direction_of_bowl/0": "code_error: SyntaxError",
