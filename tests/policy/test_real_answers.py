@@ -2,10 +2,11 @@
 simulator and the checker. They are messy in ways nobody here wrote, and keyed by episode,
 caller and ordinal rather than by prompt, so a prompt edit keeps them usable.
 
-They were recorded on suite version 1 and physics version 1 (capbench/versions.py);
-EXPECTED is what they give replayed on the current suite version 2 and physics version 2,
-whose scenes differ, so an answer may name an object its new scene lacks
-(UnknownObjectError). docs/cassettes.md says how to re-record them."""
+qwen_cot and qwen_cap_script were recorded on suite version 2 and physics version 2
+(capbench/versions.py), the current ones. qwen_cap_turns and qwen_multi_agent are still
+the answers recorded on suite version 1 and physics version 1: EXPECTED is what they give
+replayed on the current scenes, which differ, so an answer may name an object its new
+scene lacks (UnknownObjectError). docs/cassettes.md says how to re-record them."""
 
 from __future__ import annotations
 
@@ -27,16 +28,16 @@ FILES = sorted((FIXTURES / MODEL).glob("*.jsonl"))
 # error).
 EXPECTED: dict[str, dict[str, str]] = {
     "qwen_cap_script": {
-        "SS/block_direction_of_bowl/0": "failure",
-        "SS/block_direction_of_bowl/1": "code_error: NameError",
+        "SS/block_direction_of_bowl/0": "code_error: NameError",
+        "SS/block_direction_of_bowl/1": "code_error: UnknownObjectError",
         "US/block_direction_of_bowl/0": "code_error: UnknownObjectError",
-        "US/block_direction_of_bowl/1": "code_error: UnknownObjectError",
+        "US/block_direction_of_bowl/1": "failure",
         "US/nth_block_from_direction/0": "code_error: UnknownObjectError",
         "US/nth_block_from_direction/1": "code_error: UnknownObjectError",
-        "UU/corner_distance_to_bowl/0": "code_error: UnknownObjectError",
+        "UU/corner_distance_to_bowl/0": "failure",
         "UU/corner_distance_to_bowl/1": "failure",
-        "UU/magnitude_direction_of_bowl/0": "code_error: UnknownObjectError",
-        "UU/magnitude_direction_of_bowl/1": "code_error: UnknownObjectError",
+        "UU/magnitude_direction_of_bowl/0": "failure",
+        "UU/magnitude_direction_of_bowl/1": "failure",
         "UU/mismatched_bowls/0": "code_error: NameError",
         "UU/mismatched_bowls/1": "code_error: NameError",
     },
@@ -50,17 +51,17 @@ EXPECTED: dict[str, dict[str, str]] = {
     },
     "qwen_cot": {
         "SS/block_direction_of_bowl/0": "code_error: SyntaxError",
-        "SS/block_direction_of_bowl/1": "code_error: SyntaxError",
-        "US/block_direction_of_bowl/0": "code_error: UnknownObjectError",
+        "SS/block_direction_of_bowl/1": "code_error: NameError",
+        "US/block_direction_of_bowl/0": "code_error: SyntaxError",
         "US/block_direction_of_bowl/1": "code_error: SyntaxError",
-        "US/nth_block_from_direction/0": "code_error: SyntaxError",
-        "US/nth_block_from_direction/1": "code_error: UnknownObjectError",
+        "US/nth_block_from_direction/0": "code_error: NameError",
+        "US/nth_block_from_direction/1": "code_error: SyntaxError",
         "UU/corner_distance_to_bowl/0": "code_error: SyntaxError",
         "UU/corner_distance_to_bowl/1": "code_error: SyntaxError",
         "UU/magnitude_direction_of_bowl/0": "code_error: SyntaxError",
         "UU/magnitude_direction_of_bowl/1": "code_error: SyntaxError",
         "UU/mismatched_bowls/0": "failure",
-        "UU/mismatched_bowls/1": "failure",
+        "UU/mismatched_bowls/1": "code_error: SyntaxError",
     },
     "qwen_multi_agent": {
         "SS/block_direction_of_bowl/0": "failure",
