@@ -1,5 +1,5 @@
 """`capbench bench`: measured speed figures: the simulator, the runner and what isolating
-model code costs per episode, the LLM path."""
+model code costs per episode, whole runs' start-up, the LLM path."""
 
 from __future__ import annotations
 
@@ -36,13 +36,15 @@ def sim(
     """Raw stepSimulation rate, steps and wall time per pick-and-place, physics share."""
     from capbench.media import random_scene
     from capbench.sim.bench import measure
+    from capbench.versions import PHYSICS_VERSION
 
     result = measure([random_scene(seed + i, 3, 2) for i in range(tries)])
     if fmt is Format.json:
         typer.echo(json.dumps(asdict(result), indent=2))
         return
-    table = Table(title=f"simulator, {result.pick_places} pick-and-places "
-                        f"(block into bowl), timestep 1/{round(1 / result.timestep)} s")
+    table = Table(title=f"simulator (physics version {PHYSICS_VERSION}), "
+                        f"{result.pick_places} pick-and-places (block into bowl), "
+                        f"timestep 1/{round(1 / result.timestep)} s")
     table.add_column("figure")
     table.add_column("value", justify="right")
     table.add_row("raw stepSimulation rate", f"{result.raw_steps_per_s:,.0f} steps/s")
@@ -123,18 +125,20 @@ def run(
     with tempfile.TemporaryDirectory(prefix="capbench-bench-") as tmp:
         results = [measure_throughput(config, n, Path(tmp) / f"w{n}") for n in (1, 2)]
     table = Table(title="runner throughput, oracle on table6 (worker start-up excluded)")
-    for column in ("workers", "episodes", "ok", "wall s", "start s", "ep/s", "cores",
-                   "load"):
+    for column in ("workers", "episodes", "ok", "wall s", "start s", "ep/s", "CPU s/ep",
+                   "cores", "load"):
         table.add_column(column, justify="right")
     for r in results:
         table.add_row(str(r.workers), str(r.episodes), str(r.successes), f"{r.wall_s:.1f}",
                       f"{r.startup_s:.1f}", f"{r.episodes_per_s:.2f}",
-                      f"{r.cores_used:.2f}", f"{r.load_avg:.1f}")
+                      f"{r.cpu_per_episode_s:.3f}", f"{r.cores_used:.2f}", f"{r.load_avg:.1f}")
     console.print(table)
     speedup = results[1].episodes_per_s / results[0].episodes_per_s
     console.print(f"2 workers / 1 worker: {speedup:.2f}x. ok: successes; start s: until "
-                  "every worker was up (excluded from ep/s); cores: the workers' CPU s / "
-                  "wall s (below the worker count, other load took the CPU); load: 1-min "
+                  "every worker was up (excluded from ep/s); CPU s/ep: CPU of the whole "
+                  "process tree (runner, workers, zygotes, code processes) per episode, "
+                  "start-up included; cores: that CPU / wall s (below the worker count, "
+                  "other load took the CPU); load: 1-min "
                   "load average at the start.", highlight=False)
     iso = measure()
     held = ", ".join(k for k, v in iso.layers.items() if v is True) or "none"
@@ -146,6 +150,36 @@ def run(
         f"process (start {iso.median_start_ms:.1f} ms) - {iso.median_in_process_ms:.1f} ms "
         f"in-process; {zygote}; load {iso.load_avg:.1f}; layers: {held}.",
         highlight=False)
+
+
+@app.command("startup")
+def startup(
+    rounds: Annotated[int, typer.Option(min=1, help="Rounds of every run (medians).")] = 3,
+) -> None:
+    """Whole `capbench run`s as a user starts them: one oracle episode, 24 on 1 and 2
+    workers, the replayed demo; wall and whole-tree CPU, start-up and exit included."""
+    import statistics
+
+    from capbench.throughput import measure_startup
+
+    with tempfile.TemporaryDirectory(prefix="capbench-bench-startup-") as tmp:
+        measured = measure_startup(rounds, Path(tmp))
+    table = Table(title=f"whole runs, median of {rounds} interleaved rounds")
+    for column in ("run", "wall s", "CPU s", "wall s, every round"):
+        table.add_column(column, justify="left" if column == "run" else "right")
+    wall = {label: statistics.median(r.wall_s for r in runs)
+            for label, runs in measured.runs.items()}
+    for label, runs in measured.runs.items():
+        table.add_row(label, f"{wall[label]:.2f}",
+                      f"{statistics.median(r.cpu_s for r in runs):.2f}",
+                      " ".join(f"{r.wall_s:.2f}" for r in runs))
+    console.print(table)
+    one, two = (wall[f"oracle table6, 24 episodes, {n}"] for n in ("1 worker", "2 workers"))
+    console.print(f"24 episodes, 1 worker / 2 workers (wall): {one / two:.2f}x. CPU s: the "
+                  "whole process tree (CLI, runner, workers, zygotes, code processes). Load "
+                  f"(1-min average) {measured.load_before:.1f} before, "
+                  f"{measured.load_after:.1f} after, on {os.cpu_count()} cores.",
+                  highlight=False)
 
 
 class Backend(str, Enum):
@@ -197,7 +231,8 @@ def llm(
         "/ latency; first s: start of the run to its first finished episode; peak RSS: the "
         "runner and its workers together (not the fake provider); CPU s/ep: their CPU "
         f"seconds per episode (with {os.cpu_count()} cores the CPU caps ep/s near "
-        "cores / CPU s/ep). The openai runs come first, before litellm is imported here.",
+        "cores / CPU s/ep; the whole process tree: runner, workers, zygotes, code "
+        "processes). The openai runs come first, before litellm is imported here.",
         highlight=False)
     console.print(f"The fake provider answered a call in {measured.provider_s:.3f} s "
                   f"(median of 3, before the runs; its set latency is {latency:g} s).",
