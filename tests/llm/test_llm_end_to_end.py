@@ -46,7 +46,11 @@ def test_capbench_run_over_litellm_and_http_then_again_from_the_cache(
         served = len(server.received)
         again = run_cli("run", "configs/ci.yaml", *settings, "--output", str(tmp_path / "b"))
         assert again.returncode == 0, again.stderr
-        assert len(server.received) == served  # every call answered from the cache
+        # Each run's preflight makes one 1-token call, outside the cassette; every episode's
+        # call of the second run is answered from the cache.
+        preflights = [r for r in server.received if r.body.get("max_tokens") == 1]
+        assert len(preflights) == 2
+        assert len(server.received) == served + 1
 
     def records(name: str) -> list[EpisodeRecord]:
         lines = (tmp_path / name / "episodes.jsonl").read_text().splitlines()
@@ -55,7 +59,7 @@ def test_capbench_run_over_litellm_and_http_then_again_from_the_cache(
 
     live, cached = records("a"), records("b")
     assert [r.outcome for r in live] == ["success"] * 4, [r.reason for r in live]
-    assert served == sum(r.usage.calls for r in live) > 0
+    assert served - 1 == sum(r.usage.calls for r in live) > 0
     assert all(r.model == "openai/local-scripted" for r in live)
     # Cost from the config's price table: USD per million tokens.
     for r in live:
