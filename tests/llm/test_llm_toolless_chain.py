@@ -39,6 +39,7 @@ def test_a_tool_less_server_drives_the_chain_through_all_five_agents(tmp_path: P
             ["capbench", "run", "configs/ci.yaml", "--set", "strategy.name=multi_agent",
              "--set", "llm.backend=litellm", "--set", "llm.model=openai/no-tools",
              "--set", f"llm.api_base={server.api_base}", "--limit", "3", "--no-progress",
+             "--no-preflight-call",  # the requests counted below are the chain's alone
              "--output", str(tmp_path / "run")],
             cwd=REPO, env=env, capture_output=True, text=True, timeout=600)
         requests = [r.body for r in server.received]

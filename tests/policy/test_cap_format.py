@@ -94,7 +94,8 @@ def test_cap_format_prompts_run_line_and_stack_episodes_through_capbench_run(
     out = tmp_path / "run"
     with fake_openai(model) as server:
         config = write_config(tmp_path, server.api_base, [LINE_CELL, STACK_CELL], 2)
-        done = capbench("run", str(config), "--no-progress", "-o", str(out), cwd=tmp_path)
+        done = capbench("run", str(config), "--no-progress", "--no-preflight-call", "-o", str(out),
+                        cwd=tmp_path)
     assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-3000:]
     found = records(out)
     assert sorted((r.template, r.outcome) for r in found) == [
@@ -125,7 +126,8 @@ def test_a_shapely_name_capbench_does_not_offer_is_refused_by_name(tmp_path: Pat
     out = tmp_path / "run"
     with fake_openai(model) as server:
         config = write_config(tmp_path, server.api_base, [LINE_CELL], 1)
-        done = capbench("run", str(config), "--no-progress", "-o", str(out), cwd=tmp_path)
+        done = capbench("run", str(config), "--no-progress", "--no-preflight-call", "-o", str(out),
+                        cwd=tmp_path)
     assert done.returncode == 0, done.stderr[-3000:]
     (record,) = records(out)
     assert record.outcome == "code_error"
