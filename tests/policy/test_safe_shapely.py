@@ -133,12 +133,18 @@ def test_the_facade_works_in_a_confined_code_process() -> None:
 
 
 def test_a_geometry_bomb_in_c_is_ended_at_the_budget() -> None:
-    """GEOS cannot be interrupted by the friendly timer; the worker's kill ends it."""
+    """GEOS cannot be interrupted by the friendly timer: the code process's memory cap or
+    the worker's kill at the budget ends it, whichever comes first, as the policy's fault."""
     from capbench.errors import CodeProcessFailure
 
     process = CodeProcess({}, budget_s=2.0)
     try:
-        with pytest.raises(CodeProcessFailure, match="2 s code-time budget"):
-            process.run("p = LineString([[0, 0], [1, 0]]).segmentize(1e-9)\n", names=[])
+        try:
+            result = process.run("p = LineString([[0, 0], [1, 0]]).segmentize(1e-9)\n",
+                                 names=[])
+        except CodeProcessFailure as failure:
+            assert "2 s code-time budget" in str(failure)
+        else:
+            assert result.status == "code_error" and "bad_alloc" in (result.error or "")
     finally:
         process.close()
