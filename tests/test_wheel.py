@@ -83,7 +83,9 @@ def test_init_then_the_demo_from_outside_the_repository(venv: Path, tmp_path: Pa
     assert made.returncode == 0, made.stderr
     ran = capbench(venv, tmp_path, "run", "starter/demo.yaml", "-n", "3", "--no-progress")
     assert ran.returncode == 0, ran.stderr + ran.stdout
-    lines = (tmp_path / "results" / "demo" / "episodes.jsonl").read_text().splitlines()
+    # Each run of a config gets a fresh results/<name>/<time> directory.
+    (run_dir,) = (tmp_path / "results" / "demo").iterdir()
+    lines = (run_dir / "episodes.jsonl").read_text().splitlines()
     assert [json.loads(line)["outcome"] for line in lines] == ["success"] * 3
     report = capbench(venv, tmp_path, "report", "results/demo", "--format", "json")
     assert report.returncode == 0, report.stderr
@@ -98,11 +100,13 @@ def test_a_cot_config_against_a_local_provider(venv: Path, tmp_path: Path) -> No
     with fake_openai(answer_as_scripted_model) as server:
         ran = capbench(venv, tmp_path, "run", "local_server.yaml", "-n", "2", "--no-progress",
                        "--set", f"llm.api_base={server.api_base}", "-o", "out")
-        served = len(server.received)
+        # The first request is the run's 1-token preflight call, then the episodes'.
+        preflight, *served = server.received
     assert ran.returncode == 0, ran.stderr + ran.stdout
+    assert preflight.body.get("max_tokens") == 1
     records = [json.loads(line) for line in (tmp_path / "out" / "episodes.jsonl").open()]
     assert [r["outcome"] for r in records] == ["success"] * 2, [r["reason"] for r in records]
     assert {r["strategy"] for r in records} == {"cot"}
-    assert served == sum(r["usage"]["calls"] for r in records) == 2
-    system = server.received[0].body["messages"][0]["content"]
+    assert len(served) == sum(r["usage"]["calls"] for r in records) == 2
+    system = served[0].body["messages"][0]["content"]
     assert system.startswith("Role: cot/")  # the packaged prompt reached the provider
