@@ -32,6 +32,8 @@ from shapely.coords import CoordinateSequence
 from shapely.geometry.base import BaseGeometry, GeometrySequence
 from shapely.geometry.polygon import InteriorRingSequence
 
+from capbench.policy.safe_numpy import NumpyFacade
+
 CONSTRUCTORS: tuple[str, ...] = (
     "Point", "LineString", "LinearRing", "Polygon", "MultiPoint", "MultiLineString",
     "MultiPolygon", "GeometryCollection",
@@ -195,27 +197,19 @@ def _constructor(name: str) -> type:
     return _Constructor(name, (), {"_real": getattr(geometry, name), "__slots__": ()})
 
 
-class ReadOnlyNamespace:
-    """Named constants (`CAP_STYLE.round`), read-only."""
+class ReadOnlyNamespace(NumpyFacade):
+    """Named constants (`CAP_STYLE.round`), read-only like the numpy facade."""
 
-    __slots__ = ("_members", "_path")
-
-    def __init__(self, path: str, members: Mapping[str, object]) -> None:
-        object.__setattr__(self, "_path", path)
-        object.__setattr__(self, "_members", MappingProxyType(dict(members)))
+    __slots__ = ()
 
     def __getattr__(self, name: str) -> object:
         try:
-            return object.__getattribute__(self, "_members")[name]
+            return self._members[name]
         except KeyError:
-            raise AttributeError(f"{object.__getattribute__(self, '_path')} has no {name!r}") \
-                from None
-
-    def __setattr__(self, name: str, value: object) -> NoReturn:
-        raise AttributeError(f"{object.__getattribute__(self, '_path')} is read-only")
+            raise AttributeError(f"{self._path} has no {name!r}") from None
 
     def __repr__(self) -> str:
-        return f"<sandboxed {object.__getattribute__(self, '_path')}>"
+        return f"<sandboxed {self._path}>"
 
 
 class Refused:
