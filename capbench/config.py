@@ -21,6 +21,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 from capbench.errors import ConfigError
 from capbench.limits import DEFAULT_WORKER_MEMORY_BYTES
 from capbench.llm.base import BackendSpec, EpisodeLimits, ModelSettings
+from capbench.policy.observation import DEFAULT_IMAGE_PX, Observation
 
 # Dotted paths of the fields holding file paths (resolved against the config's directory).
 PATH_FIELDS = ("llm.cassette", "output.dir", "strategy.options.prompt_dir")
@@ -224,6 +225,26 @@ class ExecutionConfig(_Section):
         return self.workers if self.in_flight is None else self.in_flight
 
 
+class ObservationConfig(_Section):
+    """What a model-based strategy is shown of the scene (docs/observation.md); also
+    written as the mode alone, `observation: image`."""
+
+    mode: Literal["objects", "image", "both"] = Field(
+        default="objects", description="objects: CaP's `objects = [...]` line; image: the "
+        "top camera's picture instead; both: the picture and the line.")
+    image_px: int = Field(
+        default=DEFAULT_IMAGE_PX, ge=64, le=2048, description="Width and height of the picture in pixels "
+        "(512: one tile, 255 prompt tokens, by OpenAI's count).")
+
+    @model_validator(mode="before")
+    @classmethod
+    def _from_mode(cls, value: Any) -> Any:
+        return {"mode": value} if isinstance(value, str) else value
+
+    def spec(self) -> Observation:
+        return Observation(mode=self.mode, image_px=self.image_px)
+
+
 class OutputConfig(_Section):
     dir: Path | None = Field(default=None, description="Run directory; default results/<name>.")
 
@@ -239,6 +260,7 @@ class RunConfig(_Section):
     tasks: TasksConfig
     execution: ExecutionConfig = Field(default_factory=ExecutionConfig)
     output: OutputConfig = Field(default_factory=OutputConfig)
+    observation: ObservationConfig = Field(default_factory=ObservationConfig)
 
     @model_validator(mode="after")
     def _llm_needed(self) -> RunConfig:
@@ -271,7 +293,9 @@ class RunConfig(_Section):
         """The run as a report column names it: the strategy, what it is told, the model."""
         from capbench.policy import strategy_label
 
-        return f"{strategy_label(self.strategy.name, self.strategy.options)} · {self.model_name}"
+        strategy = strategy_label(self.strategy.name, self.strategy.options,
+                                  self.observation.spec())
+        return f"{strategy} · {self.model_name}"
 
     def episode_limits(self) -> EpisodeLimits:
         """What each episode may use of the model: the strategy's caps on calls and tokens,
@@ -324,7 +348,8 @@ def check_runnable(config: RunConfig) -> None:
     from capbench.policy import build_strategy
 
     settings = None if config.llm is None else config.llm.model_settings()
-    build_strategy(config.strategy.name, config.strategy.options, settings)
+    build_strategy(config.strategy.name, config.strategy.options, settings,
+                   config.observation.spec())
     if config.llm is not None:
         from capbench.llm.cassette import check_cassette_rules
 

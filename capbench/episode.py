@@ -117,7 +117,7 @@ class EpisodeRunner:
         self._worker = worker
         settings = None if config.llm is None else config.llm.model_settings()
         self._strategy = strategy or build_strategy(
-            config.strategy.name, config.strategy.options, settings
+            config.strategy.name, config.strategy.options, settings, config.observation.spec()
         )
         standin.register()
         if backend is None and config.llm is not None:

@@ -2,11 +2,13 @@
 
 One line per exchange (`CassetteEntry`), keyed by a hash of the canonical request plus the
 episode id and the call's ordinal, so a replayed run asks the same questions in the same
-order and gets the same answers. A run's cassette has one writer, the run's LLM gateway,
-whose threads (one per call in flight) share one `Cassette`: its index is guarded by a
-lock, and each line is one O_APPEND write under an exclusive `flock` (which also keeps two
-runs sharing a cache file apart). A line torn by a crash is skipped on load. The format is
-documented in docs/cassettes.md.
+order and gets the same answers. An image in a request is keyed and kept as the sha256 and
+size of its bytes, never the bytes: a replay renders the same picture, and matches. A
+run's cassette has one writer, the run's LLM gateway, whose threads (one per call in
+flight) share one `Cassette`: its index is guarded by a lock, and each line is one
+O_APPEND write under an exclusive `flock` (which also keeps two runs sharing a cache file
+apart). A line torn by a crash is skipped on load. The format is documented in
+docs/cassettes.md.
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ from pydantic import BaseModel, Field, ValidationError
 
 from capbench.errors import ConfigError, LLMError, ReplayMissError
 from capbench.llm.base import CallKey, LLMBackend, LLMRequest, LLMResponse
+from capbench.llm.content import without_image_bytes
 from capbench.llm.miss import explain_miss
 from capbench.llm.secrets import redact
 
@@ -77,8 +80,11 @@ def check_cassette_rules(kind: str, cassette: Path | None, mode: str | None, *,
 
 
 def keyed_request(request: LLMRequest) -> dict[str, Any]:
-    """The request as the key sees it: every field but `api_base`, JSON-ready."""
-    return request.model_dump(mode="json", exclude=set(UNKEYED_FIELDS))
+    """The request as the key sees it: every field but `api_base`, JSON-ready, each
+    image as the sha256 and size of its bytes (a cassette never holds an image)."""
+    keyed: dict[str, Any] = without_image_bytes(
+        request.model_dump(mode="json", exclude=set(UNKEYED_FIELDS)))
+    return keyed
 
 
 def canonical_json(value: Any) -> str:

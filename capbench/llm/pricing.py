@@ -5,7 +5,7 @@ litellm backend, from litellm's bundled price map. The openai backend never load
 so it records costs from `llm.prices` alone, and its budget may count on nothing else (a
 price the budget knew but the backend did not would never be spent). Estimates count
 about 3 characters per token, which errs high for English prompts and code, so a budget
-stops a little early rather than late.
+stops a little early rather than late; an image counts by OpenAI's tile formula.
 """
 
 from __future__ import annotations
@@ -16,6 +16,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from capbench.errors import ConfigError
+from capbench.llm.content import prompt_image_tokens, without_image_bytes
 
 CHARS_PER_TOKEN = 3
 
@@ -89,6 +90,9 @@ def require_prices(
 
 
 def estimate_tokens(value: Any) -> int:
-    """Tokens of a prompt (messages, tools), estimated from its JSON length."""
-    text = value if isinstance(value, str) else json.dumps(value, ensure_ascii=False)
-    return -(-len(text) // CHARS_PER_TOKEN)
+    """Tokens of a prompt (messages, tools), estimated from its JSON length; an image
+    counts by its size in pixels (`content.image_tokens`), not by its base64 text."""
+    if isinstance(value, str):
+        return -(-len(value) // CHARS_PER_TOKEN)
+    text = json.dumps(without_image_bytes(value), ensure_ascii=False)
+    return -(-len(text) // CHARS_PER_TOKEN) + prompt_image_tokens(value)

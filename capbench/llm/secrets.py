@@ -2,7 +2,9 @@
 
 Provider errors often echo the request, headers or key back; every message that leaves the
 LLM layer passes through `redact`, which masks the values of secret-looking environment
-variables and strings shaped like well-known provider keys.
+variables and strings shaped like well-known provider keys. It also cuts the base64 text
+of images (a provider may quote a request's image back): an image's bytes go to the
+provider and nowhere else (docs/observation.md).
 """
 
 from __future__ import annotations
@@ -29,6 +31,14 @@ _CREDENTIAL_SPOTS = (
 )
 
 
+# An image's base64 data URL, as a provider may quote it back in an error.
+_IMAGE_DATA = re.compile(r"(data:image/[\w.+-]+;base64,)[A-Za-z0-9+/=]{16,}")
+
+
+def _image_left_out(found: re.Match[str]) -> str:
+    return f"{found.group(1)}[{len(found.group(0)) - len(found.group(1))} characters left out]"
+
+
 def secret_values() -> list[str]:
     """Values of secret-looking environment variables, longest first (so masks nest)."""
     values = {
@@ -40,11 +50,13 @@ def secret_values() -> list[str]:
 
 
 def redact(text: str) -> str:
-    """`text` with every known secret, key-shaped string and credential in a URL masked."""
+    """`text` with every known secret, key-shaped string and credential in a URL masked,
+    and the base64 text of any image left out."""
     for value in secret_values():
         text = text.replace(value, MASK)
     for spot in _CREDENTIAL_SPOTS:
         text = spot.sub(rf"\g<1>{MASK}", text)
+    text = _IMAGE_DATA.sub(_image_left_out, text)
     return _KEY_SHAPES.sub(MASK, text)
 
 

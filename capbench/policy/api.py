@@ -29,6 +29,7 @@ from capbench.scene import (
     SceneSpec,
 )
 from capbench.sim import ActionResult, TabletopEnv
+from capbench.sim.camera import top_view_png
 from capbench.sim.env import BOWL_FLOOR, check_workspace
 
 ACTION_BUDGET = 20  # robot actions per episode, the one definition
@@ -84,6 +85,12 @@ class RobotAPI:
         names: dict[str, Any] = {f.__name__: f for f in functions}
         names["np"] = np
         return names
+
+    def top_view_png(self, size: int) -> bytes:
+        """The table from the top camera, as PNG bytes, once the scene has settled: what
+        `observation: image` shows the model. Not in `namespace`: model code cannot
+        render."""
+        return top_view_png(self.env.client, size)
 
     # --- perception --------------------------------------------------------------------
     def get_obj_names(self) -> list[str]:

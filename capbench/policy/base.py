@@ -17,6 +17,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, Literal, Protocol
 
+from capbench.llm.content import without_image_bytes
 from capbench.record import TraceEvent
 
 if TYPE_CHECKING:
@@ -92,11 +93,12 @@ def with_history(strategy: Strategy, history: Sequence[Exchange]) -> Strategy:
 
 
 def llm_call_event(call: CallLog) -> TraceEvent:
-    """The trace entry for one LLM call (messages, answer, tokens, cost)."""
+    """The trace entry for one LLM call (messages, answer, tokens, cost); an image in the
+    messages is kept as its digest (sha256 and size), never its bytes."""
     response = call.response
     detail: dict[str, Any] = {
         "model": response.model,
-        "messages": call.request.messages,
+        "messages": without_image_bytes(call.request.messages),
         "content": response.content,
         "tool_calls": [tc.model_dump() for tc in response.tool_calls],
         "prompt_tokens": response.usage.prompt_tokens,

@@ -6,11 +6,14 @@ writes and runs its own code and returns its `ret_val`), and fgen writes any fun
 the code calls that nobody defined. Functions fgen writes are shared by every later LMP
 of the episode, as CaP's `variable_vars`. In a `capbench chat` session, tabletop_ui's
 prompt also holds the session's earlier exchanges after its examples, as CaP's
-`maintain_session` appended its past code; a benchmark episode has none.
+`maintain_session` appended its past code; a benchmark episode has none. Under
+`observation: image` (or `both`), tabletop_ui's query shows the top view (without, or with,
+its `objects = [...]` line); the nested LMPs get the context the code passes them.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -29,6 +32,7 @@ from capbench.policy.lmp import (
     role_header,
     scene_context,
 )
+from capbench.policy.observation import Observation
 from capbench.policy.sandbox import ExecResult
 
 if TYPE_CHECKING:
@@ -100,6 +104,7 @@ class _Hierarchy:
     prompts: CapPrompts
     session: Session
     fgen: FunctionGenerator
+    shown: Callable[[dict[str, Any], str], dict[str, Any]]
     functions: set[str] = field(default_factory=set)
 
     def known(self) -> set[str]:
@@ -109,6 +114,8 @@ class _Hierarchy:
         """Ask LMP `name` for code, then let fgen define what that code lacks."""
         spec = self.prompts.specs[name]
         messages = spec.messages(self.prompts.systems[name], query, context, history)
+        if name == TOP_LMP:
+            messages[-1] = self.shown(messages[-1], spec.ask(query, context))
         answer = self.session.ask(name, messages).content or ""
         code = spec.code_from(answer, query, context)
         self.functions |= self.fgen.new_functions(code, self.known())
@@ -156,15 +163,17 @@ class CapStrategy:
     fgen_max_functions: int | None = None
     name: str = "cap"
     history: tuple[Exchange, ...] = ()
+    observation: Observation = Observation()
 
     def run(self, episode: Episode, api: RobotAPI, llm: EpisodeLLM | None) -> PolicyResult:
         namespace = api.namespace()
         session = open_session(self.name, llm, self.settings, self.time_limit_s, namespace)
         fgen = FunctionGenerator(self.prompts.specs[FGEN], self.prompts.systems[FGEN],
                                  session, self.fgen_depth, self.fgen_max_functions)
-        hierarchy = _Hierarchy(self.prompts, session, fgen)
+        hierarchy = _Hierarchy(self.prompts, session, fgen,
+                               lambda message, ask: self.observation.show(message, api, ask=ask))
         session.code.functions.update({name: _NestedLMP(hierarchy, name) for name in NESTED_LMPS})
-        context = scene_context(namespace)
+        context = scene_context(namespace) if self.observation.lists_objects else ""
         try:
             code = hierarchy.write(TOP_LMP, episode.instruction, context,
                                    session_text(self.history))

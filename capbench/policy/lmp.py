@@ -259,6 +259,12 @@ class LMPSpec:
     def query_line(self, query: str) -> str:
         return f"{self.query_prefix}{query}{self.query_suffix}"
 
+    def ask(self, query: str, context: str) -> str:
+        """The query's lines, which end the last user message: the context (when this LMP
+        takes it and the scene gives one), then the query line."""
+        line = self.query_line(query)
+        return f"{context}\n{line}" if self.include_context and context else line
+
     def messages(self, system: str | None, query: str, context: str,
                  history: str = "") -> list[dict[str, Any]]:
         """`script`: the whole few-shot script and the query as one user message to
@@ -270,9 +276,7 @@ class LMPSpec:
         Without a system message (`system` None: a prompt folder with no system file, as
         CaP's own), the script alone is sent, and in `turns` its import lines open the
         first user message."""
-        ask = self.query_line(query)
-        if self.include_context and context:
-            ask = f"{context}\n{ask}"
+        ask = self.ask(query, context)
         if history:
             ask = f"{history.rstrip()}\n\n{ask}"
         opening = [] if system is None else [{"role": "system", "content": system}]

@@ -16,7 +16,9 @@ mapping, the FunctionGenerator's program) is recorded as its function would have
 next agent of the paper's order takes over (an implicit handoff in the trace), so that a
 model's tool-calling skill is not what the benchmark measures. In a `capbench chat`
 session the conversation starts with the earlier exchanges (instruction, then the code
-that ran), as a Swarm conversation carries on.
+that ran), as a Swarm conversation carries on. Under `observation: image` (or `both`) the
+command's message shows the top view, which every agent then sees in the conversation,
+and the shared context lists no objects (or lists them).
 """
 
 from __future__ import annotations
@@ -37,6 +39,7 @@ from capbench.policy.answers import clean_code
 from capbench.policy.base import Exchange, PolicyResult, history_messages
 from capbench.policy.lmp import Session, load_prompt, open_session, role_header
 from capbench.policy.modeltext import ModelTextError, parse_python
+from capbench.policy.observation import Observation
 from capbench.policy.sandbox import ExecResult, check_code
 from capbench.policy.swarm import Agent, ContextVariables, Function, Result
 
@@ -49,6 +52,8 @@ AGENT_FILES = {"UI": "ui", "ObjectParser": "object_parser",
                "Executor": "executor"}
 CHAIN = tuple(AGENT_FILES)
 _NONE = "(none yet)"
+# The shared context's objects when the agents see the picture alone.
+NOT_LISTED = "not listed: see the picture"
 # What an agent is shown of an evaluated expression's value, at most.
 MAX_SHOWN_CHARS = 300
 
@@ -309,15 +314,19 @@ class MultiAgentStrategy:
     time_limit_s: float | None
     name: str = "multi_agent"
     history: tuple[Exchange, ...] = ()
+    observation: Observation = Observation()
 
     def run(self, episode: Episode, api: RobotAPI, llm: EpisodeLLM | None) -> PolicyResult:
         namespace = api.namespace()
         session = open_session(self.name, llm, self.settings, self.time_limit_s, namespace)
         chain = _Chain(self.prompts, self.settings, session, namespace, self.max_repairs)
-        ctx: ContextVariables = {"command": episode.instruction,
-                                 "objects": list(namespace["get_obj_names"]()), "repairs": 0}
+        objects = (list(namespace["get_obj_names"]()) if self.observation.lists_objects
+                   else NOT_LISTED)
+        ctx: ContextVariables = {"command": episode.instruction, "objects": objects,
+                                 "repairs": 0}
+        command = {"role": "user", "content": episode.instruction}
         messages: list[dict[str, Any]] = [*history_messages(self.history),
-                                          {"role": "user", "content": episode.instruction}]
+                                          self.observation.show(command, api)]
         if self.tool_calling:
             swarm.run(session, chain.agents["UI"], messages, ctx, until=_finished,
                       max_turns=self.max_turns, on_text=chain.implicit_handoff)

@@ -17,6 +17,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 from capbench.errors import ConfigError
 from capbench.llm.base import EpisodeLimits, ModelSettings
 from capbench.policy.base import Strategy
+from capbench.policy.observation import Observation
 
 STRATEGY_NAMES = ("oracle", "random", "shallow", "cap", "cot", "multi_agent")
 # Strategies that script their code and ask no model: a config needs no `llm` section.
@@ -124,11 +125,13 @@ def validate_options(name: str, options: Mapping[str, Any]) -> OracleOptions:
         raise ConfigError("; ".join(problems)) from None
 
 
-def strategy_label(name: str, options: Mapping[str, Any]) -> str:
+def strategy_label(name: str, options: Mapping[str, Any],
+                   observation: Observation = Observation()) -> str:
     """The strategy as a run label shows it: its name and what it is told.
 
-    E.g. "cap (no api_doc, fewshot script)", "multi_agent (api_doc, no tools)"; the
-    settings that change what the model sees are part of what a number means.
+    E.g. "cap (no api_doc, fewshot script)", "multi_agent (api_doc, no tools)",
+    "cot (api_doc, image)"; the settings that change what the model sees are part of what
+    a number means.
     """
     opts = validate_options(name, options)
     if not isinstance(opts, ModelOptions):
@@ -138,6 +141,9 @@ def strategy_label(name: str, options: Mapping[str, Any]) -> str:
         parts.append(f"fewshot {opts.fewshot}")
     if isinstance(opts, MultiAgentOptions) and not opts.tool_calling:
         parts.append("no tools")
+    seen = observation.label()
+    if seen is not None:
+        parts.append(seen)
     return f"{name} ({', '.join(parts)})"
 
 
@@ -155,16 +161,22 @@ def episode_limits(name: str, options: Mapping[str, Any],
                  "llm.max_episode_cost_usd"))
 
 
-def build_strategy(name: str, options: Mapping[str, Any],
-                   settings: ModelSettings | None) -> Strategy:
-    """The strategy `name` with validated `options`; model strategies need `settings`."""
+def build_strategy(name: str, options: Mapping[str, Any], settings: ModelSettings | None,
+                   observation: Observation = Observation()) -> Strategy:
+    """The strategy `name` with validated `options`, showing its model the scene as
+    `observation` says; model strategies need `settings`."""
     opts = validate_options(name, options)
     if name in MODEL_FREE:
+        if observation.mode != "objects":
+            raise ConfigError(
+                f"observation.mode {observation.mode!r} is what a model is shown, and "
+                f"strategy {name!r} asks no model: use it with cap, cot or multi_agent, or "
+                "drop `observation`")
         return _model_free(name, opts.time_limit_s)
     if settings is None:
         raise ConfigError(f"strategy {name!r} needs a model: set `model:` in the config")
     assert isinstance(opts, ModelOptions)
-    return _BUILDERS[name](opts, settings)
+    return _BUILDERS[name](opts, settings, observation.with_note(_prompt_dir(opts)))
 
 
 def _known(name: str) -> str:
@@ -190,33 +202,35 @@ def _prompt_dir(opts: ModelOptions) -> Path:
     return prompt_dir_or_default(opts.prompt_dir)
 
 
-def _cap(opts: ModelOptions, settings: ModelSettings) -> Strategy:
+def _cap(opts: ModelOptions, settings: ModelSettings, observation: Observation) -> Strategy:
     from capbench.policy.cap import CapPrompts, CapStrategy
 
     assert isinstance(opts, CapOptions)
     prompts = CapPrompts.load(_prompt_dir(opts), api_doc=opts.api_doc, fewshot=opts.fewshot)
     return CapStrategy(settings=settings, prompts=prompts, fgen_depth=opts.fgen_depth,
                        fgen_max_functions=opts.fgen_max_functions,
-                       time_limit_s=opts.time_limit_s)
+                       time_limit_s=opts.time_limit_s, observation=observation)
 
 
-def _cot(opts: ModelOptions, settings: ModelSettings) -> Strategy:
+def _cot(opts: ModelOptions, settings: ModelSettings, observation: Observation) -> Strategy:
     from capbench.policy.cot import CotStrategy
 
     return CotStrategy.from_prompts(settings, _prompt_dir(opts), opts.time_limit_s,
-                                    api_doc=opts.api_doc)
+                                    api_doc=opts.api_doc, observation=observation)
 
 
-def _multi_agent(opts: ModelOptions, settings: ModelSettings) -> Strategy:
+def _multi_agent(opts: ModelOptions, settings: ModelSettings,
+                 observation: Observation) -> Strategy:
     from capbench.policy.multi_agent import ChainPrompts, MultiAgentStrategy
 
     assert isinstance(opts, MultiAgentOptions)
     prompts = ChainPrompts.load(_prompt_dir(opts), api_doc=opts.api_doc)
     return MultiAgentStrategy(settings=settings, prompts=prompts,
                               tool_calling=opts.tool_calling, max_repairs=opts.max_repairs,
-                              max_turns=opts.max_turns, time_limit_s=opts.time_limit_s)
+                              max_turns=opts.max_turns, time_limit_s=opts.time_limit_s,
+                              observation=observation)
 
 
-_BUILDERS: dict[str, Callable[[ModelOptions, ModelSettings], Strategy]] = {
+_BUILDERS: dict[str, Callable[[ModelOptions, ModelSettings, Observation], Strategy]] = {
     "cap": _cap, "cot": _cot, "multi_agent": _multi_agent,
 }

@@ -68,6 +68,8 @@ class Run:
         return frozenset((split, template) for split, _, template
                          in (key.partition("/") for key in self.contamination.cells))
     options: dict[str, Any] = field(default_factory=dict)
+    # What the model was shown of the scene (the config's `observation.mode`).
+    observation: str = "objects"
     versions: dict[str, str] = field(default_factory=dict)  # from the manifest
     # Wall seconds of each invocation that ran episodes (run, then each resume).
     invocations_s: tuple[float, ...] = ()
@@ -102,8 +104,11 @@ class Run:
         """"strategy (what it is told) · model"; a run's unreadable options show the name."""
         from capbench.policy import strategy_label  # the strategy registry, on demand
 
+        from capbench.policy.observation import OBSERVATION_MODES, Observation
+
+        seen = next((m for m in OBSERVATION_MODES if m == self.observation), "objects")
         try:
-            strategy = strategy_label(self.strategy, self.options)
+            strategy = strategy_label(self.strategy, self.options, Observation(mode=seen))
         except ConfigError:
             strategy = self.strategy
         return f"{strategy} · {self.model}"
@@ -180,6 +185,7 @@ def load_run(path: Path | str) -> Run:
         torn_last_line=torn,
         contamination=manifest.contamination if manifest else None,
         options=dict(strategy.get("options") or {}),
+        observation=str((config.get("observation") or {}).get("mode") or "objects"),
         versions={k: v for k, v in manifest.versions.items() if v is not None} if manifest else {},
         invocations_s=tuple(i.wall_s for i in manifest.invocations if i.wall_s is not None)
         if manifest else (),

@@ -14,6 +14,8 @@ from typing import Literal
 import numpy as np
 import pybullet as pb
 
+from capbench.sim.png import encode_png
+
 Camera = Literal["top", "front"]
 CAMERAS: tuple[Camera, ...] = ("top", "front")
 
@@ -70,3 +72,8 @@ def project(camera: Camera, size: int, points: np.ndarray) -> np.ndarray:
     scale = 1.0 / np.tan(np.radians(spec.fov_deg) / 2)
     ndc_x, ndc_y = scale * x_cam / depth, scale * y_cam / depth
     return np.stack([(ndc_x + 1) / 2 * size, (1 - ndc_y) / 2 * size], axis=1)
+
+
+def top_view_png(client: int, size: int) -> bytes:
+    """The top camera's picture as PNG bytes (what `observation: image` shows a model)."""
+    return encode_png(render(client, "top", size))

@@ -8,13 +8,16 @@ answer's `model` is "scripted/<strategy>" and costs 0.0 USD. It recognises the p
 the `Role: <strategy>/<part>` line that starts every capbench system message, reads the
 instruction and the scene's objects from the prompt (never the episode's goal), and
 answers as a capable model would: one answerer per strategy (`cap`, `cot`,
-`multi_agent`). Token counts are estimates (4 characters a token).
+`multi_agent`). Shown the top view instead of the object list, it names what it sees by
+colour (`vision.py`). Token counts are estimates (4 characters a token, and OpenAI's
+count for an image).
 """
 
 from __future__ import annotations
 
 from capbench.llm import BackendSpec, register_backend
 from capbench.llm.base import CallKey, LLMRequest, LLMResponse, Usage
+from capbench.llm.content import prompt_image_tokens
 from capbench.standin import cap, cot, multi_agent
 from capbench.standin.reading import role, text
 
@@ -54,11 +57,12 @@ class ScriptedBackend:
             content = _NOT_OURS
         prompt = "".join(text(m) for m in request.messages)
         completion = (content or "") + "".join(c.arguments for c in calls)
+        prompt_tokens = _tokens(prompt) + prompt_image_tokens(request.messages)
         return LLMResponse(
             content=content, tool_calls=calls,
             finish_reason="tool_calls" if calls else "stop",
             model=f"scripted/{strategy}",
-            usage=Usage(prompt_tokens=_tokens(prompt), completion_tokens=_tokens(completion)),
+            usage=Usage(prompt_tokens=prompt_tokens, completion_tokens=_tokens(completion)),
             cost_usd=0.0, latency_s=0.0,
         )
 

@@ -1,16 +1,18 @@
 """The stand-in's answer to the chain-of-thought prompt (`capbench.policy.cot`):
-reasoning in the prompt's format, then the task suite's program in a fenced block."""
+reasoning in the prompt's format, then the task suite's program in a fenced block. The
+scene's objects are the query's `objects = [...]` line, or what the picture shows."""
 
 from __future__ import annotations
 
 from capbench.llm.base import LLMRequest
 from capbench.standin.programs import match_wording, mentioned, unknown_instruction
 from capbench.standin.reading import last_query, last_user, objects
+from capbench.standin.vision import pictured_names
 
 
 def answer(request: LLMRequest) -> str:
     prompt = last_user(request)
-    instruction, names = last_query(prompt), objects(prompt)
+    instruction, names = last_query(prompt), objects(prompt) or pictured_names(request)
     match = match_wording(instruction)
     if match is None:
         fallback = unknown_instruction(instruction)

@@ -1,7 +1,8 @@
 """The stand-in's answers to the multi-agent chain (`capbench.policy.multi_agent`).
 
 Each agent reads the command and the scene's objects from the shared context in its
-system message and makes its record call, then its handoff. Offered tools, it calls them;
+system message (or, when the context lists none, from the picture in the conversation)
+and makes its record call, then its handoff. Offered tools, it calls them;
 asked for JSON arguments (tool calling off), it answers with them. Built with
 `tool_calls=False` it plays a chat model that cannot call tools: it answers in text what
 the call would have carried (the UI's summary, the parsers' mappings in a JSON block, the
@@ -18,6 +19,7 @@ from typing import Any
 from capbench.llm.base import CallKey, LLMRequest, ToolCall
 from capbench.standin.programs import program_for, unknown_instruction
 from capbench.standin.reading import objects, text
+from capbench.standin.vision import pictured_names
 from capbench.tasks.vocab import PLACE_NORMALIZED
 
 _CONTEXT_LINE = {"command": re.compile(r"^Command: (.*)$", re.MULTILINE),
@@ -77,6 +79,7 @@ def answer(agent: str, request: LLMRequest, key: CallKey, *, tool_calls: bool) -
     found = {k: p.findall(system) for k, p in _CONTEXT_LINE.items()}
     command = found["command"][-1].strip() if found["command"] else ""
     names = objects(f"objects = {found['objects'][-1]}") if found["objects"] else []
+    names = names or pictured_names(request)
     calls = _calls(agent, command, names)
     if not request.tools:
         return (json.dumps(calls[0][1]) if calls else "{}"), []

@@ -11,6 +11,7 @@ import re
 from typing import Any
 
 from capbench.llm.base import LLMRequest
+from capbench.llm.content import message_text
 from capbench.policy.modeltext import ModelTextError, literal
 
 _ROLE = re.compile(r"^Role: (\w+)/(\w+)", re.MULTILINE)
@@ -19,8 +20,8 @@ _QUERY = re.compile(r"^# (.+?)\.?\s*$", re.MULTILINE)
 
 
 def text(message: dict[str, Any]) -> str:
-    content = message.get("content")
-    return content if isinstance(content, str) else ""
+    """A message's text; of a message with an image, its text parts."""
+    return message_text(message)
 
 
 def role(request: LLMRequest) -> tuple[str, str] | None:
