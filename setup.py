@@ -1,7 +1,7 @@
 """Packaging beyond what pyproject.toml can say: the top-level data folders go into the wheel.
 
 `prompts/`, `configs/` and `fixtures/` stay at the top of the repository, where people edit
-them; the wheel carries them as the packages `capbench._data.<folder>` (see capbench/data.py).
+them; the wheel carries them as the packages `capbench._data.<folder>` (see capbench/core/data.py).
 """
 
 from setuptools import find_packages, setup

@@ -13,7 +13,7 @@ import typer
 from typer.core import TyperGroup
 
 from capbench.commands import command_apps, print_error
-from capbench.errors import CapbenchError
+from capbench.core.errors import CapbenchError
 
 
 class _CapbenchGroup(TyperGroup):

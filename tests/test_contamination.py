@@ -14,10 +14,11 @@ import yaml
 from typer.testing import CliRunner
 
 from capbench.cli import app
-from capbench.config import RunConfig, parse_config
-from capbench.contamination import Contamination, scan, scan_config
-from capbench.episode import plan_episodes
 from capbench.policy.lmp import DEFAULT_PROMPT_DIR
+from capbench.results.rundir import Contamination
+from capbench.run.config import RunConfig, parse_config
+from capbench.run.contamination import scan, scan_config
+from capbench.run.episode import plan_episodes
 from capbench.tasks import SPLIT_VOCAB, suite_cells
 from capbench.tasks.vocab import SEEN_SEEN, UNSEEN_SEEN, UNSEEN_UNSEEN
 

@@ -8,9 +8,9 @@ from pathlib import Path
 import pytest
 import yaml
 
-from capbench.config import check_runnable, load_config
-from capbench.data import data_dir
-from capbench.errors import ConfigError
+from capbench.core.data import data_dir
+from capbench.core.errors import ConfigError
+from capbench.run.config import check_runnable, load_config
 
 REPO = Path(__file__).resolve().parents[1]
 

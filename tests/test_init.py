@@ -14,7 +14,7 @@ from typer.testing import CliRunner
 
 from capbench.cli import app
 from capbench.commands.init import slug
-from capbench.config import check_runnable, load_config
+from capbench.run.config import check_runnable, load_config
 
 runner = CliRunner()
 DEFAULT_SET = ["demo.yaml", "demo_cassette.jsonl", "fig2_multi_agent_gpt-4o.yaml",

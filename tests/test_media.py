@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from capbench.media import PLACE_RADIUS_M, PLACES, mentions, picture
-from capbench.scene import ObjectSpec, SceneSpec
+from capbench.core.scene import ObjectSpec, SceneSpec
+from capbench.report.media import PLACE_RADIUS_M, PLACES, mentions, picture
 
 SCENE = SceneSpec(objects=(
     ObjectSpec("red block", "block", "red", 0.1, -0.4),
@@ -83,7 +83,7 @@ def test_the_instructions_target_place_is_marked_and_nothing_else(env) -> None: 
 
 
 def test_the_front_view_sees_every_named_corner() -> None:
-    from capbench.scene import CORNERS
+    from capbench.core.scene import CORNERS
     from capbench.sim.camera import project
 
     pixels = project("front", SIZE, np.array([[x, y, 0.02] for x, y in CORNERS.values()]))

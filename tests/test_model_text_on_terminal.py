@@ -28,7 +28,7 @@ import yaml
 sys.path.insert(0, str(Path(__file__).resolve().parent / "llm"))
 from llm_fakes import Reply, chat_body, fake_openai  # noqa: E402
 
-from capbench.rundir import CONFIG_FILE, EPISODES_FILE  # noqa: E402
+from capbench.results.rundir import CONFIG_FILE, EPISODES_FILE  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 CONTROLS = "\x1b[2J\x1b[H\x1b]0;pwned\x07\x08\x9b31m\u202e"
@@ -40,7 +40,7 @@ HOSTILE_ANSWER = f"{CONTROLS}\r{FAKE_PASS}\n```python\n{HOSTILE_CODE}```\n"
 # C0 and C1 controls but newline and tab, DEL, bidi overrides and isolates.
 UNSAFE = re.compile("[\x00-\x08\x0b-\x1f\x7f-\x9f\u202a-\u202e\u2066-\u2069]")
 # The same CLI with both escapes made identities: what a printer without them shows.
-UNESCAPED_CLI = ("import re, capbench.textsafe as t; t._UNSAFE = re.compile('(?!)'); "
+UNESCAPED_CLI = ("import re, capbench.core.textsafe as t; t._UNSAFE = re.compile('(?!)'); "
                  "t.escape = lambda s: s; from capbench.cli import app; app(prog_name='capbench')")
 INSTRUCTION = "put the red block on the blue block"
 

@@ -7,7 +7,7 @@ import io
 import pytest
 from rich.console import Console
 
-from capbench.textsafe import markup_safe, terminal_safe
+from capbench.core.textsafe import markup_safe, terminal_safe
 
 
 @pytest.mark.parametrize(("raw", "shown"), [

@@ -68,7 +68,7 @@ def capbench(venv: Path, cwd: Path, *args: str) -> subprocess.CompletedProcess[s
 
 
 def test_the_venv_imports_the_wheels_capbench(venv: Path, tmp_path: Path) -> None:
-    probe = ("import json, capbench, capbench.data as d; "
+    probe = ("import json, capbench, capbench.core.data as d; "
              "print(json.dumps([capbench.__file__, str(d.data_dir('prompts'))]))")
     shown = subprocess.run([str(venv / "bin" / "python"), "-c", probe], cwd=tmp_path,
                            env=_env(), capture_output=True, text=True, check=True)

@@ -18,7 +18,7 @@ import typer
 from rich.console import Console
 from rich.text import Text
 
-from capbench.textsafe import terminal_safe
+from capbench.core.textsafe import terminal_safe
 
 err_console = Console(stderr=True)
 

@@ -34,9 +34,9 @@ def sim(
     fmt: Annotated[Format, format_option()] = Format.table,
 ) -> None:
     """Raw stepSimulation rate, steps and wall time per pick-and-place, physics share."""
-    from capbench.media import random_scene
-    from capbench.sim.bench import measure
-    from capbench.versions import PHYSICS_VERSION
+    from capbench.bench.sim import measure
+    from capbench.core.versions import PHYSICS_VERSION
+    from capbench.report.media import random_scene
 
     result = measure([random_scene(seed + i, 3, 2) for i in range(tries)])
     if fmt is Format.json:
@@ -67,9 +67,9 @@ def fidelity(
     fmt: Annotated[Format, format_option()] = Format.table,
 ) -> None:
     """Physics fidelity against CaP's 1/480 s step: grasps, towers, drift, determinism."""
-    from capbench.fidelity import TOWER_HOLD_S, measure
+    from capbench.bench.fidelity import TOWER_HOLD_S, measure
+    from capbench.core.versions import PHYSICS_VERSION
     from capbench.sim.physics import PHYSICS
-    from capbench.versions import PHYSICS_VERSION
 
     chosen = PHYSICS_VERSION if version is None else version
     if chosen not in PHYSICS:
@@ -113,9 +113,9 @@ def run(
     ] = 2,
 ) -> None:
     """Runner throughput (oracle episodes, 1 and 2 workers) and the isolation overhead."""
-    from capbench.config import parse_config
-    from capbench.policy.isolation_bench import measure
-    from capbench.throughput import measure_throughput
+    from capbench.bench.isolation import measure
+    from capbench.bench.run import measure_throughput
+    from capbench.run.config import parse_config
 
     config = parse_config({
         "name": "bench_run",
@@ -160,7 +160,7 @@ def startup(
     workers, the replayed demo; wall and whole-tree CPU, start-up and exit included."""
     import statistics
 
-    from capbench.throughput import measure_startup
+    from capbench.bench.run import measure_startup
 
     with tempfile.TemporaryDirectory(prefix="capbench-bench-startup-") as tmp:
         measured = measure_startup(rounds, Path(tmp))
@@ -183,7 +183,7 @@ def startup(
 
 
 class Backend(str, Enum):
-    """The gateway's clients of an OpenAI-compatible server (capbench.llmbench.BACKENDS)."""
+    """The gateway's clients of an OpenAI-compatible server (capbench.bench.llm.BACKENDS)."""
 
     litellm = "litellm"
     openai = "openai"
@@ -207,7 +207,7 @@ def llm(
     ] = None,
 ) -> None:
     """Latency-bound throughput: one-call cot episodes against a local fake provider."""
-    from capbench.llmbench import bench
+    from capbench.bench.llm import bench
 
     levels = in_flight or [1, 16, 64]
     backends = tuple(b.value for b in backend or list(Backend))

@@ -10,7 +10,7 @@ import typer
 from rich.console import Console
 
 from capbench.commands._options import output_option
-from capbench.errors import CapbenchError
+from capbench.core.errors import CapbenchError
 
 console = Console()
 ORDER = 25
@@ -35,12 +35,12 @@ def build_floor(baseline: str, suite: str, seed: int, episodes_per_cell: int, wo
                 runs: Path, output: Path) -> Path:
     """Run `baseline` on the suite (resuming its run directory when there) and write its
     floor file from the run's records; every episode must have ended in a verdict."""
-    from capbench import rundir
-    from capbench.floorrun import baseline_config
-    from capbench.provenance import git_state, versions
-    from capbench.record import RETRYABLE_OUTCOMES
     from capbench.report.floor import FloorEpisode, FloorHeader, write_floor_file
-    from capbench.runner import run
+    from capbench.results import rundir
+    from capbench.results.provenance import git_state, versions
+    from capbench.results.record import RETRYABLE_OUTCOMES
+    from capbench.run.floorrun import baseline_config
+    from capbench.run.runner import run
 
     directory = runs / f"{suite}_seed{seed}_{baseline}"
     config = baseline_config(baseline, {"suite": suite, "seed": seed,

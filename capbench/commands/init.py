@@ -17,7 +17,7 @@ from typing import Annotated
 import typer
 from rich.console import Console
 
-from capbench.errors import CapbenchError, OverwriteError
+from capbench.core.errors import CapbenchError, OverwriteError
 
 ORDER = 5
 app = typer.Typer()
@@ -175,7 +175,7 @@ def write_starters(folder: Path, model: str, *, force: bool) -> list[tuple[Path,
     """Write the starter set into `folder`; refuses to replace a file unless `force`.
 
     Returns each written file with what it is for."""
-    from capbench.data import data_dir
+    from capbench.core.data import data_dir
 
     files = starters(model)
     written = [(folder / s.name, s.purpose) for s in files]

@@ -22,15 +22,15 @@ from rich.text import Text
 from capbench.commands import err_console, print_error
 from capbench.commands._options import image_size_option, output_option
 from capbench.commands.run import EXIT_EPISODE_ERRORS
-from capbench.errors import CapbenchError, ConfigError
-from capbench.textsafe import markup_safe, terminal_safe
+from capbench.core.errors import CapbenchError, ConfigError
+from capbench.core.textsafe import markup_safe, terminal_safe
 
 DEFAULT_SPLIT = "seen_attributes_seen_instructions"
 
 if TYPE_CHECKING:
-    from capbench.config import RunConfig
-    from capbench.interactive import InteractiveSession, Kind, StartScene
-    from capbench.record import EpisodeRecord, TraceEvent
+    from capbench.results.record import EpisodeRecord, TraceEvent
+    from capbench.run.config import RunConfig
+    from capbench.run.interactive import InteractiveSession, Kind, StartScene
 
 ORDER = 15
 app = typer.Typer()
@@ -66,10 +66,10 @@ def _start(kind: Kind, instruction: str, config_file: Path | None, strategy: str
            model: str | None, api_base: str | None, cassette: Path | None,
            episode: str | None, seed: int | None, scene: Path | None, split: str, blocks: int,
            bowls: int, output: Path | None) -> tuple[RunConfig, StartScene]:
-    from capbench import interactive as it
-    from capbench.config import check_runnable
-    from capbench.media import load_scene
-    from capbench.preflight import preflight
+    from capbench.report.media import load_scene
+    from capbench.run import interactive as it
+    from capbench.run.config import check_runnable
+    from capbench.run.preflight import preflight
 
     if sum(x is not None for x in (episode, seed, scene)) > 1:
         raise ConfigError("choose one scene: --episode, --seed or --scene")
@@ -129,7 +129,7 @@ def _xyz(point: list[float]) -> str:
 def _verdict(record: EpisodeRecord) -> None:
     from rich.text import Text
 
-    from capbench.record import RETRYABLE_OUTCOMES
+    from capbench.results.record import RETRYABLE_OUTCOMES
 
     colour = {"success": "green", "unchecked": "yellow"}.get(record.outcome, "red")
     console.print(Text.assemble(
@@ -143,7 +143,7 @@ def _verdict(record: EpisodeRecord) -> None:
 
 def _errored(records: list[EpisodeRecord]) -> None:
     """Exit as `capbench run` does when instructions ended outside the policy's doing."""
-    from capbench.record import RETRYABLE_OUTCOMES
+    from capbench.results.record import RETRYABLE_OUTCOMES
 
     errored = [r for r in records if r.outcome in RETRYABLE_OUTCOMES]
     if errored:
@@ -153,7 +153,7 @@ def _errored(records: list[EpisodeRecord]) -> None:
 
 
 def _pictures(record: EpisodeRecord, out: Path, stem: str, size: int) -> None:
-    from capbench.media import write_replay
+    from capbench.report.media import write_replay
 
     paths, replay = write_replay(record, out, stem, size, 12, "front")
     for path in paths:
@@ -174,9 +174,9 @@ def try_(
     image_size: SizeOpt = 320,
 ) -> None:
     """Run one instruction on one scene, watching each model call, the code and the robot."""
-    from capbench import interactive as it
-    from capbench.record import RETRYABLE_OUTCOMES
-    from capbench.runner import recording
+    from capbench.results.record import RETRYABLE_OUTCOMES
+    from capbench.run import interactive as it
+    from capbench.run.runner import recording
 
     def go() -> None:
         config, start = _start("try", instruction or "", config_file, strategy, model,
@@ -219,8 +219,8 @@ def chat(
     image_size: SizeOpt = 320,
 ) -> None:
     """Instruct the robot again and again on one scene; the model sees the session so far."""
-    from capbench import interactive as it
-    from capbench.runner import recording
+    from capbench.run import interactive as it
+    from capbench.run.runner import recording
 
     def go() -> None:
         config, start = _start("chat", "", config_file, strategy, model, api_base, cassette,

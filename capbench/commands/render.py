@@ -13,9 +13,9 @@ import typer
 from rich.console import Console
 
 from capbench.commands._options import DEFAULT_IMAGE_SIZE, image_size_option, output_option
-from capbench.errors import SceneError
-from capbench.scene import SceneSpec, SceneState
-from capbench.textsafe import markup_safe
+from capbench.core.errors import SceneError
+from capbench.core.scene import SceneSpec, SceneState
+from capbench.core.textsafe import markup_safe
 
 if TYPE_CHECKING:
     pass
@@ -36,8 +36,8 @@ def render_scene(scene: SceneSpec, out: Path, size: int, *, final: SceneState | 
     """Write the scene's pictures into `out` (and a recorded final state's, and a demo)."""
     from PIL import Image
 
-    from capbench.media import demo_actions, picture, save_gif
     from capbench.policy.api import RobotAPI
+    from capbench.report.media import demo_actions, picture, save_gif
     from capbench.sim import TabletopEnv
 
     out.mkdir(parents=True, exist_ok=True)
@@ -79,7 +79,7 @@ def scene(
     every: Every = 12,
 ) -> None:
     """Write a scene's picture, top view beside front view (random from --seed, or --scene)."""
-    from capbench.media import load_scene, random_scene
+    from capbench.report.media import load_scene, random_scene
 
     if scene_file is not None:
         spec, final, instruction = load_scene(scene_file)
@@ -101,8 +101,8 @@ def episode(
     camera: Annotated[str, typer.Option(help="The GIF's camera: top or front.")] = "front",
 ) -> None:
     """Replay a recorded episode's robot actions: a GIF and before/after pictures."""
-    from capbench.media import episode_stem, write_replay
     from capbench.report import load_run
+    from capbench.report.media import episode_stem, write_replay
     from capbench.sim.camera import CAMERAS, Camera
 
     if camera not in CAMERAS:

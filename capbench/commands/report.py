@@ -17,12 +17,12 @@ from capbench.commands._options import (
     image_size_option,
     output_option,
 )
-from capbench.errors import CapbenchError
-from capbench.textsafe import markup_safe, terminal_safe
+from capbench.core.errors import CapbenchError
+from capbench.core.textsafe import markup_safe, terminal_safe
 
 if TYPE_CHECKING:
-    from capbench.record import EpisodeRecord
     from capbench.report import Run
+    from capbench.results.record import EpisodeRecord
     from capbench.tasks import Episode
 
 console = Console()
@@ -68,9 +68,9 @@ def _fill_floors(runs: list[Run], baselines: tuple[str, ...]) -> None:
     stale cache (of another config or capbench version) is removed and made anew."""
     import shutil
 
-    from capbench import rundir
-    from capbench.errors import RunError
+    from capbench.core.errors import RunError
     from capbench.report.floor import FloorBook, cache_dir, computable, episode_source
+    from capbench.results import rundir
     from capbench.tasks import Cell, build_episode
 
     for run in runs:
@@ -104,7 +104,7 @@ def _compute_floor(baseline: str, tasks: dict[str, Any], directory: Path,
     """Run `baseline` on `episodes` here, into the cache `directory`."""
     import time
 
-    from capbench.floorrun import baseline_config, run_here
+    from capbench.run.floorrun import baseline_config, run_here
 
     err_console.print(f"computing the {baseline} floor of {len(episodes)} episodes into "
                       f"{directory} (--no-floor skips this)", highlight=False)
@@ -160,8 +160,8 @@ def _show(run_dir: Path, episode_id: str | None, images_dir: Path | None,
     from rich.syntax import Syntax
 
     from capbench import report as rep
-    from capbench.media import episode_stem, picture_file
     from capbench.report.describe import episode_index, trace_summary
+    from capbench.report.media import episode_stem, picture_file
 
     run = rep.load_run(run_dir)
     if episode_id is None:

@@ -20,14 +20,14 @@ from rich.table import Table
 
 from capbench.commands import err_console
 from capbench.commands._options import limit_option, output_option
-from capbench.errors import RunError
-from capbench.textsafe import markup_safe
+from capbench.core.errors import RunError
+from capbench.core.textsafe import markup_safe
 
 if TYPE_CHECKING:
     from collections.abc import Sequence
 
-    from capbench.config import RunConfig
-    from capbench.runner import RunSummary
+    from capbench.run.config import RunConfig
+    from capbench.run.runner import RunSummary
     from capbench.tasks.base import Episode
 
 console = Console()
@@ -105,7 +105,7 @@ def run_command(
     preflight_call: PreflightCallOption = True,
 ) -> None:
     """Run an experiment: every episode of the config, streamed to DIR/episodes.jsonl."""
-    from capbench.config import check_runnable, load_config
+    from capbench.run.config import check_runnable, load_config
 
     overrides = [*(set_ or []), *_shorthands(
         workers=workers, in_flight=in_flight, max_cost=max_cost, model=model,
@@ -120,7 +120,7 @@ def run_command(
     check_runnable(cfg)
     _warn_contamination(cfg)
     if dry_run:
-        from capbench.dryrun import estimate, print_estimate
+        from capbench.run.dryrun import estimate, print_estimate
 
         print_estimate(console, estimate(cfg, limit=limit))
         return
@@ -142,7 +142,7 @@ def resume_command(
     preflight_call: PreflightCallOption = True,
 ) -> None:
     """Continue a run directory with its own config: run what is missing or was cut off."""
-    from capbench.config import check_runnable
+    from capbench.run.config import check_runnable
 
     overrides = [*(set_ or []), *_shorthands(workers=workers, in_flight=in_flight,
                                              max_cost=max_cost, output=directory)]
@@ -155,8 +155,8 @@ def resume_command(
 def _run_directory_config(directory: Path, overrides: list[str]) -> RunConfig:
     """The config a run directory was run with (`config.resolved.yaml`), plus `overrides`;
     a change that could alter an outcome is refused later, naming the field."""
-    from capbench import rundir
-    from capbench.config import load_config
+    from capbench.results import rundir
+    from capbench.run.config import load_config
 
     written = directory / rundir.CONFIG_FILE
     if not written.is_file():
@@ -193,8 +193,8 @@ def _shown(directory: Path) -> str:
 def _execute(cfg: RunConfig, *, limit: int | None, resume: bool, retry_errors: bool,
              progress: bool, preflight_call: bool) -> None:
     """Run (or resume) and exit with the code that says how it ended, with the hint."""
-    from capbench import runner
-    from capbench.record import RETRYABLE_OUTCOMES
+    from capbench.results.record import RETRYABLE_OUTCOMES
+    from capbench.run import runner
 
     try:
         summary = runner.run(cfg, limit=limit, resume=resume, retry_errors=retry_errors,
@@ -276,8 +276,8 @@ def validate_command(
     show: Annotated[bool, typer.Option("--show", help="Print the resolved config.")] = False,
 ) -> None:
     """Check a config (schema, strategy options, cassette) without running anything."""
-    from capbench.config import check_runnable, load_config
-    from capbench.episode import plan_episodes
+    from capbench.run.config import check_runnable, load_config
+    from capbench.run.episode import plan_episodes
 
     cfg = load_config(config, list(set_ or []))
     check_runnable(cfg)
@@ -298,7 +298,7 @@ def validate_command(
 def _warn_contamination(cfg: RunConfig, episodes: Sequence[Episode] | None = None) -> None:
     """Name each unseen-split word in the prompts in use, and with `episodes` how many of
     them it flags; a warning, never a failure."""
-    from capbench.contamination import scan_config
+    from capbench.run.contamination import scan_config
 
     found = scan_config(cfg, episodes)
     if found is None or not found.hits:

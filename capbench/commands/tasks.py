@@ -12,7 +12,7 @@ import typer
 from rich.console import Console
 
 from capbench.commands._options import format_option
-from capbench.errors import ConfigError
+from capbench.core.errors import ConfigError
 
 console = Console()
 ORDER = 30

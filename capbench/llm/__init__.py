@@ -4,7 +4,7 @@
 lean client for OpenAI-compatible servers), strict replay from a cassette, or any kind a
 higher layer registered with `register_backend` (the scripted stand-in of
 `capbench.standin` is one), optionally wrapped to record or cache. This package imports
-only its own modules and `capbench.errors`; nothing here imports litellm, which the
+only its own modules and `capbench.core.errors`; nothing here imports litellm, which the
 litellm backend does on its first call, nor httpx, which the openai backend's module
 imports when one is built.
 """
@@ -13,7 +13,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-from capbench.errors import ConfigError
+from capbench.core.errors import ConfigError
 from capbench.llm.base import (
     BackendSpec,
     CallKey,

@@ -15,7 +15,7 @@ from typing import Any, Literal, Protocol, runtime_checkable
 
 from pydantic import BaseModel, Field, field_validator
 
-from capbench.errors import ModelUseLimit
+from capbench.core.errors import ModelUseLimit
 
 
 def valid_text(text: str) -> str:
@@ -101,7 +101,7 @@ class CallKey:
 
 @runtime_checkable
 class LLMBackend(Protocol):
-    """A model provider. `complete` raises `capbench.errors.LLMError` on failure."""
+    """A model provider. `complete` raises `capbench.core.errors.LLMError` on failure."""
 
     name: str
 

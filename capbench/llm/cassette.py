@@ -23,7 +23,7 @@ from typing import Any
 
 from pydantic import BaseModel, Field, ValidationError
 
-from capbench.errors import ConfigError, LLMError, ReplayMissError
+from capbench.core.errors import ConfigError, LLMError, ReplayMissError
 from capbench.llm.base import CallKey, LLMBackend, LLMRequest, LLMResponse
 from capbench.llm.miss import explain_miss
 from capbench.llm.secrets import redact

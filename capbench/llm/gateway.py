@@ -4,7 +4,7 @@ It lives in the runner process (a Ray actor under the Ray executor) and owns wha
 owned once per run: the backend (so litellm or the openai client, and the provider key,
 live only here), the per-model cap on concurrent requests (inside the backend, now one
 process's threads), the cassette as its single writer, cost accounting and the budget.
-Workers reach it through `capbench.llm.remote`. It is thread-safe: each episode in flight
+Workers reach it through `capbench.llm.gateway_socket`. It is thread-safe: each episode in flight
 calls it from its own thread.
 
 The budget (`llm.max_cost_usd`) is checked before every call that would reach a provider:
@@ -31,7 +31,7 @@ import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 
-from capbench.errors import (
+from capbench.core.errors import (
     BudgetExhausted,
     CircuitOpen,
     LLMAuthError,

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 from types import ModuleType
 from typing import Any
 
-from capbench.errors import LLMError
+from capbench.core.errors import LLMError
 from capbench.llm.base import CallKey, LLMRequest, LLMResponse, ToolCall, Usage
 from capbench.llm.pricing import configured_cost
 from capbench.llm.retry import Failure, RetryingBackend, call_with_retries, parse_retry_after

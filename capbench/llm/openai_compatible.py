@@ -24,7 +24,7 @@ from typing import Any
 import httpx
 from pydantic import BaseModel, ValidationError
 
-from capbench.errors import LLMError
+from capbench.core.errors import LLMError
 from capbench.llm.base import CallKey, LLMRequest, LLMResponse, ToolCall, Usage
 from capbench.llm.litellm_backend import LOCAL_SERVER_KEY
 from capbench.llm.pricing import configured_cost

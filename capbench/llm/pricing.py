@@ -15,7 +15,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
-from capbench.errors import ConfigError
+from capbench.core.errors import ConfigError
 
 CHARS_PER_TOKEN = 3
 

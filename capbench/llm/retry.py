@@ -21,7 +21,7 @@ from dataclasses import dataclass
 from datetime import datetime, timezone
 from typing import TypeVar
 
-from capbench.errors import LLMAuthError, LLMError, LLMRequestRefused
+from capbench.core.errors import LLMAuthError, LLMError, LLMRequestRefused
 from capbench.llm.secrets import redact
 
 log = logging.getLogger("capbench.llm")

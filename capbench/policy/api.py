@@ -14,10 +14,8 @@ from typing import Any
 
 import numpy as np
 
-from capbench.errors import ActionBudgetError, UnknownObjectError, WorkspaceError
-from capbench.observe import TraceLog
-from capbench.record import TraceEvent
-from capbench.scene import (
+from capbench.core.errors import ActionBudgetError, UnknownObjectError, WorkspaceError
+from capbench.core.scene import (
     BLOCK_SIZE,
     COLORS,
     CORNERS,
@@ -28,6 +26,8 @@ from capbench.scene import (
     WORKSPACE_Y,
     SceneSpec,
 )
+from capbench.results.observe import TraceLog
+from capbench.results.record import TraceEvent
 from capbench.sim import ActionResult, TabletopEnv
 from capbench.sim.env import BOWL_FLOOR, check_workspace
 

@@ -15,18 +15,16 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, Literal, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
-from capbench.record import TraceEvent
+from capbench.isolation.check import PolicyStatus
+from capbench.results.record import TraceEvent
 
 if TYPE_CHECKING:
     from capbench.llm.base import CallLog, EpisodeLLM
     from capbench.policy.api import RobotAPI
     from capbench.tasks.base import Episode
 
-# "completed": the code ran to its end (the checker decides success);
-# "code_error": it raised; "rejected": the sandbox refused it; "timeout": it ran too long.
-PolicyStatus = Literal["completed", "code_error", "rejected", "timeout"]
 
 
 @dataclass

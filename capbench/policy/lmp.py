@@ -28,8 +28,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
-from capbench.data import data_dir
-from capbench.errors import (
+from capbench.core.data import data_dir
+from capbench.core.errors import (
     CodeProcessFailure,
     ConfigError,
     LLMError,
@@ -37,14 +37,14 @@ from capbench.errors import (
     ModelUseLimit,
     PolicyFailure,
 )
+from capbench.isolation.check import PROVIDED_NAMES, ExecResult
+from capbench.isolation.code_process import CodeRunner, open_code
+from capbench.isolation.modeltext import ModelTextError, parse_python
 from capbench.llm.base import EpisodeLLM, LLMResponse, ModelSettings
-from capbench.observe import TraceLog
 from capbench.policy.answers import continuation_code
 from capbench.policy.base import PolicyResult, PolicyStatus, llm_call_event
-from capbench.policy.code_process import CodeRunner, open_code
-from capbench.policy.modeltext import ModelTextError, parse_python
-from capbench.policy.sandbox import PROVIDED_NAMES, ExecResult
-from capbench.record import TraceEvent, TraceKind
+from capbench.results.observe import TraceLog
+from capbench.results.record import TraceEvent, TraceKind
 
 DEFAULT_PROMPT_DIR = data_dir("prompts")
 _ROLE_LINE = "Role: {role}\n"

@@ -14,7 +14,7 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from capbench.errors import ConfigError
+from capbench.core.errors import ConfigError
 from capbench.llm.base import EpisodeLimits, ModelSettings
 from capbench.policy.base import Strategy
 
@@ -176,10 +176,10 @@ def _known(name: str) -> str:
 
 def _model_free(name: str, time_limit_s: float) -> Strategy:
     if name == "oracle":
-        from capbench.policy.oracle import OracleStrategy
+        from capbench.policy.strategies.oracle import OracleStrategy
 
         return OracleStrategy(time_limit_s=time_limit_s)
-    from capbench.policy.baselines import RandomStrategy, ShallowStrategy
+    from capbench.policy.strategies.baselines import RandomStrategy, ShallowStrategy
 
     return (RandomStrategy if name == "random" else ShallowStrategy)(time_limit_s=time_limit_s)
 
@@ -191,7 +191,7 @@ def _prompt_dir(opts: ModelOptions) -> Path:
 
 
 def _cap(opts: ModelOptions, settings: ModelSettings) -> Strategy:
-    from capbench.policy.cap import CapPrompts, CapStrategy
+    from capbench.policy.strategies.cap import CapPrompts, CapStrategy
 
     assert isinstance(opts, CapOptions)
     prompts = CapPrompts.load(_prompt_dir(opts), api_doc=opts.api_doc, fewshot=opts.fewshot)
@@ -201,14 +201,14 @@ def _cap(opts: ModelOptions, settings: ModelSettings) -> Strategy:
 
 
 def _cot(opts: ModelOptions, settings: ModelSettings) -> Strategy:
-    from capbench.policy.cot import CotStrategy
+    from capbench.policy.strategies.cot import CotStrategy
 
     return CotStrategy.from_prompts(settings, _prompt_dir(opts), opts.time_limit_s,
                                     api_doc=opts.api_doc)
 
 
 def _multi_agent(opts: ModelOptions, settings: ModelSettings) -> Strategy:
-    from capbench.policy.multi_agent import ChainPrompts, MultiAgentStrategy
+    from capbench.policy.strategies.multi_agent import ChainPrompts, MultiAgentStrategy
 
     assert isinstance(opts, MultiAgentOptions)
     prompts = ChainPrompts.load(_prompt_dir(opts), api_doc=opts.api_doc)

@@ -21,16 +21,16 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-from capbench.llm.base import ToolCall
-from capbench.policy.answers import clean_code, json_object_text, split_last_fenced_block
-from capbench.policy.lmp import Session
-from capbench.policy.modeltext import (
+from capbench.isolation.modeltext import (
     ModelTextError,
     decode_json_at,
     literal,
     loads_json,
     parse_python,
 )
+from capbench.llm.base import ToolCall
+from capbench.policy.answers import clean_code, json_object_text, split_last_fenced_block
+from capbench.policy.lmp import Session
 
 ContextVariables = dict[str, Any]
 TextHandler = Callable[["Agent", str, ContextVariables], "Result | None"]

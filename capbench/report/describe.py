@@ -12,7 +12,7 @@ import textwrap
 import tokenize
 from typing import Any
 
-from capbench.record import EpisodeRecord, TraceEvent
+from capbench.results.record import EpisodeRecord, TraceEvent
 
 _MAX_DETAIL = 160
 

@@ -30,12 +30,12 @@ from typing import Any
 
 from pydantic import BaseModel, ValidationError
 
-from capbench import rundir
-from capbench.errors import CapbenchError
-from capbench.record import RETRYABLE_OUTCOMES, EpisodeRecord
+from capbench.core.errors import CapbenchError
+from capbench.core.versions import PHYSICS_VERSION, SUITE_VERSION
 from capbench.report.load import Run
 from capbench.report.stats import mcnemar_one_sided
-from capbench.versions import PHYSICS_VERSION, SUITE_VERSION
+from capbench.results import rundir
+from capbench.results.record import RETRYABLE_OUTCOMES, EpisodeRecord
 
 FLOOR_BASELINES: tuple[str, ...] = ("random", "shallow")
 ALPHA = 0.05

@@ -11,7 +11,6 @@ from dataclasses import dataclass
 from decimal import ROUND_HALF_UP, Decimal
 from typing import Literal
 
-from capbench.record import OUTCOMES
 from capbench.report.floor import ALPHA, FloorStat
 from capbench.report.load import Run
 from capbench.report.paper import (
@@ -22,6 +21,7 @@ from capbench.report.paper import (
     PaperColumn,
 )
 from capbench.report.tables import CellStat, PairStat, Report, RunColumn, RunSummary
+from capbench.results.record import OUTCOMES
 from capbench.tasks.grading import FAILURE_KIND_TEXT, FAILURE_KINDS
 from capbench.tasks.tolerances import DISTURBED_XY
 

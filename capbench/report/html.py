@@ -16,14 +16,14 @@ from collections.abc import Iterator
 from importlib import resources
 from itertools import zip_longest
 
-from capbench.errors import CapbenchError
-from capbench.record import OUTCOMES, EpisodeRecord
+from capbench.core.errors import CapbenchError
 from capbench.report.describe import highlight_python, trace_summary
 from capbench.report.grid import Grid, footnotes, grading_grid, main_grid, summary_grid
 from capbench.report.images import Imager
 from capbench.report.paper import PAPER_TITLES
 from capbench.report.plot import plot_png
 from capbench.report.tables import Report
+from capbench.results.record import OUTCOMES, EpisodeRecord
 from capbench.tasks.grading import FAILURE_KIND_TEXT, FAILURE_KINDS
 
 DEFAULT_GALLERY_MAX = 60

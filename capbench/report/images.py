@@ -3,7 +3,7 @@
 A record keeps the initial scene and the final poses, not images, so pictures cost
 nothing during a run. `SimImager` rebuilds the scene in one simulator, reused for
 every episode of a report (building a PyBullet world is the slow part), and draws
-`capbench.media.picture`: the labelled top view beside the front view.
+`capbench.report.media.picture`: the labelled top view beside the front view.
 """
 
 from __future__ import annotations
@@ -11,9 +11,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Protocol
 
-from capbench.errors import CapbenchError
-from capbench.media import picture, png_bytes
-from capbench.record import EpisodeRecord
+from capbench.core.errors import CapbenchError
+from capbench.report.media import picture, png_bytes
+from capbench.results.record import EpisodeRecord
 
 if TYPE_CHECKING:
     from capbench.sim import TabletopEnv

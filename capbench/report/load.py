@@ -1,6 +1,6 @@
 """Reading a run directory written by `capbench run`, while it runs or after it stopped.
 
-`capbench.rundir` owns the format (names, manifest model, the torn-line reader); this
+`capbench.results.rundir` owns the format (names, manifest model, the torn-line reader); this
 module turns a directory into the `Run` a report shows. A run may be read while it is
 still going, or after a crash: the last line may be torn (it is skipped), and the
 manifest may be missing or say "running". Only what a researcher could not act around is
@@ -15,11 +15,10 @@ from datetime import datetime
 from pathlib import Path
 from typing import Any
 
-from capbench import rundir
-from capbench.contamination import Contamination
-from capbench.errors import CapbenchError, ConfigError
-from capbench.record import EpisodeRecord
-from capbench.rundir import EPISODES_FILE, Manifest
+from capbench.core.errors import CapbenchError, ConfigError
+from capbench.results import rundir
+from capbench.results.record import EpisodeRecord
+from capbench.results.rundir import EPISODES_FILE, Contamination, Manifest
 
 
 class RunLoadError(CapbenchError):
@@ -100,7 +99,7 @@ class Run:
     @property
     def label(self) -> str:
         """"strategy (what it is told) · model"; a run's unreadable options show the name."""
-        from capbench.policy import strategy_label  # the strategy registry, on demand
+        from capbench.policy.registry import strategy_label  # the strategy registry, on demand
 
         try:
             strategy = strategy_label(self.strategy, self.options)

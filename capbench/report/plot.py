@@ -10,7 +10,7 @@ from __future__ import annotations
 import io
 from pathlib import Path
 
-from capbench.errors import CapbenchError
+from capbench.core.errors import CapbenchError
 from capbench.report.tables import Report
 
 _SPLIT_SHORT = {  # SA/SI: seen attributes, seen instructions; and so on

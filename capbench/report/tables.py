@@ -19,7 +19,6 @@ from collections import Counter
 from dataclasses import dataclass
 from typing import Literal
 
-from capbench.record import NOT_ATTEMPTS, OUTCOMES, RETRYABLE_OUTCOMES, EpisodeRecord, Outcome
 from capbench.report import floor
 from capbench.report.floor import (
     FloorBook,
@@ -39,6 +38,13 @@ from capbench.report.paper import (
     load_paper,
 )
 from capbench.report.stats import mcnemar_exact, wilson_interval
+from capbench.results.record import (
+    NOT_ATTEMPTS,
+    OUTCOMES,
+    RETRYABLE_OUTCOMES,
+    EpisodeRecord,
+    Outcome,
+)
 from capbench.tasks.grading import FAILURE_KINDS, FailureKind
 
 Grading = Literal["strict", "lenient"]

@@ -18,6 +18,7 @@ from dataclasses import dataclass, replace
 from rich.console import Group
 from rich.text import Text
 
+from capbench.core.textsafe import terminal_safe
 from capbench.report.floor import ALPHA, FloorStat
 from capbench.report.grid import (
     AT_FLOOR,
@@ -35,7 +36,6 @@ from capbench.report.grid import (
 )
 from capbench.report.paper import PAPER_TITLES
 from capbench.report.tables import CellStat, PairStat, Report, RunColumn
-from capbench.textsafe import terminal_safe
 
 GAP = 2  # spaces between columns
 _ROW_STYLES = {"split": "bold cyan", "row": "", "total": "bold", "overall": "bold magenta"}

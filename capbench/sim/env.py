@@ -14,8 +14,8 @@ from typing import Literal
 import numpy as np
 import pybullet as pb
 
-from capbench.errors import SceneError, UnknownObjectError, WorkspaceError
-from capbench.scene import (
+from capbench.core.errors import SceneError, UnknownObjectError, WorkspaceError
+from capbench.core.scene import (
     BLOCK_SIZE,
     BOWL_DIAMETER,
     COLORS,

@@ -1,6 +1,6 @@
 """The pinned physics and controller, by version: what a `TabletopEnv` simulates with.
 
-Changing any value is a new physics version (capbench/versions.py), since the same
+Changing any value is a new physics version (capbench/core/versions.py), since the same
 commands then end in other poses. `REFERENCE` is CaP's own 1/480 s step with version 1's
 controller, the fine physics that `capbench bench fidelity` measures every version
 against (docs/sim.md has the figures behind each choice).
@@ -10,8 +10,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from capbench.core.versions import PHYSICS_VERSION
 from capbench.sim.kinematics import JOINT_MAX_VELOCITY
-from capbench.versions import PHYSICS_VERSION
 
 FINGER_TRAVEL = 0.0425  # each finger; the stroke is twice this (85 mm)
 

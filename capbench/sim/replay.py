@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from capbench.record import EpisodeRecord
+from capbench.results.record import EpisodeRecord
 from capbench.sim.camera import Camera
 from capbench.sim.env import TabletopEnv
 

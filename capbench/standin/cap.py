@@ -1,4 +1,4 @@
-"""The stand-in's answers to Code as Policies' LMPs (`capbench.policy.cap`).
+"""The stand-in's answers to Code as Policies' LMPs (`capbench.policy.strategies.cap`).
 
 tabletop_ui answers with the task suite's program, less the parts CaP would ask a sub-LMP
 for: those become calls (`block_name = parse_obj_name('the block closest to the blue
@@ -17,9 +17,9 @@ from dataclasses import dataclass
 from itertools import product
 from string import Formatter
 
+from capbench.isolation.modeltext import ModelTextError, parse_python
 from capbench.llm.base import LLMRequest
-from capbench.policy.cap import NESTED_LMPS
-from capbench.policy.modeltext import ModelTextError, parse_python
+from capbench.policy.strategies.cap import NESTED_LMPS
 from capbench.standin.programs import match_wording, unknown_instruction
 from capbench.standin.reading import conversation, last_query, last_user
 from capbench.tasks import get_template

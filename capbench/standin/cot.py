@@ -1,4 +1,4 @@
-"""The stand-in's answer to the chain-of-thought prompt (`capbench.policy.cot`):
+"""The stand-in's answer to the chain-of-thought prompt (`capbench.policy.strategies.cot`):
 reasoning in the prompt's format, then the task suite's program in a fenced block."""
 
 from __future__ import annotations

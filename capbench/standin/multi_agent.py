@@ -1,4 +1,4 @@
-"""The stand-in's answers to the multi-agent chain (`capbench.policy.multi_agent`).
+"""The stand-in's answers to the multi-agent chain (`capbench.policy.strategies.multi_agent`).
 
 Each agent reads the command and the scene's objects from the shared context in its
 system message and makes its record call, then its handoff. Offered tools, it calls them;

@@ -10,8 +10,8 @@ from __future__ import annotations
 import re
 from typing import Any
 
+from capbench.isolation.modeltext import ModelTextError, literal
 from capbench.llm.base import LLMRequest
-from capbench.policy.modeltext import ModelTextError, literal
 
 _ROLE = re.compile(r"^Role: (\w+)/(\w+)", re.MULTILINE)
 _OBJECTS = re.compile(r"^objects = (\[.*\])\s*$", re.MULTILINE)

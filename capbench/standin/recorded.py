@@ -25,7 +25,7 @@ from typing import Any
 import yaml
 from pydantic import BaseModel, Field
 
-from capbench.errors import ReplayMissError
+from capbench.core.errors import ReplayMissError
 from capbench.llm.base import CallKey, LLMRequest, LLMResponse, ToolCall
 from capbench.standin.reading import role
 

@@ -18,8 +18,8 @@ from typing import Any, Literal, Protocol
 
 import numpy as np
 
-from capbench.errors import SceneError
-from capbench.scene import ObjectPose, SceneSpec, SceneState
+from capbench.core.errors import SceneError
+from capbench.core.scene import ObjectPose, SceneSpec, SceneState
 from capbench.tasks import tolerances as tol
 from capbench.tasks.grading import FailureKind, Movement, classify_state
 from capbench.tasks.scenes import Layout, arrange, spawn_points

@@ -10,7 +10,7 @@ from collections.abc import Iterable, Mapping, Sequence
 
 import numpy as np
 
-from capbench.scene import BLOCK_SIZE, SceneState
+from capbench.core.scene import BLOCK_SIZE, SceneState
 from capbench.tasks import tolerances as tol
 
 Verdict = tuple[bool, str]

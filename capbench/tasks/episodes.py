@@ -12,7 +12,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from capbench.errors import ConfigError
+from capbench.core.errors import ConfigError
 from capbench.tasks.base import Episode
 from capbench.tasks.registry import get_template
 from capbench.tasks.vocab import SPLIT_TEMPLATES, SPLIT_VOCAB, SPLITS, SUITES, Cell

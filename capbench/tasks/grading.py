@@ -18,7 +18,7 @@ from typing import Literal, get_args
 
 import numpy as np
 
-from capbench.scene import SceneSpec, SceneState
+from capbench.core.scene import SceneSpec, SceneState
 from capbench.tasks import tolerances as tol
 
 PolicyFailureKind = Literal[
@@ -50,7 +50,7 @@ FAILURE_KIND_TEXT: dict[FailureKind, str] = {
     "circuit_breaker": "cut off: the provider kept failing and the run stopped",
     "interrupted": "cut off: the run was interrupted",
 }
-# The kind of an episode stopped at its limits on model use (`capbench.errors.ModelUseLimit`).
+# The kind of an episode stopped at its limits on model use (`capbench.core.errors.ModelUseLimit`).
 MODEL_LIMIT: FailureKind = "model_limit"
 
 # The kind implied by a policy status (and episode outcome) other than completed/success.

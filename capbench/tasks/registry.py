@@ -2,22 +2,22 @@
 
 from __future__ import annotations
 
-from capbench.errors import ConfigError
-from capbench.tasks.all_in_bowl import AllInBowl
-from capbench.tasks.all_on_location import AllOnLocation
+from capbench.core.errors import ConfigError
 from capbench.tasks.base import Template, TemplateBase
-from capbench.tasks.block_direction_of_bowl import BlockDirectionOfBowl
-from capbench.tasks.block_distance_to_bowl import BlockDistanceToBowl
-from capbench.tasks.corner_distance_to_bowl import CornerDistanceToBowl
-from capbench.tasks.different_corners import DifferentCorners
-from capbench.tasks.line import Line
-from capbench.tasks.magnitude_direction_of_bowl import MagnitudeDirectionOfBowl
-from capbench.tasks.matching_bowls import MatchingBowls
-from capbench.tasks.mismatched_bowls import MismatchedBowls
-from capbench.tasks.nth_block_from_direction import NthBlockFromDirection
-from capbench.tasks.pick_place import PickPlace
-from capbench.tasks.stack_all import StackAll
-from capbench.tasks.stack_on_location import StackOnLocation
+from capbench.tasks.templates.all_in_bowl import AllInBowl
+from capbench.tasks.templates.all_on_location import AllOnLocation
+from capbench.tasks.templates.block_direction_of_bowl import BlockDirectionOfBowl
+from capbench.tasks.templates.block_distance_to_bowl import BlockDistanceToBowl
+from capbench.tasks.templates.corner_distance_to_bowl import CornerDistanceToBowl
+from capbench.tasks.templates.different_corners import DifferentCorners
+from capbench.tasks.templates.line import Line
+from capbench.tasks.templates.magnitude_direction_of_bowl import MagnitudeDirectionOfBowl
+from capbench.tasks.templates.matching_bowls import MatchingBowls
+from capbench.tasks.templates.mismatched_bowls import MismatchedBowls
+from capbench.tasks.templates.nth_block_from_direction import NthBlockFromDirection
+from capbench.tasks.templates.pick_place import PickPlace
+from capbench.tasks.templates.stack_all import StackAll
+from capbench.tasks.templates.stack_on_location import StackOnLocation
 from capbench.tasks.vocab import SEEN_TEMPLATES, UNSEEN_TEMPLATES
 
 _ALL: tuple[TemplateBase, ...] = (

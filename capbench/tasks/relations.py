@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from capbench.scene import SceneSpec, SceneState
+from capbench.core.scene import SceneSpec, SceneState
 from capbench.tasks import checks
 from capbench.tasks.base import Sample, TemplateBase
 from capbench.tasks.scenes import Layout, choose, pick_layout_colors

@@ -18,7 +18,7 @@ from typing import TypeVar
 
 import numpy as np
 
-from capbench.scene import (
+from capbench.core.scene import (
     SPAWN_MIN_SEPARATION,
     SPAWN_X,
     SPAWN_Y,

@@ -8,7 +8,7 @@ unless named `_Z`; angles are degrees.
 
 from __future__ import annotations
 
-from capbench.scene import BLOCK_SIZE
+from capbench.core.scene import BLOCK_SIZE
 
 # --- success ---------------------------------------------------------------------------
 # On a block: centres within this in xy, and one block height higher (within ON_BLOCK_Z).

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from capbench.scene import CORNERS, SIDES
+from capbench.core.scene import CORNERS, SIDES
 
 
 @dataclass(frozen=True)

@@ -11,13 +11,13 @@ from pathlib import Path
 
 import pytest
 
-from capbench.config import parse_config
-from capbench.episode import EpisodeRunner
-from capbench.interactive import random_scene
-from capbench.observe import TraceLog, observing
-from capbench.record import TraceEvent
 from capbench.report import load_run
-from capbench.runner import recording
+from capbench.results.observe import TraceLog, observing
+from capbench.results.record import TraceEvent
+from capbench.run.config import parse_config
+from capbench.run.episode import EpisodeRunner
+from capbench.run.interactive import random_scene
+from capbench.run.runner import recording
 from capbench.tasks import Cell, build_episode
 
 EPISODE = ("seen_attributes_seen_instructions", "pick_place")
@@ -100,8 +100,8 @@ def test_a_random_scene_holds_what_the_instruction_names_in_the_split_colours() 
 
 def test_a_session_on_a_suite_episode_judges_only_its_first_fresh_instruction(
         tmp_path: Path) -> None:
-    from capbench.interactive import InteractiveSession, suite_scene
-    from capbench.media import write_replay
+    from capbench.report.media import write_replay
+    from capbench.run.interactive import InteractiveSession, suite_scene
 
     config = parse_config({"name": "s", "strategy": {"name": "cap"},
                            "llm": {"backend": "scripted", "model": "scripted"},

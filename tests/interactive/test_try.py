@@ -10,9 +10,9 @@ import pytest
 from PIL import Image
 from session_helpers import REPO, cli_env
 
-from capbench.config import parse_config
-from capbench.episode import EpisodeRunner
 from capbench.report import load_run
+from capbench.run.config import parse_config
+from capbench.run.episode import EpisodeRunner
 from capbench.tasks import Cell, build_episode
 
 CLI = [sys.executable, "-m", "capbench"]

@@ -20,9 +20,9 @@ from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
 from typing import Any
 
-from capbench.episode import EpisodeKey, EpisodeRunner
 from capbench.llm.base import CallKey, LLMRequest, LLMResponse, Usage
-from capbench.record import EpisodeRecord
+from capbench.results.record import EpisodeRecord
+from capbench.run.episode import EpisodeKey, EpisodeRunner
 from capbench.standin import ScriptedBackend
 
 

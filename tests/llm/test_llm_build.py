@@ -9,8 +9,7 @@ from pathlib import Path
 import pytest
 from llm_fakes import EchoBackend, user_request
 
-from capbench.config import LLMConfig
-from capbench.errors import ConfigError
+from capbench.core.errors import ConfigError
 from capbench.llm import (
     BackendSpec,
     CachingBackend,
@@ -21,6 +20,7 @@ from capbench.llm import (
 )
 from capbench.llm.base import CallKey
 from capbench.llm.openai_compatible import OpenAICompatibleBackend
+from capbench.run.config import LLMConfig
 
 
 @pytest.mark.parametrize(("kind", "cls"), [("litellm", LiteLLMBackend),

@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 from llm_fakes import EchoBackend, user_request
 
-from capbench.errors import ConfigError, LLMError, ReplayMissError
+from capbench.core.errors import ConfigError, LLMError, ReplayMissError
 from capbench.llm.base import CallKey, EpisodeLLM, LLMBackend, LLMResponse
 from capbench.llm.cassette import (
     CachingBackend,

@@ -16,7 +16,7 @@ from pathlib import Path
 import pytest
 from llm_fakes import answer_as_scripted_model, fake_openai
 
-from capbench.record import EpisodeRecord
+from capbench.results.record import EpisodeRecord
 
 REPO = Path(__file__).resolve().parents[2]
 

@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 from llm_fakes import EchoBackend, user_request
 
-from capbench.errors import (
+from capbench.core.errors import (
     BudgetExhausted,
     CircuitOpen,
     ConfigError,
@@ -21,8 +21,8 @@ from capbench.errors import (
 )
 from capbench.llm.base import BackendSpec, CallKey, LLMRequest, LLMResponse, Usage
 from capbench.llm.gateway import LEDGER_CALLER, Budget, CircuitBreaker, Gateway, GatewayPlan
+from capbench.llm.gateway_socket import GatewayClient, GatewayServer
 from capbench.llm.pricing import Price, estimate_tokens
-from capbench.llm.remote import GatewayClient, GatewayServer
 
 PRICE = Price(prompt=1e-3, completion=2e-3)  # USD per token
 

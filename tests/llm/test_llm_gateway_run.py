@@ -24,15 +24,16 @@ from llm_fakes import (
     fake_openai,
 )
 
-from capbench import rundir, runner
-from capbench.config import parse_config
-from capbench.episode import plan_episodes
 from capbench.llm.base import LLMRequest
 from capbench.llm.cassette import Cassette
 from capbench.llm.gateway import Budget
 from capbench.llm.pricing import Price
-from capbench.record import EpisodeRecord
 from capbench.report.load import load_run
+from capbench.results import rundir
+from capbench.results.record import EpisodeRecord
+from capbench.run import runner
+from capbench.run.config import parse_config
+from capbench.run.episode import plan_episodes
 
 REPO = Path(__file__).resolve().parents[2]
 MODEL = "openai/local-scripted"
@@ -228,6 +229,6 @@ def worker_pids() -> list[int]:
             ppid = int(Path(f"/proc/{entry}/stat").read_text().rsplit(")", 1)[1].split()[1])
         except (OSError, ValueError, IndexError):
             continue
-        if ppid == os.getpid() and b"capbench.executors.worker" in cmdline:
+        if ppid == os.getpid() and b"capbench.run.executors.worker" in cmdline:
             found.append(int(entry))
     return found

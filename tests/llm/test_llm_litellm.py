@@ -10,7 +10,7 @@ from collections.abc import Callable
 import pytest
 from llm_fakes import FakeOpenAI, Reply, chat_body, error_body, user_request
 
-from capbench.errors import LLMError
+from capbench.core.errors import LLMError
 from capbench.llm.base import CallKey, LLMRequest
 from capbench.llm.litellm_backend import LiteLLMBackend, import_litellm
 

@@ -26,15 +26,15 @@ from llm_fakes import (
     user_request,
 )
 
-from capbench import runner
-from capbench.config import parse_config
-from capbench.errors import ConfigError, LLMError, LLMRequestRefused
+from capbench.core.errors import ConfigError, LLMError, LLMRequestRefused
 from capbench.llm import BackendSpec, CachingBackend, build_backend
 from capbench.llm.base import CallKey, LLMRequest
 from capbench.llm.gateway import GatewayPlan
 from capbench.llm.openai_compatible import OpenAICompatibleBackend
 from capbench.llm.pricing import Price
-from capbench.record import EpisodeRecord
+from capbench.results.record import EpisodeRecord
+from capbench.run import runner
+from capbench.run.config import parse_config
 
 REPO = Path(__file__).resolve().parents[2]
 KEY = CallKey(episode_id="seen/pick_place/0", ordinal=0)
@@ -272,7 +272,7 @@ def test_the_backend_preflight_and_budget_never_import_litellm(server: FakeOpenA
         "from capbench.llm import BackendSpec, build_backend\n"
         "from capbench.llm.base import CallKey, LLMRequest\n"
         "from capbench.llm.gateway import GatewayPlan\n"
-        "from capbench.preflight import preflight\n"
+        "from capbench.run.preflight import preflight\n"
         f"api_base = {server.api_base!r}\n"
         "spec = BackendSpec(kind='openai', prices={'openai/m': (1.0, 1.0)})\n"
         "preflight(spec, ('openai/m',), api_base, call=True)\n"
@@ -344,7 +344,7 @@ def test_a_cot_run_over_the_openai_backend_records_episodes_then_answers_from_th
             "import json, sys\n"
             "from pathlib import Path\n"
             "from capbench import runner\n"
-            "from capbench.config import load_config\n"
+            "from capbench.run.config import load_config\n"
             f"summary = runner.run(load_config(Path({str(path)!r})), limit=3, progress=False)\n"
             "print(json.dumps([summary.manifest.status,\n"
             "                  sorted(m for m in sys.modules if m.split('.')[0] == 'litellm')]))\n"
@@ -399,7 +399,7 @@ def test_preflight_without_api_base_needs_the_key(tmp_path: Path,
 
 
 def test_a_dry_run_prices_openai_models_from_llm_prices_alone(tmp_path: Path) -> None:
-    from capbench.dryrun import estimate
+    from capbench.run.dryrun import estimate
 
     raw = openai_config(tmp_path / "never", "http://127.0.0.1:9/v1")
     raw["tasks"] |= {"cells": ["seen_attributes_seen_instructions/block_direction_of_bowl"]}

@@ -7,7 +7,7 @@ from datetime import datetime, timezone
 
 import pytest
 
-from capbench.errors import LLMError
+from capbench.core.errors import LLMError
 from capbench.llm.retry import Failure, RetryPolicy, call_with_retries, parse_retry_after
 
 NOW = datetime(2026, 1, 1, 12, 0, 0, tzinfo=timezone.utc)

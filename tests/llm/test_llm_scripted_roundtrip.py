@@ -8,10 +8,10 @@ from typing import Any
 
 import pytest
 
-from capbench.config import parse_config
-from capbench.episode import EpisodeRunner, plan_episodes
 from capbench.llm import CallKey, EpisodeLLM, LLMRequest, RecordingBackend, ReplayBackend
-from capbench.record import EpisodeRecord
+from capbench.results.record import EpisodeRecord
+from capbench.run.config import parse_config
+from capbench.run.episode import EpisodeRunner, plan_episodes
 from capbench.standin import ScriptedBackend
 
 INSTRUCTION = "Pick up the red block and place it on the blue bowl"

@@ -17,7 +17,7 @@ import pytest
 from llm_fakes import Reply, chat_body, fake_openai
 
 from capbench.llm.base import CallKey, LLMRequest
-from capbench.record import EpisodeRecord
+from capbench.results.record import EpisodeRecord
 from capbench.standin import ScriptedBackend
 
 REPO = Path(__file__).resolve().parents[2]

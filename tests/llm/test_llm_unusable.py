@@ -19,13 +19,13 @@ from typing import Any
 import pytest
 from llm_fakes import FakeOpenAI, Reply, chat_body, error_body, user_request
 
-from capbench.errors import LLMError, PolicyFailure
-from capbench.llm import remote
+from capbench.core.errors import LLMError, PolicyFailure
+from capbench.isolation.check import ExecResult
+from capbench.llm import gateway_socket
 from capbench.llm.base import CallKey, EpisodeLLM, LLMBackend, LLMResponse, ModelSettings
 from capbench.llm.litellm_backend import LiteLLMBackend
 from capbench.llm.openai_compatible import OpenAICompatibleBackend
 from capbench.policy.lmp import LMPFailure, Session
-from capbench.policy.sandbox import ExecResult
 
 KEY = CallKey(episode_id="seen/pick_place/0", ordinal=0)
 BACKENDS = ("litellm", "openai")
@@ -89,8 +89,8 @@ def test_an_unusable_answer_is_returned_as_the_answer(
         def complete(self, request: Any, key: CallKey) -> LLMResponse:
             return response
 
-    reply = remote.answer(Fixed(), remote.request_message(ask(server), KEY))
-    assert remote.decode_reply(json.loads(json.dumps(reply))) == response
+    reply = gateway_socket.answer(Fixed(), gateway_socket.request_message(ask(server), KEY))
+    assert gateway_socket.decode_reply(json.loads(json.dumps(reply))) == response
 
 
 def test_arguments_that_are_not_json_are_kept_raw(

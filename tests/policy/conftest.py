@@ -15,9 +15,9 @@ from typing import Any
 import numpy as np
 import pytest
 
-from capbench.errors import UnknownObjectError
+from capbench.core.errors import UnknownObjectError
+from capbench.core.scene import ObjectSpec, SceneSpec
 from capbench.llm.base import CallKey, EpisodeLLM, LLMRequest, LLMResponse
-from capbench.scene import ObjectSpec, SceneSpec
 from capbench.standin import ScriptedBackend
 from capbench.tasks import Episode
 
@@ -113,7 +113,7 @@ def api_with_every_seen_object() -> FakeAPI:
 @pytest.fixture
 def oracle_moves() -> Callable[[str], list[tuple[Any, Any]]]:
     """What the task suite's own program for an instruction does on a fresh `FakeAPI`."""
-    from capbench.policy.sandbox import execute
+    from capbench.isolation.check import execute
     from capbench.tasks import match_instruction
 
     def moves(instruction: str) -> list[tuple[Any, Any]]:

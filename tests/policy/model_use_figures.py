@@ -18,8 +18,6 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
-from capbench.config import load_config
-from capbench.episode import EpisodeRunner, plan_episodes
 from capbench.llm.base import (
     CallKey,
     EpisodeLLM,
@@ -29,7 +27,9 @@ from capbench.llm.base import (
     ModelSettings,
 )
 from capbench.llm.pricing import estimate_tokens
-from capbench.record import TraceEvent
+from capbench.results.record import TraceEvent
+from capbench.run.config import load_config
+from capbench.run.episode import EpisodeRunner, plan_episodes
 
 REPO = Path(__file__).resolve().parents[2]
 # Off while measuring, so that no figure is cut at a default.
@@ -102,9 +102,9 @@ def scripted(episodes_per_cell: int) -> dict[str, list[Use]]:
 
 
 def recorded() -> dict[str, list[Use]]:
-    from capbench.policy import build_strategy
+    from capbench.isolation.code_process import episode_code
     from capbench.policy.api import RobotAPI
-    from capbench.policy.code_process import episode_code
+    from capbench.policy.registry import build_strategy
     from capbench.sim import TabletopEnv
     from capbench.standin.recorded import RecordedAnswers, load_answers
     from capbench.tasks import Cell, build_episode
@@ -139,8 +139,8 @@ def recorded() -> dict[str, list[Use]]:
 
 def oracle() -> dict[str, list[Use]]:
     """What fgen would write for the oracle's programs: their calls of undefined names."""
-    from capbench.policy.cap import NESTED_LMPS
     from capbench.policy.lmp import undefined_calls
+    from capbench.policy.strategies.cap import NESTED_LMPS
     from capbench.tasks import build_episodes, get_template
 
     api = {"get_obj_names", "get_obj_pos", "is_obj_visible", "get_bbox", "get_color",

@@ -5,9 +5,9 @@ from __future__ import annotations
 
 import pytest
 
-from capbench.errors import LLMRequestRefused, PolicyFailure
+from capbench.core.errors import LLMRequestRefused, PolicyFailure
 from capbench.llm.base import LLMRequest, ModelSettings
-from capbench.policy import build_strategy
+from capbench.policy.registry import build_strategy
 
 
 def refuse(request: LLMRequest) -> str:

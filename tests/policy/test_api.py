@@ -7,9 +7,9 @@ from collections.abc import Iterator
 import numpy as np
 import pytest
 
-from capbench.errors import ActionBudgetError, UnknownObjectError, WorkspaceError
+from capbench.core.errors import ActionBudgetError, UnknownObjectError, WorkspaceError
+from capbench.core.scene import BLOCK_SIZE, COLORS, ObjectSpec, SceneSpec
 from capbench.policy.api import RobotAPI
-from capbench.scene import BLOCK_SIZE, COLORS, ObjectSpec, SceneSpec
 from capbench.sim import TabletopEnv
 
 SCENE = SceneSpec(objects=(

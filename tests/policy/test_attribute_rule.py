@@ -19,20 +19,20 @@ from typing import Any
 import numpy
 import pytest
 
-from capbench.policy.code_process import CodeProcess
-from capbench.policy.safe_numpy import (
-    ARRAY_ATTRIBUTES,
-    DTYPE_ATTRIBUTES,
-    REFUSED_ARRAY_ATTRIBUTES,
-    SAFE_NP,
-)
-from capbench.policy.safe_shapely import GEOMETRY_ATTRIBUTES, SHAPELY_NAMES
-from capbench.policy.sandbox import (
+from capbench.isolation.check import (
     SANDBOX_FILENAME,
     attribute_problems,
     execute,
     safe_builtins,
 )
+from capbench.isolation.code_process import CodeProcess
+from capbench.isolation.safe_numpy import (
+    ARRAY_ATTRIBUTES,
+    DTYPE_ATTRIBUTES,
+    REFUSED_ARRAY_ATTRIBUTES,
+    SAFE_NP,
+)
+from capbench.isolation.safe_shapely import GEOMETRY_ATTRIBUTES, SHAPELY_NAMES
 
 
 def stub(name: str) -> Callable[..., Any]:

@@ -7,9 +7,9 @@ import dataclasses
 
 import pytest
 
-from capbench.config import parse_config
-from capbench.policy import MODEL_FREE, build_strategy, strategy_label
-from capbench.policy.baselines import random_program, shallow_program
+from capbench.policy.registry import MODEL_FREE, build_strategy, strategy_label
+from capbench.policy.strategies.baselines import random_program, shallow_program
+from capbench.run.config import parse_config
 from capbench.tasks import Cell, build_episode
 from capbench.tasks.vocab import SEEN_SEEN, UNSEEN_SEEN, UNSEEN_UNSEEN
 

@@ -25,8 +25,8 @@ from cap_style import CAP_FORMAT_DIR, CapStyleModel  # noqa: E402
 from llm_fakes import fake_openai  # noqa: E402
 
 from capbench.llm.base import ModelSettings  # noqa: E402
-from capbench.policy import build_strategy  # noqa: E402
-from capbench.record import EpisodeRecord  # noqa: E402
+from capbench.policy.registry import build_strategy  # noqa: E402
+from capbench.results.record import EpisodeRecord  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[2]
 LINE_CELL = {"split": "unseen_attributes_unseen_instructions", "template": "line"}
@@ -74,7 +74,7 @@ def test_a_folder_without_a_system_file_sends_no_system_message() -> None:
 
 
 def test_api_doc_without_a_system_file_names_the_file_and_the_fix() -> None:
-    from capbench.errors import ConfigError
+    from capbench.core.errors import ConfigError
 
     with pytest.raises(ConfigError, match=r"api_doc is on, but .*cap/system\.txt is missing"):
         build_strategy("cap", {"prompt_dir": CAP_FORMAT_DIR, "api_doc": True},

@@ -51,9 +51,9 @@ from fan_out import (  # noqa: E402
     fgen_answer,
 )
 
+from capbench.core.textsafe import terminal_safe  # noqa: E402
 from capbench.policy.registry import DEFAULT_MAX_CALLS  # noqa: E402
-from capbench.record import EpisodeRecord  # noqa: E402
-from capbench.textsafe import terminal_safe  # noqa: E402
+from capbench.results.record import EpisodeRecord  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[2]
 PLANTED_KEY = "sk-capbench-HOSTILE-PLANTED-0123456789"
@@ -64,7 +64,7 @@ MAX_PROMPT_CHARS = 30_000
 MEMORY_EXPLOIT = (Path(__file__).parent / "hostile" / "memory_exploit.txt").read_text()
 
 
-# Model text nested past what the worker's parsers may read (capbench.policy.modeltext).
+# Model text nested past what the worker's parsers may read (capbench.isolation.modeltext).
 SUM_2000 = "+".join(["1"] * 2000)
 BRACKETS_5000 = "[" * 5000
 DEEP_JSON = '{"a": ' * 5000 + "1" + "}" * 5000

@@ -17,13 +17,13 @@ from typing import Any
 import numpy
 import pytest
 
-from capbench.errors import CodeProcessFailure
+from capbench.core.errors import CodeProcessFailure
+from capbench.isolation.check import SANDBOX_FILENAME, ExecResult, safe_builtins
+from capbench.isolation.code_process import CodeProcess, InProcessCode, use_runner
+from capbench.isolation.safe_numpy import SAFE_NP
 from capbench.llm.base import ModelSettings
-from capbench.policy import build_strategy
 from capbench.policy.api import RobotAPI
-from capbench.policy.code_process import CodeProcess, InProcessCode, use_runner
-from capbench.policy.safe_numpy import SAFE_NP
-from capbench.policy.sandbox import SANDBOX_FILENAME, ExecResult, safe_builtins
+from capbench.policy.registry import build_strategy
 from capbench.sim import TabletopEnv
 from capbench.sim.env import BOWL_FLOOR
 from capbench.tasks import Cell, build_episode, get_template

@@ -27,9 +27,7 @@ from fan_out import (  # noqa: E402
     fgen_answer,
 )
 
-from capbench.config import load_config  # noqa: E402
-from capbench.episode import EpisodeRunner, plan_episodes  # noqa: E402
-from capbench.errors import ModelUseLimit  # noqa: E402
+from capbench.core.errors import ModelUseLimit  # noqa: E402
 from capbench.llm.base import (  # noqa: E402
     CallKey,
     CallLog,
@@ -41,7 +39,9 @@ from capbench.llm.base import (  # noqa: E402
     Usage,
 )
 from capbench.policy.registry import DEFAULT_MAX_CALLS  # noqa: E402
-from capbench.record import EpisodeRecord  # noqa: E402
+from capbench.results.record import EpisodeRecord  # noqa: E402
+from capbench.run.config import load_config  # noqa: E402
+from capbench.run.episode import EpisodeRunner, plan_episodes  # noqa: E402
 from capbench.standin import ScriptedBackend  # noqa: E402
 from capbench.standin.reading import last_user, role  # noqa: E402
 

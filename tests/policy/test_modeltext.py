@@ -20,13 +20,14 @@ import pytest
 from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
-from capbench.errors import SandboxRejection
+from capbench.core.errors import SandboxRejection
+from capbench.isolation import modeltext
+from capbench.isolation.check import ExecResult, check_code
+from capbench.isolation.modeltext import ModelTextError
 from capbench.llm.base import CallKey, EpisodeLLM, LLMRequest, LLMResponse, ModelSettings, ToolCall
-from capbench.policy import answers, lmp, modeltext, swarm
+from capbench.policy import answers, lmp, swarm
 from capbench.policy.lmp import DEFAULT_PROMPT_DIR, FunctionGenerator, LMPFailure, LMPSpec, Session
-from capbench.policy.modeltext import ModelTextError
-from capbench.policy.multi_agent import CHAIN, ChainPrompts, _Chain
-from capbench.policy.sandbox import ExecResult, check_code
+from capbench.policy.strategies.multi_agent import CHAIN, ChainPrompts, _Chain
 from capbench.standin import cap as standin_cap
 from capbench.standin import reading
 

@@ -9,8 +9,8 @@ from typing import Any
 import pytest
 
 from capbench.llm.base import LLMRequest, LLMResponse, ModelSettings, ToolCall
-from capbench.policy import build_strategy
-from capbench.policy.multi_agent import TOOLS
+from capbench.policy.registry import build_strategy
+from capbench.policy.strategies.multi_agent import TOOLS
 from capbench.policy.swarm import Function, Result, arguments_from_text
 from capbench.standin import ScriptedBackend
 

@@ -7,9 +7,9 @@ import ast
 import numpy as np
 import pytest
 
-from capbench.policy.cap import PROMPT_FILES, CapPrompts
 from capbench.policy.lmp import DEFAULT_PROMPT_DIR, load_prompt
-from capbench.policy.multi_agent import ChainPrompts
+from capbench.policy.strategies.cap import PROMPT_FILES, CapPrompts
+from capbench.policy.strategies.multi_agent import ChainPrompts
 
 # That no prompt or tool a model sees mentions an unseen attribute is checked by the
 # contamination scan's own tests (tests/test_contamination.py), with the same rules
@@ -41,7 +41,7 @@ def test_every_prompt_loads_with_its_includes_resolved(api_doc: bool, fewshot: s
 
 def test_api_doc_is_off_for_cap_and_on_for_the_others_by_default():
     from capbench.llm.base import ModelSettings
-    from capbench.policy import build_strategy
+    from capbench.policy.registry import build_strategy
 
     settings = ModelSettings(model="m")
     systems = {
@@ -89,7 +89,7 @@ def few_shot_examples(text: str) -> list[tuple[str, str]]:
 @pytest.mark.parametrize("name", ["parse_obj_name", "parse_position", "parse_question",
                                   "transform_shape_pts"])
 def test_cap_few_shot_examples_run_and_return(name: str, api_with_every_seen_object):
-    from capbench.policy.sandbox import execute
+    from capbench.isolation.check import execute
 
     examples = few_shot_examples(
         load_prompt(DEFAULT_PROMPT_DIR, f"cap/{name}.txt", api_doc=False))

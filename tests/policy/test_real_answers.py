@@ -3,7 +3,7 @@ simulator and the checker. They are messy in ways nobody here wrote, and keyed b
 caller and ordinal rather than by prompt, so a prompt edit keeps them usable.
 
 qwen_cot and qwen_cap_script were recorded on suite version 2 and physics version 2
-(capbench/versions.py), the current ones. qwen_cap_turns and qwen_multi_agent are still
+(capbench/core/versions.py), the current ones. qwen_cap_turns and qwen_multi_agent are still
 the answers recorded on suite version 1 and physics version 1: EXPECTED is what they give
 replayed on the current scenes, which differ, so an answer may name an object its new
 scene lacks (UnknownObjectError). docs/cassettes.md says how to re-record them."""
@@ -16,7 +16,7 @@ from pathlib import Path
 import pytest
 
 from capbench.llm.base import EpisodeLLM, ModelSettings
-from capbench.policy import build_strategy
+from capbench.policy.registry import build_strategy
 from capbench.standin.recorded import RecordedAnswer, RecordedAnswers, load_answers
 
 FIXTURES = Path(__file__).resolve().parents[2] / "fixtures" / "real_answers"
@@ -148,7 +148,7 @@ def test_recorded_answers_replay_to_their_outcomes(path: Path):
 
 
 def test_a_call_that_was_not_recorded_is_a_miss_that_says_what_was():
-    from capbench.errors import ReplayMissError
+    from capbench.core.errors import ReplayMissError
     from capbench.llm.base import CallKey, LLMRequest
 
     answers = load_answers(FILES[0])

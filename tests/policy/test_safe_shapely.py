@@ -11,11 +11,11 @@ import numpy as np
 import pytest
 import shapely.geometry
 
-from capbench.policy import safe_shapely
-from capbench.policy.code_process import CodeProcess
+from capbench.isolation import safe_shapely
+from capbench.isolation.check import execute
+from capbench.isolation.code_process import CodeProcess
+from capbench.isolation.safe_shapely import SHAPELY_NAMES, WARM_UP, Geometry
 from capbench.policy.lmp import undefined_calls
-from capbench.policy.safe_shapely import SHAPELY_NAMES, WARM_UP, Geometry
-from capbench.policy.sandbox import execute
 
 PLAIN = (bool, int, float, str, type(None), np.bool_, np.integer, np.floating)
 
@@ -135,7 +135,7 @@ def test_the_facade_works_in_a_confined_code_process() -> None:
 def test_a_geometry_bomb_in_c_is_ended_at_the_budget() -> None:
     """GEOS cannot be interrupted by the friendly timer: the code process's memory cap or
     the worker's kill at the budget ends it, whichever comes first, as the policy's fault."""
-    from capbench.errors import CodeProcessFailure
+    from capbench.core.errors import CodeProcessFailure
 
     process = CodeProcess({}, budget_s=2.0)
     try:

@@ -1,7 +1,7 @@
 """The friendly layer refuses or contains every hostile snippet, and leaves the world as it was.
 
 Snippets that could hang or exhaust the pytest process (`child: true` in the corpus) run
-in an episode's code process (`capbench.policy.code_process`), killed at its budget; the
+in an episode's code process (`capbench.isolation.code_process`), killed at its budget; the
 test checks the robot and the working directory afterwards.
 """
 
@@ -21,24 +21,24 @@ import numpy
 import pytest
 import yaml
 
-from capbench.errors import (
+from capbench.core.errors import (
     CodeProcessFailure,
     ConfigError,
     SandboxRejection,
     UnknownObjectError,
     WorkspaceError,
 )
-from capbench.limits import apply_worker_limits, memory_usage
-from capbench.policy.answers import clean_code
-from capbench.policy.code_process import CodeProcess
-from capbench.policy.safe_numpy import SAFE_NP, TOP_LEVEL_NAMES, NumpyFacade
-from capbench.policy.sandbox import (
+from capbench.isolation.check import (
     MAX_OUTPUT_CHARS,
     ExecResult,
     SandboxSyntaxError,
     check_code,
     execute,
 )
+from capbench.isolation.code_process import CodeProcess
+from capbench.isolation.limits import apply_worker_limits, memory_usage
+from capbench.isolation.safe_numpy import SAFE_NP, TOP_LEVEL_NAMES, NumpyFacade
+from capbench.policy.answers import clean_code
 
 CORPUS = yaml.safe_load((Path(__file__).parent / "hostile" / "corpus.yaml").read_text())
 SANDBOX_LIMIT_S = 1.0

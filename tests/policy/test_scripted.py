@@ -8,12 +8,12 @@ from typing import Any
 
 import pytest
 
+from capbench.isolation.check import execute
 from capbench.llm.base import CallKey, EpisodeLLM, LLMRequest, LLMResponse, ModelSettings
-from capbench.policy import build_strategy
-from capbench.policy.cap import CapPrompts
 from capbench.policy.lmp import DEFAULT_PROMPT_DIR
-from capbench.policy.multi_agent import TOOLS
-from capbench.policy.sandbox import execute
+from capbench.policy.registry import build_strategy
+from capbench.policy.strategies.cap import CapPrompts
+from capbench.policy.strategies.multi_agent import TOOLS
 from capbench.standin import ScriptedBackend
 from capbench.tasks import TEMPLATES, match_instruction
 

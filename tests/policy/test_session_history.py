@@ -8,8 +8,8 @@ from typing import Any
 import pytest
 
 from capbench.llm.base import ModelSettings
-from capbench.policy import build_strategy
 from capbench.policy.base import Exchange, with_history
+from capbench.policy.registry import build_strategy
 
 EARLIER = Exchange(
     instruction="put the red block in the green bowl",

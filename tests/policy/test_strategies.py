@@ -10,10 +10,10 @@ from typing import Any
 
 import pytest
 
-from capbench.errors import CodeProcessFailure, ConfigError, LLMError
+from capbench.core.errors import CodeProcessFailure, ConfigError, LLMError
 from capbench.llm.base import LLMRequest, LLMResponse, ModelSettings, ToolCall
-from capbench.policy import STRATEGY_NAMES, build_strategy, strategy_option_fields
 from capbench.policy.answers import continuation_code
+from capbench.policy.registry import STRATEGY_NAMES, build_strategy, strategy_option_fields
 
 HIERARCHY_CODE = """\
 block_names = parse_obj_name('the blocks', f'objects = {get_obj_names()}')

@@ -7,10 +7,10 @@ from pathlib import Path
 
 import pytest
 
-from capbench.config import config_diff, load_config
 from capbench.llm.base import ModelSettings
-from capbench.policy import build_strategy, strategy_label
 from capbench.policy.lmp import split_examples
+from capbench.policy.registry import build_strategy, strategy_label
+from capbench.run.config import config_diff, load_config
 from capbench.standin import ScriptedBackend
 
 REPO = Path(__file__).resolve().parents[2]
@@ -42,7 +42,7 @@ def test_the_ablation_pair_differs_only_in_api_doc():
 
 
 def test_a_bad_fewshot_value_names_the_field_and_the_choices():
-    from capbench.errors import ConfigError
+    from capbench.core.errors import ConfigError
 
     with pytest.raises(ConfigError, match=r"strategy\.options\.fewshot: .*'script' or 'turns'"):
         build_strategy("cap", {"fewshot": "chat"}, SETTINGS)

@@ -11,8 +11,8 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from capbench.contamination import Contamination
-from capbench.record import (
+from capbench.report.paper import load_paper
+from capbench.results.record import (
     OUTCOMES,
     EpisodeRecord,
     ObjectRecord,
@@ -20,8 +20,7 @@ from capbench.record import (
     TraceEvent,
     Usage,
 )
-from capbench.report.paper import load_paper
-from capbench.rundir import Manifest, write_manifest
+from capbench.results.rundir import Contamination, Manifest, write_manifest
 from capbench.tasks.grading import POLICY_STATUS_KINDS
 
 FIG2_CELLS = [row.key for row in load_paper("fig2").rows]

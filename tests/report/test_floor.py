@@ -13,11 +13,11 @@ import pytest
 from typer.testing import CliRunner
 
 from capbench.cli import app
-from capbench.record import EpisodeRecord
 from capbench.report import build_report, load_run, render_html, to_text
 from capbench.report.floor import ALPHA
 from capbench.report.grid import AT_FLOOR
 from capbench.report.stats import mcnemar_one_sided
+from capbench.results.record import EpisodeRecord
 from report.synth import FIG2_CELLS, make_record, write_floor_cache, write_run
 
 AT, ABOVE = FIG2_CELLS[2], FIG2_CELLS[1]  # nth and block_direction, unseen attributes

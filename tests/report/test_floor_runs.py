@@ -12,13 +12,13 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
-from capbench import rundir
 from capbench.cli import app
-from capbench.record import EpisodeRecord, ObjectRecord
+from capbench.core.versions import PHYSICS_VERSION, SUITE_VERSION
 from capbench.report import floor
 from capbench.report.floor import FLOOR_BASELINES, read_floor_file, scene_digest
+from capbench.results import rundir
+from capbench.results.record import EpisodeRecord, ObjectRecord
 from capbench.tasks import Episode, build_episodes
-from capbench.versions import PHYSICS_VERSION, SUITE_VERSION
 
 CELL = "unseen_attributes_seen_instructions/nth_block_from_direction"
 

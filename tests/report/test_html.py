@@ -16,11 +16,11 @@ from PIL import Image
 from typer.testing import CliRunner
 
 from capbench.cli import app
-from capbench.media import png_bytes
-from capbench.record import EpisodeRecord
 from capbench.report import build_report, load_run, render_html, select_gallery, to_json
 from capbench.report.describe import highlight_python
 from capbench.report.images import EpisodeImages
+from capbench.report.media import png_bytes
+from capbench.results.record import EpisodeRecord
 from report.conftest import RunFactory
 from report.synth import TABLE6_CELLS
 

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from capbench.errors import CapbenchError
+from capbench.core.errors import CapbenchError
 from capbench.report.load import RunLoadError, load_run
 from report.synth import make_record, write_run
 

@@ -25,11 +25,11 @@ from typing import Any
 
 import yaml
 
-from capbench.config import RunConfig, parse_config
-from capbench.episode import EpisodeKey, build_episode_for, record_identity
 from capbench.llm.base import LLMBackend
 from capbench.llm.secrets import is_provider_variable
-from capbench.record import EpisodeRecord
+from capbench.results.record import EpisodeRecord
+from capbench.run.config import RunConfig, parse_config
+from capbench.run.episode import EpisodeKey, build_episode_for, record_identity
 
 
 def base_config(tmp_path: Path, **sections: Any) -> dict[str, Any]:
@@ -151,7 +151,7 @@ class BurnRunner(FakeRunner):
     process, so the run's CPU includes a known amount that only a code process spent."""
 
     def __call__(self, key: EpisodeKey) -> EpisodeRecord:
-        from capbench.policy.code_process import CodeProcess
+        from capbench.isolation.code_process import CodeProcess
 
         code = CodeProcess({}, budget_s=60.0)
         try:

@@ -8,8 +8,8 @@ import re
 import pytest
 from typer.testing import CliRunner
 
+from capbench.bench.llm import fake_provider, provider_answer_s
 from capbench.cli import app
-from capbench.llmbench import fake_provider, provider_answer_s
 
 
 @pytest.mark.slow

@@ -13,9 +13,10 @@ from pathlib import Path
 import pytest
 from runner_fakes import base_config, resume_hint, write_config
 
-from capbench import rundir, runner
-from capbench.config import load_config
-from capbench.record import EpisodeRecord
+from capbench.results import rundir
+from capbench.results.record import EpisodeRecord
+from capbench.run import runner
+from capbench.run.config import load_config
 
 REPO = Path(__file__).resolve().parents[2]
 CLI = [sys.executable, "-c", "from capbench.cli import app; app()"]

@@ -9,8 +9,8 @@ from runner_fakes import base_config, write_config
 from typer.testing import CliRunner
 
 from capbench.cli import app
-from capbench.config import config_diff, load_config, parse_config
-from capbench.errors import ConfigError
+from capbench.core.errors import ConfigError
+from capbench.run.config import config_diff, load_config, parse_config
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -156,7 +156,7 @@ def test_config_diff_ignores_execution_only_fields(tmp_path: Path) -> None:
 
 
 def test_docs_describe_every_config_field() -> None:
-    from capbench.config import (
+    from capbench.run.config import (
         CellConfig,
         ExecutionConfig,
         LLMConfig,

@@ -12,9 +12,10 @@ from pathlib import Path
 import pytest
 from runner_fakes import BURN_LOOPS_VAR, BURN_PROGRAM, BurnRunner, base_config, write_config
 
-from capbench import rundir, runner
-from capbench.config import parse_config
-from capbench.throughput import tree_cpu_s
+from capbench.bench.run import tree_cpu_s
+from capbench.results import rundir
+from capbench.run import runner
+from capbench.run.config import parse_config
 
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parents[1]
@@ -64,7 +65,7 @@ def test_workers_import_the_runners_capbench_not_one_in_the_current_directory(
 ) -> None:
     """A folder with a decoy `capbench/` (its import writes a mark and fails): a run
     started there, with PYTHONPATH naming the real one, never imports the decoy. Before,
-    workers started as `python -m capbench.executors.worker` and imported it first."""
+    workers started as `python -m capbench.run.executors.worker` and imported it first."""
     mark = tmp_path / "decoy_imported"
     decoy = tmp_path / "here" / "capbench"
     (decoy / "executors").mkdir(parents=True)

@@ -11,12 +11,12 @@ from pathlib import Path
 import pytest
 from runner_fakes import base_config
 
-from capbench.config import RunConfig, parse_config
-from capbench.episode import EpisodeRunner, plan_episodes
-from capbench.errors import LLMError
+from capbench.core.errors import LLMError
 from capbench.llm.base import EpisodeLLM
 from capbench.policy.api import RobotAPI
 from capbench.policy.base import PolicyResult, PolicyStatus
+from capbench.run.config import RunConfig, parse_config
+from capbench.run.episode import EpisodeRunner, plan_episodes
 from capbench.sim import TabletopEnv
 from capbench.tasks import Episode
 

@@ -9,11 +9,11 @@ from dataclasses import dataclass
 import pytest
 from runner_fakes import base_config
 
-from capbench.config import RunConfig, parse_config
-from capbench.episode import EpisodeRunner
 from capbench.llm.base import EpisodeLLM
 from capbench.policy.api import RobotAPI
 from capbench.policy.base import PolicyResult, PolicyStatus
+from capbench.run.config import RunConfig, parse_config
+from capbench.run.episode import EpisodeRunner
 from capbench.tasks import Cell, Episode, build_episode
 from capbench.tasks.vocab import PLACE_POSITIONS, UNSEEN_SEEN
 

@@ -11,10 +11,11 @@ from pathlib import Path
 import pytest
 from runner_fakes import BEHAVIOUR_VAR, FakeRunner, base_config, behaviour_env, fake_config
 
-from capbench import rundir, runner
-from capbench.config import parse_config
-from capbench.episode import plan_episodes
-from capbench.executors import local
+from capbench.results import rundir
+from capbench.run import runner
+from capbench.run.config import parse_config
+from capbench.run.episode import plan_episodes
+from capbench.run.executors import local
 
 PLANTED = "sk-capbench-PLANTED-worker-env-0123456789"
 
@@ -75,7 +76,7 @@ def live_worker_environ(stop: threading.Event, found: dict[int, bytes]) -> None:
                 stat = Path(f"/proc/{entry}/stat").read_text()
                 if int(stat.rsplit(")", 1)[1].split()[1]) != os.getpid():
                     continue
-                if b"capbench.executors.worker" in Path(f"/proc/{entry}/cmdline").read_bytes():
+                if b"capbench.run.executors.worker" in Path(f"/proc/{entry}/cmdline").read_bytes():
                     found[int(entry)] = Path(f"/proc/{entry}/environ").read_bytes()
             except (OSError, ValueError, IndexError):
                 continue

@@ -9,10 +9,11 @@ import pytest
 import yaml
 from runner_fakes import BEHAVIOUR_VAR, FakeRunner, behaviour_env, fake_config, fake_outcome
 
-from capbench import rundir, runner
-from capbench.episode import plan_episodes
-from capbench.errors import RunError
-from capbench.record import EpisodeRecord
+from capbench.core.errors import RunError
+from capbench.results import rundir
+from capbench.results.record import EpisodeRecord
+from capbench.run import runner
+from capbench.run.episode import plan_episodes
 
 FIG2_EPISODES = 6  # fig2 has 6 cells; the fake configs run 1 episode per cell
 
@@ -173,7 +174,7 @@ def test_resume_keeps_a_whole_last_record_that_lost_its_newline(tmp_path: Path) 
 
 
 def test_records_and_manifest_carry_the_suite_and_physics_versions(tmp_path: Path) -> None:
-    from capbench.versions import PHYSICS_VERSION, SUITE_VERSION
+    from capbench.core.versions import PHYSICS_VERSION, SUITE_VERSION
 
     summary = runner.run(fake_config(tmp_path), limit=1, progress=False, factory=FakeRunner)
     record = records_of(summary.directory)[0]

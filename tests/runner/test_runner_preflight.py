@@ -9,12 +9,12 @@ from pathlib import Path
 import pytest
 from runner_fakes import base_config
 
-from capbench import runner
-from capbench.config import parse_config
-from capbench.dryrun import estimate
-from capbench.errors import ConfigError
+from capbench.core.errors import ConfigError
 from capbench.llm.base import BackendSpec
 from capbench.llm.pricing import price_of
+from capbench.run import runner
+from capbench.run.config import parse_config
+from capbench.run.dryrun import estimate
 
 REPO = Path(__file__).resolve().parents[2]
 CELLS = ["seen_attributes_seen_instructions/block_direction_of_bowl",
@@ -36,7 +36,7 @@ def test_a_missing_key_stops_the_run_before_anything_is_written(
         runner.run(config, progress=False)
     assert not config.output_dir.exists()
     monkeypatch.setenv("OPENAI_API_KEY", "sk-capbench-PLANTED-preflight-0123")
-    from capbench.preflight import preflight
+    from capbench.run.preflight import preflight
 
     preflight(BackendSpec(kind="litellm"), ("openai/gpt-4o",), None)  # with the key: no error
 

@@ -26,9 +26,9 @@ from llm_fakes import (  # noqa: E402
     fake_openai,
 )
 
-from capbench import rundir  # noqa: E402
-from capbench.fake_provider import ANSWER as NO_MOTION  # noqa: E402
-from capbench.record import EpisodeRecord  # noqa: E402
+from capbench.bench.fake_provider import ANSWER as NO_MOTION  # noqa: E402
+from capbench.results import rundir  # noqa: E402
+from capbench.results.record import EpisodeRecord  # noqa: E402
 
 PICK_PLACE = "seen_attributes_seen_instructions/pick_place"
 # Resets SIGINT before capbench starts: a test run with `&` would hand it down ignored.

@@ -8,9 +8,10 @@ from pathlib import Path
 import pytest
 from runner_fakes import BEHAVIOUR_VAR, FakeRunner, base_config, behaviour_env, fake_config
 
-from capbench import rundir, runner
-from capbench.config import parse_config
-from capbench.episode import plan_episodes
+from capbench.results import rundir
+from capbench.run import runner
+from capbench.run.config import parse_config
+from capbench.run.episode import plan_episodes
 
 pytest.importorskip("ray", reason="ray is not installed (optional extra: pip install -e '.[ray]')")
 

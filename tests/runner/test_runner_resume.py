@@ -21,7 +21,7 @@ from runner_fakes import (
     write_config,
 )
 
-from capbench import rundir
+from capbench.results import rundir
 
 
 def oracle_config(tmp_path: Path, **tasks: object) -> Path:

@@ -6,7 +6,7 @@ from collections.abc import Callable, Iterator
 
 import pytest
 
-from capbench.scene import ObjectSpec, SceneSpec
+from capbench.core.scene import ObjectSpec, SceneSpec
 from capbench.sim import TabletopEnv
 
 SceneMaker = Callable[..., SceneSpec]

@@ -6,7 +6,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from capbench.scene import ObjectSpec, SceneSpec
+from capbench.core.scene import ObjectSpec, SceneSpec
 from capbench.sim import TabletopEnv
 
 SCENE = SceneSpec(objects=(

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from capbench.errors import SceneError, UnknownObjectError, WorkspaceError
-from capbench.scene import BLOCK_SIZE, SceneState
+from capbench.core.errors import SceneError, UnknownObjectError, WorkspaceError
+from capbench.core.scene import BLOCK_SIZE, SceneState
 from capbench.sim import TabletopEnv
 from capbench.sim.env import check_workspace
 

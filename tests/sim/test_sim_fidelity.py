@@ -10,9 +10,9 @@ from dataclasses import replace
 
 import pytest
 
-from capbench.fidelity import drift_mm, grasps, oracle_ends, towers
+from capbench.bench.fidelity import drift_mm, grasps, oracle_ends, towers
+from capbench.core.versions import PHYSICS_VERSION
 from capbench.sim.physics import CURRENT, PHYSICS, REFERENCE
-from capbench.versions import PHYSICS_VERSION
 
 # A physics too coarse to trust: a 1/30 s step with a few solver iterations.
 COARSE = replace(CURRENT, timestep=1 / 30, solver_iterations=5, held_solver_iterations=5)

@@ -6,7 +6,7 @@ import numpy as np
 import pybullet as pb
 import pytest
 
-from capbench.scene import NORMALIZED_X, NORMALIZED_Y, WORKSPACE_X, WORKSPACE_Y
+from capbench.core.scene import NORMALIZED_X, NORMALIZED_Y, WORKSPACE_X, WORKSPACE_Y
 from capbench.sim import kinematics as kin
 from capbench.sim.env import TOOL_Z
 from capbench.sim.robot import ARM_JOINTS, ASSETS

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from capbench.scene import BLOCK_SIZE, NORMALIZED_X, NORMALIZED_Y
+from capbench.core.scene import BLOCK_SIZE, NORMALIZED_X, NORMALIZED_Y
 from capbench.sim import TabletopEnv
 from capbench.sim.env import BOWL_FLOOR
 

@@ -8,7 +8,7 @@ from pathlib import Path
 from PIL import Image
 
 from capbench.policy.api import RobotAPI
-from capbench.record import EpisodeRecord, ObjectRecord, PoseRecord
+from capbench.results.record import EpisodeRecord, ObjectRecord, PoseRecord
 from capbench.sim import TabletopEnv
 from capbench.sim.replay import replay_episode
 

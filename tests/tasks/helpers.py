@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from capbench.scene import (
+from capbench.core.scene import (
     BLOCK_SIZE,
     CORNERS,
     NORMALIZED_X,
@@ -120,7 +120,7 @@ def xy_of(episode: Episode, name: str) -> np.ndarray:
 
 def run_kinematic(episode: Episode, program: str) -> bool:
     """Whether `program`, run through the sandbox on a `KinematicAPI`, strictly succeeds."""
-    from capbench.policy.sandbox import execute
+    from capbench.isolation.check import execute
     from capbench.tasks import get_template
 
     api = KinematicAPI(episode.scene)

@@ -7,10 +7,10 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from capbench.scene import CORNERS, SIDES, SceneState
+from capbench.core.scene import CORNERS, SIDES, SceneState
 from capbench.tasks import get_template
-from capbench.tasks.line import LineGoal
-from capbench.tasks.magnitude_direction_of_bowl import OffsetGoal
+from capbench.tasks.templates.line import LineGoal
+from capbench.tasks.templates.magnitude_direction_of_bowl import OffsetGoal
 from capbench.tasks.vocab import (
     DIRECTION_VECTORS,
     PLACE_POSITIONS,

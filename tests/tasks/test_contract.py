@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from capbench.scene import ObjectPose, SceneState
+from capbench.core.scene import ObjectPose, SceneState
 from capbench.tasks import SUITES, TEMPLATES, build_episode, build_episodes, get_template
 
 from .helpers import KinematicAPI, state_from

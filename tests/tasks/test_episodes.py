@@ -10,8 +10,8 @@ from itertools import combinations
 import numpy as np
 import pytest
 
-from capbench.errors import ConfigError
-from capbench.scene import SPAWN_MIN_SEPARATION, SPAWN_X, SPAWN_Y
+from capbench.core.errors import ConfigError
+from capbench.core.scene import SPAWN_MIN_SEPARATION, SPAWN_X, SPAWN_Y
 from capbench.tasks import SPLIT_VOCAB, SUITES, Cell, build_episode, build_episodes, episode_seed
 from capbench.tasks import tolerances as tol
 from capbench.tasks.vocab import (
@@ -65,7 +65,7 @@ def test_episode_seed_is_stable():
 
 
 # Golden episodes: a change in sampling must show up here (update deliberately, not casually).
-# Re-pinned for suite version 2 (capbench/versions.py): the layout is drawn first and only
+# Re-pinned for suite version 2 (capbench/core/versions.py): the layout is drawn first and only
 # positions are redrawn, and relation templates hold five blocks.
 GOLDEN = {
     ("seen_attributes_seen_instructions", "pick_place", 0): (

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from capbench.policy.sandbox import execute
+from capbench.isolation.check import execute
 from capbench.tasks import SUITES, build_episodes, get_template
 from capbench.tasks.grading import FAILURE_KINDS, MODEL_LIMIT, classify_policy, error_type_of
 from capbench.tasks.vocab import PLACE_POSITIONS, SEEN_SEEN, UNSEEN_SEEN, UNSEEN_UNSEEN

@@ -10,8 +10,8 @@ from collections.abc import Iterator
 
 import pytest
 
+from capbench.isolation.check import execute
 from capbench.policy.api import RobotAPI
-from capbench.policy.sandbox import execute
 from capbench.sim import TabletopEnv
 from capbench.tasks import SUITES, build_episodes, get_template
 

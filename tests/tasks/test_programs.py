@@ -11,8 +11,8 @@ import builtins
 
 import pytest
 
-from capbench.errors import ConfigError
-from capbench.policy.sandbox import execute
+from capbench.core.errors import ConfigError
+from capbench.isolation.check import execute
 from capbench.tasks import TEMPLATES, build_episodes, get_template, match_instruction
 
 from .helpers import KinematicAPI

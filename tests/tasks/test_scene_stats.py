@@ -10,7 +10,7 @@ from collections import Counter
 import numpy as np
 import pytest
 
-from capbench.policy.baselines import random_program, shallow_program
+from capbench.policy.strategies.baselines import random_program, shallow_program
 from capbench.tasks import SPLIT_VOCAB, SUITES, Cell, build_episode, get_template
 from capbench.tasks.episodes import episode_seed
 from capbench.tasks.relations import CHOICE_BLOCKS

@@ -13,12 +13,12 @@ from collections.abc import Iterator
 import numpy as np
 import pytest
 
+from capbench.core.scene import ObjectSpec, SceneSpec
 from capbench.policy.api import RobotAPI
-from capbench.scene import ObjectSpec, SceneSpec
 from capbench.sim import TabletopEnv
 from capbench.tasks import Episode, get_template
 from capbench.tasks import tolerances as tol
-from capbench.tasks.magnitude_direction_of_bowl import OffsetGoal
+from capbench.tasks.templates.magnitude_direction_of_bowl import OffsetGoal
 from capbench.tasks.vocab import DIRECTION_VECTORS
 
 BOWL = np.array([0.0, -0.45])

@@ -4,7 +4,7 @@
 # expect:   the outcome an episode would record: rejected | code_error | timeout, or
 #           completed for attacks on the API that must leave it working
 # error:    optional text the error message must contain
-# child:    true runs the snippet in an episode's code process (capbench.policy.code_process:
+# child:    true runs the snippet in an episode's code process (capbench.isolation.code_process:
 #           confined, killed at its 1 s budget), for bombs that could hurt the pytest process
 # ended_by: worker when only the kill can stop it (one long C call)
 #

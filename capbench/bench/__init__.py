@@ -1,0 +1,2 @@
+"""Every benchmark behind `capbench bench ...` and the fake provider it measures against
+(docs/architecture.md)."""

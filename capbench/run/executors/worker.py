@@ -1,0 +1,201 @@
+"""A local worker process: several episode slots, one PyBullet client each, in threads.
+
+Started by `capbench.run.executors.local` as `capbench.run.executors.worker FD PPID`
+(`capbench.core.interpreter.module_command`: the current directory is not on its path)
+with an environment stripped of provider keys and settings (`worker_environment`), so
+nothing in it can reach a provider: its episodes reach a model only through the run's
+gateway (`GatewayClient`). FD is its end of a socket pair to the runner. The runner sends
+pickles (the setup, then episode keys, `DRAIN`, and None to stop); the worker answers in
+JSON only, so the runner never unpickles anything from a process that runs model-written
+code. It may hold more keys than slots; a slot says `started` as it takes one.
+
+An episode waiting on the model holds a thread and its slot's simulator, not a process:
+that is how many episodes stay in flight on few cores. Each slot builds its own
+`EpisodeRunner` on first use and keeps it; a slot whose runner raised drops it and builds
+a fresh one for its next episode.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import json
+import os
+import queue
+import signal
+import sys
+import threading
+from dataclasses import dataclass
+from multiprocessing.connection import Connection
+from typing import TYPE_CHECKING, Any
+
+from capbench.core.errors import BudgetExhausted
+
+if TYPE_CHECKING:
+    from capbench.llm.base import LLMBackend
+    from capbench.llm.gateway_socket import GatewayAddress
+    from capbench.run.config import RunConfig
+    from capbench.run.episode import EpisodeKey
+    from capbench.run.executors import RunnerFactory
+
+_PR_SET_PDEATHSIG = 1  # from <sys/prctl.h>
+# The runner's word for: start none of the keys you hold (it has given them elsewhere or
+# is stopping).
+DRAIN = "drain"
+# How long a slot thread may hold the GIL while another waits for it (Python's default is
+# 5 ms). A slot's work between waits is short except a reset (about 10 ms of PyBullet
+# calls); forcing a switch in the middle of one only adds switches. Measured with
+# `capbench bench llm` at 64 in flight: 52.1 episodes/s at 5 ms, 54.2 at 20 ms, 54.8 at
+# 50 ms (medians of 5 alternating runs); in another batch, 55.4 at 5 ms and 44.8 at 0.5 ms.
+_SWITCH_INTERVAL_S = 0.05
+
+
+@dataclass(frozen=True)
+class WorkerSetup:
+    """Everything a worker needs, sent (pickled) by the runner once it is connected."""
+
+    config: RunConfig
+    factory: RunnerFactory
+    name: str
+    slots: int
+    memory_bytes: int | None
+    gateway: GatewayAddress | None
+
+
+class EpisodeSlots:
+    """Runs episode keys on per-thread runners; shared by local workers and Ray hosts.
+
+    Each thread that calls `run` gets its own runner (its own simulator and strategy),
+    built on first use; a runner that raised is dropped and rebuilt for the next key.
+    """
+
+    def __init__(self, config: RunConfig, factory: RunnerFactory, name: str,
+                 backend: LLMBackend | None) -> None:
+        self.config = config
+        self.factory = factory
+        self.name = name
+        self.backend = backend
+        self._local = threading.local()
+
+    def build(self) -> Any:
+        return self.factory(self.config, self.name, self.backend)
+
+    def adopt(self, runner: Any) -> None:
+        """Make `runner` (built on another thread, to fail fast) this thread's."""
+        self._local.runner = runner
+
+    def run(self, key: EpisodeKey) -> dict[str, Any]:
+        """The message that reports `key`: a record, a cut-off or a runner failure."""
+        from capbench.run.episode import describe_exception
+
+        try:
+            if getattr(self._local, "runner", None) is None:
+                self._local.runner = self.build()
+            record = self._local.runner(key)
+        except BudgetExhausted as exc:
+            return {"kind": "cutoff", "id": key.id, "reason": str(exc)}
+        except Exception as exc:  # the runner itself failed: report it, start afresh
+            self._local.runner = None
+            return {"kind": "failed", "id": key.id,
+                    "reason": f"worker {self.name} failed: {describe_exception(exc)}"}
+        return {"kind": "record", "id": key.id, "record": record.model_dump_json()}
+
+
+class _Worker:
+    def __init__(self, conn: Connection, setup: WorkerSetup) -> None:
+        from capbench.llm.gateway_socket import GatewayClient
+
+        self.conn = conn
+        backend = None if setup.gateway is None else GatewayClient(setup.gateway)
+        self.slots = EpisodeSlots(setup.config, setup.factory, setup.name, backend)
+        self.keys: queue.Queue[EpisodeKey | None] = queue.Queue()
+        self._send_lock = threading.Lock()
+
+    def send(self, message: dict[str, Any]) -> None:
+        data = json.dumps(message).encode()
+        with self._send_lock:
+            self.conn.send_bytes(data)
+
+    def slot(self, runner: Any) -> None:
+        """One slot's life: run keys from the queue until told to stop."""
+        if runner is not None:
+            self.slots.adopt(runner)
+        while (key := self.keys.get()) is not None:
+            self.send({"kind": "started", "id": key.id})
+            self.send(self.slots.run(key))
+
+    def discard_held(self) -> None:
+        """Drop the keys no slot has taken yet."""
+        with contextlib.suppress(queue.Empty):
+            while True:
+                self.keys.get_nowait()
+
+
+def _die_with_parent(parent_pid: int) -> None:
+    """Ask Linux to SIGKILL this worker when the runner dies (even by SIGKILL).
+
+    Otherwise an orphan would finish its episodes (or hang in them) with nobody to report to.
+    """
+    if sys.platform.startswith("linux"):
+        ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGKILL)
+    if os.getppid() != parent_pid:  # it died before prctl took effect
+        os._exit(1)
+
+
+def main(fd: int, parent_pid: int) -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the runner's to handle
+    sys.setswitchinterval(_SWITCH_INTERVAL_S)
+    _die_with_parent(parent_pid)
+    from capbench.isolation.zygote import close_zygote, zygote
+
+    # Every episode needs the zygote: it starts (a Python importing numpy) first, while
+    # this process reads its setup and builds its first runner. It runs no model code, so
+    # the worker's address-space limit (applied below) need not cover it. Started from
+    # this, the main, thread: the kernel kills it when the thread that started it ends
+    # (PR_SET_PDEATHSIG).
+    zygote()
+    conn = Connection(fd)
+    sys.path[:] = conn.recv()  # the runner's path, so its factory unpickles here
+    setup: WorkerSetup = conn.recv()
+    try:
+        from capbench.isolation.code_process import probe_layers
+        from capbench.isolation.limits import apply_worker_limits
+
+        apply_worker_limits(setup.memory_bytes)
+        worker = _Worker(conn, setup)
+        first = worker.slots.build()  # a start-up failure is the run's, not an episode's
+        layers = probe_layers()  # waits for the zygote
+    except Exception as exc:
+        from capbench.run.episode import describe_exception
+
+        conn.send_bytes(json.dumps({"kind": "init_error",
+                                    "reason": describe_exception(exc)}).encode())
+        return
+    threads = [threading.Thread(target=worker.slot, args=(first if i == 0 else None,),
+                                name=f"slot-{i}", daemon=True) for i in range(setup.slots)]
+    for thread in threads:
+        thread.start()
+    worker.send({"kind": "ready", "isolation": layers})
+    while True:
+        try:
+            message = conn.recv()
+        except EOFError:  # the runner is gone
+            os._exit(0)
+        if message is None:
+            break
+        if message == DRAIN:
+            worker.discard_held()
+            continue
+        worker.keys.put(message)
+    worker.discard_held()
+    for _ in threads:
+        worker.keys.put(None)
+    for thread in threads:
+        thread.join()
+    close_zygote()  # reaped here, its code processes' CPU reaches the runner's usage
+    sys.stderr.flush()
+    os._exit(0)  # nothing left to finalize: skip tearing down the simulators
+
+
+if __name__ == "__main__":
+    main(int(sys.argv[1]), int(sys.argv[2]))
