@@ -25,10 +25,8 @@ from typing import Any
 import pytest
 import yaml
 
-sys.path.insert(0, str(Path(__file__).resolve().parent / "llm"))
-from llm_fakes import Reply, chat_body, fake_openai  # noqa: E402
-
 from capbench.results.rundir import CONFIG_FILE, EPISODES_FILE  # noqa: E402
+from tests.llm.fakes import Reply, chat_body, fake_openai  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 CONTROLS = "\x1b[2J\x1b[H\x1b]0;pwned\x07\x08\x9b31m\u202e"

@@ -21,7 +21,8 @@ import sys
 from pathlib import Path
 
 import pytest
-from llm.llm_fakes import answer_as_scripted_model, fake_openai
+
+from tests.llm.fakes import answer_as_scripted_model, fake_openai
 
 REPO = Path(__file__).resolve().parents[1]
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(900)]

@@ -211,7 +211,7 @@ def attribute_problems(name: str, receiver: ast.expr | None = None) -> list[str]
     `str.format` field's `{0.name}` all come here. `receiver` is the expression the
     attribute is read from, None where the syntax does not show it (patterns, fields).
     Positional class patterns read the names in `C.__match_args__`; no type code can
-    name defines one (tests/policy/test_attribute_rule.py checks).
+    name defines one (tests/isolation/test_attribute_rule.py checks).
     """
     if name in _FORMAT_METHODS and isinstance(receiver, ast.Constant) \
             and isinstance(receiver.value, str):

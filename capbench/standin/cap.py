@@ -5,7 +5,7 @@ for: those become calls (`block_name = parse_obj_name('the block closest to the 
 bowl', ...)`), and the sub-LMP answers its query with the program lines it replaces (or a
 few-shot example whose query it sees again), so that it computes from the scene through
 the API; fgen copies the examples' functions. The per-template `DELEGATIONS` say which
-parts are delegated; `tests/policy/test_scripted.py` checks they cover every template.
+parts are delegated; `tests/standin/test_scripted.py` checks they cover every template.
 """
 
 from __future__ import annotations

@@ -7,9 +7,9 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from llm_fakes import FakeOpenAI, fake_openai
 
 from capbench.llm.litellm_backend import LiteLLMBackend
+from tests.llm.fakes import FakeOpenAI, fake_openai
 
 PLANTED_KEY = "sk-capbench-PLANTED-0123456789abcdef"
 

@@ -14,13 +14,11 @@ from __future__ import annotations
 
 import ast
 import re
-import sys
 import threading
 from pathlib import Path
 from typing import Any
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "llm"))
-from llm_fakes import Reply, chat_body  # noqa: E402
+from tests.llm.fakes import Reply, chat_body  # noqa: E402
 
 CAP_FORMAT_DIR = Path(__file__).parent / "cap_format"
 LMPS = ("tabletop_ui", "parse_obj_name", "parse_position", "parse_question",

@@ -19,14 +19,11 @@ from pathlib import Path
 import pytest
 import yaml
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "llm"))
-from cap_style import CAP_FORMAT_DIR, CapStyleModel  # noqa: E402
-from llm_fakes import fake_openai  # noqa: E402
-
 from capbench.llm.base import ModelSettings  # noqa: E402
 from capbench.policy.registry import build_strategy  # noqa: E402
 from capbench.results.record import EpisodeRecord  # noqa: E402
+from tests.llm.fakes import fake_openai  # noqa: E402
+from tests.policy.cap_style import CAP_FORMAT_DIR, CapStyleModel  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[2]
 LINE_CELL = {"split": "unseen_attributes_unseen_instructions", "template": "line"}

@@ -28,7 +28,8 @@ from capbench.sim import TabletopEnv
 from capbench.sim.env import BOWL_FLOOR
 from capbench.tasks import Cell, build_episode, get_template
 
-MEMORY_EXPLOIT = (Path(__file__).parent / "hostile" / "memory_exploit.txt").read_text()
+HOSTILE = Path(__file__).parents[1] / "isolation" / "hostile"
+MEMORY_EXPLOIT = (HOSTILE / "memory_exploit.txt").read_text()
 # After the memory exploit: teleport the block onto its target through the simulator.
 TELEPORT = """
 state = api.env.state()

@@ -10,22 +10,10 @@ so each test would fail without it.
 
 from __future__ import annotations
 
-import sys
 from collections.abc import Callable
 from pathlib import Path
 
 import pytest
-
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from fan_out import (  # noqa: E402
-    FGEN_FAN_OUT,
-    FGEN_FAN_OUT_CALLS,
-    PARSE_LOOP,
-    PARSE_LOOP_CALLS,
-    TOOL_LOOP_ARGUMENTS,
-    TOOL_LOOP_NAME,
-    fgen_answer,
-)
 
 from capbench.core.errors import ModelUseLimit  # noqa: E402
 from capbench.llm.base import (  # noqa: E402
@@ -44,6 +32,15 @@ from capbench.run.config import load_config  # noqa: E402
 from capbench.run.episode import EpisodeRunner, plan_episodes  # noqa: E402
 from capbench.standin import ScriptedBackend  # noqa: E402
 from capbench.standin.reading import last_user, role  # noqa: E402
+from tests.policy.fan_out import (  # noqa: E402
+    FGEN_FAN_OUT,
+    FGEN_FAN_OUT_CALLS,
+    PARSE_LOOP,
+    PARSE_LOOP_CALLS,
+    TOOL_LOOP_ARGUMENTS,
+    TOOL_LOOP_NAME,
+    fgen_answer,
+)
 
 REPO = Path(__file__).resolve().parents[2]
 UNLIMITED = ("strategy.options.max_calls=10000",

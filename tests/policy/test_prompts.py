@@ -12,7 +12,7 @@ from capbench.policy.strategies.cap import PROMPT_FILES, CapPrompts
 from capbench.policy.strategies.multi_agent import ChainPrompts
 
 # That no prompt or tool a model sees mentions an unseen attribute is checked by the
-# contamination scan's own tests (tests/test_contamination.py), with the same rules
+# contamination scan's own tests (tests/run/test_contamination.py), with the same rules
 # `capbench validate` applies to a user's prompt folder.
 
 

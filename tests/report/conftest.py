@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from report.synth import FIG2_CELLS, make_record, outcomes_for, write_run
+from tests.report.synth import FIG2_CELLS, make_record, outcomes_for, write_run
 
 RunFactory = Callable[..., Path]
 

@@ -18,7 +18,7 @@ from capbench.report.floor import ALPHA
 from capbench.report.grid import AT_FLOOR
 from capbench.report.stats import mcnemar_one_sided
 from capbench.results.record import EpisodeRecord
-from report.synth import FIG2_CELLS, make_record, write_floor_cache, write_run
+from tests.report.synth import FIG2_CELLS, make_record, write_floor_cache, write_run
 
 AT, ABOVE = FIG2_CELLS[2], FIG2_CELLS[1]  # nth and block_direction, unseen attributes
 N = 15

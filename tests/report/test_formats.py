@@ -14,8 +14,8 @@ from typer.testing import CliRunner
 from capbench.cli import app
 from capbench.report import build_report, load_run, mcnemar_exact, to_text, wilson_interval
 from capbench.report.paper import SPLIT_TITLES, load_paper
-from report.conftest import RunFactory
-from report.synth import NOT_POLICY, direct_counts
+from tests.report.conftest import RunFactory
+from tests.report.synth import NOT_POLICY, direct_counts
 
 CELL = re.compile(r"(\d+\.\d)% \((\d+)/(\d+)\)")
 

@@ -14,7 +14,7 @@ from typer.testing import CliRunner
 from capbench.cli import app
 from capbench.report import build_report, load_run, render_html, to_markdown, to_text
 from capbench.report.load import RunLoadError
-from report.synth import FIG2_CELLS, make_record, write_run
+from tests.report.synth import FIG2_CELLS, make_record, write_run
 
 BDOB = FIG2_CELLS[0]  # seen/block_direction_of_bowl
 NTH = FIG2_CELLS[2]  # unseen/nth_block_from_direction

@@ -21,8 +21,8 @@ from capbench.report.describe import highlight_python
 from capbench.report.images import EpisodeImages
 from capbench.report.media import png_bytes
 from capbench.results.record import EpisodeRecord
-from report.conftest import RunFactory
-from report.synth import TABLE6_CELLS
+from tests.report.conftest import RunFactory
+from tests.report.synth import TABLE6_CELLS
 
 CHROMIUM = shutil.which("chromium")
 

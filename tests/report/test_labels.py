@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from report.conftest import RunFactory
+from tests.report.conftest import RunFactory
 
 REPO = Path(__file__).resolve().parents[2]
 

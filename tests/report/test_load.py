@@ -9,7 +9,7 @@ import pytest
 
 from capbench.core.errors import CapbenchError
 from capbench.report.load import RunLoadError, load_run
-from report.synth import make_record, write_run
+from tests.report.synth import make_record, write_run
 
 
 def _records(n: int = 3) -> list:

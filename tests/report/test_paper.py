@@ -37,7 +37,7 @@ def test_every_published_row_maps_to_a_template() -> None:
 
 def test_a_paired_comparison_with_no_shared_episode_has_no_p_value() -> None:
     from capbench.report.tables import PairStat
-    from report.synth import make_record
+    from tests.report.synth import make_record
 
     base = [make_record("seen_attributes_seen_instructions", "pick_place", 0, "success",
                         strategy="cap", model="m")]

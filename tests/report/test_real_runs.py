@@ -11,7 +11,7 @@ import pytest
 from typer.testing import CliRunner
 
 from capbench.cli import app
-from report.synth import direct_counts
+from tests.report.synth import direct_counts
 
 CONFIG = Path(__file__).resolve().parents[2] / "configs" / "ci.yaml"
 

@@ -17,8 +17,8 @@ from typer.testing import CliRunner
 import capbench.report
 from capbench.cli import app
 from capbench.report.images import SimImager
-from report.synth import FIG2_CELLS, make_record, write_run
-from report.test_html import FakeImager
+from tests.report.synth import FIG2_CELLS, make_record, write_run
+from tests.report.test_html import FakeImager
 
 SPLIT = "unseen_attributes_unseen_instructions"
 REPO = Path(__file__).resolve().parents[2]

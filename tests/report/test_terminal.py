@@ -13,8 +13,8 @@ from typer.testing import CliRunner
 from capbench.cli import app
 from capbench.report import build_report, load_paper, load_run, to_json
 from capbench.report.terminal import RUN_FACTS, choose_fit
-from report.conftest import RunFactory
-from report.synth import FIG2_CELLS, SYNTH_VERSIONS, make_record, write_floor_cache, write_run
+from tests.report.conftest import RunFactory
+from tests.report.synth import FIG2_CELLS, SYNTH_VERSIONS, make_record, write_floor_cache, write_run
 
 TABLE6 = [r.key for r in load_paper("table6").rows]
 

@@ -10,7 +10,7 @@ import sys
 from pathlib import Path
 
 from capbench.report import build_report, load_run, render_html
-from report.synth import make_record, write_run
+from tests.report.synth import make_record, write_run
 
 REPO = Path(__file__).resolve().parents[2]
 SPLIT, TEMPLATE = "seen_attributes_seen_instructions", "block_direction_of_bowl"
