@@ -25,7 +25,7 @@ from typing import Any
 
 from pydantic import BaseModel, Field, ValidationError
 
-from capbench.errors import ConfigError, LLMError, ReplayMissError
+from capbench.core.errors import ConfigError, LLMError, ReplayMissError
 from capbench.llm.base import CallKey, LLMBackend, LLMRequest, LLMResponse
 from capbench.llm.content import without_image_bytes
 from capbench.llm.miss import explain_miss

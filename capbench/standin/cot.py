@@ -1,4 +1,4 @@
-"""The stand-in's answer to the chain-of-thought prompt (`capbench.policy.cot`):
+"""The stand-in's answer to the chain-of-thought prompt (`capbench.policy.strategies.cot`):
 reasoning in the prompt's format, then the task suite's program in a fenced block. The
 scene's objects are the query's `objects = [...]` line, or what the picture shows."""
 

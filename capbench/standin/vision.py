@@ -15,7 +15,7 @@ from PIL import Image, UnidentifiedImageError
 
 from capbench.llm.base import LLMRequest
 from capbench.llm.content import images
-from capbench.scene import COLORS
+from capbench.core.scene import COLORS
 
 KINDS = ("block", "bowl")
 # A colour is on the table when this share of the picture's pixels has it: a block's top
