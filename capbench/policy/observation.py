@@ -68,3 +68,7 @@ class Observation:
     def label(self) -> str | None:
         """What a run label adds for this observation (None for CaP's object list)."""
         return {"objects": None, "image": "image", "both": "image + objects"}[self.mode]
+
+
+# CaP's object list, no picture: what every strategy shows unless a config says otherwise.
+OBJECT_LIST = Observation()

@@ -17,7 +17,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 from capbench.core.errors import ConfigError
 from capbench.llm.base import EpisodeLimits, ModelSettings
 from capbench.policy.base import Strategy
-from capbench.policy.observation import Observation
+from capbench.policy.observation import OBJECT_LIST, Observation
 
 STRATEGY_NAMES = ("oracle", "random", "shallow", "cap", "cot", "multi_agent")
 # Strategies that script their code and ask no model: a config needs no `llm` section.
@@ -126,7 +126,7 @@ def validate_options(name: str, options: Mapping[str, Any]) -> OracleOptions:
 
 
 def strategy_label(name: str, options: Mapping[str, Any],
-                   observation: Observation = Observation()) -> str:
+                   observation: Observation = OBJECT_LIST) -> str:
     """The strategy as a run label shows it: its name and what it is told.
 
     E.g. "cap (no api_doc, fewshot script)", "multi_agent (api_doc, no tools)",
@@ -162,7 +162,7 @@ def episode_limits(name: str, options: Mapping[str, Any],
 
 
 def build_strategy(name: str, options: Mapping[str, Any], settings: ModelSettings | None,
-                   observation: Observation = Observation()) -> Strategy:
+                   observation: Observation = OBJECT_LIST) -> Strategy:
     """The strategy `name` with validated `options`, showing its model the scene as
     `observation` says; model strategies need `settings`."""
     opts = validate_options(name, options)

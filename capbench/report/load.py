@@ -101,9 +101,8 @@ class Run:
     @property
     def label(self) -> str:
         """"strategy (what it is told) · model"; a run's unreadable options show the name."""
-        from capbench.policy.registry import strategy_label  # the strategy registry, on demand
-
         from capbench.policy.observation import OBSERVATION_MODES, Observation
+        from capbench.policy.registry import strategy_label  # the strategy registry, on demand
 
         seen = next((m for m in OBSERVATION_MODES if m == self.observation), "objects")
         try:

@@ -233,8 +233,8 @@ class ObservationConfig(_Section):
         default="objects", description="objects: CaP's `objects = [...]` line; image: the "
         "top camera's picture instead; both: the picture and the line.")
     image_px: int = Field(
-        default=DEFAULT_IMAGE_PX, ge=64, le=2048, description="Width and height of the picture in pixels "
-        "(512: one tile, 255 prompt tokens, by OpenAI's count).")
+        default=DEFAULT_IMAGE_PX, ge=64, le=2048, description="Width and height of the "
+        "picture in pixels (512: one tile, 255 prompt tokens, by OpenAI's count).")
 
     @model_validator(mode="before")
     @classmethod

@@ -1,7 +1,7 @@
 """What the stand-in sees in a picture: the colours on the table, read pixel by pixel.
 
 The stand-in is no vision model. Shown the top view alone (`observation: image`), it
-names the scene's objects from the picture: each palette colour (`capbench.scene.COLORS`)
+names the scene's objects from the picture: each palette colour (`capbench.core.scene.COLORS`)
 that covers enough of it is on the table, as a block or a bowl (it reads colours, not
 shapes). A colour it cannot see, it does not name; a blank picture shows it nothing.
 """
@@ -13,9 +13,9 @@ import io
 import numpy as np
 from PIL import Image, UnidentifiedImageError
 
+from capbench.core.scene import COLORS
 from capbench.llm.base import LLMRequest
 from capbench.llm.content import images
-from capbench.core.scene import COLORS
 
 KINDS = ("block", "bowl")
 # A colour is on the table when this share of the picture's pixels has it: a block's top

@@ -33,7 +33,7 @@ from capbench.policy.lmp import (
     role_header,
     scene_context,
 )
-from capbench.policy.observation import Observation
+from capbench.policy.observation import OBJECT_LIST, Observation
 
 if TYPE_CHECKING:
     from capbench.policy.api import RobotAPI
@@ -163,7 +163,7 @@ class CapStrategy:
     fgen_max_functions: int | None = None
     name: str = "cap"
     history: tuple[Exchange, ...] = ()
-    observation: Observation = Observation()
+    observation: Observation = OBJECT_LIST
 
     def run(self, episode: Episode, api: RobotAPI, llm: EpisodeLLM | None) -> PolicyResult:
         namespace = api.namespace()

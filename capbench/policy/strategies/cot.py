@@ -17,7 +17,7 @@ from capbench.llm.base import EpisodeLLM, ModelSettings
 from capbench.policy.answers import split_reasoning
 from capbench.policy.base import Exchange, PolicyResult, history_messages
 from capbench.policy.lmp import load_prompt, open_session, role_header, scene_context
-from capbench.policy.observation import Observation
+from capbench.policy.observation import OBJECT_LIST, Observation
 
 if TYPE_CHECKING:
     from capbench.policy.api import RobotAPI
@@ -41,12 +41,12 @@ class CotStrategy:
     time_limit_s: float | None
     name: str = "cot"
     history: tuple[Exchange, ...] = ()
-    observation: Observation = Observation()
+    observation: Observation = OBJECT_LIST
 
     @classmethod
     def from_prompts(cls, settings: ModelSettings, prompt_dir: Path,
                      time_limit_s: float | None, *, api_doc: bool = True,
-                     observation: Observation = Observation()) -> CotStrategy:
+                     observation: Observation = OBJECT_LIST) -> CotStrategy:
         system = role_header(f"cot/{CALLER}") + load_prompt(prompt_dir, "cot/system.txt",
                                                              api_doc=api_doc)
         return cls(settings=settings, system=system, time_limit_s=time_limit_s,

@@ -40,7 +40,7 @@ from capbench.policy import swarm
 from capbench.policy.answers import clean_code
 from capbench.policy.base import Exchange, PolicyResult, history_messages
 from capbench.policy.lmp import Session, load_prompt, open_session, role_header
-from capbench.policy.observation import Observation
+from capbench.policy.observation import OBJECT_LIST, Observation
 from capbench.policy.swarm import Agent, ContextVariables, Function, Result
 
 if TYPE_CHECKING:
@@ -314,7 +314,7 @@ class MultiAgentStrategy:
     time_limit_s: float | None
     name: str = "multi_agent"
     history: tuple[Exchange, ...] = ()
-    observation: Observation = Observation()
+    observation: Observation = OBJECT_LIST
 
     def run(self, episode: Episode, api: RobotAPI, llm: EpisodeLLM | None) -> PolicyResult:
         namespace = api.namespace()
