@@ -6,7 +6,9 @@ real prompts and the scripted stand-in answering (`build_backend(kind="scripted"
 every request it makes is counted. Prompt tokens are counted with litellm's tokenizer for
 the request's model (here in the CLI, even for the openai backend, whose run never loads
 litellm); completion tokens are the stand-in's answers, so a real model that reasons at
-length writes more (hence the `max_tokens` bound beside it when it is set). Prices are the
+length writes more (hence the `max_tokens` bound beside it when it is set). A picture
+(`observation: image`) counts by its size in pixels, by OpenAI's high-detail formula, in
+litellm's tokenizer and in the estimate alike (docs/observation.md). Prices are the
 run's: for the openai backend, `llm.prices` alone.
 """
 
@@ -27,6 +29,7 @@ from capbench.llm.base import (
     LLMRequest,
     LLMResponse,
 )
+from capbench.llm.content import image_tokens
 from capbench.llm.pricing import Price, estimate_tokens, price_of
 from capbench.run.episode import EpisodeRunner, plan_episodes
 
@@ -62,6 +65,8 @@ class Estimate:
     sampled: int
     models: tuple[ModelEstimate, ...]
     max_tokens: int | None
+    # Prompt tokens each picture of the plan counts (`observation: image`), None without.
+    image_tokens: int | None = None
 
     @property
     def episodes(self) -> int:
@@ -137,8 +142,11 @@ def estimate(config: RunConfig, *, limit: int | None = None) -> Estimate:
         )
         for model in sorted(counting.calls)
     )
+    shown = config.observation
+    pictured = (image_tokens((shown.image_px, shown.image_px)) if shown.spec().shows_image
+                else None)
     return Estimate(config.name, config.strategy.name, llm.backend, dict(cells), len(samples),
-                    models, llm.max_tokens)
+                    models, llm.max_tokens, pictured)
 
 
 def print_estimate(console: Console, result: Estimate) -> None:
@@ -172,4 +180,8 @@ def print_estimate(console: Console, result: Estimate) -> None:
                      f"{calls_total * result.max_tokens:,.0f} with max_tokens {result.max_tokens}")
     else:
         notes.append("completion tokens are the stand-in's answers; a real model may write more")
+    if result.image_tokens is not None:
+        notes.append(f"a picture counts {result.image_tokens} prompt tokens in each call that "
+                     "shows it (OpenAI's high-detail tiles; other providers count images their "
+                     "own way)")
     console.print(". ".join(notes) + ". Nothing was called.", highlight=False, soft_wrap=True)
