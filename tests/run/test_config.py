@@ -160,6 +160,7 @@ def test_docs_describe_every_config_field() -> None:
         CellConfig,
         ExecutionConfig,
         LLMConfig,
+        ObservationConfig,
         OutputConfig,
         Price,
         RunConfig,
@@ -168,7 +169,8 @@ def test_docs_describe_every_config_field() -> None:
     )
 
     docs = (REPO / "docs" / "config.md").read_text(encoding="utf-8")
-    sections = (RunConfig, StrategyConfig, LLMConfig, TasksConfig, ExecutionConfig, OutputConfig)
+    sections = (RunConfig, StrategyConfig, LLMConfig, TasksConfig, ExecutionConfig, OutputConfig,
+                ObservationConfig)
     for model in sections:
         for field in model.model_fields:
             assert f"| `{field}` |" in docs, f"docs/config.md lacks {model.__name__}.{field}"
