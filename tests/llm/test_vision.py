@@ -109,3 +109,23 @@ def test_a_run_shows_the_model_the_scene_it_is_asked_about(
     assert report.returncode == 0, report.stderr
     labels = [run["label"] for run in json.loads(report.stdout)["runs"]]
     assert labels == [f"{strategy} (api_doc, image) · openai/vision-fake"]
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(600)
+@pytest.mark.parametrize(("strategy", "mode"), [("cap", "image"), ("multi_agent", "both")])
+def test_the_scripted_model_answers_these_episodes_through_run_and_report(
+        tmp_path: Path, strategy: str, mode: str) -> None:
+    run = run_cli("run", str(CONFIG), "--set", f"strategy.name={strategy}",
+                  "--set", f"observation={mode}", "--limit", "3", "--no-progress",
+                  "--output", str(tmp_path / "run"))
+    assert run.returncode == 0, run.stderr
+    records = _records(tmp_path / "run")
+    assert [r.outcome for r in records] == ["success"] * 3, [r.reason for r in records]
+    assert all(r.model == "scripted" for r in records)
+    answered = {e.detail["model"] for r in records for e in r.trace if e.kind == "llm_call"}
+    assert answered == {f"scripted/{strategy}"}  # labelled: not a real model
+    report = run_cli("report", str(tmp_path / "run"), "--format", "json")
+    assert report.returncode == 0, report.stderr
+    (label,) = [run["label"] for run in json.loads(report.stdout)["runs"]]
+    assert ("image + objects" if mode == "both" else "image") in label
