@@ -18,12 +18,18 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from capbench.llm.content import images
+from capbench.llm.content import image_part, images, text_part
 from capbench.results.record import EpisodeRecord
 from capbench.run.config import load_config
 from capbench.run.episode import plan_episodes
 from capbench.sim.png import encode_png
-from tests.llm.vision import picture_problems, rendered_scene, scenes_by_instruction, vision_server
+from tests.llm.vision import (
+    VisionServer,
+    picture_problems,
+    rendered_scene,
+    scenes_by_instruction,
+    vision_server,
+)
 
 REPO = Path(__file__).resolve().parents[2]
 CONFIG = REPO / "configs" / "ci.yaml"
@@ -49,6 +55,29 @@ def test_the_check_passes_the_scene_and_fails_a_blank_or_another_scenes_picture(
     assert len(picture_problems(first.scene, blank)) == len(first.scene.objects)
     assert picture_problems(first.scene, rendered_scene(second.scene, 512))
     assert picture_problems(first.scene, b"not a png")
+
+
+def test_the_server_answers_a_missing_or_wrong_picture_with_a_program_that_fails() -> None:
+    """The run's success depends on the check: a request without the scene's picture
+    gets code that only says what was wrong."""
+    first, second = _episodes()[:2]
+    server = VisionServer(scenes_by_instruction([first]))
+
+    def body(*pictures: bytes) -> dict:
+        parts = [text_part("The table:"), *map(image_part, pictures),
+                 text_part(f"# {first.instruction}.")]
+        return {"model": "vision-fake", "messages": [
+            {"role": "system", "content": "Role: cot/cot\nWrite code."},
+            {"role": "user", "content": parts if pictures else f"# {first.instruction}."}]}
+
+    good = server.respond(body(rendered_scene(first.scene, 512)))
+    wrong = server.respond(body(rendered_scene(second.scene, 512)))
+    missing = server.respond(body())
+    said = [reply.body["choices"][0]["message"]["content"] for reply in (good, wrong, missing)]
+    assert "the picture is wrong" not in said[0] and "put_first_on_second" in said[0]
+    assert "the picture is wrong" in said[1] and "looks" in said[1]
+    assert "the request holds no picture" in said[2]
+    assert [bool(c.problems) for c in server.checked] == [False, True, True]
 
 
 def _records(directory: Path) -> list[EpisodeRecord]:
