@@ -311,9 +311,13 @@ class RunConfig(_Section):
         return self.strategy.name if self.llm is None else self.llm.model
 
     def resolved(self) -> dict[str, Any]:
-        """The config as written to `config.resolved.yaml` (paths absolute)."""
+        """The config as written to `config.resolved.yaml` (paths absolute). CaP's object
+        list, the default observation, writes no `observation` section, so a run written
+        before the section existed resumes with the config it was run with."""
         data = self.model_dump(mode="json")
         data["output"]["dir"] = str(self.output_dir.resolve())
+        if self.observation == ObservationConfig():
+            del data["observation"]
         return data
 
 

@@ -147,3 +147,16 @@ def test_a_bad_observation_names_the_field_and_the_choices() -> None:
 def test_a_strategy_that_asks_no_model_refuses_a_picture() -> None:
     with pytest.raises(ConfigError, match="asks no model"):
         build_strategy("oracle", {}, None, Observation(mode="image"))
+
+
+def test_a_run_resumes_only_with_the_observation_it_was_run_with() -> None:
+    from capbench.run.config import config_diff
+
+    listed = parse_config(config()).resolved()
+    assert "observation" not in listed  # as every run written before the field existed
+    pictured = parse_config(config(observation="image")).resolved()
+    assert pictured["observation"] == {"mode": "image", "image_px": 512}
+    assert config_diff(listed, parse_config(config()).resolved()) == []
+    assert config_diff(listed, pictured) == [
+        "observation.image_px: None -> 512", "observation.mode: None -> 'image'"]
+    assert parse_config(pictured).observation.mode == "image"  # resume reads it back
