@@ -1,16 +1,18 @@
 """LLM backends: one interface, `LLMRequest` -> `LLMResponse` (docs/architecture.md).
 
 `build_backend` turns a `BackendSpec` into a backend: litellm (any provider), openai (a
-lean client for OpenAI-compatible servers), strict replay from a cassette, or any kind a
-higher layer registered with `register_backend` (the scripted stand-in of
-`capbench.standin` is one), optionally wrapped to record or cache. This package imports
-only its own modules and `capbench.core.errors`; nothing here imports litellm, which the
-litellm backend does on its first call, nor httpx, which the openai backend's module
-imports when one is built.
+lean client for OpenAI-compatible servers), the scripted stand-in (`capbench.standin`),
+strict replay from a cassette, or a kind registered at run time with `register_backend`,
+optionally wrapped to record or cache. Each kind is declared once, in `BACKENDS`, by where
+its factory lives; its module is imported when the first backend of that kind is built.
+This package imports only its own modules and `capbench.core`; nothing here imports
+litellm, which the litellm backend does on its first call, nor httpx, which the openai
+backend's module imports when one is built.
 """
 
 from __future__ import annotations
 
+import importlib
 from collections.abc import Callable
 
 from capbench.core.errors import ConfigError
@@ -58,18 +60,28 @@ __all__ = [
     "RetryPolicy",
     "ToolCall",
     "Usage",
+    "BACKENDS",
     "build_backend",
     "cassette_key",
     "register_backend",
 ]
 
 BackendFactory = Callable[[BackendSpec], LLMBackend]
-# kind -> factory of the model backend, for kinds beyond litellm (filled by higher layers).
+# The one registration of each backend kind that builds a model: where its factory lives,
+# imported when a backend of that kind is first built (so no import order matters and the
+# scripted stand-in, which lives above the strategies, is named here, not imported).
+# `replay` is not among them: it answers only from a cassette (`build_backend`).
+BACKENDS: dict[str, str] = {
+    "litellm": "capbench.llm.litellm_backend:from_spec",
+    "openai": "capbench.llm.openai_compatible:from_spec",
+    "scripted": "capbench.standin:from_spec",
+}
+# Kinds registered at run time (`register_backend`): a backend of one's own, or a test's.
 _FACTORIES: dict[str, BackendFactory] = {}
 
 
 def register_backend(kind: str, factory: BackendFactory) -> None:
-    """Let `build_backend` build backends of `kind` (a later registration replaces one)."""
+    """Let `build_backend` build backends of `kind` (replacing a declared or earlier one)."""
     _FACTORIES[kind] = factory
 
 
@@ -79,7 +91,7 @@ def build_backend(spec: BackendSpec) -> LLMBackend:
     if spec.kind == "replay":
         assert spec.cassette is not None  # checked above
         return ReplayBackend(spec.cassette)
-    inner = _model_backend(spec)
+    inner = _factory(spec.kind)(spec)
     if spec.cassette_mode is None or spec.cassette is None:
         return inner
     if spec.cassette_mode == "record":
@@ -87,19 +99,12 @@ def build_backend(spec: BackendSpec) -> LLMBackend:
     return CachingBackend(inner, spec.cassette)
 
 
-def _model_backend(spec: BackendSpec) -> LLMBackend:
-    if spec.kind in _FACTORIES:
-        return _FACTORIES[spec.kind](spec)
-    if spec.kind == "litellm":
-        return LiteLLMBackend(timeout_s=spec.timeout_s, max_retries=spec.max_retries,
-                              max_concurrency=spec.max_concurrency, prices=spec.prices)
-    if spec.kind == "openai":
-        from capbench.llm.openai_compatible import OpenAICompatibleBackend
-
-        return OpenAICompatibleBackend(timeout_s=spec.timeout_s, max_retries=spec.max_retries,
-                                       max_concurrency=spec.max_concurrency, prices=spec.prices)
-    known = ", ".join(sorted({"litellm", "openai", "replay", *_FACTORIES}))
-    raise ConfigError(
-        f"backend kind {spec.kind!r} is not registered in this process (known: {known}); "
-        "the scripted stand-in needs capbench.standin.register() before build_backend"
-    )
+def _factory(kind: str) -> BackendFactory:
+    if kind in _FACTORIES:
+        return _FACTORIES[kind]
+    if kind not in BACKENDS:
+        known = ", ".join(sorted({"replay", *BACKENDS, *_FACTORIES}))
+        raise ConfigError(f"llm.backend: unknown backend kind {kind!r}; choose one of {known}")
+    module, _, name = BACKENDS[kind].partition(":")
+    factory: BackendFactory = getattr(importlib.import_module(module), name)
+    return factory

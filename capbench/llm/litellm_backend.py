@@ -22,7 +22,7 @@ from types import ModuleType
 from typing import Any
 
 from capbench.core.errors import LLMError
-from capbench.llm.base import CallKey, LLMRequest, LLMResponse, ToolCall, Usage
+from capbench.llm.base import BackendSpec, CallKey, LLMRequest, LLMResponse, ToolCall, Usage
 from capbench.llm.pricing import configured_cost
 from capbench.llm.retry import Failure, RetryingBackend, call_with_retries, parse_retry_after
 
@@ -273,3 +273,9 @@ class LiteLLMBackend(RetryingBackend):
             return float(litellm.completion_cost(completion_response=raw, model=request.model))
         except Exception:  # noqa: BLE001 (litellm raises several kinds for unpriced models)
             return None
+
+
+def from_spec(spec: BackendSpec) -> LiteLLMBackend:
+    """The `litellm` kind's factory (`capbench.llm.BACKENDS`)."""
+    return LiteLLMBackend(timeout_s=spec.timeout_s, max_retries=spec.max_retries,
+                          max_concurrency=spec.max_concurrency, prices=spec.prices)

@@ -25,7 +25,7 @@ import httpx
 from pydantic import BaseModel, ValidationError
 
 from capbench.core.errors import LLMError
-from capbench.llm.base import CallKey, LLMRequest, LLMResponse, ToolCall, Usage
+from capbench.llm.base import BackendSpec, CallKey, LLMRequest, LLMResponse, ToolCall, Usage
 from capbench.llm.litellm_backend import LOCAL_SERVER_KEY
 from capbench.llm.pricing import configured_cost
 from capbench.llm.retry import Failure, RetryingBackend, call_with_retries, parse_retry_after
@@ -344,3 +344,9 @@ def _answer(raw: _Completion) -> tuple[str | None, list[ToolCall], str | None]:
                               _shown([tc.model_dump() for tc in choice.message.tool_calls or []])
                               ) from None
     return choice.message.content, tool_calls, choice.finish_reason
+
+
+def from_spec(spec: BackendSpec) -> OpenAICompatibleBackend:
+    """The `openai` kind's factory (`capbench.llm.BACKENDS`)."""
+    return OpenAICompatibleBackend(timeout_s=spec.timeout_s, max_retries=spec.max_retries,
+                                   max_concurrency=spec.max_concurrency, prices=spec.prices)

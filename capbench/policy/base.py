@@ -1,9 +1,11 @@
 """The strategy contract: given an episode's instruction and the robot API, act.
 
-A strategy writes (or, for the oracle, scripts) code, runs it in the sandbox against
-the robot API and returns what happened. It never judges success: the task's checker
-does that on the final state. `LLMError` propagates to the runner (outcome
-`llm_error`); everything the code does wrong is folded into `PolicyResult`.
+A strategy is told a `Brief`: the instruction, the scene's object names and the episode's
+id and seed, never its goal (docs/strategies.md). It writes (or, for the oracle, scripts)
+code, runs it in the sandbox against the robot API and returns what happened. It never
+judges success: the task's checker does that on the final state. `LLMError` propagates
+to the runner (outcome `llm_error`); everything the code does wrong is folded into
+`PolicyResult`.
 
 In an interactive session (`capbench chat`) a model strategy also gets the session's
 earlier `Exchange`s, as CaP's `maintain_session` appended past code to its prompt, so
@@ -13,8 +15,9 @@ earlier `Exchange`s, as CaP's `maintain_session` appended past code to its promp
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from types import MappingProxyType
 from typing import TYPE_CHECKING, Any, Protocol
 
 from capbench.isolation.check import PolicyStatus
@@ -25,6 +28,39 @@ if TYPE_CHECKING:
     from capbench.policy.api import RobotAPI
     from capbench.tasks.base import Episode
 
+
+@dataclass(frozen=True)
+class TemplateKey:
+    """The episode's template and attributes: the answer key only the oracle is handed
+    (its registration says `reads_template`), to pick the task suite's own program."""
+
+    template: str
+    attributes: Mapping[str, str]
+
+
+@dataclass(frozen=True)
+class Brief:
+    """What a strategy is told of an episode: what any policy may read, and nothing more.
+
+    `objects` are the scene's object names as the robot API lists them; `id` and `seed`
+    let a seeded baseline draw per episode. `key` is None for every strategy but the one
+    registered to read the template (the oracle). The goal is not here, nor reachable
+    from here: a `Brief` holds only strings, ints and the key.
+    """
+
+    id: str
+    seed: int
+    instruction: str
+    objects: tuple[str, ...]
+    key: TemplateKey | None = None
+
+    @classmethod
+    def of(cls, episode: Episode, *, reads_template: bool = False) -> Brief:
+        """The brief of `episode`; with the template key only when `reads_template`."""
+        key = (TemplateKey(episode.template, MappingProxyType(dict(episode.attributes)))
+               if reads_template else None)
+        return cls(id=episode.id, seed=episode.seed, instruction=episode.instruction,
+                   objects=tuple(episode.scene.names()), key=key)
 
 
 @dataclass
@@ -44,7 +80,7 @@ class Strategy(Protocol):
 
     name: str
 
-    def run(self, episode: Episode, api: RobotAPI, llm: EpisodeLLM | None) -> PolicyResult: ...
+    def run(self, brief: Brief, api: RobotAPI, llm: EpisodeLLM | None) -> PolicyResult: ...
 
 
 @dataclass(frozen=True)

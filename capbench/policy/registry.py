@@ -1,222 +1,274 @@
-"""Strategy names, their validated options, and how each is built.
+"""Every strategy's one registration, and how a config's strategy name finds one.
 
-Options come from a config's `strategy.options` mapping; each strategy has a pydantic
-model for them, so a typo or a bad value is a `ConfigError` naming the field and the
-fix before any episode runs. Strategy modules are imported only when built, so that
-importing `capbench.policy` (e.g. for the robot API) stays light.
+A `StrategySpec` says all capbench needs of a strategy: its name, its options model
+(`capbench.policy.options`: validation, run label, episode limits), how to build it,
+whether it is handed the template key (the oracle), and the stand-in answerer of its
+prompts for the `scripted` backend. The built-in strategies are declared in `BUILT_IN`;
+their modules are imported only when one is built, so importing `capbench.policy` (e.g.
+for the robot API) stays light. A name that is not built in is a plug-in
+(docs/strategies.md): `module:Class`, or the name of a `capbench.strategies` entry point.
 """
 
 from __future__ import annotations
 
+import importlib
 from collections.abc import Callable, Mapping
-from pathlib import Path
-from typing import Any, Literal
+from dataclasses import dataclass
+from functools import cache
+from importlib.metadata import entry_points
+from typing import Any
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import ValidationError
 
 from capbench.core.errors import ConfigError
 from capbench.llm.base import EpisodeLimits, ModelSettings
 from capbench.policy.base import Strategy
+from capbench.policy.options import (
+    DEFAULT_FGEN_MAX_FUNCTIONS,
+    DEFAULT_MAX_CALLS,
+    DEFAULT_MAX_TOKENS_PER_EPISODE,
+    CapOptions,
+    CotOptions,
+    ModelOptions,
+    MultiAgentOptions,
+    StrategyOptions,
+)
 
-STRATEGY_NAMES = ("oracle", "random", "shallow", "cap", "cot", "multi_agent")
-# Strategies that script their code and ask no model: a config needs no `llm` section.
-MODEL_FREE = ("oracle", "random", "shallow")
-# Limits on one episode's model use, set well above what the strategies' honest programs
-# were measured to need (docs/config.md, "Limits on model use per episode").
-DEFAULT_MAX_CALLS = 60
-DEFAULT_MAX_TOKENS_PER_EPISODE = 200_000
-DEFAULT_FGEN_MAX_FUNCTIONS = 10
+__all__ = [
+    "BUILT_IN", "DEFAULT_FGEN_MAX_FUNCTIONS", "DEFAULT_MAX_CALLS",
+    "DEFAULT_MAX_TOKENS_PER_EPISODE", "ENTRY_POINT_GROUP", "STRATEGY_NAMES", "StrategySpec",
+    "build_strategy", "episode_limits", "find_strategy", "strategy_label",
+    "strategy_option_fields", "validate_options",
+]
 
+# The entry-point group a package declares its strategies in (docs/strategies.md).
+ENTRY_POINT_GROUP = "capbench.strategies"
 
-class OracleOptions(BaseModel):
-    """The options of a strategy that asks no model (the oracle, the baselines)."""
-
-    model_config = ConfigDict(extra="forbid", frozen=True)
-
-    time_limit_s: float = Field(
-        default=20.0, gt=0, le=3600,
-        description="Code-time budget of one episode: seconds all its model code may run in "
-                    "total, time waiting on the robot or the model excluded.")
-
-
-class ModelOptions(OracleOptions):
-    """Options shared by the strategies that ask a model."""
-
-    prompt_dir: Path | None = Field(
-        default=None, description="Folder of prompt files, relative to the config file "
-        "(default: the prompts capbench ships with).")
-    api_doc: bool = Field(
-        default=True,
-        description="Tell the model the robot API and its coordinate conventions "
-        "(prompts/common/robot_api.txt, where a prompt has an `@api_doc` line).")
-    max_calls: int = Field(
-        default=DEFAULT_MAX_CALLS, ge=1, le=10_000,
-        description="Model calls one episode may make in all, nested LMP calls of its code "
-        "included; the call past it ends the episode as the policy's failure (model_limit).")
-    max_tokens_per_episode: int = Field(
-        default=DEFAULT_MAX_TOKENS_PER_EPISODE, ge=1,
-        description="Tokens (prompt and completion) one episode's calls may use; no call "
-        "starts once they reach it, and the episode fails (model_limit).")
+Builder = Callable[[Any, "ModelSettings | None"], Strategy]
 
 
-class CapOptions(ModelOptions):
-    api_doc: bool = Field(
-        default=False,
-        description="Tell the model the robot API and its coordinate conventions "
-        "(prompts/common/robot_api.txt); off by default, as in Code as Policies.")
-    fewshot: Literal["script", "turns"] = Field(
-        default="script",
-        description="script: the few-shot examples and the query as one program to continue "
-        "(CaP's form); turns: each example as a user/assistant pair (the usual chat port).")
-    fgen_depth: int = Field(
-        default=2, ge=0, le=6,
-        description="How deep fgen may recurse writing undefined functions (0 turns it off).")
-    fgen_max_functions: int = Field(
-        default=DEFAULT_FGEN_MAX_FUNCTIONS, ge=1, le=1_000,
-        description="New functions fgen may write at one level (depth) of an episode; code "
-        "that needs more fails before any is written (model_limit).")
+@dataclass(frozen=True)
+class StrategySpec:
+    """One strategy, declared once.
 
+    `build` gets the validated options (an instance of `options`) and the model settings
+    (None for a strategy that asks no model). It needs a model exactly when its options
+    are `ModelOptions`. `reads_template`: it is handed the episode's template and
+    attributes (`Brief.key`); only the oracle is. `standin`: "module:function" of the
+    scripted backend's answerer of its prompts (`capbench.standin.Answerer`), if any.
+    """
 
-class CotOptions(ModelOptions):
-    pass
+    name: str
+    options: type[StrategyOptions]
+    build: Builder
+    reads_template: bool = False
+    standin: str | None = None
 
+    @property
+    def model_free(self) -> bool:
+        """It asks no model, so a config needs no `llm` section."""
+        return not issubclass(self.options, ModelOptions)
 
-class MultiAgentOptions(ModelOptions):
-    tool_calling: bool = Field(
-        default=True,
-        description="Hand off through tool calls; false runs the agents in a fixed order.")
-    max_repairs: int = Field(
-        default=2, ge=0, le=10,
-        description="Times the Executor may send an error back to the FunctionGenerator.")
-    max_turns: int = Field(
-        default=20, ge=5, le=100, description="Model calls the agent loop may make.")
+    def validate(self, options: Mapping[str, Any] | StrategyOptions) -> StrategyOptions:
+        """`options` as this strategy's model; problems become a `ConfigError` naming each
+        field of `strategy.options` and what it accepts."""
+        if isinstance(options, self.options):
+            return options
+        raw = options.model_dump(exclude_unset=True) if isinstance(
+            options, StrategyOptions) else dict(options)
+        try:
+            return self.options.model_validate(raw)
+        except ValidationError as exc:
+            raise ConfigError("; ".join(self.problems(exc))) from None
 
-
-OPTIONS: dict[str, type[OracleOptions]] = {
-    "oracle": OracleOptions, "random": OracleOptions, "shallow": OracleOptions,
-    "cap": CapOptions, "cot": CotOptions,
-    "multi_agent": MultiAgentOptions,
-}
-
-
-def strategy_option_fields(name: str) -> dict[str, str]:
-    """Each option of strategy `name` with its description, for docs and `validate`."""
-    model = OPTIONS[_known(name)]
-    return {field: info.description or "" for field, info in model.model_fields.items()}
-
-
-def validate_options(name: str, options: Mapping[str, Any]) -> OracleOptions:
-    """`options` as strategy `name`'s pydantic model; problems become a `ConfigError`."""
-    model = OPTIONS[_known(name)]
-    try:
-        return model.model_validate(dict(options))
-    except ValidationError as exc:
-        problems = []
+    def problems(self, exc: ValidationError) -> list[str]:
+        """Each of `exc`'s errors as 'strategy.options.<field>: what is wrong (the fix)'."""
+        found = []
         for err in exc.errors():
             field = ".".join(str(p) for p in err["loc"]) or "(all)"
             if err["type"] == "extra_forbidden":
-                valid = ", ".join(model.model_fields) or "none"
-                problems.append(f"strategy.options.{field}: not an option of {name!r} "
-                                f"(valid: {valid})")
+                valid = ", ".join(self.options.model_fields) or "none"
+                found.append(f"strategy.options.{field}: not an option of {self.name!r} "
+                             f"(valid: {valid})")
             else:
-                problems.append(f"strategy.options.{field}: {err['msg']} "
-                                f"(got {err.get('input')!r})")
-        raise ConfigError("; ".join(problems)) from None
+                found.append(f"strategy.options.{field}: {err['msg']} "
+                             f"(got {err.get('input')!r})")
+        return found
+
+    def label(self, options: Mapping[str, Any] | StrategyOptions) -> str:
+        """The strategy as a run label shows it: its name and what it is told.
+
+        E.g. "cap (no api_doc, fewshot script)", "multi_agent (api_doc, no tools)"; the
+        settings that change what the model sees are part of what a number means.
+        """
+        parts = self.validate(options).label_parts()
+        return f"{self.name} ({', '.join(parts)})" if parts else self.name
+
+    def episode_limits(self, options: Mapping[str, Any] | StrategyOptions,
+                       max_cost_usd: float | None = None) -> EpisodeLimits:
+        """What one episode may use of the model (a model-free strategy: nothing)."""
+        return self.validate(options).episode_limits(max_cost_usd)
+
+    def create(self, options: Mapping[str, Any] | StrategyOptions,
+               settings: ModelSettings | None) -> Strategy:
+        """The strategy with validated `options`; a model strategy needs `settings`."""
+        opts = self.validate(options)
+        if self.model_free:
+            return self.build(opts, None)
+        if settings is None:
+            raise ConfigError(f"strategy {self.name!r} needs a model: set `model:` in the config")
+        return self.build(opts, settings)
 
 
-def strategy_label(name: str, options: Mapping[str, Any]) -> str:
-    """The strategy as a run label shows it: its name and what it is told.
+def _oracle(opts: StrategyOptions, settings: ModelSettings | None) -> Strategy:
+    from capbench.policy.strategies.oracle import OracleStrategy
 
-    E.g. "cap (no api_doc, fewshot script)", "multi_agent (api_doc, no tools)"; the
-    settings that change what the model sees are part of what a number means.
-    """
-    opts = validate_options(name, options)
-    if not isinstance(opts, ModelOptions):
-        return name
-    parts = ["api_doc" if opts.api_doc else "no api_doc"]
-    if isinstance(opts, CapOptions):
-        parts.append(f"fewshot {opts.fewshot}")
-    if isinstance(opts, MultiAgentOptions) and not opts.tool_calling:
-        parts.append("no tools")
-    return f"{name} ({', '.join(parts)})"
+    return OracleStrategy(time_limit_s=opts.time_limit_s)
 
 
-def episode_limits(name: str, options: Mapping[str, Any],
-                   max_cost_usd: float | None = None) -> EpisodeLimits:
-    """What one episode of strategy `name` may use of the model (the oracle uses none);
-    `max_cost_usd` is the episode's share of the run's budget, if it has one."""
-    opts = validate_options(name, options)
-    if not isinstance(opts, ModelOptions):
-        return EpisodeLimits()
-    return EpisodeLimits(
-        max_calls=opts.max_calls, max_tokens=opts.max_tokens_per_episode,
-        max_cost_usd=max_cost_usd,
-        options=("strategy.options.max_calls", "strategy.options.max_tokens_per_episode",
-                 "llm.max_episode_cost_usd"))
+def _random(opts: StrategyOptions, settings: ModelSettings | None) -> Strategy:
+    from capbench.policy.strategies.baselines import RandomStrategy
+
+    return RandomStrategy(time_limit_s=opts.time_limit_s)
 
 
-def build_strategy(name: str, options: Mapping[str, Any],
-                   settings: ModelSettings | None) -> Strategy:
-    """The strategy `name` with validated `options`; model strategies need `settings`."""
-    opts = validate_options(name, options)
-    if name in MODEL_FREE:
-        return _model_free(name, opts.time_limit_s)
-    if settings is None:
-        raise ConfigError(f"strategy {name!r} needs a model: set `model:` in the config")
-    assert isinstance(opts, ModelOptions)
-    return _BUILDERS[name](opts, settings)
+def _shallow(opts: StrategyOptions, settings: ModelSettings | None) -> Strategy:
+    from capbench.policy.strategies.baselines import ShallowStrategy
+
+    return ShallowStrategy(time_limit_s=opts.time_limit_s)
 
 
-def _known(name: str) -> str:
-    if name not in OPTIONS:
-        raise ConfigError(f"strategy.name: unknown strategy {name!r}; "
-                          f"choose one of {', '.join(STRATEGY_NAMES)}")
-    return name
-
-
-def _model_free(name: str, time_limit_s: float) -> Strategy:
-    if name == "oracle":
-        from capbench.policy.strategies.oracle import OracleStrategy
-
-        return OracleStrategy(time_limit_s=time_limit_s)
-    from capbench.policy.strategies.baselines import RandomStrategy, ShallowStrategy
-
-    return (RandomStrategy if name == "random" else ShallowStrategy)(time_limit_s=time_limit_s)
-
-
-def _prompt_dir(opts: ModelOptions) -> Path:
-    from capbench.policy.lmp import prompt_dir_or_default
-
-    return prompt_dir_or_default(opts.prompt_dir)
-
-
-def _cap(opts: ModelOptions, settings: ModelSettings) -> Strategy:
+def _cap(opts: CapOptions, settings: ModelSettings) -> Strategy:
     from capbench.policy.strategies.cap import CapPrompts, CapStrategy
 
-    assert isinstance(opts, CapOptions)
-    prompts = CapPrompts.load(_prompt_dir(opts), api_doc=opts.api_doc, fewshot=opts.fewshot)
+    prompts = CapPrompts.load(opts.prompt_folder(), api_doc=opts.api_doc, fewshot=opts.fewshot)
     return CapStrategy(settings=settings, prompts=prompts, fgen_depth=opts.fgen_depth,
                        fgen_max_functions=opts.fgen_max_functions,
                        time_limit_s=opts.time_limit_s)
 
 
-def _cot(opts: ModelOptions, settings: ModelSettings) -> Strategy:
+def _cot(opts: CotOptions, settings: ModelSettings) -> Strategy:
     from capbench.policy.strategies.cot import CotStrategy
 
-    return CotStrategy.from_prompts(settings, _prompt_dir(opts), opts.time_limit_s,
+    return CotStrategy.from_prompts(settings, opts.prompt_folder(), opts.time_limit_s,
                                     api_doc=opts.api_doc)
 
 
-def _multi_agent(opts: ModelOptions, settings: ModelSettings) -> Strategy:
+def _multi_agent(opts: MultiAgentOptions, settings: ModelSettings) -> Strategy:
     from capbench.policy.strategies.multi_agent import ChainPrompts, MultiAgentStrategy
 
-    assert isinstance(opts, MultiAgentOptions)
-    prompts = ChainPrompts.load(_prompt_dir(opts), api_doc=opts.api_doc)
+    prompts = ChainPrompts.load(opts.prompt_folder(), api_doc=opts.api_doc)
     return MultiAgentStrategy(settings=settings, prompts=prompts,
                               tool_calling=opts.tool_calling, max_repairs=opts.max_repairs,
                               max_turns=opts.max_turns, time_limit_s=opts.time_limit_s)
 
 
-_BUILDERS: dict[str, Callable[[ModelOptions, ModelSettings], Strategy]] = {
-    "cap": _cap, "cot": _cot, "multi_agent": _multi_agent,
-}
+BUILT_IN: dict[str, StrategySpec] = {spec.name: spec for spec in (
+    StrategySpec("oracle", StrategyOptions, _oracle, reads_template=True),
+    StrategySpec("random", StrategyOptions, _random),
+    StrategySpec("shallow", StrategyOptions, _shallow),
+    StrategySpec("cap", CapOptions, _cap, standin="capbench.standin.cap:respond"),
+    StrategySpec("cot", CotOptions, _cot, standin="capbench.standin.cot:respond"),
+    StrategySpec("multi_agent", MultiAgentOptions, _multi_agent,
+                 standin="capbench.standin.multi_agent:answer"),
+)}
+STRATEGY_NAMES = tuple(BUILT_IN)
+
+
+def find_strategy(name: str) -> StrategySpec:
+    """The registration of strategy `name`: built in, `module:Class`, or an entry point of
+    `capbench.strategies`; anything else is a `ConfigError` naming `strategy.name`."""
+    if name in BUILT_IN:
+        return BUILT_IN[name]
+    return _plug_in(name)
+
+
+@cache
+def _plug_in(name: str) -> StrategySpec:
+    if ":" in name:
+        module, _, attribute = name.partition(":")
+        if not module or not attribute:
+            raise ConfigError(f"strategy.name: {name!r} is not 'module:Class' "
+                              "(e.g. mypkg.strategies:MyStrategy)")
+        try:
+            loaded = importlib.import_module(module)
+        except Exception as exc:  # any failure of the researcher's module is theirs to see
+            raise ConfigError(f"strategy.name: module {module!r} of {name!r} does not import "
+                              f"({type(exc).__name__}: {exc}); install it or put it on "
+                              "PYTHONPATH") from None
+        if not hasattr(loaded, attribute):
+            raise ConfigError(f"strategy.name: module {module!r} has no {attribute!r}; "
+                              f"name a strategy class defined there")
+        return spec_of(getattr(loaded, attribute), name)
+    found = [ep for ep in entry_points(group=ENTRY_POINT_GROUP) if ep.name == name]
+    if not found:
+        installed = sorted(ep.name for ep in entry_points(group=ENTRY_POINT_GROUP))
+        plug_ins = f"; installed plug-ins: {', '.join(installed)}" if installed else ""
+        raise ConfigError(f"strategy.name: unknown strategy {name!r}; choose one of "
+                          f"{', '.join(STRATEGY_NAMES)}{plug_ins}, or name your own as "
+                          "'module:Class' (docs/strategies.md)")
+    try:
+        loaded = found[0].load()
+    except Exception as exc:  # the plug-in's own failure, shown as it is
+        raise ConfigError(f"strategy.name: the entry point {name!r} ({found[0].value}) does "
+                          f"not load ({type(exc).__name__}: {exc})") from None
+    return spec_of(loaded, name)
+
+
+def spec_of(target: object, name: str) -> StrategySpec:
+    """The registration a plug-in strategy makes, named `name` as the config names it.
+
+    `target` is a `StrategySpec`, or a class with an `Options` attribute (a subclass of
+    `StrategyOptions`), a `run` method, and a constructor taking `options` and
+    `settings`; it may name a stand-in answerer in its `standin` attribute.
+    """
+    if isinstance(target, StrategySpec):
+        return StrategySpec(name, target.options, target.build, standin=target.standin)
+    options = getattr(target, "Options", None)
+    if not (isinstance(target, type) and callable(getattr(target, "run", None))
+            and isinstance(options, type) and issubclass(options, StrategyOptions)):
+        raise ConfigError(
+            f"strategy.name: {name!r} is not a strategy: a strategy is a class with a "
+            "`run(brief, api, llm)` method and an `Options` attribute subclassing "
+            "capbench.policy.options.StrategyOptions (docs/strategies.md)")
+    standin = getattr(target, "standin", None)
+    return StrategySpec(name, options, _constructor(target),
+                        standin=standin if isinstance(standin, str) else None)
+
+
+def _constructor(cls: type) -> Builder:
+    def build(options: StrategyOptions, settings: ModelSettings | None) -> Strategy:
+        strategy: Strategy = cls(options=options, settings=settings)
+        return strategy
+
+    return build
+
+
+def validate_options(name: str, options: Mapping[str, Any] | StrategyOptions
+                     ) -> StrategyOptions:
+    """`options` as strategy `name`'s options model; problems become a `ConfigError`."""
+    return find_strategy(name).validate(options)
+
+
+def strategy_option_fields(name: str) -> dict[str, str]:
+    """Each option of strategy `name` with its description, for docs and `validate`."""
+    model = find_strategy(name).options
+    return {field: info.description or "" for field, info in model.model_fields.items()}
+
+
+def strategy_label(name: str, options: Mapping[str, Any] | StrategyOptions) -> str:
+    """Strategy `name` as a run label shows it, e.g. "cap (no api_doc, fewshot script)"."""
+    return find_strategy(name).label(options)
+
+
+def episode_limits(name: str, options: Mapping[str, Any] | StrategyOptions,
+                   max_cost_usd: float | None = None) -> EpisodeLimits:
+    """What one episode of strategy `name` may use of the model (the oracle uses none);
+    `max_cost_usd` is the episode's share of the run's budget, if it has one."""
+    return find_strategy(name).episode_limits(options, max_cost_usd)
+
+
+def build_strategy(name: str, options: Mapping[str, Any] | StrategyOptions,
+                   settings: ModelSettings | None) -> Strategy:
+    """The strategy `name` with validated `options`; model strategies need `settings`."""
+    return find_strategy(name).create(options, settings)

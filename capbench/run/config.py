@@ -4,8 +4,9 @@ A config is the whole description of a run, so `config.resolved.yaml` beside the
 is enough to repeat it. Every problem becomes a `ConfigError` (exit code 2) that names the
 field, the bad value and what would be valid. Paths written in a config file resolve
 relative to that file; paths given with `--set` resolve relative to the current directory.
-Semantic checks that need the task suite or the strategy registry import them lazily, so
-`capbench --help` stays fast.
+The strategy section is typed by its strategy (`StrategyConfig`'s variants, made from the
+registrations of `capbench.policy.registry`); semantic checks that need the task suite
+import it lazily, so `capbench --help` stays fast.
 """
 
 from __future__ import annotations
@@ -13,14 +14,31 @@ from __future__ import annotations
 import difflib
 import importlib.util
 from pathlib import Path
-from typing import Any, Literal, get_args, get_origin
+from typing import TYPE_CHECKING, Annotated, Any, Literal, Union, get_args, get_origin
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Discriminator,
+    Field,
+    Tag,
+    ValidationError,
+    ValidationInfo,
+    create_model,
+    field_serializer,
+    field_validator,
+    model_validator,
+)
 
 from capbench.core.errors import ConfigError
 from capbench.isolation.limits import DEFAULT_WORKER_MEMORY_BYTES
 from capbench.llm.base import BackendSpec, EpisodeLimits, ModelSettings
+from capbench.policy.options import StrategyOptions
+from capbench.policy.registry import BUILT_IN, StrategySpec
+
+if TYPE_CHECKING:
+    from capbench.policy.base import Strategy
 
 # Dotted paths of the fields holding file paths (resolved against the config's directory).
 PATH_FIELDS = ("llm.cassette", "output.dir", "strategy.options.prompt_dir")
@@ -46,21 +64,101 @@ class _Section(BaseModel):
 
 
 class StrategyConfig(_Section):
-    """Which strategy writes the robot code."""
+    """Which strategy writes the robot code, and its options (typed by the strategy).
 
-    name: str = Field(description="A strategy name (policy.registry): oracle, cap, cot, ...")
-    options: dict[str, Any] = Field(
-        default_factory=dict, description="Strategy-specific options, validated by the strategy."
-    )
+    The config's `strategy` is one of this class's variants, chosen by `name`: one per
+    built-in strategy, whose `options` is that strategy's model (`capbench.policy.options`),
+    and `PlugInStrategyConfig` for any other name, whose options the plug-in's own model
+    validates (docs/strategies.md).
+    """
+
+    name: str = Field(description="A strategy: oracle, random, shallow, cap, cot, "
+                      "multi_agent, a `capbench.strategies` entry point, or 'module:Class'.")
+    options: StrategyOptions = Field(
+        default_factory=StrategyOptions,
+        description="The strategy's options, validated by its options model.")
+
+    @field_serializer("options")
+    def _as_written(self, options: StrategyOptions) -> dict[str, Any]:
+        """The options the config set, not the defaults, so that a resolved config reads
+        as written and a resume compares like with like."""
+        return options.model_dump(mode="json", exclude_unset=True)
+
+    def spec(self) -> StrategySpec:
+        """The strategy's registration (`capbench.policy.registry`)."""
+        from capbench.policy.registry import find_strategy
+
+        return find_strategy(self.name)
+
+    def build(self, settings: ModelSettings | None) -> Strategy:
+        """The strategy itself; a model strategy needs the model's `settings`."""
+        return self.spec().create(self.options, settings)
+
+    def label(self) -> str:
+        """The strategy as a run label shows it, e.g. "cap (no api_doc, fewshot script)"."""
+        return self.spec().label(self.options)
+
+
+def _built_in_section(spec: StrategySpec) -> type[StrategyConfig]:
+    """The config variant of a built-in strategy: its name, and its options model.
+
+    Made from the registration, so a strategy is declared once; kept as a module global
+    so that a pickled config (sent to a worker) finds its class.
+    """
+    section = create_model(
+        f"{spec.name.title().replace('_', '')}StrategyConfig", __base__=StrategyConfig,
+        __module__=__name__, name=(Literal[spec.name], ...),  # type: ignore[valid-type]
+        options=(spec.options, Field(default_factory=spec.options,
+                                     description=f"Options of {spec.name}.")))
+    globals()[section.__name__] = section
+    return section
+
+
+BUILT_IN_SECTIONS: dict[str, type[StrategyConfig]] = {
+    name: _built_in_section(spec) for name, spec in BUILT_IN.items()}
+_PLUG_IN = "plug-in"
+
+
+class PlugInStrategyConfig(StrategyConfig):
+    """A strategy that is not built in: its name finds it, its own model types its options."""
 
     @field_validator("name")
     @classmethod
-    def _known(cls, name: str) -> str:
-        from capbench.policy.registry import STRATEGY_NAMES
+    def _found(cls, name: str) -> str:
+        from capbench.policy.registry import find_strategy
 
-        if name not in STRATEGY_NAMES:
-            raise ValueError(f"unknown strategy; valid: {', '.join(STRATEGY_NAMES)}")
+        try:
+            find_strategy(name)
+        except ConfigError as exc:  # re-raised as ValueError so pydantic adds the field path
+            raise ValueError(str(exc).removeprefix("strategy.name: ")) from None
         return name
+
+    @field_validator("options", mode="before")
+    @classmethod
+    def _typed(cls, options: Any, info: ValidationInfo) -> Any:
+        from capbench.policy.registry import find_strategy
+
+        name = info.data.get("name")
+        if name is None:  # the name failed: its error says why
+            return StrategyOptions()
+        try:
+            return find_strategy(name).validate(options if options is not None else {})
+        except ConfigError as exc:
+            raise ValueError(str(exc)) from None
+
+
+def _variant(value: Any) -> str:
+    """Which `StrategyConfig` variant a strategy section is: its name, if built in."""
+    name = value.get("name") if isinstance(value, dict) else getattr(value, "name", None)
+    return name if isinstance(name, str) and name in BUILT_IN_SECTIONS else _PLUG_IN
+
+
+StrategySection = Annotated[
+    Union[  # noqa: UP007 -- a union of a computed tuple of types
+        tuple(Annotated[section, Tag(name)] for name, section in BUILT_IN_SECTIONS.items())
+        + (Annotated[PlugInStrategyConfig, Tag(_PLUG_IN)],)],
+    Discriminator(_variant),
+]
 
 
 class Price(_Section):
@@ -232,7 +330,7 @@ class RunConfig(_Section):
     """A whole experiment."""
 
     name: str = Field(pattern=r"^[A-Za-z0-9][A-Za-z0-9._-]*$", description="Run name.")
-    strategy: StrategyConfig
+    strategy: StrategySection
     llm: LLMConfig | None = Field(
         default=None, description="Required unless the strategy asks no model (oracle, random, "
         "shallow).")
@@ -242,9 +340,7 @@ class RunConfig(_Section):
 
     @model_validator(mode="after")
     def _llm_needed(self) -> RunConfig:
-        from capbench.policy.registry import MODEL_FREE
-
-        if self.strategy.name not in MODEL_FREE and self.llm is None:
+        if not self.strategy.spec().model_free and self.llm is None:
             raise ValueError(f"strategy '{self.strategy.name}' needs an llm section")
         return self
 
@@ -269,17 +365,17 @@ class RunConfig(_Section):
     @property
     def label(self) -> str:
         """The run as a report column names it: the strategy, what it is told, the model."""
-        from capbench.policy.registry import strategy_label
-
-        return f"{strategy_label(self.strategy.name, self.strategy.options)} · {self.model_name}"
+        return f"{self.strategy.label()} · {self.model_name}"
 
     def episode_limits(self) -> EpisodeLimits:
         """What each episode may use of the model: the strategy's caps on calls and tokens,
         and its share of the budget."""
-        from capbench.policy.registry import episode_limits
-
         cost = None if self.llm is None else self.llm.episode_cost_cap()
-        return episode_limits(self.strategy.name, self.strategy.options, cost)
+        return self.strategy.options.episode_limits(cost)
+
+    def build_strategy(self) -> Strategy:
+        """The configured strategy, with the model settings it needs."""
+        return self.strategy.build(None if self.llm is None else self.llm.model_settings())
 
     @property
     def model_name(self) -> str:
@@ -320,11 +416,9 @@ def parse_config(
 
 
 def check_runnable(config: RunConfig) -> None:
-    """Checks that need more than the schema: strategy options, cassette file, ray installed."""
-    from capbench.policy.registry import build_strategy
-
-    settings = None if config.llm is None else config.llm.model_settings()
-    build_strategy(config.strategy.name, config.strategy.options, settings)
+    """Checks that need more than the schema: the strategy builds (its prompt files),
+    the cassette file exists, ray is installed."""
+    config.build_strategy()
     if config.llm is not None:
         from capbench.llm.cassette import check_cassette_rules
 
@@ -370,12 +464,13 @@ def _apply_override(raw: dict[str, Any], item: str) -> str:
 
 
 def _describe(err: Any, overridden: set[str]) -> str:
-    loc = tuple(str(part) for part in err["loc"])
+    tagged = tuple(str(part) for part in err["loc"])
+    loc = _without_variant(tagged)
     field = ".".join(loc) or "config"
     from_set = any(field == key or field.startswith(key + ".") for key in overridden)
     origin = " (from --set)" if from_set else ""
     if err["type"] == "extra_forbidden":
-        valid = _field_names(loc[:-1])
+        valid = _field_names(tagged[:-1])
         close = difflib.get_close_matches(loc[-1], valid, n=1)
         hint = f" (did you mean '{close[0]}'?)" if close else ""
         where = ".".join(loc[:-1]) or "the top level"
@@ -383,16 +478,30 @@ def _describe(err: Any, overridden: set[str]) -> str:
     if err["type"] == "missing":
         return f"{field}: required field missing"
     message = err["msg"].removeprefix("Value error, ")
+    if message.startswith(f"{field}."):  # a plug-in's options: each problem names its field
+        return f"{message}{origin}"
     value = err["input"]
     shown = f" = {value!r}" if isinstance(value, str | int | float | bool) else ""
     return f"{field}{shown}{origin}: {message}"
 
 
+def _without_variant(loc: tuple[str, ...]) -> tuple[str, ...]:
+    """`loc` less the strategy variant's tag pydantic puts after `strategy`."""
+    if len(loc) > 1 and loc[0] == "strategy" and (loc[1] in BUILT_IN_SECTIONS
+                                                  or loc[1] == _PLUG_IN):
+        return loc[:1] + loc[2:]
+    return loc
+
+
 def _field_names(loc: tuple[str, ...]) -> list[str]:
-    """Field names of the section at `loc` (for 'unknown field' hints)."""
+    """Field names of the section at `loc`, a location with its strategy variant's tag
+    (for 'unknown field' hints)."""
     model: type[BaseModel] | None = RunConfig
-    for part in loc:
+    for depth, part in enumerate(loc):
         if part.isdigit():  # an item of a list of sections
+            continue
+        if depth == 1 and loc[0] == "strategy":  # the variant's tag
+            model = BUILT_IN_SECTIONS.get(part, PlugInStrategyConfig)
             continue
         field = model.model_fields.get(part) if model is not None else None
         model = _model_of(field.annotation) if field is not None else None

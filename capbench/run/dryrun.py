@@ -105,10 +105,7 @@ class _Counting:
 
 def estimate(config: RunConfig, *, limit: int | None = None) -> Estimate:
     """Measure one episode per planned cell and scale to the plan."""
-    from capbench import standin
     from capbench.llm import build_backend
-
-    standin.register()
 
     plan = plan_episodes(config, limit)
     cells = Counter(f"{ep.split}/{ep.template}" for ep in plan)

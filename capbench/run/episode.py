@@ -35,7 +35,7 @@ from capbench.core.errors import (
     PolicyFailure,
 )
 from capbench.llm.base import CallLog, EpisodeLLM, LLMBackend
-from capbench.policy.base import Exchange, llm_call_event, with_history
+from capbench.policy.base import Brief, Exchange, llm_call_event, with_history
 from capbench.results.observe import TraceObserver, observing
 from capbench.results.record import EpisodeRecord, ObjectRecord, Outcome, PoseRecord, Timings, Usage
 from capbench.tasks.grading import MODEL_LIMIT, FailureKind, classify_policy
@@ -114,18 +114,14 @@ class EpisodeRunner:
         (`capbench.llm.gateway_socket.GatewayClient`). Without one, the configured backend is built
         here, in this process (single episodes run in the foreground).
         """
-        from capbench import standin
         from capbench.llm import build_backend
-        from capbench.policy.registry import build_strategy
         from capbench.sim import TabletopEnv
 
         self._config = config
         self._worker = worker
-        settings = None if config.llm is None else config.llm.model_settings()
-        self._strategy = strategy or build_strategy(
-            config.strategy.name, config.strategy.options, settings
-        )
-        standin.register()
+        self._strategy = strategy or config.build_strategy()
+        # Only the strategy registered to read it (the oracle) is handed the template key.
+        self._reads_template = config.strategy.spec().reads_template
         if backend is None and config.llm is not None:
             backend = build_backend(config.llm.backend_spec())
         self._backend = backend
@@ -186,7 +182,8 @@ class EpisodeRunner:
                 api = RobotAPI(self._env, action_budget=ACTION_BUDGET, scene=episode.scene,
                                settled=settling.result)
             with episode_code():
-                result = with_history(self._strategy, history).run(episode, api, llm)
+                brief = Brief.of(episode, reads_template=self._reads_template)
+                result = with_history(self._strategy, history).run(brief, api, llm)
             if settling is not None:
                 settling.result()  # a failed reset is the episode's infra_error
             final = self._env.state()

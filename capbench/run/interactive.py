@@ -23,7 +23,7 @@ import numpy as np
 from capbench.core.errors import ConfigError, SceneError
 from capbench.core.scene import COLORS, SceneSpec, SceneState
 from capbench.policy.base import Exchange
-from capbench.policy.registry import MODEL_FREE
+from capbench.policy.registry import find_strategy
 from capbench.results.observe import TraceObserver
 from capbench.results.record import EpisodeRecord, ObjectRecord, PoseRecord
 from capbench.run.config import RunConfig, load_config, parse_config
@@ -51,7 +51,7 @@ def model_config(kind: Kind, *, config_file: Path | None, strategy: str, model: 
     raw: dict[str, Any] = {"name": f"{kind}-{stamp}", "strategy": {"name": strategy},
                  "tasks": {"suite": "table6", "episodes_per_cell": 1, "seed": 0},
                  "output": {"dir": str(out)}}
-    if strategy not in MODEL_FREE:
+    if not find_strategy(strategy).model_free:
         if model is None:
             raise ConfigError(f"--strategy {strategy} needs --model (e.g. 'scripted', the "
                               "offline stand-in, or 'openai/gpt-4o'), or --config FILE")

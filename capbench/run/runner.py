@@ -133,10 +133,7 @@ def run(
     `--limit` unless given another. `preflight_call` makes one 1-token call per model
     before anything starts (`capbench run` does, unless told not to).
     """
-    from capbench import standin
     from capbench.run.preflight import preflight
-
-    standin.register()  # `llm.backend: scripted`, built by the gateway below
 
     if retry_errors and not resume:
         raise RunError("--retry-errors only makes sense with --resume")

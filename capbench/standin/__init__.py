@@ -1,24 +1,32 @@
 """Stand-in models: deterministic answerers of capbench's own prompts, for tests and demos.
 
 They live above the strategies they imitate (they read the prompts the strategies build
-and write the task suite's programs), so the LLM layer knows nothing of them: `register`
-adds the `scripted` backend kind to `capbench.llm.build_backend`, and the layer that builds
-backends for a run calls it. `ScriptedBackend` is not a language model and says so: every
-answer's `model` is "scripted/<strategy>" and costs 0.0 USD. It recognises the prompt from
-the `Role: <strategy>/<part>` line that starts every capbench system message, reads the
-instruction and the scene's objects from the prompt (never the episode's goal), and
-answers as a capable model would: one answerer per strategy (`cap`, `cot`,
-`multi_agent`). Token counts are estimates (4 characters a token).
+and write the task suite's programs), so the LLM layer knows nothing of them but where
+they live: `capbench.llm.BACKENDS` names `from_spec` here as the `scripted` kind's
+factory, imported when the first one is built. `ScriptedBackend` is not a language model
+and says so: every answer's `model` is "scripted/<strategy>" and costs 0.0 USD. It
+recognises the prompt from the `Role: <strategy>/<part>` line that starts every capbench
+system message, reads the instruction and the scene's objects from the prompt (never the
+episode's goal), and answers as a capable model would, through the answerer that
+strategy's registration names (`StrategySpec.standin`, docs/strategies.md); a plug-in
+strategy may name its own. Token counts are estimates (4 characters a token).
 """
 
 from __future__ import annotations
 
-from capbench.llm import BackendSpec, register_backend
-from capbench.llm.base import CallKey, LLMRequest, LLMResponse, Usage
-from capbench.standin import cap, cot, multi_agent
-from capbench.standin.reading import role, text
+import importlib
+from collections.abc import Callable
+from functools import cache
 
-__all__ = ["ScriptedBackend", "register"]
+from capbench.core.errors import ConfigError
+from capbench.llm import BackendSpec
+from capbench.llm.base import CallKey, LLMRequest, LLMResponse, Usage
+from capbench.standin.reading import Answer, role, text
+
+__all__ = ["Answerer", "ScriptedBackend", "from_spec"]
+
+# How a stand-in answers one request of its strategy: (part, request, key, tool_calls).
+Answerer = Callable[..., Answer]
 
 _NOT_OURS = ("# the scripted model answers only capbench's strategy prompts, whose system "
              "message starts with a 'Role:' line\n")
@@ -26,6 +34,22 @@ _NOT_OURS = ("# the scripted model answers only capbench's strategy prompts, who
 
 def _tokens(value: str) -> int:
     return (len(value) + 3) // 4
+
+
+@cache
+def answerer(strategy: str) -> Answerer | None:
+    """The stand-in answerer strategy `strategy` registers, or None if it has none."""
+    from capbench.policy.registry import find_strategy
+
+    try:
+        where = find_strategy(strategy).standin
+    except ConfigError:
+        return None
+    if where is None:
+        return None
+    module, _, name = where.partition(":")
+    found: Answerer = getattr(importlib.import_module(module), name)
+    return found
 
 
 class ScriptedBackend:
@@ -43,15 +67,9 @@ class ScriptedBackend:
     def complete(self, request: LLMRequest, key: CallKey) -> LLMResponse:
         found = role(request)
         strategy, part = found if found else ("unknown", "")
-        calls = []
-        if strategy == "cap":
-            content: str | None = cap.answer(part, request)
-        elif strategy == "cot":
-            content = cot.answer(request)
-        elif strategy == "multi_agent":
-            content, calls = multi_agent.answer(part, request, key, tool_calls=self.tool_calls)
-        else:
-            content = _NOT_OURS
+        respond = answerer(strategy)
+        content, calls = ((_NOT_OURS, []) if respond is None
+                          else respond(part, request, key, tool_calls=self.tool_calls))
         prompt = "".join(text(m) for m in request.messages)
         completion = (content or "") + "".join(c.arguments for c in calls)
         return LLMResponse(
@@ -63,10 +81,6 @@ class ScriptedBackend:
         )
 
 
-def _scripted(spec: BackendSpec) -> ScriptedBackend:
+def from_spec(spec: BackendSpec) -> ScriptedBackend:
+    """The `scripted` kind's factory (`capbench.llm.BACKENDS`)."""
     return ScriptedBackend()
-
-
-def register() -> None:
-    """Make `llm.backend: scripted` buildable (idempotent)."""
-    register_backend("scripted", _scripted)

@@ -18,10 +18,10 @@ from itertools import product
 from string import Formatter
 
 from capbench.isolation.modeltext import ModelTextError, parse_python
-from capbench.llm.base import LLMRequest
+from capbench.llm.base import CallKey, LLMRequest
 from capbench.policy.strategies.cap import NESTED_LMPS
 from capbench.standin.programs import match_wording, unknown_instruction
-from capbench.standin.reading import conversation, last_query, last_user
+from capbench.standin.reading import Answer, conversation, last_query, last_user
 from capbench.tasks import get_template
 from capbench.tasks.base import SLOT_VALUES
 
@@ -259,3 +259,8 @@ def _fgen(prompt: str, signature: str) -> str:
         return defs[0].rstrip() + "\n"
     return (f"def {name}(*args, **kwargs):\n"
             f"    raise NotImplementedError('the scripted model cannot write {name}()')\n")
+
+
+def respond(part: str, request: LLMRequest, key: CallKey, *, tool_calls: bool) -> Answer:
+    """The stand-in answerer `cap` registers (`capbench.standin.Answerer`): code, no tools."""
+    return answer(part, request), []

@@ -3,9 +3,9 @@ reasoning in the prompt's format, then the task suite's program in a fenced bloc
 
 from __future__ import annotations
 
-from capbench.llm.base import LLMRequest
+from capbench.llm.base import CallKey, LLMRequest
 from capbench.standin.programs import match_wording, mentioned, unknown_instruction
-from capbench.standin.reading import last_query, last_user, objects
+from capbench.standin.reading import Answer, last_query, last_user, objects
 
 
 def answer(request: LLMRequest) -> str:
@@ -24,3 +24,8 @@ def answer(request: LLMRequest) -> str:
         "Plan: carry out that task's program through the robot API.\n"
     )
     return f"{reasoning}Code:\n```python\n{template.program(attributes)}```\n"
+
+
+def respond(part: str, request: LLMRequest, key: CallKey, *, tool_calls: bool) -> Answer:
+    """The stand-in answerer `cot` registers (`capbench.standin.Answerer`): one answer."""
+    return answer(request), []

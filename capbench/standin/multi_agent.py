@@ -17,14 +17,12 @@ from typing import Any
 
 from capbench.llm.base import CallKey, LLMRequest, ToolCall
 from capbench.standin.programs import program_for, unknown_instruction
-from capbench.standin.reading import objects, text
+from capbench.standin.reading import Answer, objects, text
 from capbench.tasks.vocab import PLACE_NORMALIZED
 
 _CONTEXT_LINE = {"command": re.compile(r"^Command: (.*)$", re.MULTILINE),
                  "objects": re.compile(r"^Scene objects: (.*)$", re.MULTILINE)}
 _PLACES = {**PLACE_NORMALIZED, "middle": (0.5, 0.5)}
-
-Answer = tuple[str | None, list[ToolCall]]
 
 
 def object_expressions(command: str, names: list[str]) -> dict[str, str]:

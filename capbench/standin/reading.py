@@ -11,7 +11,10 @@ import re
 from typing import Any
 
 from capbench.isolation.modeltext import ModelTextError, literal
-from capbench.llm.base import LLMRequest
+from capbench.llm.base import LLMRequest, ToolCall
+
+# A stand-in's answer to one request: its text, and the tool calls it makes.
+Answer = tuple[str | None, list[ToolCall]]
 
 _ROLE = re.compile(r"^Role: (\w+)/(\w+)", re.MULTILINE)
 _OBJECTS = re.compile(r"^objects = (\[.*\])\s*$", re.MULTILINE)

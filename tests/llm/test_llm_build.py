@@ -85,22 +85,38 @@ def test_cli_help_and_backend_building_do_not_import_litellm() -> None:
     assert done.stdout.strip() == "[]"
 
 
-def test_an_unregistered_kind_says_how_to_register_it(monkeypatch: pytest.MonkeyPatch) -> None:
+def test_an_unknown_kind_names_the_field_and_the_known_kinds() -> None:
+    with pytest.raises(ConfigError, match=r"llm\.backend: unknown backend kind 'grpc'; "
+                                          r"choose one of litellm, openai, replay, scripted"):
+        build_backend(BackendSpec(kind="grpc"))
+
+
+def test_the_scripted_kind_is_built_in_a_fresh_process_without_registering_it() -> None:
+    """No import order matters: `capbench.llm` names where `scripted` lives and imports it
+    when the first one is built; nothing had to import `capbench.standin` first."""
+    script = (
+        "import sys\n"
+        "from pathlib import Path\n"
+        "from capbench.llm import BackendSpec, build_backend\n"
+        "assert 'capbench.standin' not in sys.modules\n"
+        "plain = build_backend(BackendSpec(kind='scripted'))\n"
+        "wrapped = build_backend(BackendSpec(kind='scripted', cassette=Path('c.jsonl'),\n"
+        "                                    cassette_mode='record'))\n"
+        "print(type(plain).__name__, type(wrapped).__name__, wrapped.name)\n"
+    )
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                          timeout=120, check=True)
+    assert done.stdout.split() == ["ScriptedBackend", "RecordingBackend", "scripted"]
+
+
+def test_a_registered_kind_is_built_and_replaces_a_declared_one(
+        monkeypatch: pytest.MonkeyPatch) -> None:
     import capbench.llm as llm
+    from capbench.standin import ScriptedBackend
 
     monkeypatch.setattr(llm, "_FACTORIES", {})
-    with pytest.raises(ConfigError, match=r"backend kind 'scripted' is not registered.*"
-                                          r"capbench\.standin\.register\(\)"):
-        build_backend(BackendSpec(kind="scripted"))
-
-
-def test_the_stand_in_registers_the_scripted_kind(monkeypatch: pytest.MonkeyPatch) -> None:
-    import capbench.llm as llm
-    from capbench.standin import ScriptedBackend, register
-
-    monkeypatch.setattr(llm, "_FACTORIES", {})
-    register()
-    assert isinstance(build_backend(BackendSpec(kind="scripted")), ScriptedBackend)
-    wrapped = build_backend(BackendSpec(kind="scripted", cassette=Path("c.jsonl"),
-                                        cassette_mode="record"))
-    assert isinstance(wrapped, RecordingBackend) and wrapped.name == "scripted"
+    mine = ScriptedBackend(tool_calls=False)
+    llm.register_backend("mine", lambda spec: mine)
+    llm.register_backend("litellm", lambda spec: mine)
+    assert build_backend(BackendSpec(kind="mine")) is mine
+    assert build_backend(BackendSpec(kind="litellm")) is mine

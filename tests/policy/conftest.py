@@ -18,6 +18,7 @@ import pytest
 from capbench.core.errors import UnknownObjectError
 from capbench.core.scene import ObjectSpec, SceneSpec
 from capbench.llm.base import CallKey, EpisodeLLM, LLMRequest, LLMResponse
+from capbench.policy.base import Brief
 from capbench.standin import ScriptedBackend
 from capbench.tasks import Episode
 
@@ -64,10 +65,14 @@ class FakeAPI:
 
 
 def _make_episode(instruction: str, template: str = "pick_place",
-                 attributes: dict[str, str] | None = None) -> Episode:
-    return Episode(id="test/episode/0", suite="table6", split="seen_attributes_seen_instructions",
-                   template=template, index=0, seed=0, instruction=instruction,
-                   attributes=attributes or {}, scene=SCENE, goal=None)
+                  attributes: dict[str, str] | None = None) -> Brief:
+    """The brief a strategy is handed for `instruction` over `SCENE`; with the template key
+    (as the oracle is handed it) only when `attributes` are given."""
+    episode = Episode(id="test/episode/0", suite="table6",
+                      split="seen_attributes_seen_instructions", template=template, index=0,
+                      seed=0, instruction=instruction, attributes=attributes or {},
+                      scene=SCENE, goal=None)
+    return Brief.of(episode, reads_template=attributes is not None)
 
 
 Responder = Callable[[LLMRequest], LLMResponse | str]
@@ -126,7 +131,7 @@ def oracle_moves() -> Callable[[str], list[tuple[Any, Any]]]:
 
 
 @pytest.fixture
-def make_episode() -> Callable[..., Episode]:
+def make_episode() -> Callable[..., Brief]:
     return _make_episode
 
 

@@ -77,11 +77,9 @@ def fgen_per_level(trace: Iterable[TraceEvent]) -> int:
 
 
 def scripted(episodes_per_cell: int) -> dict[str, list[Use]]:
-    from capbench import standin
     from capbench.llm import build_backend
     from capbench.llm.base import BackendSpec
 
-    standin.register()
     found = {}
     for label, overrides in SETTINGS.items():
         config = load_config(REPO / "configs" / "ci.yaml", [
@@ -104,6 +102,7 @@ def scripted(episodes_per_cell: int) -> dict[str, list[Use]]:
 def recorded() -> dict[str, list[Use]]:
     from capbench.isolation.code_process import episode_code
     from capbench.policy.api import RobotAPI
+    from capbench.policy.base import Brief
     from capbench.policy.registry import build_strategy
     from capbench.sim import TabletopEnv
     from capbench.standin.recorded import RecordedAnswers, load_answers
@@ -128,7 +127,7 @@ def recorded() -> dict[str, list[Use]]:
                 env.reset(episode.scene)
                 llm = EpisodeLLM(backend, episode.id)
                 with episode_code():
-                    result = strategy.run(episode, RobotAPI(env), llm)
+                    result = strategy.run(Brief.of(episode), RobotAPI(env), llm)
                 uses.append(Use(len(llm.calls), backend.by_episode[episode.id],
                                 fgen_per_level(result.trace)))
             found[f"real answers {path.stem}"] = uses

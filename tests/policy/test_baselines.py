@@ -7,7 +7,8 @@ import dataclasses
 
 import pytest
 
-from capbench.policy.registry import MODEL_FREE, build_strategy, strategy_label
+from capbench.policy.base import Brief
+from capbench.policy.registry import build_strategy, find_strategy, strategy_label
 from capbench.policy.strategies.baselines import random_program, shallow_program
 from capbench.run.config import parse_config
 from capbench.tasks import Cell, build_episode
@@ -20,7 +21,7 @@ def episodes(split: str, template: str, n: int = 20) -> list:
 
 @pytest.mark.parametrize("name", ["random", "shallow"])
 def test_a_baseline_needs_no_model_and_no_llm_section(name) -> None:
-    assert name in MODEL_FREE
+    assert find_strategy(name).model_free and not find_strategy(name).reads_template
     strategy = build_strategy(name, {"time_limit_s": 5}, None)
     assert strategy.name == name
     config = parse_config({"name": "floor", "strategy": {"name": name},
@@ -29,17 +30,19 @@ def test_a_baseline_needs_no_model_and_no_llm_section(name) -> None:
     assert strategy_label(name, {}) == name
 
 
-@pytest.mark.parametrize("write", [random_program, lambda e: shallow_program(e.instruction)])
+@pytest.mark.parametrize("write", [random_program, lambda b: shallow_program(b.instruction)])
 def test_a_baseline_reads_neither_the_template_nor_the_attributes_nor_the_goal(write) -> None:
     for episode in episodes(UNSEEN_SEEN, "block_direction_of_bowl", 5):
         blind = dataclasses.replace(episode, template="stack_all", attributes={}, goal=None)
-        assert write(blind) == write(episode)
+        assert write(Brief.of(blind)) == write(Brief.of(episode))
+        # Handed the key as the oracle is, it writes the same: it does not read it.
+        assert write(Brief.of(episode, reads_template=True)) == write(Brief.of(episode))
 
 
 def test_random_is_seeded_by_the_episode_and_varies_across_episodes() -> None:
     cell = episodes(SEEN_SEEN, "pick_place", 30)
-    programs = [random_program(e) for e in cell]
-    assert programs == [random_program(e) for e in cell]
+    programs = [random_program(Brief.of(e)) for e in cell]
+    assert programs == [random_program(Brief.of(e)) for e in cell]
     assert len(set(programs)) > 15
     for episode, program in zip(cell, programs, strict=True):
         block = program.split("'")[1]

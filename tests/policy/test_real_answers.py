@@ -16,6 +16,7 @@ from pathlib import Path
 import pytest
 
 from capbench.llm.base import EpisodeLLM, ModelSettings
+from capbench.policy.base import Brief
 from capbench.policy.registry import build_strategy
 from capbench.standin.recorded import RecordedAnswer, RecordedAnswers, load_answers
 
@@ -103,7 +104,7 @@ def outcomes(answers: list[RecordedAnswer]) -> dict[str, str]:
             split, template, index = episode_id.split("/")
             episode = build_episode(first.suite, first.seed, Cell(split, template), int(index))
             env.reset(episode.scene)
-            result = strategy.run(episode, RobotAPI(env), EpisodeLLM(backend, episode.id))
+            result = strategy.run(Brief.of(episode), RobotAPI(env), EpisodeLLM(backend, episode.id))
             outcome = result.status
             if outcome == "completed":
                 check = get_template(template).check(episode, env.state())

@@ -10,6 +10,7 @@ import pytest
 
 from capbench.isolation.check import execute
 from capbench.llm.base import CallKey, EpisodeLLM, LLMRequest, LLMResponse, ModelSettings
+from capbench.policy.base import Brief
 from capbench.policy.lmp import DEFAULT_PROMPT_DIR
 from capbench.policy.registry import build_strategy
 from capbench.policy.strategies.cap import CapPrompts
@@ -214,7 +215,8 @@ def test_a_scripted_cap_episode_runs_its_sub_lmps_and_succeeds_on_the_simulator(
     env = TabletopEnv()
     try:
         env.reset(episode.scene)
-        result = CAP.run(episode, RobotAPI(env), EpisodeLLM(ScriptedBackend(), episode.id))
+        llm = EpisodeLLM(ScriptedBackend(), episode.id)
+        result = CAP.run(Brief.of(episode), RobotAPI(env), llm)
         check = get_template(template).check(episode, env.state())
     finally:
         env.close()

@@ -13,6 +13,7 @@ import pytest
 from capbench.core.errors import CodeProcessFailure, ConfigError, LLMError
 from capbench.llm.base import LLMRequest, LLMResponse, ModelSettings, ToolCall
 from capbench.policy.answers import continuation_code
+from capbench.policy.base import Brief
 from capbench.policy.registry import STRATEGY_NAMES, build_strategy, strategy_option_fields
 
 HIERARCHY_CODE = """\
@@ -303,7 +304,7 @@ def run_cells(strategy_name: str, options: dict[str, Any], backend: Any,
         for cell in cells:
             episode = build_episode("table6", 0, cell, 0)
             env.reset(episode.scene)
-            result = strategy.run(episode, RobotAPI(env), EpisodeLLM(backend, episode.id))
+            result = strategy.run(Brief.of(episode), RobotAPI(env), EpisodeLLM(backend, episode.id))
             outcome = result.status
             if outcome == "completed":
                 check = get_template(episode.template).check(episode, env.state())

@@ -10,6 +10,7 @@ from collections import Counter
 import numpy as np
 import pytest
 
+from capbench.policy.base import Brief
 from capbench.policy.strategies.baselines import random_program, shallow_program
 from capbench.tasks import SPLIT_VOCAB, SUITES, Cell, build_episode, get_template
 from capbench.tasks.episodes import episode_seed
@@ -126,7 +127,7 @@ def test_a_policy_that_only_ignores_the_relation_fails_the_choice(cell):
     """The shallow baseline, and the random one, against the oracle on the same scenes."""
     cell_episodes = episodes(cell, 100)
     shallow = sum(run_kinematic(e, shallow_program(e.instruction)) for e in cell_episodes)
-    random = sum(run_kinematic(e, random_program(e)) for e in cell_episodes)
+    random = sum(run_kinematic(e, random_program(Brief.of(e))) for e in cell_episodes)
     oracle = sum(run_kinematic(e, get_template(e.template).program(e.attributes))
                  for e in cell_episodes)
     assert oracle == len(cell_episodes)

@@ -1,8 +1,8 @@
 """`random` and `shallow`: the chance floors, two strategies that need no model.
 
-Both are deterministic from the episode and read only what any policy is given: the
-instruction's text and the scene's object names (and, through the robot API, positions).
-Neither reads the episode's template, attributes or goal.
+Both are deterministic from the episode and read only what any policy is given, its
+`Brief`: the instruction's text and the scene's object names (and, through the robot API,
+positions). Neither is handed the episode's template, attributes or goal.
 
 - `random` moves one block, chosen uniformly, onto another object or a named place,
   chosen uniformly, from a generator seeded by the episode's seed.
@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from capbench.llm.base import EpisodeLLM
-from capbench.policy.base import PolicyResult
+from capbench.policy.base import Brief, PolicyResult
 from capbench.policy.strategies.oracle import run_scripted
 from capbench.tasks import get_template, match_instruction
 from capbench.tasks.snippets import BLOCK_NAMES, lines, place_pos
@@ -29,7 +29,6 @@ from capbench.tasks.vocab import NTH_INDEX, PLACE_NORMALIZED
 
 if TYPE_CHECKING:
     from capbench.policy.api import RobotAPI
-    from capbench.tasks.base import Episode
 
 # Mixed into the episode's seed so the baseline's draws are not the scene's own draws.
 RANDOM_STREAM = 0x7A4D
@@ -42,14 +41,16 @@ SHALLOW_LINE = "horizontal"
 BOWL_NAMES = "bowl_names = [name for name in get_obj_names() if 'bowl' in name]"
 
 
-def random_program(episode: Episode) -> str:
-    """One uniformly chosen block onto another object or a named place, uniformly chosen."""
-    rng = np.random.default_rng([episode.seed, RANDOM_STREAM])
-    blocks = episode.scene.names("block")
+def random_program(brief: Brief) -> str:
+    """One uniformly chosen block onto another object or a named place, uniformly chosen.
+
+    A block is an object whose name says so, as in the robot code's own `block_names`."""
+    rng = np.random.default_rng([brief.seed, RANDOM_STREAM])
+    blocks = [name for name in brief.objects if "block" in name]
     if not blocks:
         return lines("say('random: there is no block to move')")
     block = blocks[int(rng.integers(len(blocks)))]
-    objects = [name for name in episode.scene.names() if name != block]
+    objects = [name for name in brief.objects if name != block]
     targets: list[str] = [repr(name) for name in objects]
     targets += [f"denormalize_xy([{u}, {v}])" for u, v in PLACE_NORMALIZED.values()]
     return lines(f"put_first_on_second('{block}', {targets[int(rng.integers(len(targets)))]})")
@@ -130,8 +131,8 @@ class RandomStrategy:
     time_limit_s: float | None = None
     name: str = "random"
 
-    def run(self, episode: Episode, api: RobotAPI, llm: EpisodeLLM | None) -> PolicyResult:
-        return run_scripted(self.name, random_program(episode), api, self.time_limit_s)
+    def run(self, brief: Brief, api: RobotAPI, llm: EpisodeLLM | None) -> PolicyResult:
+        return run_scripted(self.name, random_program(brief), api, self.time_limit_s)
 
 
 @dataclass(frozen=True)
@@ -141,6 +142,6 @@ class ShallowStrategy:
     time_limit_s: float | None = None
     name: str = "shallow"
 
-    def run(self, episode: Episode, api: RobotAPI, llm: EpisodeLLM | None) -> PolicyResult:
-        return run_scripted(self.name, shallow_program(episode.instruction), api,
+    def run(self, brief: Brief, api: RobotAPI, llm: EpisodeLLM | None) -> PolicyResult:
+        return run_scripted(self.name, shallow_program(brief.instruction), api,
                             self.time_limit_s)

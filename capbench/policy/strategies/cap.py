@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING, Any
 from capbench.core.errors import ConfigError
 from capbench.isolation.check import ExecResult
 from capbench.llm.base import EpisodeLLM, ModelSettings
-from capbench.policy.base import Exchange, PolicyResult
+from capbench.policy.base import Brief, Exchange, PolicyResult
 from capbench.policy.lmp import (
     FewShot,
     FunctionGenerator,
@@ -33,7 +33,6 @@ from capbench.policy.lmp import (
 
 if TYPE_CHECKING:
     from capbench.policy.api import RobotAPI
-    from capbench.tasks.base import Episode
 
 TOP_LMP = "tabletop_ui"
 # name -> (include_context, has_return, return_val_name), as in CaP's tabletop configs.
@@ -157,7 +156,7 @@ class CapStrategy:
     name: str = "cap"
     history: tuple[Exchange, ...] = ()
 
-    def run(self, episode: Episode, api: RobotAPI, llm: EpisodeLLM | None) -> PolicyResult:
+    def run(self, brief: Brief, api: RobotAPI, llm: EpisodeLLM | None) -> PolicyResult:
         namespace = api.namespace()
         session = open_session(self.name, llm, self.settings, self.time_limit_s, namespace)
         fgen = FunctionGenerator(self.prompts.specs[FGEN], self.prompts.systems[FGEN],
@@ -166,7 +165,7 @@ class CapStrategy:
         session.code.functions.update({name: _NestedLMP(hierarchy, name) for name in NESTED_LMPS})
         context = scene_context(namespace)
         try:
-            code = hierarchy.write(TOP_LMP, episode.instruction, context,
+            code = hierarchy.write(TOP_LMP, brief.instruction, context,
                                    session_text(self.history))
         except LMPFailure as failure:
             session.note("note", TOP_LMP, outcome="fgen failed before the program ran")

@@ -14,12 +14,11 @@ from typing import TYPE_CHECKING
 
 from capbench.llm.base import EpisodeLLM, ModelSettings
 from capbench.policy.answers import split_reasoning
-from capbench.policy.base import Exchange, PolicyResult, history_messages
+from capbench.policy.base import Brief, Exchange, PolicyResult, history_messages
 from capbench.policy.lmp import load_prompt, open_session, role_header, scene_context
 
 if TYPE_CHECKING:
     from capbench.policy.api import RobotAPI
-    from capbench.tasks.base import Episode
 
 CALLER = "cot"
 
@@ -46,14 +45,14 @@ class CotStrategy:
                                                              api_doc=api_doc)
         return cls(settings=settings, system=system, time_limit_s=time_limit_s)
 
-    def run(self, episode: Episode, api: RobotAPI, llm: EpisodeLLM | None) -> PolicyResult:
+    def run(self, brief: Brief, api: RobotAPI, llm: EpisodeLLM | None) -> PolicyResult:
         namespace = api.namespace()
         session = open_session(self.name, llm, self.settings, self.time_limit_s, namespace)
         messages = [
             {"role": "system", "content": self.system},
             *history_messages(self.history),
             {"role": "user", "content": user_message(scene_context(namespace),
-                                                     episode.instruction)},
+                                                     brief.instruction)},
         ]
         answer = session.ask(CALLER, messages).content or ""
         reasoning, code = split_reasoning(answer)

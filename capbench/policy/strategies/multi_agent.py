@@ -36,13 +36,12 @@ from capbench.isolation.modeltext import ModelTextError, parse_python
 from capbench.llm.base import EpisodeLLM, ModelSettings
 from capbench.policy import swarm
 from capbench.policy.answers import clean_code
-from capbench.policy.base import Exchange, PolicyResult, history_messages
+from capbench.policy.base import Brief, Exchange, PolicyResult, history_messages
 from capbench.policy.lmp import Session, load_prompt, open_session, role_header
 from capbench.policy.swarm import Agent, ContextVariables, Function, Result
 
 if TYPE_CHECKING:
     from capbench.policy.api import RobotAPI
-    from capbench.tasks.base import Episode
 
 AGENT_FILES = {"UI": "ui", "ObjectParser": "object_parser",
                "PositionParser": "position_parser", "FunctionGenerator": "function_generator",
@@ -310,14 +309,14 @@ class MultiAgentStrategy:
     name: str = "multi_agent"
     history: tuple[Exchange, ...] = ()
 
-    def run(self, episode: Episode, api: RobotAPI, llm: EpisodeLLM | None) -> PolicyResult:
+    def run(self, brief: Brief, api: RobotAPI, llm: EpisodeLLM | None) -> PolicyResult:
         namespace = api.namespace()
         session = open_session(self.name, llm, self.settings, self.time_limit_s, namespace)
         chain = _Chain(self.prompts, self.settings, session, namespace, self.max_repairs)
-        ctx: ContextVariables = {"command": episode.instruction,
+        ctx: ContextVariables = {"command": brief.instruction,
                                  "objects": list(namespace["get_obj_names"]()), "repairs": 0}
         messages: list[dict[str, Any]] = [*history_messages(self.history),
-                                          {"role": "user", "content": episode.instruction}]
+                                          {"role": "user", "content": brief.instruction}]
         if self.tool_calling:
             swarm.run(session, chain.agents["UI"], messages, ctx, until=_finished,
                       max_turns=self.max_turns, on_text=chain.implicit_handoff)

@@ -1,8 +1,9 @@
 """`oracle`: the task suite's own program for each template, run through the same API.
 
 It validates the simulator, the robot API, the sandbox and the checkers together, and
-it is the upper bound of every other strategy. Unlike them it may read the episode's
-template and attributes (never its goal state) to pick its program.
+it is the upper bound of every other strategy. Unlike them it is handed the episode's
+template and attributes (`Brief.key`: its registration says `reads_template`), never its
+goal state, to pick its program.
 """
 
 from __future__ import annotations
@@ -10,17 +11,16 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
-from capbench.core.errors import CodeProcessFailure
+from capbench.core.errors import CodeProcessFailure, ConfigError
 from capbench.isolation.code_process import open_code
 from capbench.llm.base import EpisodeLLM
-from capbench.policy.base import PolicyResult
+from capbench.policy.base import Brief, PolicyResult
 from capbench.results.observe import TraceLog
 from capbench.results.record import TraceEvent
 from capbench.tasks import get_template
 
 if TYPE_CHECKING:
     from capbench.policy.api import RobotAPI
-    from capbench.tasks.base import Episode
 
 
 def run_scripted(name: str, code: str, api: RobotAPI, time_limit_s: float | None) -> PolicyResult:
@@ -48,6 +48,9 @@ class OracleStrategy:
     time_limit_s: float | None = None
     name: str = "oracle"
 
-    def run(self, episode: Episode, api: RobotAPI, llm: EpisodeLLM | None) -> PolicyResult:
-        code = get_template(episode.template).program(episode.attributes)
+    def run(self, brief: Brief, api: RobotAPI, llm: EpisodeLLM | None) -> PolicyResult:
+        if brief.key is None:
+            raise ConfigError("the oracle was handed no template key: build its brief with "
+                              "reads_template (its registration says so)")
+        code = get_template(brief.key.template).program(brief.key.attributes)
         return run_scripted(self.name, code, api, self.time_limit_s)

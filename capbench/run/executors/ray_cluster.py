@@ -65,9 +65,6 @@ class _GatewayActor:
     """The run's gateway as a threaded Ray actor."""
 
     def __init__(self, plan: GatewayPlan) -> None:
-        from capbench import standin
-
-        standin.register()  # this process builds the backend: `scripted` must be known here
         self.gateway = plan.build()
 
     def complete(self, message: dict[str, Any]) -> dict[str, Any]:
