@@ -38,9 +38,15 @@ def _tokens(value: str) -> int:
 
 @cache
 def answerer(strategy: str) -> Answerer | None:
-    """The stand-in answerer strategy `strategy` registers, or None if it has none."""
+    """The stand-in answerer strategy `strategy` registers, or None if it has none.
+
+    `strategy` comes from a prompt's `Role:` line: a built-in or entry-point name only,
+    never a `module:Class`, so that no text a request carries chooses a module to import.
+    """
     from capbench.policy.registry import find_strategy
 
+    if ":" in strategy:
+        return None
     try:
         where = find_strategy(strategy).standin
     except ConfigError:
