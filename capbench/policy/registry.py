@@ -15,14 +15,12 @@ import importlib
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from functools import cache
-from importlib.metadata import entry_points
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from pydantic import ValidationError
 
 from capbench.core.errors import ConfigError
 from capbench.llm.base import EpisodeLimits, ModelSettings
-from capbench.policy.base import Strategy
 from capbench.policy.options import (
     DEFAULT_FGEN_MAX_FUNCTIONS,
     DEFAULT_MAX_CALLS,
@@ -34,6 +32,9 @@ from capbench.policy.options import (
     StrategyOptions,
 )
 
+if TYPE_CHECKING:  # the contract's module imports the code process's check: not needed here
+    from capbench.policy.base import Strategy
+
 __all__ = [
     "BUILT_IN", "DEFAULT_FGEN_MAX_FUNCTIONS", "DEFAULT_MAX_CALLS",
     "DEFAULT_MAX_TOKENS_PER_EPISODE", "ENTRY_POINT_GROUP", "STRATEGY_NAMES", "StrategySpec",
@@ -44,7 +45,7 @@ __all__ = [
 # The entry-point group a package declares its strategies in (docs/strategies.md).
 ENTRY_POINT_GROUP = "capbench.strategies"
 
-Builder = Callable[[Any, "ModelSettings | None"], Strategy]
+Builder = Callable[[Any, "ModelSettings | None"], "Strategy"]
 
 
 @dataclass(frozen=True)
@@ -200,6 +201,8 @@ def _plug_in(name: str) -> StrategySpec:
             raise ConfigError(f"strategy.name: module {module!r} has no {attribute!r}; "
                               f"name a strategy class defined there")
         return spec_of(getattr(loaded, attribute), name)
+    from importlib.metadata import entry_points  # only a plug-in's name pays for it
+
     found = [ep for ep in entry_points(group=ENTRY_POINT_GROUP) if ep.name == name]
     if not found:
         installed = sorted(ep.name for ep in entry_points(group=ENTRY_POINT_GROUP))
