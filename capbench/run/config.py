@@ -35,7 +35,7 @@ from capbench.core.errors import ConfigError
 from capbench.isolation.limits import DEFAULT_WORKER_MEMORY_BYTES
 from capbench.llm.base import BackendSpec, EpisodeLimits, ModelSettings
 from capbench.policy.options import StrategyOptions
-from capbench.policy.registry import BUILT_IN, StrategySpec
+from capbench.policy.registry import BUILT_IN, StrategySpec, find_strategy
 
 if TYPE_CHECKING:
     from capbench.policy.base import Strategy
@@ -86,8 +86,6 @@ class StrategyConfig(_Section):
 
     def spec(self) -> StrategySpec:
         """The strategy's registration (`capbench.policy.registry`)."""
-        from capbench.policy.registry import find_strategy
-
         return find_strategy(self.name)
 
     def build(self, settings: ModelSettings | None) -> Strategy:
@@ -107,7 +105,7 @@ def _built_in_section(spec: StrategySpec) -> type[StrategyConfig]:
     """
     section = create_model(
         f"{spec.name.title().replace('_', '')}StrategyConfig", __base__=StrategyConfig,
-        __module__=__name__, name=(Literal[spec.name], ...),  # type: ignore[valid-type]
+        __module__=__name__, name=(Literal[spec.name], ...),
         options=(spec.options, Field(default_factory=spec.options,
                                      description=f"Options of {spec.name}.")))
     globals()[section.__name__] = section
@@ -125,8 +123,6 @@ class PlugInStrategyConfig(StrategyConfig):
     @field_validator("name")
     @classmethod
     def _found(cls, name: str) -> str:
-        from capbench.policy.registry import find_strategy
-
         try:
             find_strategy(name)
         except ConfigError as exc:  # re-raised as ValueError so pydantic adds the field path
@@ -136,8 +132,6 @@ class PlugInStrategyConfig(StrategyConfig):
     @field_validator("options", mode="before")
     @classmethod
     def _typed(cls, options: Any, info: ValidationInfo) -> Any:
-        from capbench.policy.registry import find_strategy
-
         name = info.data.get("name")
         if name is None:  # the name failed: its error says why
             return StrategyOptions()

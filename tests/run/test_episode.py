@@ -13,7 +13,7 @@ import pytest
 from capbench.core.errors import LLMError
 from capbench.llm.base import EpisodeLLM
 from capbench.policy.api import RobotAPI
-from capbench.policy.base import PolicyResult, PolicyStatus
+from capbench.policy.base import Brief, PolicyResult, PolicyStatus
 from capbench.run.config import RunConfig, parse_config
 from capbench.run.episode import EpisodeRunner, plan_episodes
 from capbench.sim import TabletopEnv
@@ -30,7 +30,7 @@ class StubStrategy:
     act: bool = False
     name: str = "stub"
 
-    def run(self, episode: Episode, api: RobotAPI, llm: EpisodeLLM | None) -> PolicyResult:
+    def run(self, brief: Brief, api: RobotAPI, llm: EpisodeLLM | None) -> PolicyResult:
         if self.error is not None:
             raise self.error
         if self.act:
@@ -132,7 +132,7 @@ class WatchingStrategy:
     saw_reset_running: bool | None = None
     name: str = "watching"
 
-    def run(self, episode: Episode, api: RobotAPI, llm: EpisodeLLM | None) -> PolicyResult:
+    def run(self, brief: Brief, api: RobotAPI, llm: EpisodeLLM | None) -> PolicyResult:
         names = api.get_obj_names()
         self.saw_reset_running = self.resetting.is_set()
         # Model code may catch what the API raises: that must not decide the outcome.

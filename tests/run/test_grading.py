@@ -10,7 +10,7 @@ import pytest
 
 from capbench.llm.base import EpisodeLLM
 from capbench.policy.api import RobotAPI
-from capbench.policy.base import PolicyResult, PolicyStatus
+from capbench.policy.base import Brief, PolicyResult, PolicyStatus
 from capbench.run.config import RunConfig, parse_config
 from capbench.run.episode import EpisodeRunner
 from capbench.tasks import Cell, Episode, build_episode
@@ -20,12 +20,14 @@ from tests.run.fakes import base_config
 
 @dataclass
 class LazyStrategy:
-    """Moves every block to the named place, so the resolved one is there too."""
+    """Moves every block to the named place, so the resolved one is there too. It runs in
+    the oracle's config, which hands it the template key to read the place from."""
 
     name: str = "lazy"
 
-    def run(self, episode: Episode, api: RobotAPI, llm: EpisodeLLM | None) -> PolicyResult:
-        place = PLACE_POSITIONS[episode.attributes["place"]]
+    def run(self, brief: Brief, api: RobotAPI, llm: EpisodeLLM | None) -> PolicyResult:
+        assert brief.key is not None
+        place = PLACE_POSITIONS[brief.key.attributes["place"]]
         for name in api.get_obj_names():
             if "block" in name:
                 api.put_first_on_second(name, list(place))
@@ -42,7 +44,7 @@ class EndsStrategy:
     repairs: int = 0
     name: str = "ends"
 
-    def run(self, episode: Episode, api: RobotAPI, llm: EpisodeLLM | None) -> PolicyResult:
+    def run(self, brief: Brief, api: RobotAPI, llm: EpisodeLLM | None) -> PolicyResult:
         return PolicyResult(status=self.status, code=self.code, error=self.error,
                             repairs=self.repairs)
 
