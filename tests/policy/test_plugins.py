@@ -223,3 +223,29 @@ def test_the_standin_answers_a_strategy_through_the_answerer_its_registration_na
     # a module path in it: a prompt's text imports nothing.
     assert find_strategy(f"{plug_in}:Talker").standin == f"{plug_in}:talk"
     assert standin.answerer(f"{plug_in}:Talker") is None
+
+
+@pytest.fixture
+def installed(plug_in, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Entry points as if packages declared them: one good, one broken, one named `cap`."""
+    from importlib import metadata
+
+    points = metadata.EntryPoints([
+        metadata.EntryPoint("echo", f"{plug_in}:Echo", registry.ENTRY_POINT_GROUP),
+        metadata.EntryPoint("cap", f"{plug_in}:Still", registry.ENTRY_POINT_GROUP),
+        metadata.EntryPoint("broken", "broken_strategies:X", registry.ENTRY_POINT_GROUP),
+    ])
+    monkeypatch.setattr(metadata, "entry_points",
+                        lambda group: points if group == registry.ENTRY_POINT_GROUP else ())
+
+
+def test_an_entry_point_is_found_by_name_and_cannot_take_a_built_in_name(installed) -> None:
+    parsed = parse_config(config({"name": "echo", "options": {"greeting": "hey"}}))
+    assert parsed.label == "echo (greeting hey) · scripted"
+    assert type(parsed.build_strategy()).__name__ == "Echo"
+    assert find_strategy("cap") is BUILT_IN["cap"]  # a package cannot replace a built-in
+    with pytest.raises(ConfigError, match=r"entry point 'broken' \(broken_strategies:X\) does "
+                                          r"not load \(RuntimeError: half-written\)"):
+        find_strategy("broken")
+    with pytest.raises(ConfigError, match="installed plug-ins: broken, cap, echo"):
+        parse_config(config({"name": "ecko"}))
