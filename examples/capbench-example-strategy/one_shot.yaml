@@ -1,6 +1,6 @@
 # The example strategy on the six Fig. 2 cells, answered offline by capbench's scripted
 # stand-in (this package's own answerer of its prompt). Install the package first:
-#   pip install --no-deps -e examples/capbench-example-strategy
+#   pip install --no-deps examples/capbench-example-strategy
 # then: capbench run examples/capbench-example-strategy/one_shot.yaml
 name: one_shot
 strategy:
