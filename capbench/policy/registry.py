@@ -57,6 +57,8 @@ class StrategySpec:
     are `ModelOptions`. `reads_template`: it is handed the episode's template and
     attributes (`Brief.key`); only the oracle is. `standin`: "module:function" of the
     scripted backend's answerer of its prompts (`capbench.standin.Answerer`), if any.
+    `suite_words_only`: it can attempt only the suite's instructions in their words (it
+    reads them by the templates' patterns), so `capbench try`/`chat` refuse any other.
     """
 
     name: str
@@ -64,6 +66,7 @@ class StrategySpec:
     build: Builder
     reads_template: bool = False
     standin: str | None = None
+    suite_words_only: bool = False
 
     @property
     def model_free(self) -> bool:
@@ -165,9 +168,10 @@ def _multi_agent(opts: MultiAgentOptions, settings: ModelSettings) -> Strategy:
 
 
 BUILT_IN: dict[str, StrategySpec] = {spec.name: spec for spec in (
-    StrategySpec("oracle", StrategyOptions, _oracle, reads_template=True),
+    StrategySpec("oracle", StrategyOptions, _oracle, reads_template=True,
+                 suite_words_only=True),
     StrategySpec("random", StrategyOptions, _random),
-    StrategySpec("shallow", StrategyOptions, _shallow),
+    StrategySpec("shallow", StrategyOptions, _shallow, suite_words_only=True),
     StrategySpec("cap", CapOptions, _cap, standin="capbench.standin.cap:respond"),
     StrategySpec("cot", CotOptions, _cot, standin="capbench.standin.cot:respond"),
     StrategySpec("multi_agent", MultiAgentOptions, _multi_agent,

@@ -120,7 +120,7 @@ def random_scene(seed: int, split: str, blocks: int, bowls: int, instruction: st
 def check_instruction(config: RunConfig, instruction: str) -> None:
     """Refuse what the configured strategy cannot attempt (oracle, shallow: any new wording)."""
     name = config.strategy.name
-    if name in ("oracle", "shallow") and match_instruction(instruction) is None:
+    if config.strategy.spec().suite_words_only and match_instruction(instruction) is None:
         raise ConfigError(f"the {name} strategy knows only the suite's instructions, in their "
                           "words (see `capbench tasks`); use a model strategy for others")
 

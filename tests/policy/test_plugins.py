@@ -103,6 +103,7 @@ def test_each_built_in_is_declared_once_and_the_config_is_made_from_the_declarat
     assert {n for n, s in BUILT_IN.items() if s.model_free} == {"oracle", "random", "shallow"}
     assert [n for n, s in BUILT_IN.items() if s.reads_template] == ["oracle"]
     assert {n for n, s in BUILT_IN.items() if s.standin} == {"cap", "cot", "multi_agent"}
+    assert {n for n, s in BUILT_IN.items() if s.suite_words_only} == {"oracle", "shallow"}
     for name, spec in BUILT_IN.items():
         section = BUILT_IN_SECTIONS[name]
         assert section.model_fields["options"].annotation is spec.options
