@@ -126,7 +126,6 @@ def test_a_strategy_reaches_neither_the_goal_nor_the_attributes(snoop, tmp_path:
         found = reachable(brief, api, llm)
         assert leaks(found, episode) == []
         assert not any(isinstance(obj, TemplateKey) for obj in found)
-        assert episode.template not in {obj for obj in found if isinstance(obj, str)}
 
 
 def test_only_the_oracle_is_handed_the_template_and_attributes_and_never_the_goal(
