@@ -45,8 +45,8 @@ class Brief:
     `objects` are the scene's object names as the robot API lists them; `id` and `seed`
     let a seeded baseline draw per episode (the id names the split and the template, which
     the instruction's words give away anyway; never the goal). `key` is None for every
-    strategy but the one registered to read the template (the oracle). The goal is not here, nor reachable
-    from here: a `Brief` holds only strings, ints and the key.
+    strategy but the one registered to read the template (the oracle). The goal is not
+    here, nor reachable from here: a `Brief` holds only strings, ints and the key.
     """
 
     id: str
