@@ -4,9 +4,9 @@ scene's objects are the query's `objects = [...]` line, or what the picture show
 
 from __future__ import annotations
 
-from capbench.llm.base import LLMRequest
+from capbench.llm.base import CallKey, LLMRequest
 from capbench.standin.programs import match_wording, mentioned, unknown_instruction
-from capbench.standin.reading import last_query, last_user, objects
+from capbench.standin.reading import Answer, last_query, last_user, objects
 from capbench.standin.vision import pictured_names
 
 
@@ -26,3 +26,8 @@ def answer(request: LLMRequest) -> str:
         "Plan: carry out that task's program through the robot API.\n"
     )
     return f"{reasoning}Code:\n```python\n{template.program(attributes)}```\n"
+
+
+def respond(part: str, request: LLMRequest, key: CallKey, *, tool_calls: bool) -> Answer:
+    """The stand-in answerer `cot` registers (`capbench.standin.Answerer`): one answer."""
+    return answer(request), []

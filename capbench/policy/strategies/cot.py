@@ -15,13 +15,12 @@ from typing import TYPE_CHECKING
 
 from capbench.llm.base import EpisodeLLM, ModelSettings
 from capbench.policy.answers import split_reasoning
-from capbench.policy.base import Exchange, PolicyResult, history_messages
+from capbench.policy.base import Brief, Exchange, PolicyResult, history_messages
 from capbench.policy.lmp import load_prompt, open_session, role_header, scene_context
 from capbench.policy.observation import OBJECT_LIST, Observation
 
 if TYPE_CHECKING:
     from capbench.policy.api import RobotAPI
-    from capbench.tasks.base import Episode
 
 CALLER = "cot"
 
@@ -52,11 +51,11 @@ class CotStrategy:
         return cls(settings=settings, system=system, time_limit_s=time_limit_s,
                    observation=observation)
 
-    def run(self, episode: Episode, api: RobotAPI, llm: EpisodeLLM | None) -> PolicyResult:
+    def run(self, brief: Brief, api: RobotAPI, llm: EpisodeLLM | None) -> PolicyResult:
         namespace = api.namespace()
         session = open_session(self.name, llm, self.settings, self.time_limit_s, namespace)
         objects = scene_context(namespace) if self.observation.lists_objects else ""
-        query = {"role": "user", "content": user_message(objects, episode.instruction)}
+        query = {"role": "user", "content": user_message(objects, brief.instruction)}
         messages = [
             {"role": "system", "content": self.system},
             *history_messages(self.history),

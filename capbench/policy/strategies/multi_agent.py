@@ -38,14 +38,13 @@ from capbench.isolation.modeltext import ModelTextError, parse_python
 from capbench.llm.base import EpisodeLLM, ModelSettings
 from capbench.policy import swarm
 from capbench.policy.answers import clean_code
-from capbench.policy.base import Exchange, PolicyResult, history_messages
+from capbench.policy.base import Brief, Exchange, PolicyResult, history_messages
 from capbench.policy.lmp import Session, load_prompt, open_session, role_header
 from capbench.policy.observation import OBJECT_LIST, Observation
 from capbench.policy.swarm import Agent, ContextVariables, Function, Result
 
 if TYPE_CHECKING:
     from capbench.policy.api import RobotAPI
-    from capbench.tasks.base import Episode
 
 AGENT_FILES = {"UI": "ui", "ObjectParser": "object_parser",
                "PositionParser": "position_parser", "FunctionGenerator": "function_generator",
@@ -316,15 +315,15 @@ class MultiAgentStrategy:
     history: tuple[Exchange, ...] = ()
     observation: Observation = OBJECT_LIST
 
-    def run(self, episode: Episode, api: RobotAPI, llm: EpisodeLLM | None) -> PolicyResult:
+    def run(self, brief: Brief, api: RobotAPI, llm: EpisodeLLM | None) -> PolicyResult:
         namespace = api.namespace()
         session = open_session(self.name, llm, self.settings, self.time_limit_s, namespace)
         chain = _Chain(self.prompts, self.settings, session, namespace, self.max_repairs)
         objects = (list(namespace["get_obj_names"]()) if self.observation.lists_objects
                    else NOT_LISTED)
-        ctx: ContextVariables = {"command": episode.instruction, "objects": objects,
+        ctx: ContextVariables = {"command": brief.instruction, "objects": objects,
                                  "repairs": 0}
-        command = {"role": "user", "content": episode.instruction}
+        command = {"role": "user", "content": brief.instruction}
         messages: list[dict[str, Any]] = [*history_messages(self.history),
                                           self.observation.show(command, api)]
         if self.tool_calling:
