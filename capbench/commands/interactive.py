@@ -68,8 +68,8 @@ def _start(kind: Kind, instruction: str, config_file: Path | None, strategy: str
            bowls: int, output: Path | None) -> tuple[RunConfig, StartScene]:
     from capbench.report.media import load_scene
     from capbench.run import interactive as it
-    from capbench.run.config import check_runnable
     from capbench.run.preflight import preflight
+    from capbench.run.resolve import settle
 
     if sum(x is not None for x in (episode, seed, scene)) > 1:
         raise ConfigError("choose one scene: --episode, --seed or --scene")
@@ -79,7 +79,7 @@ def _start(kind: Kind, instruction: str, config_file: Path | None, strategy: str
                           "not both: the config names the strategy and the model")
     config = it.model_config(kind, config_file=config_file, strategy=strategy or "cap",
                              model=model, api_base=api_base, cassette=cassette, output=output)
-    check_runnable(config)
+    settle(config)  # a bad option or prompt folder stops here, before the preflight
     if config.llm is not None:  # as `capbench run` does: no key, no start (exit 2)
         preflight(config.llm.backend_spec(), config.models, config.llm.api_base)
     if episode is not None:

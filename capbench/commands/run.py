@@ -24,11 +24,9 @@ from capbench.core.errors import RunError
 from capbench.core.textsafe import markup_safe
 
 if TYPE_CHECKING:
-    from collections.abc import Sequence
-
+    from capbench.results.rundir import Contamination
     from capbench.run.config import RunConfig
     from capbench.run.runner import RunSummary
-    from capbench.tasks.base import Episode
 
 console = Console()
 app = typer.Typer()
@@ -105,7 +103,8 @@ def run_command(
     preflight_call: PreflightCallOption = True,
 ) -> None:
     """Run an experiment: every episode of the config, streamed to DIR/episodes.jsonl."""
-    from capbench.run.config import check_runnable, load_config
+    from capbench.run.config import load_config
+    from capbench.run.resolve import settle
 
     overrides = [*(set_ or []), *_shorthands(
         workers=workers, in_flight=in_flight, max_cost=max_cost, model=model,
@@ -117,8 +116,7 @@ def run_command(
         cfg = _run_directory_config(output, overrides)
     else:
         cfg = load_config(config, overrides)
-    check_runnable(cfg)
-    _warn_contamination(cfg)
+    _warn_contamination(settle(cfg).contamination)
     if dry_run:
         from capbench.run.dryrun import estimate, print_estimate
 
@@ -141,13 +139,11 @@ def resume_command(
     progress: ProgressOption = True,
     preflight_call: PreflightCallOption = True,
 ) -> None:
-    """Continue a run directory with its own config: run what is missing or was cut off."""
-    from capbench.run.config import check_runnable
-
+    """Continue a run directory with its own config: run what is missing or was cut off
+    (the runner settles it and refuses one that settles differently from its run)."""
     overrides = [*(set_ or []), *_shorthands(workers=workers, in_flight=in_flight,
                                              max_cost=max_cost, output=directory)]
     cfg = _run_directory_config(directory, overrides)
-    check_runnable(cfg)
     _execute(cfg, limit=limit, resume=True, retry_errors=retry_errors, progress=progress,
              preflight_call=preflight_call)
 
@@ -276,31 +272,29 @@ def validate_command(
     show: Annotated[bool, typer.Option("--show", help="Print the resolved config.")] = False,
 ) -> None:
     """Check a config (schema, strategy options, cassette) without running anything."""
-    from capbench.run.config import check_runnable, load_config
+    from capbench.run.config import load_config
     from capbench.run.episode import plan_episodes
+    from capbench.run.resolve import settle
 
     cfg = load_config(config, list(set_ or []))
-    check_runnable(cfg)
     episodes = plan_episodes(cfg)
+    settled = settle(cfg, episodes)
     cells = len({(ep.split, ep.template) for ep in episodes})
     console.print(
         f"{config}: valid; {len(episodes)} episodes ({cells} cells x "
-        f"{cfg.tasks.episodes_per_cell}, suite {cfg.tasks.suite}), {cfg.label}, "
+        f"{cfg.tasks.episodes_per_cell}, suite {cfg.tasks.suite}), {settled.run.label}, "
         f"output {cfg.output_dir if cfg.output.dir else cfg.output_dir / '<time>'}",
         highlight=False, soft_wrap=True,
     )
-    _warn_contamination(cfg, episodes)
+    _warn_contamination(settled.contamination)
     if show:
         console.print(yaml.safe_dump(cfg.resolved(), sort_keys=False), highlight=False,
                       soft_wrap=True)
 
 
-def _warn_contamination(cfg: RunConfig, episodes: Sequence[Episode] | None = None) -> None:
-    """Name each unseen-split word in the prompts in use, and with `episodes` how many of
-    them it flags; a warning, never a failure."""
-    from capbench.run.contamination import scan_config
-
-    found = scan_config(cfg, episodes)
+def _warn_contamination(found: Contamination | None) -> None:
+    """Name each unseen-split word in the prompts in use, and when the scan checked the
+    plan's episodes how many of them it flags; a warning, never a failure."""
     if found is None or not found.hits:
         return
     flagged = (f"{found.summary()} (those whose own instruction holds a word shown): "

@@ -6,6 +6,10 @@ still going, or after a crash: the last line may be torn (it is skipped), and th
 manifest may be missing or say "running". Only what a researcher could not act around is
 an error: no directory, no episodes, a damaged line in the middle of the file, an episode
 recorded twice, or records of an unknown schema version.
+
+A run's label is the one its runner settled and wrote into the manifest (`Manifest.run`),
+so the report never asks the policy layer; a manifest written before runs were settled
+falls back to what it and the config hold: "strategy · model".
 """
 
 from __future__ import annotations
@@ -13,9 +17,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from datetime import datetime
 from pathlib import Path
-from typing import Any
 
-from capbench.core.errors import CapbenchError, ConfigError
+from capbench.core.errors import CapbenchError
 from capbench.results import rundir
 from capbench.results.record import EpisodeRecord
 from capbench.results.rundir import EPISODES_FILE, Contamination, Manifest
@@ -44,6 +47,7 @@ class Run:
     start: datetime | None
     end: datetime | None
     torn_last_line: bool
+    label: str  # "strategy (what it is told) · model", as the run settled it
     contamination: Contamination | None = None
 
     @property
@@ -66,7 +70,6 @@ class Run:
         assert self.contamination is not None
         return frozenset((split, template) for split, _, template
                          in (key.partition("/") for key in self.contamination.cells))
-    options: dict[str, Any] = field(default_factory=dict)
     versions: dict[str, str] = field(default_factory=dict)  # from the manifest
     # Wall seconds of each invocation that ran episodes (run, then each resume).
     invocations_s: tuple[float, ...] = ()
@@ -95,17 +98,6 @@ class Run:
                  "stopped_at_budget": "stopped at budget",
                  "stopped_by_breaker": "stopped by the circuit breaker"}
         return f"{words.get(self.status, 'incomplete')}, {progress} episodes"
-
-    @property
-    def label(self) -> str:
-        """"strategy (what it is told) · model"; a run's unreadable options show the name."""
-        from capbench.policy.registry import strategy_label  # the strategy registry, on demand
-
-        try:
-            strategy = strategy_label(self.strategy, self.options)
-        except ConfigError:
-            strategy = self.strategy
-        return f"{strategy} · {self.model}"
 
     @property
     def wall_s(self) -> float | None:
@@ -164,12 +156,16 @@ def load_run(path: Path | str) -> Run:
     first = records[0]
     strategy = config.get("strategy") or {}
     llm = config.get("llm") or {}
+    settled = manifest.run if manifest else None
+    name = str(strategy.get("name") or first.strategy)
+    model = str(llm.get("model") or first.model)
     return Run(
         path=run_dir,
         name=str(config.get("name") or (manifest.name if manifest else run_dir.name)),
-        strategy=str(strategy.get("name") or first.strategy),
-        model=str(llm.get("model") or first.model),
+        strategy=name,
+        model=model,
         backend=llm.get("backend"),
+        label=settled.label if settled is not None else f"{name} · {model}",
         status=manifest.status if manifest else "unknown",
         planned=manifest.planned if manifest else None,
         limit=manifest.limit if manifest else None,
@@ -178,7 +174,6 @@ def load_run(path: Path | str) -> Run:
         end=_time(manifest.ended) if manifest else None,
         torn_last_line=torn,
         contamination=manifest.contamination if manifest else None,
-        options=dict(strategy.get("options") or {}),
         versions={k: v for k, v in manifest.versions.items() if v is not None} if manifest else {},
         invocations_s=tuple(i.wall_s for i in manifest.invocations if i.wall_s is not None)
         if manifest else (),

@@ -6,7 +6,8 @@ The one owner of what `capbench run` writes and `capbench report` reads:
   write, so a killed run leaves at most one torn last line (`repair` cuts it off, `read`
   skips it);
 - `config.resolved.yaml`: the validated config, paths absolute;
-- `manifest.json`: a `Manifest`, rewritten atomically as records land.
+- `manifest.json`: a `Manifest`, rewritten atomically as records land; it holds the run as
+  the runner settled it (`capbench.results.resolved.ResolvedRun`), which the report reads.
 
 A run without an explicit directory gets a fresh one, `results/<name>/<UTC time>`
 (`fresh_run_dir`), so the same config runs again and again; `resolve_run` turns a run's
@@ -29,6 +30,7 @@ from pydantic import BaseModel, Field, ValidationError
 from capbench.core.errors import RunError
 from capbench.core.versions import LEGACY_VERSION
 from capbench.results.record import READABLE_VERSIONS, RECORD_VERSION, EpisodeRecord
+from capbench.results.resolved import ResolvedRun
 
 EPISODES_FILE = "episodes.jsonl"
 CONFIG_FILE = "config.resolved.yaml"
@@ -136,6 +138,10 @@ class Manifest(BaseModel):
     contamination: Contamination | None = Field(
         default=None, description="Unseen-split words in the prompts in use and the cells they "
         "affect (None: the strategy shows no prompt).")
+    run: ResolvedRun | None = Field(
+        default=None, description="The run as the runner settled it before anything ran "
+        "(label, options, models, prompt folder, limits, suite); None in a manifest written "
+        "before runs were settled, whose readers fall back to its config.")
 
 
 class RunFormatError(RunError):

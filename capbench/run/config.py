@@ -320,11 +320,8 @@ def parse_config(
 
 
 def check_runnable(config: RunConfig) -> None:
-    """Checks that need more than the schema: strategy options, cassette file, ray installed."""
-    from capbench.policy.registry import build_strategy
-
-    settings = None if config.llm is None else config.llm.model_settings()
-    build_strategy(config.strategy.name, config.strategy.options, settings)
+    """Checks that need more than the schema but not the strategy: the cassette file, ray
+    installed. `capbench.run.resolve.settle` runs them with the strategy's own."""
     if config.llm is not None:
         from capbench.llm.cassette import check_cassette_rules
 
@@ -410,11 +407,12 @@ def _model_of(annotation: Any) -> type[BaseModel] | None:
     return None
 
 
-def config_diff(old: dict[str, Any], new: dict[str, Any]) -> list[str]:
+def config_diff(old: dict[str, Any], new: dict[str, Any],
+                ignore: tuple[str, ...] = EXECUTION_ONLY_FIELDS) -> list[str]:
     """Fields whose values differ between two resolved configs, as 'field: old -> new'.
 
-    Execution-only fields (workers, executor, output dir, ...) are ignored: they never
-    change an episode's outcome.
+    The `ignore` fields (and those below them) are left out: by default the execution-only
+    ones (workers, executor, output dir, ...), which never change an episode's outcome.
     """
     old_flat, new_flat = _flatten(old), _flatten(new)
     keys = sorted(set(old_flat) | set(new_flat))
@@ -422,7 +420,7 @@ def config_diff(old: dict[str, Any], new: dict[str, Any]) -> list[str]:
         f"{key}: {old_flat.get(key)!r} -> {new_flat.get(key)!r}"
         for key in keys
         if old_flat.get(key) != new_flat.get(key)
-        and not any(key == f or key.startswith(f + ".") for f in EXECUTION_ONLY_FIELDS)
+        and not any(key == f or key.startswith(f + ".") for f in ignore)
     ]
 
 

@@ -34,7 +34,14 @@ from capbench.core.errors import (
     ModelUseLimit,
     PolicyFailure,
 )
-from capbench.llm.base import CallLog, EpisodeLLM, LLMBackend
+from capbench.llm.base import (
+    BackendSpec,
+    CallLog,
+    EpisodeLimits,
+    EpisodeLLM,
+    LLMBackend,
+    ModelSettings,
+)
 from capbench.policy.base import Exchange, llm_call_event, with_history
 from capbench.results.observe import TraceObserver, observing
 from capbench.results.record import EpisodeRecord, ObjectRecord, Outcome, PoseRecord, Timings, Usage
@@ -47,6 +54,26 @@ if TYPE_CHECKING:
     from capbench.policy.base import Strategy
     from capbench.run.config import RunConfig
     from capbench.tasks import Episode
+
+
+@dataclass(frozen=True)
+class EpisodeSpec:
+    """What a worker needs to run a run's episodes, settled once by the runner
+    (`capbench.run.resolve.episode_spec`): the strategy and its validated options, the
+    model settings, the backend (no secret in it: keys stay in the environment of the
+    process that calls the provider), the limits on one episode's model use, and the
+    suite an episode key is rebuilt from. Workers get this, never the whole `RunConfig`:
+    what they are sent is what they may use (docs/architecture.md).
+    """
+
+    strategy: str
+    options: dict[str, Any]
+    settings: ModelSettings | None
+    backend: BackendSpec | None
+    limits: EpisodeLimits
+    model: str  # what each record carries as its model
+    suite: str
+    suite_seed: int
 
 
 @dataclass(frozen=True, order=True)
@@ -69,11 +96,10 @@ class EpisodeKey:
         return f"{self.split}/{self.template}/{self.index}"
 
 
-def build_episode_for(config: RunConfig, key: EpisodeKey) -> Episode:
+def build_episode_for(spec: EpisodeSpec, key: EpisodeKey) -> Episode:
     from capbench.tasks import Cell, build_episode
 
-    tasks = config.tasks
-    return build_episode(tasks.suite, tasks.seed, Cell(key.split, key.template), key.index)
+    return build_episode(spec.suite, spec.suite_seed, Cell(key.split, key.template), key.index)
 
 
 def plan_episodes(config: RunConfig, limit: int | None = None) -> list[Episode]:
@@ -106,37 +132,37 @@ def key_of(episode: Episode) -> EpisodeKey:
 class EpisodeRunner:
     """One worker's reusable machinery; call it with an `EpisodeKey` to run that episode."""
 
-    def __init__(self, config: RunConfig, worker: str, backend: LLMBackend | None = None, *,
-                 strategy: Strategy | None = None) -> None:
+    def __init__(self, spec: EpisodeSpec | RunConfig, worker: str,
+                 backend: LLMBackend | None = None, *, strategy: Strategy | None = None) -> None:
         """Build the env and strategy; `strategy` replaces the configured one (tests).
 
+        `spec` is what a worker is sent; a caller running episodes in this process
+        (`try`, `chat`, a dry run, a floor) may pass its config, settled here the same way.
         `backend` is how the episodes reach a model: in a worker, the run's gateway
-        (`capbench.llm.gateway_socket.GatewayClient`). Without one, the configured backend is built
-        here, in this process (single episodes run in the foreground).
+        (`capbench.llm.gateway_socket.GatewayClient`). Without one, the spec's backend is
+        built here, in this process (single episodes run in the foreground).
         """
         from capbench import standin
         from capbench.llm import build_backend
-        from capbench.policy.registry import build_strategy
+        from capbench.run import resolve
         from capbench.sim import TabletopEnv
 
-        self._config = config
+        spec = spec if isinstance(spec, EpisodeSpec) else resolve.episode_spec(spec)
+        self._spec = spec
         self._worker = worker
-        settings = None if config.llm is None else config.llm.model_settings()
-        self._strategy = strategy or build_strategy(
-            config.strategy.name, config.strategy.options, settings
-        )
+        self._strategy = strategy or resolve.build(spec)
         standin.register()
-        if backend is None and config.llm is not None:
-            backend = build_backend(config.llm.backend_spec())
+        if backend is None and spec.backend is not None:
+            backend = build_backend(spec.backend)
         self._backend = backend
-        self._limits = config.episode_limits()
+        self._limits = spec.limits
         self._env = TabletopEnv()
         # An episode's reset runs here, while its strategy builds the prompt and the first
         # model call is out (the call needs only the scene's names): docs/architecture.md.
         self._resetter = ThreadPoolExecutor(max_workers=1, thread_name_prefix="reset")
 
     def __call__(self, key: EpisodeKey) -> EpisodeRecord:
-        return self.run(key.episode or build_episode_for(self._config, key))
+        return self.run(key.episode or build_episode_for(self._spec, key))
 
     def set_scene(self, scene: SceneSpec, state: SceneState | None = None) -> None:
         """Reset the env to `scene` (then move objects to `state`), for `run(carry_on=True)`."""
@@ -233,7 +259,7 @@ class EpisodeRunner:
             sim_s=self._env.physics_seconds - physics_s,
         )
         return EpisodeRecord(
-            **record_identity(episode, self._config),
+            **record_identity(episode, self._spec),
             outcome=outcome,
             success=outcome == "success",
             usage=usage,
@@ -257,21 +283,21 @@ def llm_error_kind(exc: LLMError) -> FailureKind:
 
 
 def failed_record(
-    episode: Episode, config: RunConfig, outcome: Outcome, reason: str, worker: str | None,
+    episode: Episode, spec: EpisodeSpec, outcome: Outcome, reason: str, worker: str | None,
     kind: FailureKind, calls: Sequence[CallLog] = (),
 ) -> EpisodeRecord:
     """The record of an episode its worker could not finish or report (past its time
     limit, its worker died, the run was interrupted): `calls` are the calls the run's
     gateway answered for it, so what it spent stays in the record."""
     return EpisodeRecord(
-        **record_identity(episode, config), outcome=outcome, success=False, reason=reason,
+        **record_identity(episode, spec), outcome=outcome, success=False, reason=reason,
         worker=worker, failure_kind=kind, usage=episode_usage(calls),
         trace=[llm_call_event(call) for call in calls],
         timings=Timings(llm_s=sum(call.response.latency_s for call in calls)),
     )
 
 
-def record_identity(episode: Episode, config: RunConfig) -> dict[str, Any]:
+def record_identity(episode: Episode, spec: EpisodeSpec) -> dict[str, Any]:
     return {
         "id": episode.id,
         "suite": episode.suite,
@@ -281,8 +307,8 @@ def record_identity(episode: Episode, config: RunConfig) -> dict[str, Any]:
         "seed": episode.seed,
         "instruction": episode.instruction,
         "scene": [ObjectRecord.from_spec(o) for o in episode.scene.objects],
-        "strategy": config.strategy.name,
-        "model": config.model_name,
+        "strategy": spec.strategy,
+        "model": spec.model,
     }
 
 

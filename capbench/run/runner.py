@@ -1,17 +1,19 @@
 """Run a config's episodes into a run directory that survives crashes.
 
-The loop: plan the episodes, check the run directory (`capbench.results.rundir` owns its format),
-check every model can be reached (`capbench.run.preflight`), build the run's LLM gateway,
-hand the missing episodes to the executor and record each result as it lands. A run
-without `output.dir` gets a fresh directory, `results/<name>/<UTC time>`. `resume`
-continues one named directory: it runs only what is missing (and what a stop cut off),
-refuses a changed config naming each field, never duplicates an episode, and leaves a
-complete run untouched, byte for byte. Each invocation is kept in the manifest with its
-wall time. Ctrl-C (or SIGTERM) stops scheduling, kills the workers, records the episodes
-in flight as cut off, keeps every finished one and marks the run "interrupted" before
-raising `Interrupted`. A run whose budget (`llm.max_cost_usd`) ran out ends
-"stopped_at_budget", one whose provider kept failing "stopped_by_breaker"; the episodes
-they cut off are recorded with what they spent, and a resume runs them again.
+The loop: plan the episodes, settle the run once (`capbench.run.resolve`: label, options,
+models, prompt folder, contamination, limits; the manifest keeps it), check the run
+directory (`capbench.results.rundir` owns its format), check every model can be reached
+(`capbench.run.preflight`), build the run's LLM gateway, hand the missing episodes to the
+executor and record each result as it lands. A run without `output.dir` gets a fresh
+directory, `results/<name>/<UTC time>`. `resume` continues one named directory: it runs only
+what is missing (and what a stop cut off), refuses a changed config (or a run its config now
+settles differently) naming each field, never duplicates an episode, and leaves a complete
+run untouched, byte for byte. Each invocation is kept in the manifest with its wall time.
+Ctrl-C (or SIGTERM) stops scheduling, kills the workers, records the episodes in flight as
+cut off, keeps every finished one and marks the run "interrupted" before raising
+`Interrupted`. A run whose budget (`llm.max_cost_usd`) ran out ends "stopped_at_budget", one
+whose provider kept failing "stopped_by_breaker"; the episodes they cut off are recorded
+with what they spent, and a resume runs them again.
 """
 
 from __future__ import annotations
@@ -46,10 +48,17 @@ from capbench.results.rundir import (
     RunStatus,
 )
 from capbench.run.config import RunConfig, config_diff
-from capbench.run.contamination import scan_config
-from capbench.run.episode import EpisodeKey, EpisodeRunner, failed_record, key_of, plan_episodes
+from capbench.run.episode import (
+    EpisodeKey,
+    EpisodeRunner,
+    EpisodeSpec,
+    failed_record,
+    key_of,
+    plan_episodes,
+)
 from capbench.run.executors import ExecutionStats, Executor, RunnerFactory, build_executor
 from capbench.run.progress import Bar, progress_bar
+from capbench.run.resolve import Settled, refuse_changed, settle
 from capbench.tasks.grading import CUT_OFF_KINDS
 
 if TYPE_CHECKING:
@@ -93,11 +102,12 @@ def recording(config: RunConfig, *, resume: bool = False
     same files as `run`. `resume` adds to the directory's run (same config and versions;
     its llm/infra errors are dropped, to be run again) instead of refusing it."""
     directory = config.output_dir
-    found, _ = _check_directory(directory, config, resume=resume)
+    settled = settle(config, [])
+    found, _ = _check_directory(directory, config, settled, resume=resume)
     records = _prepare(directory, config, [r for r in found if _rerun(r, retry_errors=True)])
     previous = rundir.read_manifest(directory) if resume else None
-    manifest = _start_manifest(config, [], {r.id for r in records}, None, previous)
-    recorder = _Recorder(directory, config, [], records, manifest, executor=None)
+    manifest = _start_manifest(config, settled, [], {r.id for r in records}, None, previous)
+    recorder = _Recorder(directory, settled.episode, [], records, manifest, executor=None)
     recorder.isolation(probe_layers())  # this process runs the episodes: its own zygote
     with _marking_failures(recorder):
         yield recorder.record
@@ -148,8 +158,9 @@ def run(
     if resume and limit is None and previous is not None:
         limit = previous.limit
     plan = plan_episodes(config, limit)
-    records, torn = _check_directory(directory, config, resume=resume) if explicit else ([],
-                                                                                        False)
+    settled = settle(config, plan)
+    records, torn = (_check_directory(directory, config, settled, resume=resume) if explicit
+                     else ([], False))
     rerun = [r for r in records if _rerun(r, retry_errors)]
     done = {r.id for r in records} - {r.id for r in rerun}
     todo = [ep for ep in plan if ep.id not in done]
@@ -168,9 +179,9 @@ def run(
         directory = rundir.fresh_run_dir(directory)
         config = config.with_output(directory)
     kept = _prepare(directory, config, rerun)
-    manifest = _start_manifest(config, plan, done, limit, previous)
-    executor = build_executor(config, factory, gateway)
-    recorder = _Recorder(directory, config, plan, kept, manifest, executor)
+    manifest = _start_manifest(config, settled, plan, done, limit, previous)
+    executor = build_executor(config.execution, settled.episode, factory, gateway)
+    recorder = _Recorder(directory, settled.episode, plan, kept, manifest, executor)
     try:
         with progress_bar(progress, manifest) as bar, _sigterm_interrupts():
             recorder.on_record = bar
@@ -211,11 +222,11 @@ def gateway_plan(config: RunConfig, previous: Manifest | None = None) -> Gateway
     )
 
 
-def _check_directory(directory: Path, config: RunConfig, *, resume: bool
+def _check_directory(directory: Path, config: RunConfig, settled: Settled, *, resume: bool
                      ) -> tuple[list[EpisodeRecord], bool]:
     """The records already in `directory` (read only) and whether a torn last line follows
     them: refuse to run over them without `resume`, or to resume them with a config that
-    differs from theirs."""
+    differs from theirs or settles differently from how their run was settled."""
     episodes = directory / EPISODES_FILE
     has_records = episodes.exists() and episodes.stat().st_size > 0
     if has_records and not resume:
@@ -235,6 +246,8 @@ def _check_directory(directory: Path, config: RunConfig, *, resume: bool
             f"cannot resume {directory} with a different config; fields that differ "
             "(run -> now):\n  " + "\n  ".join(diff)
         )
+    manifest = rundir.read_manifest(directory)
+    refuse_changed(directory, None if manifest is None else manifest.run, settled.run)
     records, torn = rundir.read_records(episodes)
     stale = sorted({(r.suite_version, r.physics_version) for r in records}
                    - {(SUITE_VERSION, PHYSICS_VERSION)})
@@ -265,8 +278,8 @@ def _prepare(directory: Path, config: RunConfig, rerun: list[EpisodeRecord]
 
 
 def _start_manifest(
-    config: RunConfig, plan: list[Episode], done: set[str], limit: int | None,
-    previous: Manifest | None,
+    config: RunConfig, settled: Settled, plan: list[Episode], done: set[str],
+    limit: int | None, previous: Manifest | None,
 ) -> Manifest:
     now = _now()
     started, resumed, invocations = now, [], []
@@ -297,7 +310,8 @@ def _start_manifest(
         executor=config.execution.executor,
         workers=config.execution.workers,
         isolation=None if previous is None else previous.isolation,
-        contamination=scan_config(config, plan),
+        contamination=settled.contamination,
+        run=settled.run,
         in_flight=config.execution.in_flight_episodes,
     )
 
@@ -309,11 +323,11 @@ class _Recorder:
     stops the run: `stopped` turns true and the executor starts nothing new.
     """
 
-    def __init__(self, directory: Path, config: RunConfig, plan: list[Episode],
+    def __init__(self, directory: Path, spec: EpisodeSpec, plan: list[Episode],
                  records: list[EpisodeRecord], manifest: Manifest,
                  executor: Executor | None) -> None:
         self._directory = directory
-        self._config = config
+        self._spec = spec
         self._executor = executor
         self._episodes = {ep.id: ep for ep in plan}
         self._seen = {r.id for r in records}
@@ -349,7 +363,7 @@ class _Recorder:
                kind: FailureKind, calls: Sequence[CallLog] = ()) -> None:
         if kind == "interrupted" and key.id in self._seen:  # Ctrl-C during its own record
             return
-        self.record(failed_record(self._episodes[key.id], self._config, outcome, reason,
+        self.record(failed_record(self._episodes[key.id], self._spec, outcome, reason,
                                   worker, kind, calls))
 
     def _stop(self, kind: FailureKind, reason: str) -> None:

@@ -29,7 +29,7 @@ from capbench.llm.base import LLMBackend
 from capbench.llm.secrets import is_provider_variable
 from capbench.results.record import EpisodeRecord
 from capbench.run.config import RunConfig, parse_config
-from capbench.run.episode import EpisodeKey, build_episode_for, record_identity
+from capbench.run.episode import EpisodeKey, EpisodeSpec, build_episode_for, record_identity
 
 
 def base_config(tmp_path: Path, **sections: Any) -> dict[str, Any]:
@@ -113,15 +113,15 @@ def fake_outcome(index: int) -> str:
 class FakeRunner:
     """Stands in for `EpisodeRunner` inside a worker."""
 
-    def __init__(self, config: RunConfig, worker: str, backend: LLMBackend | None = None) -> None:
+    def __init__(self, spec: EpisodeSpec, worker: str, backend: LLMBackend | None = None) -> None:
         self._behaviour: dict[str, str] = json.loads(os.environ.get(BEHAVIOUR_VAR, "{}"))
         if self._behaviour.get("init") == "raise":
             raise RuntimeError("fake start-up failure")
-        self._config = config
+        self._spec = spec
         self._worker = worker
 
     def __call__(self, key: EpisodeKey) -> EpisodeRecord:
-        episode = build_episode_for(self._config, key)
+        episode = build_episode_for(self._spec, key)
         action = self._behaviour.get(key.id)
         if action == "hang":
             time.sleep(600)
@@ -136,7 +136,7 @@ class FakeRunner:
         if action == "report_env":  # which provider variables this worker can see
             reason = json.dumps(sorted(n for n in os.environ if is_provider_variable(n)))
         return EpisodeRecord(
-            **record_identity(episode, self._config), outcome=outcome,
+            **record_identity(episode, self._spec), outcome=outcome,
             success=outcome == "success", reason=reason, worker=self._worker,
         )
 

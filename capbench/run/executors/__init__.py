@@ -18,18 +18,19 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Protocol
 
 from capbench.results.record import EpisodeRecord, Outcome
-from capbench.run.episode import EpisodeKey, EpisodeRunner
+from capbench.run.episode import EpisodeKey, EpisodeRunner, EpisodeSpec
 
 if TYPE_CHECKING:
     from capbench.llm.base import CallLog, LLMBackend
     from capbench.llm.gateway import Gateway, GatewayPlan, GatewayStats
-    from capbench.run.config import RunConfig
+    from capbench.run.config import ExecutionConfig
     from capbench.tasks.grading import FailureKind
 
 # Builds, inside a worker (once per episode slot), the callable that runs one episode, given
-# the backend that reaches the run's gateway; `EpisodeRunner` in real runs.
+# the run's episode spec (never its config) and the backend that reaches the run's gateway;
+# `EpisodeRunner` in real runs.
 RunnerFactory = Callable[
-    ["RunConfig", str, "LLMBackend | None"], Callable[[EpisodeKey], EpisodeRecord]
+    [EpisodeSpec, str, "LLMBackend | None"], Callable[[EpisodeKey], EpisodeRecord]
 ]
 
 
@@ -62,18 +63,19 @@ class Executor(Protocol):
         """The gateway's figures so far (also after an interrupted `run`)."""
 
 
-def build_executor(config: RunConfig, factory: RunnerFactory = EpisodeRunner,
+def build_executor(execution: ExecutionConfig, spec: EpisodeSpec,
+                   factory: RunnerFactory = EpisodeRunner,
                    gateway: GatewayPlan | None = None) -> Executor:
-    """The configured executor; `gateway` is None when the run makes no model call."""
-    execution = config.execution
+    """The configured executor, running episodes of `spec`; `gateway` is None when the run
+    makes no model call."""
     if execution.executor == "ray":
         from capbench.run.executors.ray_cluster import RayExecutor
 
-        return RayExecutor(config, factory, gateway)
+        return RayExecutor(execution, spec, factory, gateway)
     from capbench.run.executors.local import LocalExecutor
 
     local_gateway: Gateway | None = None if gateway is None else gateway.build()
-    return LocalExecutor(config, factory, local_gateway)
+    return LocalExecutor(execution, spec, factory, local_gateway)
 
 
 __all__ = ["ExecutionStats", "Executor", "ResultSink", "RunnerFactory", "build_executor"]

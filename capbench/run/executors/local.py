@@ -52,8 +52,8 @@ if TYPE_CHECKING:
     from capbench.llm.base import CallLog
     from capbench.llm.gateway import Gateway, GatewayStats
     from capbench.llm.gateway_socket import GatewayServer
-    from capbench.run.config import RunConfig
-    from capbench.run.episode import EpisodeKey
+    from capbench.run.config import ExecutionConfig
+    from capbench.run.episode import EpisodeKey, EpisodeSpec
 
 # Workers that die before becoming ready this many times in a row abort the run.
 MAX_STARTUP_DEATHS = 3
@@ -114,12 +114,11 @@ def prefetch(slots: int) -> int:
 class LocalExecutor:
     """Runs episodes on `execution.workers` local processes, `in_flight` at a time."""
 
-    def __init__(self, config: RunConfig, factory: RunnerFactory,
+    def __init__(self, execution: ExecutionConfig, spec: EpisodeSpec, factory: RunnerFactory,
                  gateway: Gateway | None = None) -> None:
-        self._config = config
+        self._spec = spec
         self._factory = factory
         self._gateway = gateway
-        execution = config.execution
         self._limit_s = execution.episode_time_limit_s
         self._in_flight = execution.in_flight_episodes
         self._slot_counts = slot_counts(min(execution.workers, self._in_flight),
@@ -179,7 +178,7 @@ class LocalExecutor:
         theirs.close()
         conn = Connection(ours.detach())
         setup = WorkerSetup(
-            config=self._config, factory=self._factory, name=name, slots=slots,
+            spec=self._spec, factory=self._factory, name=name, slots=slots,
             memory_bytes=self._memory_bytes,
             gateway=None if self._server is None else self._server.address,
         )

@@ -46,7 +46,8 @@ from capbench.run.executors import ExecutionStats, ResultSink, RunnerFactory
 if TYPE_CHECKING:
     from capbench.llm.base import CallKey, CallLog, LLMRequest, LLMResponse
     from capbench.llm.gateway import GatewayPlan, GatewayStats
-    from capbench.run.config import RunConfig
+    from capbench.run.config import ExecutionConfig
+    from capbench.run.episode import EpisodeSpec
 
 _POLL_S = 0.5
 
@@ -115,7 +116,7 @@ class _EpisodeHost:
     """Runs episodes in its threads (a threaded actor), one runner per thread; named after
     its node and process, so a record says where it ran."""
 
-    def __init__(self, config: RunConfig, factory: RunnerFactory, gateway: Any,
+    def __init__(self, spec: EpisodeSpec, factory: RunnerFactory, gateway: Any,
                  backend_name: str) -> None:
         import ray
 
@@ -123,7 +124,7 @@ class _EpisodeHost:
 
         self.node = ray.get_runtime_context().get_node_id()
         backend = None if gateway is None else _RayGatewayClient(gateway, backend_name)
-        self.slots = EpisodeSlots(config, factory, f"ray-{self.node[:8]}-{os.getpid()}",
+        self.slots = EpisodeSlots(spec, factory, f"ray-{self.node[:8]}-{os.getpid()}",
                                   backend)
 
     def layers(self) -> str:
@@ -172,12 +173,12 @@ def _without_provider_variables() -> Iterator[dict[str, str]]:
 class RayExecutor:
     """Streams episodes through Ray actors, `execution.in_flight` at a time."""
 
-    def __init__(self, config: RunConfig, factory: RunnerFactory,
+    def __init__(self, execution: ExecutionConfig, spec: EpisodeSpec, factory: RunnerFactory,
                  gateway: GatewayPlan | None = None) -> None:
-        self._config = config
+        self._spec = spec
         self._factory = factory
         self._plan = gateway
-        execution = config.execution
+        self._address = execution.ray_address
         self._limit_s = execution.episode_time_limit_s
         self._in_flight = execution.in_flight_episodes
         self._hosts = min(execution.workers, self._in_flight)
@@ -201,7 +202,7 @@ class RayExecutor:
         ray = import_ray()
         start = time.monotonic()
         layers = probe_layers()
-        address = self._config.execution.ray_address
+        address = self._address
         started_here = not ray.is_initialized()
         with _without_provider_variables() as secrets:
             if started_here:
@@ -247,7 +248,7 @@ class RayExecutor:
         name = "" if self._plan is None else self._plan.spec.kind
         actor = ray.remote(_EpisodeHost).options(
             num_cpus=1, max_concurrency=self._slots, max_restarts=0,
-        ).remote(self._config, self._factory, self._gateway, name)
+        ).remote(self._spec, self._factory, self._gateway, name)
         return _Host(actor=actor, layers=actor.layers.remote())
 
     def _dispatch(self, hosts: list[_Host], pending: list[EpisodeKey], sink: ResultSink) -> None:

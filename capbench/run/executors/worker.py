@@ -5,7 +5,8 @@ Started by `capbench.run.executors.local` as `capbench.run.executors.worker FD P
 with an environment stripped of provider keys and settings (`worker_environment`), so
 nothing in it can reach a provider: its episodes reach a model only through the run's
 gateway (`GatewayClient`). FD is its end of a socket pair to the runner. The runner sends
-pickles (the setup, then episode keys, `DRAIN`, and None to stop); the worker answers in
+pickles (the setup, with the run's `EpisodeSpec` and never its config, then episode keys,
+`DRAIN`, and None to stop); the worker answers in
 JSON only, so the runner never unpickles anything from a process that runs model-written
 code. It may hold more keys than slots; a slot says `started` as it takes one.
 
@@ -34,8 +35,7 @@ from capbench.core.errors import BudgetExhausted
 if TYPE_CHECKING:
     from capbench.llm.base import LLMBackend
     from capbench.llm.gateway_socket import GatewayAddress
-    from capbench.run.config import RunConfig
-    from capbench.run.episode import EpisodeKey
+    from capbench.run.episode import EpisodeKey, EpisodeSpec
     from capbench.run.executors import RunnerFactory
 
 _PR_SET_PDEATHSIG = 1  # from <sys/prctl.h>
@@ -54,7 +54,7 @@ _SWITCH_INTERVAL_S = 0.05
 class WorkerSetup:
     """Everything a worker needs, sent (pickled) by the runner once it is connected."""
 
-    config: RunConfig
+    spec: EpisodeSpec
     factory: RunnerFactory
     name: str
     slots: int
@@ -69,16 +69,16 @@ class EpisodeSlots:
     built on first use; a runner that raised is dropped and rebuilt for the next key.
     """
 
-    def __init__(self, config: RunConfig, factory: RunnerFactory, name: str,
+    def __init__(self, spec: EpisodeSpec, factory: RunnerFactory, name: str,
                  backend: LLMBackend | None) -> None:
-        self.config = config
+        self.spec = spec
         self.factory = factory
         self.name = name
         self.backend = backend
         self._local = threading.local()
 
     def build(self) -> Any:
-        return self.factory(self.config, self.name, self.backend)
+        return self.factory(self.spec, self.name, self.backend)
 
     def adopt(self, runner: Any) -> None:
         """Make `runner` (built on another thread, to fail fast) this thread's."""
@@ -107,7 +107,7 @@ class _Worker:
 
         self.conn = conn
         backend = None if setup.gateway is None else GatewayClient(setup.gateway)
-        self.slots = EpisodeSlots(setup.config, setup.factory, setup.name, backend)
+        self.slots = EpisodeSlots(setup.spec, setup.factory, setup.name, backend)
         self.keys: queue.Queue[EpisodeKey | None] = queue.Queue()
         self._send_lock = threading.Lock()
 
