@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from capbench.policy.registry import strategy_label, validate_options
 from capbench.report.paper import load_paper
 from capbench.results.record import (
     OUTCOMES,
@@ -20,6 +21,7 @@ from capbench.results.record import (
     TraceEvent,
     Usage,
 )
+from capbench.results.resolved import ResolvedLimits, ResolvedRun
 from capbench.results.rundir import Contamination, Manifest, write_manifest
 from capbench.tasks.grading import POLICY_STATUS_KINDS
 
@@ -115,9 +117,20 @@ def write_run(directory: Path, records: Sequence[EpisodeRecord], *, name: str, s
             versions=versions if versions is not None else SYNTH_VERSIONS,
             contamination=None if contamination is None
             else Contamination.model_validate(contamination),
+            run=settled_run(strategy, model, strategy_options or {}),
         )
         write_manifest(directory, manifest)
     return directory
+
+
+def settled_run(strategy: str, model: str, options: dict[str, object]) -> ResolvedRun:
+    """The run as the runner settles it (`capbench.run.resolve`), for what a report reads:
+    the label, from the strategy registry as the runner asks it."""
+    return ResolvedRun(
+        label=f"{strategy_label(strategy, options)} · {model}", strategy=strategy,
+        options=validate_options(strategy, options).model_dump(mode="json"), model=model,
+        backend="scripted", prompt_dir=None, limits=ResolvedLimits(), suite="fig2",
+        suite_seed=0)
 
 
 NOT_POLICY = {"llm_error", "infra_error"}
