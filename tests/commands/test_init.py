@@ -14,7 +14,8 @@ from typer.testing import CliRunner
 
 from capbench.cli import app
 from capbench.commands.init import slug
-from capbench.run.config import check_runnable, load_config
+from capbench.run.config import load_config
+from capbench.run.resolve import settle
 
 runner = CliRunner()
 DEFAULT_SET = ["demo.yaml", "demo_cassette.jsonl", "fig2_multi_agent_gpt-4o.yaml",
@@ -29,7 +30,7 @@ def test_init_writes_a_commented_starter_set_that_validates(tmp_path: Path) -> N
     for path in sorted((tmp_path / "mine").glob("*.yaml")):
         assert path.read_text().startswith("# "), f"{path.name} has no comment"
         config = load_config(path)
-        check_runnable(config)
+        settle(config)
         strategies[path.stem] = (config.strategy.name, config.tasks.suite, config.model_name)
     assert strategies == {
         "demo": ("multi_agent", "fig2", "scripted"),

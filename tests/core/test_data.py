@@ -10,7 +10,8 @@ import yaml
 
 from capbench.core.data import data_dir
 from capbench.core.errors import ConfigError
-from capbench.run.config import check_runnable, load_config
+from capbench.run.config import load_config
+from capbench.run.resolve import settle
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -40,14 +41,14 @@ def test_prompt_dir_and_cassette_resolve_against_the_config_file(
     loaded = load_config(config)
     assert loaded.strategy.options["prompt_dir"] == str(tmp_path / "exp" / "my_prompts")
     assert loaded.llm is not None and loaded.llm.cassette == tmp_path / "exp" / "calls.jsonl"
-    check_runnable(loaded)
+    settle(loaded)
 
 
 def test_a_missing_prompt_dir_names_the_field_and_the_fix(tmp_path: Path) -> None:
     config = _cot_config(tmp_path / "exp", prompt_dir="nowhere")
     with pytest.raises(ConfigError, match=r"nowhere does not exist; set strategy\.options\."
                                           r"prompt_dir .* relative to the config file"):
-        check_runnable(load_config(config))
+        settle(load_config(config))
 
 
 def test_a_prompt_dir_given_with_set_resolves_against_the_current_folder(
