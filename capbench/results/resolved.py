@@ -44,7 +44,7 @@ class ResolvedLimits(_Frozen):
 
 
 class ResolvedRun(_Frozen):
-    """The settings a run's episodes use, worked out once before any runs."""
+    """The settings a run's episodes use, worked out once before any episode runs."""
 
     label: str = Field(description="The run as a report column names it: the strategy, "
                        "what it is told, the model.")
