@@ -39,7 +39,7 @@ def test_prompt_dir_and_cassette_resolve_against_the_config_file(
     config = _cot_config(tmp_path / "exp", prompt_dir="my_prompts")
     monkeypatch.chdir(tmp_path)  # anywhere but the config's folder
     loaded = load_config(config)
-    assert loaded.strategy.options["prompt_dir"] == str(tmp_path / "exp" / "my_prompts")
+    assert loaded.strategy.options.prompt_dir == tmp_path / "exp" / "my_prompts"
     assert loaded.llm is not None and loaded.llm.cassette == tmp_path / "exp" / "calls.jsonl"
     settle(loaded)
 
@@ -56,4 +56,4 @@ def test_a_prompt_dir_given_with_set_resolves_against_the_current_folder(
     config = _cot_config(tmp_path / "exp")
     monkeypatch.chdir(tmp_path)
     loaded = load_config(config, ["strategy.options.prompt_dir=here"])
-    assert loaded.strategy.options["prompt_dir"] == str(tmp_path / "here")
+    assert loaded.strategy.options.prompt_dir == tmp_path / "here"
