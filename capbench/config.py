@@ -21,6 +21,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 from capbench.errors import ConfigError
 from capbench.limits import DEFAULT_WORKER_MEMORY_BYTES
 from capbench.llm.base import BackendSpec, EpisodeLimits, ModelSettings
+from capbench.scene import Perception
 
 # Dotted paths of the fields holding file paths (resolved against the config's directory).
 PATH_FIELDS = ("llm.cassette", "output.dir", "strategy.options.prompt_dir")
@@ -237,6 +238,11 @@ class RunConfig(_Section):
         default=None, description="Required unless the strategy asks no model (oracle, random, "
         "shallow).")
     tasks: TasksConfig
+    perception: Perception = Field(
+        default="ground_truth", description="Where the robot API's object names and positions "
+        "come from: the simulator's truth, or the top camera's RGB-D view through a colour and "
+        "depth detector (misses and errors included; the checker still judges the truth). "
+        "docs/perception.md.")
     execution: ExecutionConfig = Field(default_factory=ExecutionConfig)
     output: OutputConfig = Field(default_factory=OutputConfig)
 

@@ -173,12 +173,13 @@ class EpisodeRunner:
         try:
             if carry_on:
                 fields["start_state"] = [PoseRecord.from_pose(p) for p in self._env.state().objects]
-                api = RobotAPI(self._env, action_budget=ACTION_BUDGET)
+                api = RobotAPI(self._env, action_budget=ACTION_BUDGET,
+                               perception=self._config.perception)
             else:
                 validate_scene(episode.scene)  # a bad scene is the caller's error, at once
                 settling = self._resetter.submit(self._env.reset, episode.scene)
                 api = RobotAPI(self._env, action_budget=ACTION_BUDGET, scene=episode.scene,
-                               settled=settling.result)
+                               settled=settling.result, perception=self._config.perception)
             with episode_code():
                 result = with_history(self._strategy, history).run(episode, api, llm)
             if settling is not None:
@@ -235,6 +236,7 @@ class EpisodeRunner:
             sim_steps=self._env.sim_steps - steps,
             actions=0 if api is None else api.actions,
             worker=self._worker,
+            perception=None if api is None else api.objects.report(),
             **fields,
         )
 

@@ -9,7 +9,8 @@ Version 2 made `success` strict (the goal holds and nothing else moved), kept th
 goal-only verdict as `lenient`, and added `failure_kind`, `error_type` and `repairs`.
 Version 3 added `suite_version` and `physics_version` (capbench/versions.py); older
 records read as version 1 of both. Version 1 records are upgraded as they are read (see
-`EpisodeRecord._upgrade`).
+`EpisodeRecord._upgrade`). `perception` is optional (None: ground truth, as every record
+before it), so records with and without it read alike and the version stays 3.
 
 `unchecked` is only for `capbench try` / `chat`: the code ran to its end, but the
 instruction is not a suite episode, so no checker judges it; a benchmark run never has it.
@@ -111,6 +112,30 @@ class Timings(BaseModel):
     sim_s: float = 0.0
 
 
+class KindScore(BaseModel):
+    """The camera's detector on one kind of object in one view, against the truth."""
+
+    objects: int = Field(default=0, description="Objects of the kind in the scene.")
+    missed: int = Field(default=0, description="Objects not found within 5 cm of where they "
+                        "are (sim/perception.py MATCH_RADIUS).")
+    false_detections: int = Field(default=0, description="Detections of the kind that found "
+                                  "no object of their name there.")
+    errors_mm: list[float] = Field(default_factory=list, description="xy error of each object "
+                                   "found, mm.")
+
+
+class PerceptionRecord(BaseModel):
+    """Where an episode's robot API got objects from, when not the simulator's truth."""
+
+    source: Literal["camera"] = "camera"
+    frames: int = Field(default=0, description="Top views rendered and read (one per scene "
+                        "state the API was asked about).")
+    cpu_s: float = Field(default=0.0, description="CPU seconds spent rendering and detecting.")
+    first_view: dict[str, KindScore] = Field(
+        default_factory=dict, description="The detector on the episode's first view (the "
+        "scene as it starts), per kind; empty when the API was never asked.")
+
+
 class EpisodeRecord(BaseModel):
     """One finished episode, as appended to `episodes.jsonl`."""
 
@@ -161,6 +186,8 @@ class EpisodeRecord(BaseModel):
     sim_steps: int = 0
     actions: int = Field(default=0, description="Robot actions (pick-and-place, goto) taken.")
     worker: str | None = None
+    perception: PerceptionRecord | None = Field(
+        default=None, description="Camera perception's figures; None under ground truth.")
 
     @model_validator(mode="before")
     @classmethod

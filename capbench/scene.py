@@ -52,6 +52,9 @@ SIDES: dict[str, tuple[float, float]] = {
 MIDDLE = (0.0, -0.5)
 
 ObjectKind = Literal["block", "bowl"]
+# Where the robot API's objects come from: the simulator, or the top camera's detector
+# (docs/perception.md).
+Perception = Literal["ground_truth", "camera"]
 
 
 @dataclass(frozen=True)

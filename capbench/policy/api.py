@@ -4,7 +4,9 @@ Keeping CaP's names (`get_obj_pos` returns xy, `put_first_on_second` takes names
 points, corners ordered TL, TR, BL, BR) lets CaP-style prompts transfer unchanged.
 Mistakes the code can act on raise narrow `CapbenchError`s (unknown name, target off
 the table, action budget); a grasp that fails physically does not raise: it is logged
-in `action_log`, and the task checker judges the final state.
+in `action_log`, and the task checker judges the final state. Every object name, place
+and bound comes from the API's `ObjectSource` (`policy/perception.py`): the simulator's
+truth, or the camera's detector, whose misses and errors the code then lives with.
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ import numpy as np
 
 from capbench.errors import ActionBudgetError, UnknownObjectError, WorkspaceError
 from capbench.observe import TraceLog
+from capbench.policy.perception import ObjectSource, object_source
 from capbench.record import TraceEvent
 from capbench.scene import (
     BLOCK_SIZE,
@@ -24,8 +27,7 @@ from capbench.scene import (
     NORMALIZED_X,
     NORMALIZED_Y,
     SIDES,
-    WORKSPACE_X,
-    WORKSPACE_Y,
+    Perception,
     SceneSpec,
 )
 from capbench.sim import ActionResult, TabletopEnv
@@ -49,12 +51,14 @@ class RobotAPI:
 
     `settled`, when given, blocks until the env has been reset to `scene` (the runner
     resets it while the first model call is out): every use of the simulator waits on it,
-    while the names and colours come from `scene` at once.
+    while under ground truth the names and colours come from `scene` at once. `perception`
+    picks the object source; under `camera` the names too wait for the reset and a look.
     """
 
     def __init__(self, env: TabletopEnv, *, action_budget: int = ACTION_BUDGET,
                  scene: SceneSpec | None = None,
-                 settled: Callable[[], object] | None = None) -> None:
+                 settled: Callable[[], object] | None = None,
+                 perception: Perception = "ground_truth") -> None:
         self._env = env
         self._settled = settled
         self.action_budget = action_budget
@@ -62,9 +66,8 @@ class RobotAPI:
         self.said: list[str] = []
         self.action_log: list[ActionResult] = []
         self.trace: list[TraceEvent] = TraceLog()
-        objects = (scene or env.scene).objects
-        self._colors = {o.name: o.color for o in objects}
-        self._kinds = {o.name: o.kind for o in objects}
+        self.objects: ObjectSource = object_source(perception, lambda: self.env,
+                                                   scene or env.scene)
 
     @property
     def env(self) -> TabletopEnv:
@@ -87,28 +90,24 @@ class RobotAPI:
 
     # --- perception --------------------------------------------------------------------
     def get_obj_names(self) -> list[str]:
-        return list(self._kinds)
+        return list(self.objects.kinds())
 
     def get_obj_pos(self, name: str) -> np.ndarray:
         """The object's current (x, y) in metres."""
-        return np.array(self.env.state().pose(self._resolve(name)).position[:2])
+        return self.objects.seen(self._resolve(name)).position[:2].copy()
 
     def is_obj_visible(self, name: str) -> bool:
         """True if the object is in the scene and still on the table."""
         key = _normalize(name) if isinstance(name, str) else None
-        if key not in self._kinds:
-            return False
-        x, y, z = self.env.state().pose(key).position
-        on_table = WORKSPACE_X[0] <= x <= WORKSPACE_X[1] and WORKSPACE_Y[0] <= y <= WORKSPACE_Y[1]
-        return on_table and z > -BLOCK_SIZE
+        return key in self.objects.kinds() and self.objects.visible(key)
 
     def get_bbox(self, name: str) -> np.ndarray:
         """[xmin, ymin, zmin, xmax, ymax, zmax] of the object now."""
-        low, high = self.env.object_aabb(self._resolve(name))
-        return np.concatenate([low, high])
+        seen = self.objects.seen(self._resolve(name))
+        return np.concatenate([seen.low, seen.high])
 
     def get_color(self, name: str) -> tuple[int, int, int]:
-        return COLORS[self._colors[self._resolve(name)]]
+        return COLORS[self.objects.seen(self._resolve(name)).color]
 
     # --- named places --------------------------------------------------------------------
     def denormalize_xy(self, pt: Point) -> np.ndarray:
@@ -167,9 +166,10 @@ class RobotAPI:
     # --- helpers -----------------------------------------------------------------------
     def _resolve(self, name: str) -> str:
         key = _normalize(name) if isinstance(name, str) else None
-        if key not in self._kinds:
+        known = self.objects.kinds()
+        if key not in known:
             raise UnknownObjectError(
-                f"no object named {name!r}; the scene has: {', '.join(self._kinds)}"
+                f"no object named {name!r}; the scene has: {', '.join(known)}"
             )
         return key
 
@@ -188,7 +188,7 @@ class RobotAPI:
 
     def _pick_point(self, obj: str | Point) -> np.ndarray:
         if isinstance(obj, str):
-            return np.array(self.env.state().pose(self._resolve(obj)).position)
+            return self.objects.seen(self._resolve(obj)).position.copy()
         x, y = _xy(obj)
         found = self._top_block(x, y, margin=0.0)
         z = found[1] - BLOCK_SIZE / 2 if found else BLOCK_SIZE / 2
@@ -198,10 +198,9 @@ class RobotAPI:
         """Where the grasped point should end: just above what is already at the target,
         so that the slow, straight last stretch of the descent is the one that meets it."""
         if isinstance(target, str):
-            name = self._resolve(target)
-            x, y, z = self.env.state().pose(name).position
-            is_bowl = self._kinds[name] == "bowl"
-            base = z + BOWL_FLOOR if is_bowl else float(self.env.object_aabb(name)[1][2])
+            seen = self.objects.seen(self._resolve(target))
+            x, y, z = seen.position
+            base = z + BOWL_FLOOR if seen.kind == "bowl" else float(seen.high[2])
         else:
             point = np.asarray(target, dtype=float).reshape(-1)
             if point.shape == (3,):
@@ -220,10 +219,11 @@ class RobotAPI:
                    exclude: str | None = None) -> tuple[str, float] | None:
         """The highest block whose footprint, grown by `margin`, covers (x, y): name, top z."""
         best: tuple[str, float] | None = None
-        for name, kind in self._kinds.items():
+        for name, kind in self.objects.kinds().items():
             if kind != "block" or name == exclude:
                 continue
-            low, high = self.env.object_aabb(name)
+            seen = self.objects.seen(name)
+            low, high = seen.low, seen.high
             inside = (low[0] - margin <= x <= high[0] + margin
                       and low[1] - margin <= y <= high[1] + margin)
             if inside and (best is None or high[2] > best[1]):
