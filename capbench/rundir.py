@@ -23,12 +23,13 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any, BinaryIO, Literal
 
+import numpy as np
 import yaml
 from pydantic import BaseModel, Field, ValidationError
 
 from capbench.contamination import Contamination
 from capbench.errors import RunError
-from capbench.record import READABLE_VERSIONS, RECORD_VERSION, EpisodeRecord
+from capbench.record import READABLE_VERSIONS, RECORD_VERSION, EpisodeRecord, PerceptionRecord
 from capbench.versions import LEGACY_VERSION
 
 EPISODES_FILE = "episodes.jsonl"
@@ -51,6 +52,46 @@ class Invocation(BaseModel):
     status: RunStatus = "running"
     recorded: int = Field(default=0, description="Episodes it recorded.")
     command: list[str] = Field(default_factory=list)
+
+
+class KindError(BaseModel):
+    """The camera's detector on one kind of object over a run's first views."""
+
+    objects: int = Field(description="Objects of the kind in the scored views.")
+    missed: int
+    false_detections: int
+    median_mm: float | None = Field(description="Median xy error of the objects found, mm.")
+    p95_mm: float | None = Field(description="95th percentile of that error, mm.")
+    max_mm: float | None
+
+
+class PerceptionSummary(BaseModel):
+    """Camera perception over a run: the detector's own error against the simulator's
+    truth, per kind, on each episode's first view; and what it cost."""
+
+    source: Literal["camera"] = "camera"
+    episodes: int = Field(description="Episodes whose first view was scored.")
+    frames: int = Field(description="Top views rendered and read, over every episode.")
+    cpu_s: float = Field(description="CPU seconds spent rendering and detecting, in all.")
+    kinds: dict[str, KindError] = Field(default_factory=dict)
+
+    @classmethod
+    def of(cls, records: list[PerceptionRecord]) -> PerceptionSummary:
+        scored = [r for r in records if r.first_view]
+        kinds: dict[str, KindError] = {}
+        for kind in sorted({k for r in scored for k in r.first_view}):
+            scores = [r.first_view[kind] for r in scored if kind in r.first_view]
+            errors = [e for s in scores for e in s.errors_mm]
+
+            def at(q: float, errors: list[float] = errors) -> float | None:
+                return round(float(np.percentile(errors, q)), 2) if errors else None
+
+            kinds[kind] = KindError(
+                objects=sum(s.objects for s in scores), missed=sum(s.missed for s in scores),
+                false_detections=sum(s.false_detections for s in scores),
+                median_mm=at(50), p95_mm=at(95), max_mm=at(100))
+        return cls(episodes=len(scored), frames=sum(r.frames for r in records),
+                   cpu_s=round(sum(r.cpu_s for r in records), 3), kinds=kinds)
 
 
 class Manifest(BaseModel):
@@ -98,6 +139,9 @@ class Manifest(BaseModel):
     contamination: Contamination | None = Field(
         default=None, description="Unseen-split words in the prompts in use and the cells they "
         "affect (None: the strategy shows no prompt).")
+    perception: PerceptionSummary | None = Field(
+        default=None, description="Under camera perception, the detector's error against the "
+        "truth per kind and its cost (None: ground truth).")
 
 
 class RunFormatError(RunError):

@@ -40,13 +40,20 @@ from capbench.llm.gateway import GatewayPlan
 from capbench.policy.code_process import probe_layers
 from capbench.progress import Bar, progress_bar
 from capbench.provenance import git_state, versions
-from capbench.record import OUTCOMES, RETRYABLE_OUTCOMES, EpisodeRecord, Outcome
+from capbench.record import (
+    OUTCOMES,
+    RETRYABLE_OUTCOMES,
+    EpisodeRecord,
+    Outcome,
+    PerceptionRecord,
+)
 from capbench.rundir import (
     CONFIG_FILE,
     EPISODES_FILE,
     MANIFEST_FILE,
     Invocation,
     Manifest,
+    PerceptionSummary,
     RunStatus,
 )
 from capbench.tasks.grading import CUT_OFF_KINDS
@@ -324,6 +331,7 @@ class _Recorder:
         self.stop_reason: str | None = None
         self._isolation_known = False
         self._appender = rundir.RecordAppender(directory / EPISODES_FILE)
+        self._perceived: list[PerceptionRecord] = []
         for record in records:
             self._count(record)
         self._save()
@@ -396,6 +404,9 @@ class _Recorder:
         manifest.cost_usd = None if cost is None or manifest.cost_usd is None else (
             manifest.cost_usd + cost
         )
+        if record.perception is not None:
+            self._perceived.append(record.perception)
+            manifest.perception = PerceptionSummary.of(self._perceived)
 
     def _save(self) -> None:
         stats = None if self._executor is None else self._executor.llm_stats()

@@ -22,6 +22,7 @@ from capbench.report.paper import (
     PaperColumn,
 )
 from capbench.report.tables import CellStat, PairStat, Report, RunColumn, RunSummary
+from capbench.rundir import PerceptionSummary
 from capbench.tasks.grading import FAILURE_KIND_TEXT, FAILURE_KINDS
 from capbench.tasks.tolerances import DISTURBED_XY
 
@@ -390,6 +391,21 @@ def version_notes(report: Report) -> list[str]:
     return notes
 
 
+def perception_note(label: str, summary: PerceptionSummary | None) -> str:
+    """What camera perception means for a run's numbers, and the detector's error."""
+    text = (f"{label}: the robot API's objects came from the top camera's detector, not the "
+            "simulator (docs/perception.md); what it missed was missing and its positions "
+            "carried its error, so this run's rate measures the detector too (the oracle's "
+            "measures the detector alone). The checker judged the simulator's truth.")
+    if summary is None or not summary.kinds:
+        return text
+    kinds = "; ".join(
+        f"{kind}s: median {k.median_mm} mm, p95 {k.p95_mm} mm, max {k.max_mm} mm, "
+        f"{k.missed} missed and {k.false_detections} false of {k.objects}"
+        for kind, k in summary.kinds.items())
+    return text + f" Detector on {summary.episodes} episodes' first views: {kinds}."
+
+
 def footnotes(report: Report, cells_note: str = CELLS_NOTE,
               floor_legend: str | None = None) -> tuple[str, ...]:
     """What a reader needs to read the tables right, including every caveat about a run.
@@ -424,6 +440,8 @@ def footnotes(report: Report, cells_note: str = CELLS_NOTE,
             notes.append(f"{c.label}: {run.state_label} ({run.path}); numbers are not final.")
         if run.torn_last_line:
             notes.append(f"{c.label}: the last line of episodes.jsonl was torn and skipped.")
+        if run.perception == "camera":
+            notes.append(perception_note(c.label, run.perception_summary))
         errors = c.summary.outcomes["llm_error"] + c.summary.outcomes["infra_error"]
         if errors:
             notes.append(f"{c.label}: {errors} of {len(run.records)} episodes ended in llm_error "

@@ -19,7 +19,7 @@ from capbench import rundir
 from capbench.contamination import Contamination
 from capbench.errors import CapbenchError, ConfigError
 from capbench.record import EpisodeRecord
-from capbench.rundir import EPISODES_FILE, Manifest
+from capbench.rundir import EPISODES_FILE, Manifest, PerceptionSummary
 
 
 class RunLoadError(CapbenchError):
@@ -71,6 +71,10 @@ class Run:
     versions: dict[str, str] = field(default_factory=dict)  # from the manifest
     # Wall seconds of each invocation that ran episodes (run, then each resume).
     invocations_s: tuple[float, ...] = ()
+    # Where the robot API's objects came from (config `perception`), and under the camera
+    # the detector's error from the manifest.
+    perception: str = "ground_truth"
+    perception_summary: PerceptionSummary | None = None
 
     @property
     def limited(self) -> bool:
@@ -99,14 +103,16 @@ class Run:
 
     @property
     def label(self) -> str:
-        """"strategy (what it is told) · model"; a run's unreadable options show the name."""
+        """"strategy (what it is told) · model", and "· camera" under camera perception; a
+        run's unreadable options show the name."""
         from capbench.policy import strategy_label  # the strategy registry, on demand
 
         try:
             strategy = strategy_label(self.strategy, self.options)
         except ConfigError:
             strategy = self.strategy
-        return f"{strategy} · {self.model}"
+        seen = "" if self.perception == "ground_truth" else f" · {self.perception}"
+        return f"{strategy} · {self.model}{seen}"
 
     @property
     def wall_s(self) -> float | None:
@@ -183,5 +189,7 @@ def load_run(path: Path | str) -> Run:
         versions={k: v for k, v in manifest.versions.items() if v is not None} if manifest else {},
         invocations_s=tuple(i.wall_s for i in manifest.invocations if i.wall_s is not None)
         if manifest else (),
+        perception=str(config.get("perception") or "ground_truth"),
+        perception_summary=manifest.perception if manifest else None,
     )
 
