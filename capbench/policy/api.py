@@ -16,11 +16,8 @@ from typing import Any
 
 import numpy as np
 
-from capbench.errors import ActionBudgetError, UnknownObjectError, WorkspaceError
-from capbench.observe import TraceLog
-from capbench.policy.perception import ObjectSource, object_source
-from capbench.record import TraceEvent
-from capbench.scene import (
+from capbench.core.errors import ActionBudgetError, UnknownObjectError, WorkspaceError
+from capbench.core.scene import (
     BLOCK_SIZE,
     COLORS,
     CORNERS,
@@ -30,6 +27,9 @@ from capbench.scene import (
     Perception,
     SceneSpec,
 )
+from capbench.policy.perception import ObjectSource, object_source
+from capbench.results.observe import TraceLog
+from capbench.results.record import TraceEvent
 from capbench.sim import ActionResult, TabletopEnv
 from capbench.sim.env import BOWL_FLOOR, check_workspace
 

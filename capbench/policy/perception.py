@@ -17,8 +17,7 @@ from typing import Protocol
 
 import numpy as np
 
-from capbench.record import PerceptionRecord
-from capbench.scene import (
+from capbench.core.scene import (
     BLOCK_SIZE,
     WORKSPACE_X,
     WORKSPACE_Y,
@@ -26,6 +25,7 @@ from capbench.scene import (
     Perception,
     SceneSpec,
 )
+from capbench.results.record import PerceptionRecord
 from capbench.sim import TabletopEnv
 from capbench.sim.perception import Detection, look, score
 

@@ -25,8 +25,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from capbench.record import KindScore
-from capbench.scene import BLOCK_SIZE, BOWL_DIAMETER, COLORS, ObjectKind, SceneState
+from capbench.core.scene import BLOCK_SIZE, BOWL_DIAMETER, COLORS, ObjectKind, SceneState
+from capbench.results.record import KindScore
 from capbench.sim.camera import back_project, render_rgbd
 
 PERCEPTION_SIZE = 240  # pixels a side: 2.9 mm per pixel on the table
