@@ -56,6 +56,36 @@ def sim(
     console.print(table)
 
 
+@app.command("perception")
+def perception(
+    episodes_per_cell: Annotated[int, typer.Option(
+        min=1, help="Oracle episodes per table6 cell, run under each perception.")] = 2,
+    fmt: Annotated[Format, format_option()] = Format.table,
+) -> None:
+    """CPU per oracle episode under ground truth and under camera perception, alternating."""
+    from capbench.bench.perception import measure
+
+    result = measure(episodes_per_cell)
+    if fmt is Format.json:
+        typer.echo(json.dumps(asdict(result), indent=2))
+        return
+    table = Table(title=f"camera perception, {result.episodes} oracle episodes of table6 each, "
+                        "alternating")
+    table.add_column("figure")
+    table.add_column("value", justify="right")
+    table.add_row("CPU s per episode, ground truth (mean)", f"{result.ground_truth_cpu_s:.3f}")
+    table.add_row("CPU s per episode, camera (mean)", f"{result.camera_cpu_s:.3f}")
+    table.add_row("camera / ground truth (CPU)", f"{result.ratio:.2f}")
+    table.add_row("views rendered and read per episode (mean)",
+                  f"{result.frames_per_episode:.2f}")
+    table.add_row("API queries per episode (mean; a view each without the cache)",
+                  f"{result.queries_per_episode:.2f}")
+    table.add_row("CPU s per view (render and detect)", f"{result.cpu_s_per_frame:.3f}")
+    for name, n in result.successes.items():
+        table.add_row(f"successes, {name}", f"{n}/{result.episodes}")
+    console.print(table)
+
+
 @app.command("fidelity")
 def fidelity(
     version: Annotated[int | None, typer.Option(

@@ -116,6 +116,7 @@ class CameraView:
 
     def _look(self) -> dict[str, Detection]:
         env = self._env()
+        self._record.queries += 1
         state = env.state()
         key = tuple(v for pose in state.objects for v in (*pose.position, *pose.orientation))
         key += tuple(env.tool_position())

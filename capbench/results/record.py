@@ -130,6 +130,8 @@ class PerceptionRecord(BaseModel):
     source: Literal["camera"] = "camera"
     frames: int = Field(default=0, description="Top views rendered and read (one per scene "
                         "state the API was asked about).")
+    queries: int = Field(default=0, description="Times the robot API asked what it sees; "
+                         "`frames` of them needed a new view.")
     cpu_s: float = Field(default=0.0, description="CPU seconds spent rendering and detecting.")
     first_view: dict[str, KindScore] = Field(
         default_factory=dict, description="The detector on the episode's first view (the "
