@@ -74,16 +74,19 @@ def detect(rgb: np.ndarray, points: np.ndarray) -> tuple[Detection, ...]:
     blocks: list[Detection] = []
     bowls: list[Detection] = []
     for index, color in enumerate(COLORS):
-        mask = labels == index
-        if not mask.any():
+        rows, cols = np.nonzero(labels == index)
+        if not len(rows):
             continue
-        block = _block(color, mask & flat & (height > BLOCK_TOP_MIN), mask, points)
+        # the colour's bounding box: all it holds, at a fraction of the image's cost
+        box = np.s_[rows.min():rows.max() + 1, cols.min():cols.max() + 1]
+        mask, seen = labels[box] == index, points[box]
+        block = _block(color, mask & flat[box] & (height[box] > BLOCK_TOP_MIN), mask, seen)
         if block is not None:
             blocks.append(block)
-            near = np.hypot(points[..., 0] - block.position[0],
-                            points[..., 1] - block.position[1]) < BLOCK_CLEAR
+            near = np.hypot(seen[..., 0] - block.position[0],
+                            seen[..., 1] - block.position[1]) < BLOCK_CLEAR
             mask &= ~near
-        bowl = _bowl(color, mask, points)
+        bowl = _bowl(color, mask, seen)
         if bowl is not None:
             bowls.append(bowl)
     return (*blocks, *bowls)
