@@ -113,7 +113,7 @@ def test_unknown_top_level_section_lists_the_valid_ones(tmp_path: Path) -> None:
         parse_config(raw)
     message = str(info.value)
     assert "executon: unknown field (did you mean 'execution'?)" in message
-    assert "name, strategy, llm, tasks, execution, output" in message
+    assert "name, strategy, llm, tasks, perception, execution, output" in message
 
 
 def test_validate_command_exits_2_on_a_bad_config(tmp_path: Path) -> None:
