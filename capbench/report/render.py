@@ -215,6 +215,9 @@ def _run_json(report: Report, c: RunColumn) -> dict[str, Any]:
         "episode_s": summary.episode_s,
         "outside_layout": [{"split": s, "template": t, "episodes": k}
                            for (s, t), k in c.outside_layout.items()],
+        "perception": c.run.perception,
+        "detector": None if c.run.perception_summary is None
+        else c.run.perception_summary.model_dump(mode="json"),
     }
 
 

@@ -51,6 +51,9 @@ def test_camera_runs_end_to_end_and_the_report_says_what_it_measures(tmp_path: P
     assert "· camera" in report.stdout
     assert "measures the detector" in report.stdout
     assert f"blocks: median {blocks['median_mm']} mm" in report.stdout
+    data = json.loads(capbench("report", str(out), "--format", "json").stdout)
+    assert data["runs"][0]["perception"] == "camera"
+    assert data["runs"][0]["detector"]["kinds"]["block"] == blocks
 
 
 def test_ground_truth_runs_record_no_perception(tmp_path: Path) -> None:
