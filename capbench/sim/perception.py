@@ -34,8 +34,8 @@ TABLE_CLEARANCE = 0.003  # m above the table before a pixel is an object's
 BLOCK_TOP_MIN = 0.025  # m: a block's top face is higher (a bowl's floor is at 6 mm)
 FLAT_STEP = 0.002  # m of depth change to a neighbour within one flat face
 ERODE = 2  # pixels taken off a flat region's edge
-MIN_BLOCK_CORE = 30  # pixels of eroded top face (a resting block leaves about 80)
-MIN_BOWL_PIXELS = 400  # a bowl on its own covers about 1,800 pixels
+MIN_BLOCK_CORE = 30  # pixels of eroded top face (a block resting on the table leaves 64-81)
+MIN_BOWL_PIXELS = 400  # an empty bowl covers 2,100-2,200 pixels
 MIN_BOWL_SPAN = 0.6 * BOWL_DIAMETER
 BLOCK_CLEAR = 0.75 * BLOCK_SIZE  # m around a block's centre that belong to the block
 # Colour match: a pixel is the palette colour c that best explains it as k * c (shading
@@ -158,7 +158,8 @@ def _around_median(mask: np.ndarray, points: np.ndarray, radius: float) -> np.nd
 
 def _block(color: str, top: np.ndarray, mask: np.ndarray, points: np.ndarray
            ) -> Detection | None:
-    """The block of `color` whose top face is the largest eroded flat region, if any."""
+    """The block of `color`: its eroded top face `top` (one block per colour, so stray
+    flat pixels far from the face's median are left out), if enough of it is seen."""
     core = _erode(top, ERODE)
     if core.sum() < MIN_BLOCK_CORE:
         return None
