@@ -126,8 +126,12 @@ class CameraView:
             self._found = {d.name: d for d in detections}
             self._key = key
             record = self._record
+            scores = score(detections, state)
             if record.frames == 0:
-                record.first_view = score(detections, state)
+                record.first_view = scores
+            record.every_view = {kind: record.every_view[kind].plus(s)
+                                 if kind in record.every_view else s
+                                 for kind, s in scores.items()}
             record.frames += 1
             record.cpu_s += time.thread_time() - start
         return self._found

@@ -403,7 +403,14 @@ def perception_note(label: str, summary: PerceptionSummary | None) -> str:
         f"{kind}s: median {k.median_mm} mm, p95 {k.p95_mm} mm, max {k.max_mm} mm, "
         f"{k.missed} missed and {k.false_detections} false of {k.objects}"
         for kind, k in summary.kinds.items())
-    return text + f" Detector on {summary.episodes} episodes' first views: {kinds}."
+    text += f" Detector on {summary.episodes} episodes' first views: {kinds}."
+    if summary.every_view:
+        every = "; ".join(f"{kind}s {k.missed} missed and {k.false_detections} false of "
+                          f"{k.objects}, p95 {k.p95_mm} mm"
+                          for kind, k in summary.every_view.items())
+        text += (f" On all {summary.frames} views (stacks hide the blocks under them): "
+                 f"{every}.")
+    return text
 
 
 def footnotes(report: Report, cells_note: str = CELLS_NOTE,

@@ -123,6 +123,12 @@ class KindScore(BaseModel):
     errors_mm: list[float] = Field(default_factory=list, description="xy error of each object "
                                    "found, mm.")
 
+    def plus(self, other: KindScore) -> KindScore:
+        """Both views' figures together."""
+        return KindScore(objects=self.objects + other.objects, missed=self.missed + other.missed,
+                         false_detections=self.false_detections + other.false_detections,
+                         errors_mm=self.errors_mm + other.errors_mm)
+
 
 class PerceptionRecord(BaseModel):
     """Where an episode's robot API got objects from, when not the simulator's truth."""
@@ -136,6 +142,10 @@ class PerceptionRecord(BaseModel):
     first_view: dict[str, KindScore] = Field(
         default_factory=dict, description="The detector on the episode's first view (the "
         "scene as it starts), per kind; empty when the API was never asked.")
+    every_view: dict[str, KindScore] = Field(
+        default_factory=dict, description="The detector on every view of the episode, summed "
+        "per kind: later views hold stacks and blocks in bowls (a block under another counts "
+        "as missed).")
 
 
 class EpisodeRecord(BaseModel):

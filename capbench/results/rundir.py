@@ -33,6 +33,7 @@ from capbench.results.record import (
     READABLE_VERSIONS,
     RECORD_VERSION,
     EpisodeRecord,
+    KindScore,
     PerceptionRecord,
 )
 
@@ -59,7 +60,7 @@ class Invocation(BaseModel):
 
 
 class KindError(BaseModel):
-    """The camera's detector on one kind of object over a run's first views."""
+    """The camera's detector on one kind of object over a run's views."""
 
     objects: int = Field(description="Objects of the kind in the scored views.")
     missed: int
@@ -68,34 +69,43 @@ class KindError(BaseModel):
     p95_mm: float | None = Field(description="95th percentile of that error, mm.")
     max_mm: float | None
 
+    @classmethod
+    def of(cls, scores: list[KindScore]) -> KindError:
+        errors = [e for s in scores for e in s.errors_mm]
+
+        def at(q: float) -> float | None:
+            return round(float(np.percentile(errors, q)), 2) if errors else None
+
+        return cls(objects=sum(s.objects for s in scores), missed=sum(s.missed for s in scores),
+                   false_detections=sum(s.false_detections for s in scores),
+                   median_mm=at(50), p95_mm=at(95), max_mm=at(100))
+
 
 class PerceptionSummary(BaseModel):
     """Camera perception over a run: the detector's own error against the simulator's
-    truth, per kind, on each episode's first view; and what it cost."""
+    truth, per kind, on each episode's first view (`kinds`) and on every view; and what
+    it cost."""
 
     source: Literal["camera"] = "camera"
     episodes: int = Field(description="Episodes whose first view was scored.")
     frames: int = Field(description="Top views rendered and read, over every episode.")
     cpu_s: float = Field(description="CPU seconds spent rendering and detecting, in all.")
     kinds: dict[str, KindError] = Field(default_factory=dict)
+    every_view: dict[str, KindError] = Field(
+        default_factory=dict, description="The same over every view of every episode (a "
+        "block under another counts as missed).")
 
     @classmethod
     def of(cls, records: list[PerceptionRecord]) -> PerceptionSummary:
-        scored = [r for r in records if r.first_view]
-        kinds: dict[str, KindError] = {}
-        for kind in sorted({k for r in scored for k in r.first_view}):
-            scores = [r.first_view[kind] for r in scored if kind in r.first_view]
-            errors = [e for s in scores for e in s.errors_mm]
+        def by_kind(views: list[dict[str, KindScore]]) -> dict[str, KindError]:
+            kinds = sorted({k for view in views for k in view})
+            return {k: KindError.of([v[k] for v in views if k in v]) for k in kinds}
 
-            def at(q: float, errors: list[float] = errors) -> float | None:
-                return round(float(np.percentile(errors, q)), 2) if errors else None
-
-            kinds[kind] = KindError(
-                objects=sum(s.objects for s in scores), missed=sum(s.missed for s in scores),
-                false_detections=sum(s.false_detections for s in scores),
-                median_mm=at(50), p95_mm=at(95), max_mm=at(100))
-        return cls(episodes=len(scored), frames=sum(r.frames for r in records),
-                   cpu_s=round(sum(r.cpu_s for r in records), 3), kinds=kinds)
+        return cls(episodes=sum(1 for r in records if r.first_view),
+                   frames=sum(r.frames for r in records),
+                   cpu_s=round(sum(r.cpu_s for r in records), 3),
+                   kinds=by_kind([r.first_view for r in records]),
+                   every_view=by_kind([r.every_view for r in records]))
 
 
 class ContaminationHit(BaseModel):

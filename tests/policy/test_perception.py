@@ -146,6 +146,20 @@ def test_the_camera_looks_once_per_scene_state(env):
     report = api.objects.report()
     assert report is not None and report.frames == 2
     assert report.first_view["block"].objects == 2 and report.first_view["block"].missed == 0
+    assert report.every_view["block"].objects == 4  # both views, summed
+    assert len(report.every_view["block"].errors_mm) == 4 - report.every_view["block"].missed
+
+
+def test_a_hidden_block_counts_as_missed_in_every_view_not_the_first(env):
+    env.reset(SCENE)
+    api = RobotAPI(env, perception="camera")
+    api.get_obj_names()
+    stacked(env)  # the same scene, the blue block now on the red one
+    api.get_obj_names()
+    report = api.objects.report()
+    assert report is not None and report.frames == 2
+    assert report.first_view["block"].missed == 0
+    assert report.every_view["block"].missed == 1
 
 
 def test_ground_truth_names_need_no_reset_and_camera_names_wait_for_one(env):

@@ -85,3 +85,27 @@ def test_changing_perception_is_a_config_change_a_resume_refuses(tmp_path: Path)
     ground = parse_config(base_config(tmp_path)).resolved()
     camera = parse_config(base_config(tmp_path, perception="camera")).resolved()
     assert config_diff(ground, camera) == ["perception: 'ground_truth' -> 'camera'"]
+
+
+def test_the_manifest_summary_adds_up_the_episodes_figures() -> None:
+    from capbench.results.record import KindScore, PerceptionRecord
+    from capbench.results.rundir import PerceptionSummary
+
+    def view(errors: list[float], missed: int = 0, false: int = 0) -> dict[str, KindScore]:
+        return {"block": KindScore(objects=len(errors) + missed, missed=missed,
+                                   false_detections=false, errors_mm=errors)}
+
+    records = [
+        PerceptionRecord(frames=2, cpu_s=0.1, first_view=view([1.0, 3.0]),
+                         every_view=view([1.0, 3.0, 2.0], missed=1)),
+        PerceptionRecord(frames=1, cpu_s=0.2, first_view=view([2.0], missed=1, false=1),
+                         every_view=view([2.0], missed=1, false=1)),
+        PerceptionRecord(),  # an episode whose API was never asked
+    ]
+    summary = PerceptionSummary.of(records)
+    assert (summary.episodes, summary.frames, summary.cpu_s) == (2, 3, 0.3)
+    first = summary.kinds["block"]
+    assert (first.objects, first.missed, first.false_detections) == (4, 1, 1)
+    assert (first.median_mm, first.max_mm) == (2.0, 3.0) and 2.0 < first.p95_mm < 3.0
+    every = summary.every_view["block"]
+    assert (every.objects, every.missed) == (6, 2) and every.median_mm == 2.0
