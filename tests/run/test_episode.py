@@ -95,7 +95,7 @@ def test_anything_unexpected_is_an_infra_error_with_the_last_line(config: RunCon
     record = run_with(config, episode, StubStrategy(error=ZeroDivisionError("division by zero")))
     assert record.outcome == "infra_error"
     assert record.reason.startswith("ZeroDivisionError: division by zero (at ")
-    assert "test_runner_episode.py" in record.reason
+    assert "tests/run/test_episode.py" in record.reason
 
 
 def test_one_env_serves_many_episodes_with_identical_results(config: RunConfig) -> None:
