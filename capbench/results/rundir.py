@@ -6,7 +6,8 @@ The one owner of what `capbench run` writes and `capbench report` reads:
   write, so a killed run leaves at most one torn last line (`repair` cuts it off, `read`
   skips it);
 - `config.resolved.yaml`: the validated config, paths absolute;
-- `manifest.json`: a `Manifest`, rewritten atomically as records land.
+- `manifest.json`: a `Manifest`, rewritten atomically as records land; it holds the run as
+  the runner settled it (`capbench.results.resolved.ResolvedRun`), which the report reads.
 
 A run without an explicit directory gets a fresh one, `results/<name>/<UTC time>`
 (`fresh_run_dir`), so the same config runs again and again; `resolve_run` turns a run's
@@ -36,6 +37,7 @@ from capbench.results.record import (
     KindScore,
     PerceptionRecord,
 )
+from capbench.results.resolved import ResolvedRun
 
 EPISODES_FILE = "episodes.jsonl"
 CONFIG_FILE = "config.resolved.yaml"
@@ -195,6 +197,10 @@ class Manifest(BaseModel):
     perception: PerceptionSummary | None = Field(
         default=None, description="Under camera perception, the detector's error against the "
         "truth per kind and its cost (None: ground truth).")
+    run: ResolvedRun | None = Field(
+        default=None, description="The run as the runner settled it before anything ran "
+        "(label, options, models, prompt folder, limits, suite); None in a manifest written "
+        "before runs were settled, whose readers fall back to its config.")
 
 
 class RunFormatError(RunError):
