@@ -34,6 +34,7 @@ from capbench.core.errors import (
     ModelUseLimit,
     PolicyFailure,
 )
+from capbench.core.scene import Perception
 from capbench.llm.base import (
     BackendSpec,
     CallLog,
@@ -74,6 +75,7 @@ class EpisodeSpec:
     model: str  # what each record carries as its model
     suite: str
     suite_seed: int
+    perception: Perception = "ground_truth"  # where the robot API's objects come from
 
 
 @dataclass(frozen=True, order=True)
@@ -207,12 +209,12 @@ class EpisodeRunner:
             if carry_on:
                 fields["start_state"] = [PoseRecord.from_pose(p) for p in self._env.state().objects]
                 api = RobotAPI(self._env, action_budget=ACTION_BUDGET,
-                               perception=self._config.perception)
+                               perception=self._spec.perception)
             else:
                 validate_scene(episode.scene)  # a bad scene is the caller's error, at once
                 settling = self._resetter.submit(self._env.reset, episode.scene)
                 api = RobotAPI(self._env, action_budget=ACTION_BUDGET, scene=episode.scene,
-                               settled=settling.result, perception=self._config.perception)
+                               settled=settling.result, perception=self._spec.perception)
             with episode_code():
                 brief = Brief.of(episode, reads_template=self._reads_template)
                 result = with_history(self._strategy, history).run(brief, api, llm)

@@ -78,7 +78,7 @@ def episode_spec(config: RunConfig) -> EpisodeSpec:
         settings=None if llm is None else llm.model_settings(),
         backend=None if llm is None else llm.backend_spec(),
         limits=config.episode_limits(), model=config.model_name,
-        suite=config.tasks.suite, suite_seed=config.tasks.seed)
+        suite=config.tasks.suite, suite_seed=config.tasks.seed, perception=config.perception)
 
 
 def build(spec: EpisodeSpec) -> Strategy:
