@@ -21,7 +21,7 @@ from pathlib import Path
 from capbench.core.errors import CapbenchError
 from capbench.results import rundir
 from capbench.results.record import EpisodeRecord
-from capbench.results.rundir import EPISODES_FILE, Contamination, Manifest
+from capbench.results.rundir import EPISODES_FILE, Contamination, Manifest, PerceptionSummary
 
 
 class RunLoadError(CapbenchError):
@@ -73,6 +73,10 @@ class Run:
     versions: dict[str, str] = field(default_factory=dict)  # from the manifest
     # Wall seconds of each invocation that ran episodes (run, then each resume).
     invocations_s: tuple[float, ...] = ()
+    # Where the robot API's objects came from (config `perception`), and under the camera
+    # the detector's error from the manifest.
+    perception: str = "ground_truth"
+    perception_summary: PerceptionSummary | None = None
 
     @property
     def limited(self) -> bool:
@@ -177,5 +181,7 @@ def load_run(path: Path | str) -> Run:
         versions={k: v for k, v in manifest.versions.items() if v is not None} if manifest else {},
         invocations_s=tuple(i.wall_s for i in manifest.invocations if i.wall_s is not None)
         if manifest else (),
+        perception=str(config.get("perception") or "ground_truth"),
+        perception_summary=manifest.perception if manifest else None,
     )
 

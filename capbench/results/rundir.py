@@ -24,12 +24,19 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any, BinaryIO, Literal
 
+import numpy as np
 import yaml
 from pydantic import BaseModel, Field, ValidationError
 
 from capbench.core.errors import RunError
 from capbench.core.versions import LEGACY_VERSION
-from capbench.results.record import READABLE_VERSIONS, RECORD_VERSION, EpisodeRecord
+from capbench.results.record import (
+    READABLE_VERSIONS,
+    RECORD_VERSION,
+    EpisodeRecord,
+    KindScore,
+    PerceptionRecord,
+)
 from capbench.results.resolved import ResolvedRun
 
 EPISODES_FILE = "episodes.jsonl"
@@ -52,6 +59,55 @@ class Invocation(BaseModel):
     status: RunStatus = "running"
     recorded: int = Field(default=0, description="Episodes it recorded.")
     command: list[str] = Field(default_factory=list)
+
+
+class KindError(BaseModel):
+    """The camera's detector on one kind of object over a run's views."""
+
+    objects: int = Field(description="Objects of the kind in the scored views.")
+    missed: int
+    false_detections: int
+    median_mm: float | None = Field(description="Median xy error of the objects found, mm.")
+    p95_mm: float | None = Field(description="95th percentile of that error, mm.")
+    max_mm: float | None
+
+    @classmethod
+    def of(cls, scores: list[KindScore]) -> KindError:
+        errors = [e for s in scores for e in s.errors_mm]
+
+        def at(q: float) -> float | None:
+            return round(float(np.percentile(errors, q)), 2) if errors else None
+
+        return cls(objects=sum(s.objects for s in scores), missed=sum(s.missed for s in scores),
+                   false_detections=sum(s.false_detections for s in scores),
+                   median_mm=at(50), p95_mm=at(95), max_mm=at(100))
+
+
+class PerceptionSummary(BaseModel):
+    """Camera perception over a run: the detector's own error against the simulator's
+    truth, per kind, on each episode's first view (`kinds`) and on every view; and what
+    it cost."""
+
+    source: Literal["camera"] = "camera"
+    episodes: int = Field(description="Episodes whose first view was scored.")
+    frames: int = Field(description="Top views rendered and read, over every episode.")
+    cpu_s: float = Field(description="CPU seconds spent rendering and detecting, in all.")
+    kinds: dict[str, KindError] = Field(default_factory=dict)
+    every_view: dict[str, KindError] = Field(
+        default_factory=dict, description="The same over every view of every episode (a "
+        "block under another counts as missed).")
+
+    @classmethod
+    def of(cls, records: list[PerceptionRecord]) -> PerceptionSummary:
+        def by_kind(views: list[dict[str, KindScore]]) -> dict[str, KindError]:
+            kinds = sorted({k for view in views for k in view})
+            return {k: KindError.of([v[k] for v in views if k in v]) for k in kinds}
+
+        return cls(episodes=sum(1 for r in records if r.first_view),
+                   frames=sum(r.frames for r in records),
+                   cpu_s=round(sum(r.cpu_s for r in records), 3),
+                   kinds=by_kind([r.first_view for r in records]),
+                   every_view=by_kind([r.every_view for r in records]))
 
 
 class ContaminationHit(BaseModel):
@@ -138,6 +194,9 @@ class Manifest(BaseModel):
     contamination: Contamination | None = Field(
         default=None, description="Unseen-split words in the prompts in use and the cells they "
         "affect (None: the strategy shows no prompt).")
+    perception: PerceptionSummary | None = Field(
+        default=None, description="Under camera perception, the detector's error against the "
+        "truth per kind and its cost (None: ground truth).")
     run: ResolvedRun | None = Field(
         default=None, description="The run as the runner settled it before anything ran "
         "(label, options, models, prompt folder, limits, suite); None in a manifest written "

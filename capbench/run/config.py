@@ -32,6 +32,7 @@ from pydantic import (
 )
 
 from capbench.core.errors import ConfigError
+from capbench.core.scene import Perception
 from capbench.isolation.limits import DEFAULT_WORKER_MEMORY_BYTES
 from capbench.llm.base import BackendSpec, EpisodeLimits, ModelSettings
 from capbench.policy.observation import DEFAULT_IMAGE_PX, OBJECT_LIST, Observation
@@ -353,6 +354,11 @@ class RunConfig(_Section):
         default=None, description="Required unless the strategy asks no model (oracle, random, "
         "shallow).")
     tasks: TasksConfig
+    perception: Perception = Field(
+        default="ground_truth", description="Where the robot API's object names and positions "
+        "come from: the simulator's truth, or the top camera's RGB-D view through a colour and "
+        "depth detector (misses and errors included; the checker still judges the truth). "
+        "docs/perception.md.")
     execution: ExecutionConfig = Field(default_factory=ExecutionConfig)
     output: OutputConfig = Field(default_factory=OutputConfig)
     observation: ObservationConfig = Field(default_factory=ObservationConfig)
@@ -383,8 +389,10 @@ class RunConfig(_Section):
 
     @property
     def label(self) -> str:
-        """The run as a report column names it: the strategy, what it is told, the model."""
-        return f"{self.strategy.label(self.observation.spec())} · {self.model_name}"
+        """The run as a report column names it: the strategy, what it is told (the
+        observation included), the model, and "· camera" under camera perception."""
+        seen = "" if self.perception == "ground_truth" else f" · {self.perception}"
+        return f"{self.strategy.label(self.observation.spec())} · {self.model_name}{seen}"
 
     def episode_limits(self) -> EpisodeLimits:
         """What each episode may use of the model: the strategy's caps on calls and tokens,
