@@ -36,8 +36,6 @@ from capbench.contamination import scan_config
 from capbench.episode import EpisodeKey, EpisodeRunner, failed_record, key_of, plan_episodes
 from capbench.errors import RunError
 from capbench.executors import ExecutionStats, Executor, RunnerFactory, build_executor
-from capbench.llm.gateway import GatewayPlan
-from capbench.policy.code_process import probe_layers
 from capbench.progress import Bar, progress_bar
 from capbench.provenance import git_state, versions
 from capbench.record import OUTCOMES, RETRYABLE_OUTCOMES, EpisodeRecord, Outcome
@@ -56,6 +54,7 @@ if TYPE_CHECKING:
     from collections.abc import Sequence
 
     from capbench.llm.base import CallLog
+    from capbench.llm.gateway import GatewayPlan
     from capbench.tasks import Episode
     from capbench.tasks.grading import FailureKind
 
@@ -98,6 +97,8 @@ def recording(config: RunConfig, *, resume: bool = False
     previous = rundir.read_manifest(directory) if resume else None
     manifest = _start_manifest(config, [], {r.id for r in records}, None, previous)
     recorder = _Recorder(directory, config, [], records, manifest, executor=None)
+    from capbench.policy.code_process import probe_layers
+
     recorder.isolation(probe_layers())  # this process runs the episodes: its own zygote
     with _marking_failures(recorder):
         yield recorder.record
@@ -134,7 +135,6 @@ def run(
     before anything starts (`capbench run` does, unless told not to).
     """
     from capbench import standin
-    from capbench.preflight import preflight
 
     standin.register()  # `llm.backend: scripted`, built by the gateway below
 
@@ -156,6 +156,36 @@ def run(
     if (previous is not None and previous.status == "complete" and not todo and not rerun
             and not torn):
         return RunSummary(directory, previous, ExecutionStats(0.0, 0.0), untouched=True)
+    executor = build_executor(config, factory)
+    executor.prestart(len(todo))
+    try:
+        directory, config, recorder, gateway = _start(config, previous, plan, done, rerun,
+                                                      limit, explicit, executor,
+                                                      preflight_call=preflight_call)
+        try:
+            with progress_bar(progress, recorder.manifest) as bar, _sigterm_interrupts():
+                recorder.on_record = bar
+                with _marking_failures(recorder):
+                    stats = executor.run([key_of(ep) for ep in todo], recorder, gateway)
+        except KeyboardInterrupt:
+            raise Interrupted(directory) from None
+    finally:
+        executor.close()
+    if recorder.stop_kind is not None:
+        recorder.finish(_STOP_STATUS[recorder.stop_kind], error=recorder.stop_reason)
+    else:
+        recorder.finish("complete")
+    return RunSummary(directory=directory, manifest=recorder.manifest, stats=stats)
+
+
+def _start(config: RunConfig, previous: Manifest | None, plan: list[Episode], done: set[str],
+           rerun: list[EpisodeRecord], limit: int | None, explicit: bool, executor: Executor,
+           *, preflight_call: bool
+           ) -> tuple[Path, RunConfig, _Recorder, GatewayPlan | None]:
+    """Everything between planning and the first episode, while the workers start: the
+    gateway and its preflight, the run directory, the manifest."""
+    from capbench.preflight import preflight
+
     gateway = gateway_plan(config, previous)
     if gateway is not None:
         gateway.warm_up()
@@ -164,25 +194,13 @@ def run(
         spent = preflight(config.llm.backend_spec(), config.models, config.llm.api_base,
                           call=preflight_call)
         gateway = replace(gateway, spent_usd=gateway.spent_usd + spent)
+    directory = config.output_dir
     if not explicit:
         directory = rundir.fresh_run_dir(directory)
         config = config.with_output(directory)
     kept = _prepare(directory, config, rerun)
     manifest = _start_manifest(config, plan, done, limit, previous)
-    executor = build_executor(config, factory, gateway)
-    recorder = _Recorder(directory, config, plan, kept, manifest, executor)
-    try:
-        with progress_bar(progress, manifest) as bar, _sigterm_interrupts():
-            recorder.on_record = bar
-            with _marking_failures(recorder):
-                stats = executor.run([key_of(ep) for ep in todo], recorder)
-    except KeyboardInterrupt:
-        raise Interrupted(directory) from None
-    if recorder.stop_kind is not None:
-        recorder.finish(_STOP_STATUS[recorder.stop_kind], error=recorder.stop_reason)
-    else:
-        recorder.finish("complete")
-    return RunSummary(directory=directory, manifest=recorder.manifest, stats=stats)
+    return directory, config, _Recorder(directory, config, plan, kept, manifest, executor), gateway
 
 
 def _rerun(record: EpisodeRecord, retry_errors: bool) -> bool:
@@ -203,6 +221,8 @@ def gateway_plan(config: RunConfig, previous: Manifest | None = None) -> Gateway
     """What the run's gateway is built from; None for a run without a model (oracle)."""
     if config.llm is None:
         return None
+    from capbench.llm.gateway import GatewayPlan
+
     return GatewayPlan(
         spec=config.llm.backend_spec(), models=config.models,
         max_cost_usd=config.llm.max_cost_usd,

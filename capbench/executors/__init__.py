@@ -17,19 +17,20 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Protocol
 
-from capbench.episode import EpisodeKey, EpisodeRunner
-from capbench.record import EpisodeRecord, Outcome
-
 if TYPE_CHECKING:
     from capbench.config import RunConfig
+    from capbench.episode import EpisodeKey
     from capbench.llm.base import CallLog, LLMBackend
-    from capbench.llm.gateway import Gateway, GatewayPlan, GatewayStats
+    from capbench.llm.gateway import GatewayPlan, GatewayStats
+    from capbench.record import EpisodeRecord, Outcome
     from capbench.tasks.grading import FailureKind
 
 # Builds, inside a worker (once per episode slot), the callable that runs one episode, given
-# the backend that reaches the run's gateway; `EpisodeRunner` in real runs.
+# the backend that reaches the run's gateway; `EpisodeRunner` in real runs. Only names:
+# this package is what a worker imports first, before its zygote starts, so it imports
+# nothing heavy (the episode and record modules pull in numpy, pydantic and the tasks).
 RunnerFactory = Callable[
-    ["RunConfig", str, "LLMBackend | None"], Callable[[EpisodeKey], EpisodeRecord]
+    ["RunConfig", str, "LLMBackend | None"], Callable[["EpisodeKey"], "EpisodeRecord"]
 ]
 
 
@@ -56,24 +57,31 @@ class ExecutionStats:
 
 
 class Executor(Protocol):
-    def run(self, keys: Sequence[EpisodeKey], sink: ResultSink) -> ExecutionStats: ...
+    def prestart(self, episodes: int) -> None:
+        """Start the hosts `episodes` episodes need, ahead of `run`, so their start-up
+        (imports, zygote, simulator) overlaps the runner's own (the gateway, the
+        preflight call, the manifest); a no-op where hosts start with the run."""
+
+    def run(self, keys: Sequence[EpisodeKey], sink: ResultSink,
+            gateway: GatewayPlan | None = None) -> ExecutionStats:
+        """Run `keys`; `gateway` is None when the run makes no model call."""
+
+    def close(self) -> None:
+        """End what `prestart` started and `run` never used (a run refused before it ran)."""
 
     def llm_stats(self) -> GatewayStats | None:
         """The gateway's figures so far (also after an interrupted `run`)."""
 
 
-def build_executor(config: RunConfig, factory: RunnerFactory = EpisodeRunner,
-                   gateway: GatewayPlan | None = None) -> Executor:
-    """The configured executor; `gateway` is None when the run makes no model call."""
-    execution = config.execution
-    if execution.executor == "ray":
+def build_executor(config: RunConfig, factory: RunnerFactory) -> Executor:
+    """The configured executor."""
+    if config.execution.executor == "ray":
         from capbench.executors.ray_cluster import RayExecutor
 
-        return RayExecutor(config, factory, gateway)
+        return RayExecutor(config, factory)
     from capbench.executors.local import LocalExecutor
 
-    local_gateway: Gateway | None = None if gateway is None else gateway.build()
-    return LocalExecutor(config, factory, local_gateway)
+    return LocalExecutor(config, factory)
 
 
 __all__ = ["ExecutionStats", "Executor", "ResultSink", "RunnerFactory", "build_executor"]

@@ -52,7 +52,7 @@ if TYPE_CHECKING:
     from capbench.config import RunConfig
     from capbench.episode import EpisodeKey
     from capbench.llm.base import CallLog
-    from capbench.llm.gateway import Gateway, GatewayStats
+    from capbench.llm.gateway import Gateway, GatewayPlan, GatewayStats
     from capbench.llm.remote import GatewayServer
 
 # Workers that die before becoming ready this many times in a row abort the run.
@@ -111,14 +111,23 @@ def prefetch(slots: int) -> int:
     return max(1, math.ceil(slots / 8))
 
 
+@dataclass(frozen=True)
+class _Launched:
+    """A worker process started ahead of its setup: it imports, starts its zygote and
+    waits for the setup `_spawn` sends it."""
+
+    process: subprocess.Popen[bytes]
+    conn: Connection
+
+
 class LocalExecutor:
     """Runs episodes on `execution.workers` local processes, `in_flight` at a time."""
 
-    def __init__(self, config: RunConfig, factory: RunnerFactory,
-                 gateway: Gateway | None = None) -> None:
+    def __init__(self, config: RunConfig, factory: RunnerFactory) -> None:
         self._config = config
         self._factory = factory
-        self._gateway = gateway
+        self._gateway: Gateway | None = None
+        self._launched: list[_Launched] = []
         execution = config.execution
         self._limit_s = execution.episode_time_limit_s
         self._in_flight = execution.in_flight_episodes
@@ -133,17 +142,36 @@ class LocalExecutor:
     def llm_stats(self) -> GatewayStats | None:
         return None if self._gateway is None else self._gateway.stats()
 
-    def run(self, keys: Sequence[EpisodeKey], sink: ResultSink) -> ExecutionStats:
+    def _needed(self, episodes: int) -> int:
+        """Workers `episodes` episodes keep busy: no more than one per slot-full."""
+        return min(len(self._slot_counts), math.ceil(episodes / self._slot_counts[0]))
+
+    def prestart(self, episodes: int) -> None:
+        self._launched.extend(self._launch()
+                              for _ in range(self._needed(episodes) - len(self._launched)))
+
+    def close(self) -> None:
+        """Kill the workers started ahead and never given a setup."""
+        for launched in self._launched:
+            launched.process.kill()
+            launched.process.wait()
+            launched.conn.close()
+        self._launched.clear()
+
+    def run(self, keys: Sequence[EpisodeKey], sink: ResultSink,
+            gateway: GatewayPlan | None = None) -> ExecutionStats:
         from capbench.llm.remote import GatewayServer
 
         start = time.monotonic()
         pending = deque(keys)
+        self._gateway = None if gateway is None else gateway.build()
         self._server = None if self._gateway is None else GatewayServer(self._gateway)
         workers: list[_Worker] = []
         ready_s = 0.0
         try:
-            count = min(len(self._slot_counts), math.ceil(len(keys) / self._slot_counts[0]))
+            count = self._needed(len(keys))
             workers.extend(self._spawn(slots) for slots in self._slot_counts[:count])
+            self.close()  # started ahead for more episodes than are left to run
             while any(w.running or (w.queued and not sink.stopped) for w in workers) or (
                     pending and not sink.stopped):
                 if sink.stopped:  # what a worker holds but has not started stays unrun
@@ -161,14 +189,15 @@ class LocalExecutor:
             self._kill(workers)
             raise
         finally:
+            self.close()
             if self._server is not None:
                 self._server.close()
         self._stop(workers)
         return ExecutionStats(wall_s=time.monotonic() - start, ready_s=ready_s)
 
-    def _spawn(self, slots: int) -> _Worker:
-        name = f"local-{self._spawned}"
-        self._spawned += 1
+    @staticmethod
+    def _launch() -> _Launched:
+        """Start a worker process; it gets this process's path at once, its setup later."""
         ours, theirs = socket.socketpair()
         env = {**_WORKER_ENV_DEFAULTS, **worker_environment()}
         process = subprocess.Popen(
@@ -178,13 +207,22 @@ class LocalExecutor:
         )
         theirs.close()
         conn = Connection(ours.detach())
+        with contextlib.suppress(OSError):  # a worker dead at birth is seen by _read
+            conn.send(child_path())
+        return _Launched(process, conn)
+
+    def _spawn(self, slots: int) -> _Worker:
+        """A worker with `slots` slots: one started ahead, or a new one."""
+        name = f"local-{self._spawned}"
+        self._spawned += 1
+        launched = self._launched.pop(0) if self._launched else self._launch()
+        process, conn = launched.process, launched.conn
         setup = WorkerSetup(
             config=self._config, factory=self._factory, name=name, slots=slots,
             memory_bytes=self._memory_bytes,
             gateway=None if self._server is None else self._server.address,
         )
         with contextlib.suppress(OSError):  # a worker dead at birth is seen by _read
-            conn.send(child_path())
             conn.send(setup)
         return _Worker(name=name, slots=slots, process=process, conn=conn)
 

@@ -172,11 +172,10 @@ def _without_provider_variables() -> Iterator[dict[str, str]]:
 class RayExecutor:
     """Streams episodes through Ray actors, `execution.in_flight` at a time."""
 
-    def __init__(self, config: RunConfig, factory: RunnerFactory,
-                 gateway: GatewayPlan | None = None) -> None:
+    def __init__(self, config: RunConfig, factory: RunnerFactory) -> None:
         self._config = config
         self._factory = factory
-        self._plan = gateway
+        self._plan: GatewayPlan | None = None
         execution = config.execution
         self._limit_s = execution.episode_time_limit_s
         self._in_flight = execution.in_flight_episodes
@@ -195,9 +194,17 @@ class RayExecutor:
                 self._stats = ray.get(self._gateway.stats.remote(), timeout=10)
         return self._stats
 
-    def run(self, keys: Sequence[EpisodeKey], sink: ResultSink) -> ExecutionStats:
+    def prestart(self, episodes: int) -> None:
+        """Nothing: the hosts start once `run` has connected to the cluster."""
+
+    def close(self) -> None:
+        """Nothing: `run` ends its hosts (and the instance it started)."""
+
+    def run(self, keys: Sequence[EpisodeKey], sink: ResultSink,
+            gateway: GatewayPlan | None = None) -> ExecutionStats:
         from capbench.policy.code_process import probe_layers
 
+        self._plan = gateway
         ray = import_ray()
         start = time.monotonic()
         layers = probe_layers()
