@@ -83,18 +83,27 @@ class WholeRun:
     cpu_s: float
 
 
-def time_whole_run(label: str, config: Path, directory: Path, *args: str) -> WholeRun:
-    """Run `capbench run CONFIG -o DIRECTORY ARGS...` in a new process and time it."""
+def time_whole_run(label: str, config: Path, directory: Path, *args: str,
+                   baseline: Path | None = None) -> WholeRun:
+    """Run `capbench run CONFIG --output DIRECTORY ARGS...` in a new process and time it:
+    this capbench, or the checkout `baseline` (another commit's capbench, started from its
+    own folder with only it on `PYTHONPATH`, so its workers import it too)."""
     import subprocess
+    import sys
     import time
 
     from capbench.interpreter import module_command
 
-    command = module_command("capbench", "run", str(config), "-o", str(directory),
-                             "--no-progress", *args)
+    run_args = ("run", str(config), "--output", str(directory), "--no-progress", *args)
+    if baseline is None:
+        command, env, cwd = module_command("capbench", *run_args), None, None
+    else:
+        command = [sys.executable, "-m", "capbench", *run_args]
+        env, cwd = {**os.environ, "PYTHONPATH": str(baseline)}, baseline
     before = os.times()
     started = time.monotonic()
-    done = subprocess.run(command, capture_output=True, text=True, check=False)
+    done = subprocess.run(command, capture_output=True, text=True, check=False, env=env,
+                          cwd=cwd)
     wall = time.monotonic() - started
     after = os.times()
     if done.returncode != 0:
@@ -114,27 +123,41 @@ class StartupBench:
     load_after: float
 
 
+ONE_EPISODE = "oracle table6, 1 episode, 1 worker"
+ONE_WORKER = "oracle table6, 24 episodes, 1 worker"
+TWO_WORKERS = "oracle table6, 24 episodes, 2 workers"
+DEMO = "replayed demo (30 multi-agent episodes, 2 workers)"
+BASELINE_DEMO = "replayed demo, the baseline checkout"
+
 # The whole runs `bench startup` times: label -> (shipped config, extra arguments).
 STARTUP_RUNS: dict[str, tuple[str, tuple[str, ...]]] = {
-    "oracle table6, 1 episode, 1 worker": ("oracle_table6.yaml", ("-n", "1", "--workers", "1")),
-    "oracle table6, 24 episodes, 1 worker": ("oracle_table6.yaml",
-                                             ("-n", "24", "--workers", "1")),
-    "oracle table6, 24 episodes, 2 workers": ("oracle_table6.yaml",
-                                              ("-n", "24", "--workers", "2")),
-    "replayed demo (30 multi-agent episodes, 2 workers)": ("demo.yaml", ()),
+    ONE_EPISODE: ("oracle_table6.yaml", ("-n", "1", "--workers", "1")),
+    ONE_WORKER: ("oracle_table6.yaml", ("-n", "24", "--workers", "1")),
+    TWO_WORKERS: ("oracle_table6.yaml", ("-n", "24", "--workers", "2")),
+    DEMO: ("demo.yaml", ()),
 }
 
 
-def measure_startup(rounds: int, directory: Path) -> StartupBench:
-    """`rounds` rounds of every run of `STARTUP_RUNS`, interleaved (one of each per round),
-    so a change in the machine's load spreads over all of them alike."""
+def measure_startup(rounds: int, directory: Path, baseline: Path | None = None
+                    ) -> StartupBench:
+    """`rounds` rounds of every run of `STARTUP_RUNS` (and, with `baseline`, of that
+    checkout's demo right after this one's), interleaved (one of each per round), so a
+    change in the machine's load spreads over all of them alike."""
     from capbench.data import data_dir
 
     configs = data_dir("configs")
     load_before = os.getloadavg()[0]
-    runs: dict[str, list[WholeRun]] = {label: [] for label in STARTUP_RUNS}
+    labels = [*STARTUP_RUNS, *([BASELINE_DEMO] if baseline is not None else [])]
+    runs: dict[str, list[WholeRun]] = {label: [] for label in labels}
     for round_ in range(rounds):
-        for i, (label, (name, args)) in enumerate(STARTUP_RUNS.items()):
-            runs[label].append(time_whole_run(label, configs / name,
-                                              directory / f"r{round_}-{i}", *args))
+        for i, label in enumerate(labels):
+            out = directory / f"r{round_}-{i}"
+            if label == BASELINE_DEMO:
+                assert baseline is not None
+                run = time_whole_run(label, baseline / "configs" / "demo.yaml", out,
+                                     baseline=baseline)
+            else:
+                name, args = STARTUP_RUNS[label]
+                run = time_whole_run(label, configs / name, out, *args)
+            runs[label].append(run)
     return StartupBench(runs=runs, load_before=load_before, load_after=os.getloadavg()[0])

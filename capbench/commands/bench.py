@@ -16,6 +16,7 @@ from rich.console import Console
 from rich.table import Table
 
 from capbench.commands._options import format_option
+from capbench.textsafe import markup_safe
 
 console = Console()
 ORDER = 70
@@ -155,29 +156,50 @@ def run(
 @app.command("startup")
 def startup(
     rounds: Annotated[int, typer.Option(min=1, help="Rounds of every run (medians).")] = 3,
+    baseline: Annotated[Path | None, typer.Option(
+        help="Another capbench checkout (e.g. a `git worktree` of an older commit): its "
+             "replayed demo runs after this one's in every round, and the two CPU figures "
+             "are compared.", exists=True, file_okay=False)] = None,
 ) -> None:
     """Whole `capbench run`s as a user starts them: one oracle episode, 24 on 1 and 2
     workers, the replayed demo; wall and whole-tree CPU, start-up and exit included."""
     import statistics
 
-    from capbench.throughput import measure_startup
+    from capbench.throughput import (
+        BASELINE_DEMO,
+        DEMO,
+        ONE_EPISODE,
+        ONE_WORKER,
+        TWO_WORKERS,
+        measure_startup,
+    )
 
     with tempfile.TemporaryDirectory(prefix="capbench-bench-startup-") as tmp:
-        measured = measure_startup(rounds, Path(tmp))
+        measured = measure_startup(rounds, Path(tmp), baseline)
     table = Table(title=f"whole runs, median of {rounds} interleaved rounds")
-    for column in ("run", "wall s", "CPU s", "wall s, every round"):
+    for column in ("run", "wall s", "CPU s", "wall s, every round", "CPU s, every round"):
         table.add_column(column, justify="left" if column == "run" else "right")
     wall = {label: statistics.median(r.wall_s for r in runs)
             for label, runs in measured.runs.items()}
+    cpu = {label: statistics.median(r.cpu_s for r in runs)
+           for label, runs in measured.runs.items()}
     for label, runs in measured.runs.items():
-        table.add_row(label, f"{wall[label]:.2f}",
-                      f"{statistics.median(r.cpu_s for r in runs):.2f}",
-                      " ".join(f"{r.wall_s:.2f}" for r in runs))
+        table.add_row(label, f"{wall[label]:.2f}", f"{cpu[label]:.2f}",
+                      " ".join(f"{r.wall_s:.2f}" for r in runs),
+                      " ".join(f"{r.cpu_s:.2f}" for r in runs))
     console.print(table)
-    one, two = (wall[f"oracle table6, 24 episodes, {n}"] for n in ("1 worker", "2 workers"))
-    console.print(f"24 episodes, 1 worker / 2 workers (wall): {one / two:.2f}x. CPU s: the "
-                  "whole process tree (CLI, runner, workers, zygotes, code processes). Load "
-                  f"(1-min average) {measured.load_before:.1f} before, "
+    console.print(f"one oracle episode, whole run (wall): {wall[ONE_EPISODE]:.2f} s",
+                  highlight=False)
+    console.print(f"24 episodes, 1 worker / 2 workers (wall): "
+                  f"{wall[ONE_WORKER] / wall[TWO_WORKERS]:.2f}x", highlight=False)
+    if baseline is not None:
+        ratios = [mine.cpu_s / theirs.cpu_s for mine, theirs in
+                  zip(measured.runs[DEMO], measured.runs[BASELINE_DEMO], strict=True)]
+        console.print(f"replayed demo, CPU this / {markup_safe(baseline)}: "
+                      f"{statistics.median(ratios):.2f}x (median of each round's ratio: "
+                      f"{' '.join(f'{r:.2f}' for r in ratios)})", highlight=False)
+    console.print("CPU s: the whole process tree (CLI, runner, workers, zygotes, code "
+                  f"processes). Load (1-min average) {measured.load_before:.1f} before, "
                   f"{measured.load_after:.1f} after, on {os.cpu_count()} cores.",
                   highlight=False)
 

@@ -52,13 +52,45 @@ _POLL_S = 0.5
 
 
 def import_ray() -> Any:
+    """Ray, told to keep a loopback address when `RAY_NODE_IP_ADDRESS` is one.
+
+    Ray turns every loopback address it is given (the cluster's, the driver node's) into
+    the machine's outward one, unless it believes it runs on one machine only: then a
+    driver looks for a cluster bound to 127.0.0.1 at the outward address and waits for it
+    forever. Ray reads that belief (`RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER`) once, at its
+    import; it is set here before, and on Ray's constant when Ray was imported already
+    (a test that made the cluster in this process)."""
+    loopback = _loopback_requested()
+    if loopback:
+        os.environ.setdefault(_CLUSTER_MODE_ENV, "0")
     try:
         import ray
     except ImportError:
         raise RunError(
             "execution.executor is 'ray' but ray is not installed: pip install -e '.[ray]'"
         ) from None
+    if loopback:
+        from ray._private import ray_constants
+
+        ray_constants.ENABLE_RAY_CLUSTER = False
     return ray
+
+
+# Ray's switch between "one machine, loopback" and "a cluster, the outward address".
+_CLUSTER_MODE_ENV = "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"
+
+
+def _loopback_requested() -> bool:
+    """Whether `RAY_NODE_IP_ADDRESS` names a loopback address (127.0.0.0/8, ::1)."""
+    import ipaddress
+
+    address = os.environ.get("RAY_NODE_IP_ADDRESS", "")
+    if address == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(address).is_loopback
+    except ValueError:
+        return False
 
 
 class _GatewayActor:
