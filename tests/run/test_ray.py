@@ -17,7 +17,8 @@ pytest.importorskip("ray", reason="ray is not installed (optional extra: pip ins
 
 HERE = Path(__file__).resolve().parent
 # Every node and the driver bind to loopback: by default Ray binds to the machine's other
-# interface (capbench honours RAY_NODE_IP_ADDRESS for the driver's node).
+# interface (capbench honours RAY_NODE_IP_ADDRESS for the driver's node, and keeps Ray
+# from turning a loopback address into the outward one: `ray_cluster.import_ray`).
 LOOPBACK = "127.0.0.1"
 
 
@@ -75,3 +76,72 @@ def test_ray_with_the_gateway_actor_runs_episodes_like_the_local_pool(tmp_path: 
     assert outcomes[0] == outcomes[1] and len(outcomes[0]) == 4
     assert all(outcome == "success" for outcome, *_ in outcomes[0].values())
 
+
+
+def test_a_loopback_node_address_keeps_ray_on_loopback(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Ray turns 127.0.0.1 (a cluster's address, the driver node's) into the machine's
+    outward address; a driver then looks for a loopback cluster there and waits forever.
+    With RAY_NODE_IP_ADDRESS on loopback, capbench's Ray keeps it. (On a machine with no
+    outward interface both answers are loopback.)"""
+    from ray._private import ray_constants, services
+
+    from capbench.run.executors import ray_cluster
+
+    monkeypatch.setattr(ray_constants, "ENABLE_RAY_CLUSTER", True)  # Ray's Linux default
+    outward = services.resolve_ip_for_localhost(LOOPBACK)
+    ray_cluster.import_ray()
+    assert services.resolve_ip_for_localhost(LOOPBACK) == LOOPBACK
+    assert services.canonicalize_bootstrap_address("127.0.0.1:6379") == "127.0.0.1:6379"
+    monkeypatch.setenv("RAY_NODE_IP_ADDRESS", "10.1.2.3")  # a cluster's real address
+    monkeypatch.setattr(ray_constants, "ENABLE_RAY_CLUSTER", True)
+    ray_cluster.import_ray()
+    assert services.resolve_ip_for_localhost(LOOPBACK) == outward
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(900)  # two Ray nodes on a loaded machine
+def test_ray_on_a_two_node_cluster_spreads_episodes_and_keeps_the_gateway_on_the_head(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A head and one worker node on this machine, both on 127.0.0.1 (one CPU each, so
+    each node hosts one of the two episode hosts): cot episodes on the scripted stand-in
+    land on both nodes, the gateway actor runs on the driver's node (the head), the run
+    directory is the driver's, and the manifest holds each node's isolation layers."""
+    from ray.cluster_utils import Cluster
+
+    from capbench.run.executors import ray_cluster
+
+    cluster = Cluster(initialize_head=True, head_node_args={
+        "num_cpus": 1, "node_ip_address": LOOPBACK, "include_dashboard": False})
+    try:
+        cluster.add_node(num_cpus=1, node_ip_address=LOOPBACK)
+        raw = base_config(tmp_path, strategy={"name": "cot"},
+                          llm={"backend": "scripted", "model": "scripted"},
+                          execution={"executor": "ray", "ray_address": cluster.address,
+                                     "workers": 2, "in_flight": 2})
+        config = parse_config(raw)
+        made: list[ray_cluster.RayExecutor] = []
+        real_build = runner.build_executor
+
+        def build(*args: object, **kwargs: object) -> object:
+            made.append(real_build(*args, **kwargs))  # type: ignore[arg-type]
+            return made[-1]
+
+        monkeypatch.setattr(runner, "build_executor", build)
+        summary = runner.run(config, limit=6, progress=False)
+        addresses = {node.node_ip_address for node in cluster.list_all_nodes()}
+    finally:
+        cluster.shutdown()
+    assert addresses == {LOOPBACK}
+    records = rundir.read_records(config.output_dir / rundir.EPISODES_FILE)[0]
+    assert len(records) == 6 and all(r.outcome == "success" for r in records)
+    nodes = {r.worker.split("-")[1] for r in records}  # ray-<node prefix>-<pid>
+    assert len(nodes) == 2, [r.worker for r in records]
+    executor = made[0]
+    assert executor.head_node is not None and executor.gateway_node == executor.head_node
+    manifest = rundir.read_manifest(config.output_dir)
+    assert manifest is not None and manifest.node_isolation is not None
+    assert executor.head_node in manifest.node_isolation
+    assert {n[:8] for n in manifest.node_isolation} >= nodes
+    assert all("seccomp" in layers for layers in manifest.node_isolation.values())
+    assert summary.manifest.status == "complete"
