@@ -325,6 +325,8 @@ class LocalExecutor:
         if kind == "ready":
             worker.ready = True
             self._startup_deaths = 0
+            return
+        if kind == "isolation":  # after "ready", before its first episode's report
             layers = message.get("isolation")
             if isinstance(layers, dict):
                 sink.isolation({k: v for k, v in layers.items() if isinstance(v, (bool, str))})

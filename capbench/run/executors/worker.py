@@ -7,7 +7,10 @@ nothing in it can reach a provider: its episodes reach a model only through the 
 gateway (`GatewayClient`). FD is its end of a socket pair to the runner. The runner sends
 pickles (the setup, then episode keys, `DRAIN`, and None to stop); the worker answers in
 JSON only, so the runner never unpickles anything from a process that runs model-written
-code. It may hold more keys than slots; a slot says `started` as it takes one.
+code. It may hold more keys than slots; a slot says `started` as it takes one. It says
+`ready` once its first runner is built, without waiting for its zygote (which starts
+while the first episode resets its scene), and `isolation` once the zygote is up, before
+any episode's report.
 
 An episode waiting on the model holds a thread and its slot's simulator, not a process:
 that is how many episodes stay in flight on few cores. Each slot builds its own
@@ -110,6 +113,17 @@ class _Worker:
         self.slots = EpisodeSlots(setup.config, setup.factory, setup.name, backend)
         self.keys: queue.Queue[EpisodeKey | None] = queue.Queue()
         self._send_lock = threading.Lock()
+        self._layers_sent = threading.Event()
+
+    def report_layers(self) -> None:
+        """Say which layers a code process gets here, once the zygote is up (a probe);
+        every episode report waits for it, so the runner has it before any record."""
+        from capbench.isolation.code_process import probe_layers
+
+        try:
+            self.send({"kind": "isolation", "isolation": probe_layers()})
+        finally:
+            self._layers_sent.set()
 
     def send(self, message: dict[str, Any]) -> None:
         data = json.dumps(message).encode()
@@ -122,7 +136,9 @@ class _Worker:
             self.slots.adopt(runner)
         while (key := self.keys.get()) is not None:
             self.send({"kind": "started", "id": key.id})
-            self.send(self.slots.run(key))
+            report = self.slots.run(key)
+            self._layers_sent.wait()
+            self.send(report)
 
     def discard_held(self) -> None:
         """Drop the keys no slot has taken yet."""
@@ -149,7 +165,8 @@ def main(fd: int, parent_pid: int) -> None:
     from capbench.isolation.zygote import close_zygote, zygote
 
     # Every episode needs the zygote: it starts (a Python importing numpy) first, while
-    # this process reads its setup and builds its first runner. It runs no model code, so
+    # this process reads its setup and builds its first runner, and the first episode
+    # resets its scene (the worker is ready before the zygote). It runs no model code, so
     # the worker's address-space limit (applied below) need not cover it. Started from
     # this, the main, thread: the kernel kills it when the thread that started it ends
     # (PR_SET_PDEATHSIG).
@@ -158,13 +175,11 @@ def main(fd: int, parent_pid: int) -> None:
     sys.path[:] = conn.recv()  # the runner's path, so its factory unpickles here
     setup: WorkerSetup = conn.recv()
     try:
-        from capbench.isolation.code_process import probe_layers
         from capbench.isolation.limits import apply_worker_limits
 
         apply_worker_limits(setup.memory_bytes)
         worker = _Worker(conn, setup)
         first = worker.slots.build()  # a start-up failure is the run's, not an episode's
-        layers = probe_layers()  # waits for the zygote
     except Exception as exc:
         from capbench.run.episode import describe_exception
 
@@ -175,7 +190,9 @@ def main(fd: int, parent_pid: int) -> None:
                                 name=f"slot-{i}", daemon=True) for i in range(setup.slots)]
     for thread in threads:
         thread.start()
-    worker.send({"kind": "ready", "isolation": layers})
+    worker.send({"kind": "ready"})
+    probe = threading.Thread(target=worker.report_layers, name="layers", daemon=True)
+    probe.start()
     while True:
         try:
             message = conn.recv()
@@ -190,7 +207,7 @@ def main(fd: int, parent_pid: int) -> None:
     worker.discard_held()
     for _ in threads:
         worker.keys.put(None)
-    for thread in threads:
+    for thread in [*threads, probe]:
         thread.join()
     close_zygote()  # reaped here, its code processes' CPU reaches the runner's usage
     sys.stderr.flush()
