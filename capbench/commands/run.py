@@ -105,27 +105,33 @@ def run_command(
     preflight_call: PreflightCallOption = True,
 ) -> None:
     """Run an experiment: every episode of the config, streamed to DIR/episodes.jsonl."""
-    from capbench.run.config import check_runnable, load_config
+    from capbench.run.executors.local import started_ahead
 
-    overrides = [*(set_ or []), *_shorthands(
-        workers=workers, in_flight=in_flight, max_cost=max_cost, model=model,
-        api_base=api_base, strategy=strategy, output=output)]
-    if config is None:
-        if not (resume and output is not None):
-            raise RunError("capbench run needs a CONFIG (e.g. configs/demo.yaml), or "
-                           "--resume -o DIR to continue the run in DIR")
-        cfg = _run_directory_config(output, overrides)
-    else:
-        cfg = load_config(config, overrides)
-    check_runnable(cfg)
-    _warn_contamination(cfg)
-    if dry_run:
-        from capbench.run.dryrun import estimate, print_estimate
+    # Every local run needs a worker: the first (each of --workers N) starts now and
+    # imports while this process reads the config and plans (a Ray run ends it unused).
+    ahead = 0 if dry_run else min(workers or 1, limit or workers or 1)
+    with started_ahead(ahead):
+        from capbench.run.config import check_runnable, load_config
 
-        print_estimate(console, estimate(cfg, limit=limit))
-        return
-    _execute(cfg, limit=limit, resume=resume, retry_errors=retry_errors, progress=progress,
-             preflight_call=preflight_call)
+        overrides = [*(set_ or []), *_shorthands(
+            workers=workers, in_flight=in_flight, max_cost=max_cost, model=model,
+            api_base=api_base, strategy=strategy, output=output)]
+        if config is None:
+            if not (resume and output is not None):
+                raise RunError("capbench run needs a CONFIG (e.g. configs/demo.yaml), or "
+                               "--resume -o DIR to continue the run in DIR")
+            cfg = _run_directory_config(output, overrides)
+        else:
+            cfg = load_config(config, overrides)
+        check_runnable(cfg)
+        _warn_contamination(cfg)
+        if dry_run:
+            from capbench.run.dryrun import estimate, print_estimate
+
+            print_estimate(console, estimate(cfg, limit=limit))
+            return
+        _execute(cfg, limit=limit, resume=resume, retry_errors=retry_errors, progress=progress,
+                 preflight_call=preflight_call)
 
 
 @app.command("resume")

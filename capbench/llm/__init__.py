@@ -11,33 +11,58 @@ imports when one is built.
 
 from __future__ import annotations
 
+import importlib
 from collections.abc import Callable
+from typing import TYPE_CHECKING, Any
 
-from capbench.core.errors import ConfigError
-from capbench.llm.base import (
-    BackendSpec,
-    CallKey,
-    CallLog,
-    EpisodeLLM,
-    LLMBackend,
-    LLMRequest,
-    LLMResponse,
-    ModelSettings,
-    ToolCall,
-    Usage,
-)
-from capbench.llm.cassette import (
-    CASSETTE_VERSION,
-    CachingBackend,
-    Cassette,
-    CassetteEntry,
-    RecordingBackend,
-    ReplayBackend,
-    cassette_key,
-    check_cassette_rules,
-)
-from capbench.llm.litellm_backend import LiteLLMBackend
-from capbench.llm.retry import RetryPolicy
+if TYPE_CHECKING:
+    from capbench.llm.base import (
+        BackendSpec,
+        CallKey,
+        CallLog,
+        EpisodeLLM,
+        LLMBackend,
+        LLMRequest,
+        LLMResponse,
+        ModelSettings,
+        ToolCall,
+        Usage,
+    )
+    from capbench.llm.cassette import (
+        CASSETTE_VERSION,
+        CachingBackend,
+        Cassette,
+        CassetteEntry,
+        RecordingBackend,
+        ReplayBackend,
+        cassette_key,
+    )
+    from capbench.llm.litellm_backend import LiteLLMBackend
+    from capbench.llm.retry import RetryPolicy
+
+# Each name this package gives -> the module that defines it, imported on first use: a
+# process that needs one light module here (a run's `capbench.llm.secrets`, before its
+# first worker starts) does not import pydantic and the cassettes with it.
+_LAZY = {
+    **dict.fromkeys(("BackendSpec", "CallKey", "CallLog", "EpisodeLLM", "LLMBackend",
+                     "LLMRequest", "LLMResponse", "ModelSettings", "ToolCall", "Usage"),
+                    "capbench.llm.base"),
+    **dict.fromkeys(("CASSETTE_VERSION", "CachingBackend", "Cassette", "CassetteEntry",
+                     "RecordingBackend", "ReplayBackend", "cassette_key",
+                     "check_cassette_rules"), "capbench.llm.cassette"),
+    "LiteLLMBackend": "capbench.llm.litellm_backend",
+    "RetryPolicy": "capbench.llm.retry",
+}
+
+
+def __getattr__(name: str) -> Any:
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value
+
 
 __all__ = [
     "CASSETTE_VERSION",
@@ -63,7 +88,7 @@ __all__ = [
     "register_backend",
 ]
 
-BackendFactory = Callable[[BackendSpec], LLMBackend]
+BackendFactory = Callable[["BackendSpec"], "LLMBackend"]
 # kind -> factory of the model backend, for kinds beyond litellm (filled by higher layers).
 _FACTORIES: dict[str, BackendFactory] = {}
 
@@ -75,6 +100,13 @@ def register_backend(kind: str, factory: BackendFactory) -> None:
 
 def build_backend(spec: BackendSpec) -> LLMBackend:
     """The backend `spec` describes; raises `ConfigError` for a contradictory spec."""
+    from capbench.llm.cassette import (
+        CachingBackend,
+        RecordingBackend,
+        ReplayBackend,
+        check_cassette_rules,
+    )
+
     check_cassette_rules(spec.kind, spec.cassette, spec.cassette_mode)
     if spec.kind == "replay":
         assert spec.cassette is not None  # checked above
@@ -91,6 +123,8 @@ def _model_backend(spec: BackendSpec) -> LLMBackend:
     if spec.kind in _FACTORIES:
         return _FACTORIES[spec.kind](spec)
     if spec.kind == "litellm":
+        from capbench.llm.litellm_backend import LiteLLMBackend
+
         return LiteLLMBackend(timeout_s=spec.timeout_s, max_retries=spec.max_retries,
                               max_concurrency=spec.max_concurrency, prices=spec.prices)
     if spec.kind == "openai":
@@ -99,6 +133,8 @@ def _model_backend(spec: BackendSpec) -> LLMBackend:
         return OpenAICompatibleBackend(timeout_s=spec.timeout_s, max_retries=spec.max_retries,
                                        max_concurrency=spec.max_concurrency, prices=spec.prices)
     known = ", ".join(sorted({"litellm", "openai", "replay", *_FACTORIES}))
+    from capbench.core.errors import ConfigError
+
     raise ConfigError(
         f"backend kind {spec.kind!r} is not registered in this process (known: {known}); "
         "the scripted stand-in needs capbench.standin.register() before build_backend"

@@ -75,11 +75,13 @@ class Executor(Protocol):
 
 def build_executor(config: RunConfig, factory: RunnerFactory) -> Executor:
     """The configured executor."""
+    from capbench.run.executors.local import LocalExecutor, discard_ahead
+
     if config.execution.executor == "ray":
         from capbench.run.executors.ray_cluster import RayExecutor
 
+        discard_ahead()  # `capbench run` started a local worker before reading the config
         return RayExecutor(config, factory)
-    from capbench.run.executors.local import LocalExecutor
 
     return LocalExecutor(config, factory)
 

@@ -28,6 +28,7 @@ episode in flight as cut off, with the calls it had made.
 from __future__ import annotations
 
 import contextlib
+import itertools
 import json
 import math
 import os
@@ -36,7 +37,7 @@ import socket
 import subprocess
 import time
 from collections import deque
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from multiprocessing.connection import Connection, wait
 from typing import TYPE_CHECKING, Any
@@ -44,7 +45,6 @@ from typing import TYPE_CHECKING, Any
 from capbench.core.errors import RunError
 from capbench.core.interpreter import child_path, module_command
 from capbench.llm.secrets import worker_environment
-from capbench.results.record import EpisodeRecord
 from capbench.run.executors import ExecutionStats, ResultSink, RunnerFactory
 from capbench.run.executors.worker import DRAIN, WorkerSetup
 
@@ -119,6 +119,51 @@ class _Launched:
     process: subprocess.Popen[bytes]
     conn: Connection
 
+    def end(self) -> None:
+        self.process.kill()
+        self.process.wait()
+        self.conn.close()
+
+
+# Workers `started_ahead` started before the config was read, for the run's executor.
+_AHEAD: list[_Launched] = []
+
+
+@contextlib.contextmanager
+def started_ahead(count: int) -> Iterator[None]:
+    """Start `count` workers now, before the config is even read (`capbench run`): they
+    import and start their zygotes while this process parses the config and plans. The
+    run's `LocalExecutor` takes them; those it does not (a Ray run, a config refused)
+    end with the block or once an executor is built."""
+    _AHEAD.extend(_launch() for _ in range(count))
+    try:
+        yield
+    finally:
+        discard_ahead()
+
+
+def discard_ahead() -> None:
+    """End the workers started ahead that no executor took."""
+    for launched in _AHEAD:
+        launched.end()
+    _AHEAD.clear()
+
+
+def _launch() -> _Launched:
+    """Start a worker process; it gets this process's path at once, its setup later."""
+    ours, theirs = socket.socketpair()
+    env = {**_WORKER_ENV_DEFAULTS, **worker_environment()}
+    process = subprocess.Popen(
+        module_command("capbench.run.executors.worker", str(theirs.fileno()),
+                       str(os.getpid())),
+        pass_fds=(theirs.fileno(),), env=env, cwd=os.getcwd(),
+    )
+    theirs.close()
+    conn = Connection(ours.detach())
+    with contextlib.suppress(OSError):  # a worker dead at birth is seen by _read
+        conn.send(child_path())
+    return _Launched(process, conn)
+
 
 class LocalExecutor:
     """Runs episodes on `execution.workers` local processes, `in_flight` at a time."""
@@ -147,15 +192,17 @@ class LocalExecutor:
         return min(len(self._slot_counts), math.ceil(episodes / self._slot_counts[0]))
 
     def prestart(self, episodes: int) -> None:
-        self._launched.extend(self._launch()
-                              for _ in range(self._needed(episodes) - len(self._launched)))
+        """Take the workers `started_ahead` (ending those not needed), start the rest."""
+        needed = self._needed(episodes)
+        self._launched.extend(itertools.islice(_AHEAD, needed))
+        del _AHEAD[:needed]
+        discard_ahead()
+        self._launched.extend(_launch() for _ in range(needed - len(self._launched)))
 
     def close(self) -> None:
-        """Kill the workers started ahead and never given a setup."""
+        """End the workers started ahead and never given a setup."""
         for launched in self._launched:
-            launched.process.kill()
-            launched.process.wait()
-            launched.conn.close()
+            launched.end()
         self._launched.clear()
 
     def run(self, keys: Sequence[EpisodeKey], sink: ResultSink,
@@ -195,27 +242,11 @@ class LocalExecutor:
         self._stop(workers)
         return ExecutionStats(wall_s=time.monotonic() - start, ready_s=ready_s)
 
-    @staticmethod
-    def _launch() -> _Launched:
-        """Start a worker process; it gets this process's path at once, its setup later."""
-        ours, theirs = socket.socketpair()
-        env = {**_WORKER_ENV_DEFAULTS, **worker_environment()}
-        process = subprocess.Popen(
-            module_command("capbench.run.executors.worker", str(theirs.fileno()),
-                           str(os.getpid())),
-            pass_fds=(theirs.fileno(),), env=env, cwd=os.getcwd(),
-        )
-        theirs.close()
-        conn = Connection(ours.detach())
-        with contextlib.suppress(OSError):  # a worker dead at birth is seen by _read
-            conn.send(child_path())
-        return _Launched(process, conn)
-
     def _spawn(self, slots: int) -> _Worker:
         """A worker with `slots` slots: one started ahead, or a new one."""
         name = f"local-{self._spawned}"
         self._spawned += 1
-        launched = self._launched.pop(0) if self._launched else self._launch()
+        launched = self._launched.pop(0) if self._launched else _launch()
         process, conn = launched.process, launched.conn
         setup = WorkerSetup(
             config=self._config, factory=self._factory, name=name, slots=slots,
@@ -351,6 +382,8 @@ class LocalExecutor:
             raise RunError(f"worker {worker.name} reported episode {episode_id} it was not given")
         key = entry.key
         if kind == "record":
+            from capbench.results.record import EpisodeRecord
+
             record = EpisodeRecord.model_validate_json(message["record"])
             if record.id != key.id:
                 raise RunError(f"worker {worker.name} sent {record.id} for episode {key.id}")
