@@ -38,6 +38,7 @@ def test_a_run_writes_records_config_and_manifest(tmp_path: Path) -> None:
     assert manifest["status"] == "complete"
     assert manifest["planned"] == manifest["done"] == FIG2_EPISODES
     assert manifest["counts"]["success"] == FIG2_EPISODES  # index 0 everywhere
+    assert manifest["isolation"]["process"] is True  # said by a worker once its zygote is up
     assert set(manifest["versions"]) == {"python", "capbench", "pybullet", "litellm"}
     assert manifest["started"] <= manifest["ended"]
     resolved = yaml.safe_load((summary.directory / rundir.CONFIG_FILE).read_text())
@@ -196,3 +197,23 @@ def test_resume_refuses_episodes_of_another_suite_or_physics_version(tmp_path: P
     assert records_of(config.output_dir)[0].suite_version == 1
     with pytest.raises(RunError, match="suite version 1 and physics version 1"):
         runner.run(config, resume=True, progress=False, factory=FakeRunner)
+
+
+def test_workers_started_ahead_serve_the_run_and_the_rest_end(tmp_path: Path) -> None:
+    """`capbench run` starts workers before it reads the config: the run's executor takes
+    those it needs (the one it took ran the episodes and stopped when told: exit 0) and
+    kills the others at once; a block that ran nothing kills its own."""
+    import signal
+
+    from capbench.run.executors import local
+
+    config = fake_config(tmp_path, workers=1)
+    with local.started_ahead(2):
+        ahead = [launched.process for launched in local._AHEAD]
+        summary = runner.run(config, progress=False, factory=FakeRunner)
+        assert not local._AHEAD
+    assert summary.manifest.status == "complete" and summary.manifest.done == FIG2_EPISODES
+    assert [process.returncode for process in ahead] == [0, -signal.SIGKILL]
+    with local.started_ahead(1):
+        unused = local._AHEAD[0].process
+    assert unused.returncode == -signal.SIGKILL and not local._AHEAD
