@@ -114,8 +114,6 @@ class EpisodeRunner:
         (`capbench.llm.gateway_socket.GatewayClient`). Without one, the configured backend is built
         here, in this process (single episodes run in the foreground).
         """
-        from capbench import standin
-        from capbench.llm import build_backend
         from capbench.policy.registry import build_strategy
         from capbench.sim import TabletopEnv
 
@@ -125,8 +123,11 @@ class EpisodeRunner:
         self._strategy = strategy or build_strategy(
             config.strategy.name, config.strategy.options, settings
         )
-        standin.register()
-        if backend is None and config.llm is not None:
+        if backend is None and config.llm is not None:  # not in a worker: built here
+            from capbench import standin
+            from capbench.llm import build_backend
+
+            standin.register()
             backend = build_backend(config.llm.backend_spec())
         self._backend = backend
         self._limits = config.episode_limits()

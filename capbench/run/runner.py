@@ -134,10 +134,6 @@ def run(
     `--limit` unless given another. `preflight_call` makes one 1-token call per model
     before anything starts (`capbench run` does, unless told not to).
     """
-    from capbench import standin
-
-    standin.register()  # `llm.backend: scripted`, built by the gateway below
-
     if retry_errors and not resume:
         raise RunError("--retry-errors only makes sense with --resume")
     if resume and config.output.dir is None:
@@ -188,6 +184,9 @@ def _start(config: RunConfig, previous: Manifest | None, plan: list[Episode], do
 
     gateway = gateway_plan(config, previous)
     if gateway is not None:
+        from capbench import standin
+
+        standin.register()  # `llm.backend: scripted`, built by the executor's gateway
         gateway.warm_up()
         gateway.budget()  # an unpriced model under a budget: refuse before anything runs
         assert config.llm is not None
