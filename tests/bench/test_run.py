@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import re
+from pathlib import Path
 
 import pytest
 from typer.testing import CliRunner
@@ -53,13 +54,19 @@ def test_bench_llm_prints_throughput_against_the_ideal() -> None:
 @pytest.mark.slow
 @pytest.mark.timeout(900)  # four whole runs on a loaded machine
 def test_bench_startup_prints_whole_runs_and_the_two_worker_ratio() -> None:
-    result = CliRunner().invoke(app, ["bench", "startup", "--rounds", "1"],
+    """Each figure on its own line; `--baseline` (here this very checkout) runs that
+    checkout's demo after this one's and prints the CPU ratio of each round."""
+    baseline = Path(__file__).resolve().parents[2]
+    result = CliRunner().invoke(app, ["bench", "startup", "--rounds", "1",
+                                      "--baseline", str(baseline)],
                                 env={"COLUMNS": "200"})
     assert result.exit_code == 0, result.output
     for label in ("oracle table6, 1 episode, 1 worker", "24 episodes, 1 worker",
-                  "24 episodes, 2 workers", "replayed demo"):
+                  "24 episodes, 2 workers", "replayed demo (30", "the baseline checkout"):
         row = re.search(re.escape(label) + r"[^│]*│\s+([\d.]+)\s+│\s+([\d.]+)\s+│",
                         result.output)
         assert row and float(row[1]) > 0 and float(row[2]) > 0, (label, result.output)
+    assert re.search(r"one oracle episode, whole run \(wall\): \d+\.\d\d s", result.output)
     assert re.search(r"1 worker / 2 workers \(wall\): \d+\.\d\dx", result.output)
+    assert re.search(r"replayed demo, CPU this / .*: \d+\.\d\dx \(median", result.output)
     assert re.search(r"Load \(1-min average\) [\d.]+ before", result.output)
