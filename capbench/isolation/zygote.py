@@ -344,3 +344,7 @@ def _make_undumpable() -> None:
 
 if __name__ == "__main__":
     main()
+    # Its code processes are reaped (their CPU is in this process's usage): nothing is
+    # left to finalize, and tearing down numpy and shapely would hold up its worker's exit.
+    sys.stderr.flush()
+    os._exit(0)
