@@ -173,6 +173,11 @@ def main(fd: int, parent_pid: int) -> None:
     zygote()
     conn = Connection(fd)
     sys.path[:] = conn.recv()  # the runner's path, so its factory unpickles here
+    # What every run's setup needs (the config, the episode runner, the simulator): imported
+    # now, while the runner (which may have started this worker before reading its config)
+    # plans the run and sends the setup.
+    import capbench.run.episode
+    import capbench.sim  # noqa: F401
     setup: WorkerSetup = conn.recv()
     try:
         from capbench.isolation.limits import apply_worker_limits
