@@ -7,6 +7,9 @@ run's model calls go to the gateway in this process (`capbench.llm.gateway_socke
 started as `capbench.run.executors.worker` (through `capbench.core.interpreter.module_command`, so
 they import this process's capbench whatever the current directory holds) with an
 environment without provider keys or settings (`capbench.llm.secrets.worker_environment`).
+They start before they are needed: `capbench run` starts the first ones before it reads
+the config (`started_ahead`), the runner the rest right after planning (`prestart`); a
+worker gets its setup (the config, the gateway's address) once the run has one.
 
 Not a `multiprocessing.Pool`, which cannot kill one task. The parent sends episode keys,
 collects records and watches every episode's deadline. Each worker holds a few keys more
