@@ -16,7 +16,6 @@ from typing import TYPE_CHECKING, Annotated
 import typer
 from rich.console import Console
 from rich.panel import Panel
-from rich.syntax import Syntax
 from rich.text import Text
 
 from capbench.commands import err_console, print_error
@@ -105,6 +104,8 @@ def _show_event(event: TraceEvent) -> None:
         console.print(Panel(Text(terminal_safe(str(answer).strip())), border_style="cyan",
                             expand=False))
     elif event.kind == "code":
+        from rich.syntax import Syntax  # pygments: not on every command's start-up path
+
         console.print(f"[bold green]code[/] {markup_safe(event.name)}")
         console.print(Syntax(terminal_safe(str(detail.get("code", ""))).rstrip(), "python",
                              word_wrap=True))

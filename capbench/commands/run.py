@@ -14,7 +14,6 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
 
 import typer
-import yaml
 from rich.console import Console
 from rich.table import Table
 
@@ -297,6 +296,8 @@ def validate_command(
     )
     _warn_contamination(cfg, episodes)
     if show:
+        import yaml
+
         console.print(yaml.safe_dump(cfg.resolved(), sort_keys=False), highlight=False,
                       soft_wrap=True)
 

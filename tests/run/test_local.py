@@ -220,19 +220,19 @@ def test_workers_started_ahead_serve_the_run_and_the_rest_end(tmp_path: Path) ->
 
 
 def test_what_starts_a_worker_imports_nothing_heavy() -> None:
-    """`capbench run` imports the local executor to start its first worker before it reads
-    the config, and a worker imports its module before it starts its zygote: neither may
-    pull in pydantic, numpy, pybullet or the tasks (that was half a second of a worker's
-    start-up before its zygote could start)."""
+    """`capbench run` imports the CLI and the local executor to start its first worker
+    before it reads the config, and a worker imports its module before it starts its
+    zygote: none may pull in pydantic, numpy, pybullet, yaml, pygments or the tasks (that
+    was half a second of a worker's start-up before its zygote could start)."""
     import subprocess
     import sys
 
     from capbench.core.interpreter import child_path
 
-    heavy = ["pydantic", "numpy", "pybullet", "capbench.tasks", "capbench.run.episode",
-             "capbench.llm.base"]
+    heavy = ["pydantic", "numpy", "pybullet", "yaml", "pygments", "capbench.tasks",
+             "capbench.run.episode", "capbench.llm.base"]
     probe = (f"import sys; sys.path[:] = {child_path()!r}\n"
-             "import capbench.run.executors.local, capbench.run.executors.worker\n"
+             "import capbench.cli, capbench.run.executors.local, capbench.run.executors.worker\n"
              f"print([m for m in {heavy!r} if m in sys.modules])")
     shown = subprocess.run([sys.executable, "-S", "-c", probe], capture_output=True,
                            text=True, check=True, timeout=120)
