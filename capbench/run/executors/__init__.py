@@ -21,16 +21,17 @@ if TYPE_CHECKING:
     from capbench.llm.base import CallLog, LLMBackend
     from capbench.llm.gateway import GatewayPlan, GatewayStats
     from capbench.results.record import EpisodeRecord, Outcome
-    from capbench.run.config import RunConfig
-    from capbench.run.episode import EpisodeKey
+    from capbench.run.config import ExecutionConfig
+    from capbench.run.episode import EpisodeKey, EpisodeSpec
     from capbench.tasks.grading import FailureKind
 
 # Builds, inside a worker (once per episode slot), the callable that runs one episode, given
-# the backend that reaches the run's gateway; `EpisodeRunner` in real runs. Only names:
-# this package is what a worker imports first, before its zygote starts, so it imports
-# nothing heavy (the episode and record modules pull in numpy, pydantic and the tasks).
+# the run's episode spec (never its config) and the backend that reaches the run's gateway;
+# `EpisodeRunner` in real runs. Only names: this package is what a worker imports first,
+# before its zygote starts, so it imports nothing heavy (the episode and record modules
+# pull in numpy, pydantic and the tasks).
 RunnerFactory = Callable[
-    ["RunConfig", str, "LLMBackend | None"], Callable[["EpisodeKey"], "EpisodeRecord"]
+    ["EpisodeSpec", str, "LLMBackend | None"], Callable[["EpisodeKey"], "EpisodeRecord"]
 ]
 
 
@@ -73,17 +74,17 @@ class Executor(Protocol):
         """The gateway's figures so far (also after an interrupted `run`)."""
 
 
-def build_executor(config: RunConfig, factory: RunnerFactory) -> Executor:
-    """The configured executor."""
+def build_executor(execution: ExecutionConfig, spec: EpisodeSpec,
+                   factory: RunnerFactory) -> Executor:
+    """The configured executor, running episodes of `spec`."""
     from capbench.run.executors.local import LocalExecutor, discard_ahead
 
-    if config.execution.executor == "ray":
+    if execution.executor == "ray":
         from capbench.run.executors.ray_cluster import RayExecutor
 
         discard_ahead()  # `capbench run` started a local worker before reading the config
-        return RayExecutor(config, factory)
-
-    return LocalExecutor(config, factory)
+        return RayExecutor(execution, spec, factory)
+    return LocalExecutor(execution, spec, factory)
 
 
 __all__ = ["ExecutionStats", "Executor", "ResultSink", "RunnerFactory", "build_executor"]

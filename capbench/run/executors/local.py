@@ -9,7 +9,7 @@ they import this process's capbench whatever the current directory holds) with a
 environment without provider keys or settings (`capbench.llm.secrets.worker_environment`).
 They start before they are needed: `capbench run` starts the first ones before it reads
 the config (`started_ahead`), the runner the rest right after planning (`prestart`); a
-worker gets its setup (the config, the gateway's address) once the run has one.
+worker gets its setup (the episode spec, the gateway's address) once the run has one.
 
 Not a `multiprocessing.Pool`, which cannot kill one task. The parent sends episode keys,
 collects records and watches every episode's deadline. Each worker holds a few keys more
@@ -55,8 +55,8 @@ if TYPE_CHECKING:
     from capbench.llm.base import CallLog
     from capbench.llm.gateway import Gateway, GatewayPlan, GatewayStats
     from capbench.llm.gateway_socket import GatewayServer
-    from capbench.run.config import RunConfig
-    from capbench.run.episode import EpisodeKey
+    from capbench.run.config import ExecutionConfig
+    from capbench.run.episode import EpisodeKey, EpisodeSpec
 
 # Workers that die before becoming ready this many times in a row abort the run.
 MAX_STARTUP_DEATHS = 3
@@ -171,12 +171,12 @@ def _launch() -> _Launched:
 class LocalExecutor:
     """Runs episodes on `execution.workers` local processes, `in_flight` at a time."""
 
-    def __init__(self, config: RunConfig, factory: RunnerFactory) -> None:
-        self._config = config
+    def __init__(self, execution: ExecutionConfig, spec: EpisodeSpec,
+                 factory: RunnerFactory) -> None:
+        self._spec = spec
         self._factory = factory
         self._gateway: Gateway | None = None
         self._launched: list[_Launched] = []
-        execution = config.execution
         self._limit_s = execution.episode_time_limit_s
         self._in_flight = execution.in_flight_episodes
         self._slot_counts = slot_counts(min(execution.workers, self._in_flight),
@@ -252,7 +252,7 @@ class LocalExecutor:
         launched = self._launched.pop(0) if self._launched else _launch()
         process, conn = launched.process, launched.conn
         setup = WorkerSetup(
-            config=self._config, factory=self._factory, name=name, slots=slots,
+            spec=self._spec, factory=self._factory, name=name, slots=slots,
             memory_bytes=self._memory_bytes,
             gateway=None if self._server is None else self._server.address,
         )
