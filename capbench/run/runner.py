@@ -34,8 +34,6 @@ from rich.console import Console
 
 from capbench.core.errors import RunError
 from capbench.core.versions import PHYSICS_VERSION, SUITE_VERSION
-from capbench.isolation.code_process import probe_layers
-from capbench.llm.gateway import GatewayPlan
 from capbench.results import rundir
 from capbench.results.provenance import git_state, versions
 from capbench.results.record import (
@@ -72,6 +70,7 @@ if TYPE_CHECKING:
     from collections.abc import Sequence
 
     from capbench.llm.base import CallLog
+    from capbench.llm.gateway import GatewayPlan
     from capbench.tasks import Episode
     from capbench.tasks.grading import FailureKind
 
@@ -115,6 +114,8 @@ def recording(config: RunConfig, *, resume: bool = False
     previous = rundir.read_manifest(directory) if resume else None
     manifest = _start_manifest(config, settled, [], {r.id for r in records}, None, previous)
     recorder = _Recorder(directory, settled.episode, [], records, manifest, executor=None)
+    from capbench.isolation.code_process import probe_layers
+
     recorder.isolation(probe_layers())  # this process runs the episodes: its own zygote
     with _marking_failures(recorder):
         yield recorder.record
@@ -150,8 +151,6 @@ def run(
     `--limit` unless given another. `preflight_call` makes one 1-token call per model
     before anything starts (`capbench run` does, unless told not to).
     """
-    from capbench.run.preflight import preflight
-
     if retry_errors and not resume:
         raise RunError("--retry-errors only makes sense with --resume")
     if resume and config.output.dir is None:
@@ -171,6 +170,36 @@ def run(
     if (previous is not None and previous.status == "complete" and not todo and not rerun
             and not torn):
         return RunSummary(directory, previous, ExecutionStats(0.0, 0.0), untouched=True)
+    executor = build_executor(config.execution, settled.episode, factory)
+    executor.prestart(len(todo))
+    try:
+        directory, config, recorder, gateway = _start(config, settled, previous, plan, done,
+                                                      rerun, limit, explicit, executor,
+                                                      preflight_call=preflight_call)
+        try:
+            with progress_bar(progress, recorder.manifest) as bar, _sigterm_interrupts():
+                recorder.on_record = bar
+                with _marking_failures(recorder):
+                    stats = executor.run([key_of(ep) for ep in todo], recorder, gateway)
+        except KeyboardInterrupt:
+            raise Interrupted(directory) from None
+    finally:
+        executor.close()
+    if recorder.stop_kind is not None:
+        recorder.finish(_STOP_STATUS[recorder.stop_kind], error=recorder.stop_reason)
+    else:
+        recorder.finish("complete")
+    return RunSummary(directory=directory, manifest=recorder.manifest, stats=stats)
+
+
+def _start(config: RunConfig, settled: Settled, previous: Manifest | None,
+           plan: list[Episode], done: set[str], rerun: list[EpisodeRecord],
+           limit: int | None, explicit: bool, executor: Executor, *, preflight_call: bool
+           ) -> tuple[Path, RunConfig, _Recorder, GatewayPlan | None]:
+    """Everything between planning and the first episode, while the workers start: the
+    gateway and its preflight, the run directory, the manifest."""
+    from capbench.run.preflight import preflight
+
     gateway = gateway_plan(config, previous)
     if gateway is not None:
         gateway.warm_up()
@@ -179,25 +208,14 @@ def run(
         spent = preflight(config.llm.backend_spec(), config.models, config.llm.api_base,
                           call=preflight_call)
         gateway = replace(gateway, spent_usd=gateway.spent_usd + spent)
+    directory = config.output_dir
     if not explicit:
         directory = rundir.fresh_run_dir(directory)
         config = config.with_output(directory)
     kept = _prepare(directory, config, rerun)
     manifest = _start_manifest(config, settled, plan, done, limit, previous)
-    executor = build_executor(config.execution, settled.episode, factory, gateway)
     recorder = _Recorder(directory, settled.episode, plan, kept, manifest, executor)
-    try:
-        with progress_bar(progress, manifest) as bar, _sigterm_interrupts():
-            recorder.on_record = bar
-            with _marking_failures(recorder):
-                stats = executor.run([key_of(ep) for ep in todo], recorder)
-    except KeyboardInterrupt:
-        raise Interrupted(directory) from None
-    if recorder.stop_kind is not None:
-        recorder.finish(_STOP_STATUS[recorder.stop_kind], error=recorder.stop_reason)
-    else:
-        recorder.finish("complete")
-    return RunSummary(directory=directory, manifest=recorder.manifest, stats=stats)
+    return directory, config, recorder, gateway
 
 
 def _rerun(record: EpisodeRecord, retry_errors: bool) -> bool:
@@ -218,6 +236,8 @@ def gateway_plan(config: RunConfig, previous: Manifest | None = None) -> Gateway
     """What the run's gateway is built from; None for a run without a model (oracle)."""
     if config.llm is None:
         return None
+    from capbench.llm.gateway import GatewayPlan
+
     return GatewayPlan(
         spec=config.llm.backend_spec(), models=config.models,
         max_cost_usd=config.llm.max_cost_usd,
