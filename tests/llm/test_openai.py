@@ -343,7 +343,7 @@ def test_a_cot_run_over_the_openai_backend_records_episodes_then_answers_from_th
         script = (
             "import json, sys\n"
             "from pathlib import Path\n"
-            "from capbench import runner\n"
+            "from capbench.run import runner\n"
             "from capbench.run.config import load_config\n"
             f"summary = runner.run(load_config(Path({str(path)!r})), limit=3, progress=False)\n"
             "print(json.dumps([summary.manifest.status,\n"
