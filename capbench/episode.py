@@ -160,6 +160,7 @@ class EpisodeRunner:
         from capbench.policy.code_process import episode_code
         from capbench.sim.env import validate_scene
         from capbench.tasks import get_template
+        from capbench.tasks.suites import PerceptionNoise
 
         start = time.perf_counter()
         llm = None if self._backend is None else EpisodeLLM(self._backend, episode.id,
@@ -177,8 +178,10 @@ class EpisodeRunner:
             else:
                 validate_scene(episode.scene)  # a bad scene is the caller's error, at once
                 settling = self._resetter.submit(self._env.reset, episode.scene)
+                noise = (PerceptionNoise(episode.perception_noise_m, episode.seed)
+                         if episode.perception_noise_m > 0 else None)
                 api = RobotAPI(self._env, action_budget=ACTION_BUDGET, scene=episode.scene,
-                               settled=settling.result)
+                               settled=settling.result, noise=noise)
             with episode_code():
                 result = with_history(self._strategy, history).run(episode, api, llm)
             if settling is not None:

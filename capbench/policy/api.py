@@ -30,6 +30,7 @@ from capbench.scene import (
 )
 from capbench.sim import ActionResult, TabletopEnv
 from capbench.sim.env import BOWL_FLOOR, check_workspace
+from capbench.tasks.suites import PerceptionNoise
 
 ACTION_BUDGET = 20  # robot actions per episode, the one definition
 # What `say` keeps of one episode, in UTF-8 bytes, so that a record can always be written.
@@ -50,13 +51,19 @@ class RobotAPI:
     `settled`, when given, blocks until the env has been reset to `scene` (the runner
     resets it while the first model call is out): every use of the simulator waits on it,
     while the names and colours come from `scene` at once.
+
+    `noise` (the perception-noise suites) shifts every position the code can read, in
+    `get_obj_pos` and `get_bbox`, by the object's seeded offset; actions on an object by
+    name still find it where it is, as the robot's own grasp would (docs/suites.md).
     """
 
     def __init__(self, env: TabletopEnv, *, action_budget: int = ACTION_BUDGET,
                  scene: SceneSpec | None = None,
-                 settled: Callable[[], object] | None = None) -> None:
+                 settled: Callable[[], object] | None = None,
+                 noise: PerceptionNoise | None = None) -> None:
         self._env = env
         self._settled = settled
+        self._noise = noise
         self.action_budget = action_budget
         self.actions = 0
         self.said: list[str] = []
@@ -90,8 +97,9 @@ class RobotAPI:
         return list(self._kinds)
 
     def get_obj_pos(self, name: str) -> np.ndarray:
-        """The object's current (x, y) in metres."""
-        return np.array(self.env.state().pose(self._resolve(name)).position[:2])
+        """The object's current (x, y) in metres, as perceived."""
+        key = self._resolve(name)
+        return np.array(self.env.state().pose(key).position[:2]) + self._offset(key)
 
     def is_obj_visible(self, name: str) -> bool:
         """True if the object is in the scene and still on the table."""
@@ -104,8 +112,10 @@ class RobotAPI:
 
     def get_bbox(self, name: str) -> np.ndarray:
         """[xmin, ymin, zmin, xmax, ymax, zmax] of the object now."""
-        low, high = self.env.object_aabb(self._resolve(name))
-        return np.concatenate([low, high])
+        key = self._resolve(name)
+        low, high = self.env.object_aabb(key)
+        shift = np.append(self._offset(key), 0.0)
+        return np.concatenate([np.asarray(low) + shift, np.asarray(high) + shift])
 
     def get_color(self, name: str) -> tuple[int, int, int]:
         return COLORS[self._colors[self._resolve(name)]]
@@ -165,6 +175,13 @@ class RobotAPI:
         self.trace.append(TraceEvent(kind="say", name="say", detail={"message": text}))
 
     # --- helpers -----------------------------------------------------------------------
+    def _offset(self, key: str) -> np.ndarray:
+        """The perception error on object `key` now: zero without noise; with it, drawn anew
+        after each robot action (`PerceptionNoise`)."""
+        if self._noise is None:
+            return np.zeros(2)
+        return self._noise.offset(list(self._kinds).index(key), self.actions)
+
     def _resolve(self, name: str) -> str:
         key = _normalize(name) if isinstance(name, str) else None
         if key not in self._kinds:

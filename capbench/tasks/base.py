@@ -68,6 +68,9 @@ class Episode:
     attributes: Mapping[str, str]
     scene: SceneSpec
     goal: Any
+    # The σ (metres, per axis) of the Gaussian noise on every position the robot API
+    # reports in this episode: 0 but on the perception-noise suites (docs/suites.md).
+    perception_noise_m: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -102,10 +105,17 @@ class Template(Protocol):
     id: str
     text: str
     seen_instruction: bool
+    slots: Mapping[str, SlotKind]
 
     def layout(self, rng: np.random.Generator, vocab: Vocabulary) -> Layout: ...
 
     def sample(self, rng: np.random.Generator, vocab: Vocabulary) -> Sample: ...
+
+    def resolve(self, layout: Layout, scene: SceneSpec) -> Sample | None: ...
+
+    def judge(self, goal: Any, final: SceneState) -> tuple[bool, str]: ...
+
+    def targets(self, goal: Any, final: SceneState) -> dict[str, np.ndarray | None]: ...
 
     def check(self, episode: Episode, final: SceneState) -> CheckResult: ...
 
@@ -194,22 +204,11 @@ class TemplateBase(ABC):
 
     @cached_property
     def _pattern(self) -> re.Pattern[str]:
-        parts = re.split(r"\{(\w+)\}", self.text)
-        regex = "".join(
-            re.escape(part) if i % 2 == 0 else f"(?P<{part}>.+?)" for i, part in enumerate(parts)
-        )
-        return re.compile(rf"\s*{regex}\s*\.?\s*", re.IGNORECASE)
+        return frame_pattern(self.text)
 
     def parse(self, instruction: str) -> dict[str, str] | None:
         """The attributes of an instruction in this template's words, or None if it is not one."""
-        match = self._pattern.fullmatch(instruction)
-        if match is None:
-            return None
-        attributes = {slot: value.strip().lower() for slot, value in match.groupdict().items()}
-        for slot, value in attributes.items():
-            if value not in SLOT_VALUES[self.slots[slot]]:
-                return None
-        return attributes
+        return parse_frame(self._pattern, self.slots, instruction)
 
     def check(self, episode: Episode, final: SceneState) -> CheckResult:
         movers = self.movers(episode.goal)
@@ -230,6 +229,30 @@ class TemplateBase(ABC):
             reason += (f"; but {', '.join(disturbed)} moved more than {tol.DISTURBED_XY} m, "
                        "which the instruction did not ask for")
         return CheckResult(goal_met and not disturbed, goal_met, reason, disturbed, failure)
+
+
+def frame_pattern(frame: str) -> re.Pattern[str]:
+    """The regex of an instruction frame ("Put the blocks in the {bowl}"): its words as
+    written (any case), each slot a lazy group, an optional final full stop."""
+    parts = re.split(r"\{(\w+)\}", frame)
+    regex = "".join(
+        re.escape(part) if i % 2 == 0 else f"(?P<{part}>.+?)" for i, part in enumerate(parts)
+    )
+    return re.compile(rf"\s*{regex}\s*\.?\s*", re.IGNORECASE)
+
+
+def parse_frame(pattern: re.Pattern[str], slots: Mapping[str, SlotKind],
+                instruction: str) -> dict[str, str] | None:
+    """The attributes of `instruction` read with a frame's pattern, or None unless it fits
+    and every slot holds a value that slot may hold."""
+    match = pattern.fullmatch(instruction)
+    if match is None:
+        return None
+    attributes = {slot: value.strip().lower() for slot, value in match.groupdict().items()}
+    for slot, value in attributes.items():
+        if value not in SLOT_VALUES[slots[slot]]:
+            return None
+    return attributes
 
 
 def resting_state(scene: SceneSpec) -> SceneState:

@@ -15,6 +15,7 @@ import numpy as np
 from capbench.errors import ConfigError
 from capbench.tasks.base import Episode
 from capbench.tasks.registry import get_template
+from capbench.tasks.suites import perturb
 from capbench.tasks.vocab import SPLIT_TEMPLATES, SPLIT_VOCAB, SPLITS, SUITES, Cell
 
 
@@ -45,12 +46,13 @@ def suite_cells(suite: str) -> list[Cell]:
 
 
 def build_episode(suite: str, seed: int, cell: Cell, index: int) -> Episode:
-    """The episode `index` of `cell`; `suite` only labels it (the seed ignores it)."""
+    """The episode `index` of `cell`; the seed ignores `suite`, so every suite's episode
+    `index` of a cell is table6's, as a robustness suite changes it (`tasks/suites.py`)."""
     validate_cell(cell)
     template = get_template(cell.template)
     episode_rng_seed = episode_seed(seed, cell.split, cell.template, index)
     sample = template.sample(np.random.default_rng(episode_rng_seed), SPLIT_VOCAB[cell.split])
-    return Episode(
+    return perturb(Episode(
         id=f"{cell.split}/{cell.template}/{index}",
         suite=suite,
         split=cell.split,
@@ -61,7 +63,7 @@ def build_episode(suite: str, seed: int, cell: Cell, index: int) -> Episode:
         attributes=dict(sample.attributes),
         scene=sample.scene,
         goal=sample.goal,
-    )
+    ))
 
 
 def build_episodes(

@@ -99,8 +99,14 @@ SUITES: dict[str, list[Cell]] = {
         Cell(UNSEEN_UNSEEN, "mismatched_bowls"),
     ],
 }
+# The robustness suites (`tasks/suites.py`, docs/suites.md): table6's cells and episodes,
+# each changed in one way.
+ROBUSTNESS_SUITES: tuple[str, ...] = (
+    "paraphrase", "clutter", "noise_5mm", "noise_10mm", "noise_20mm")
+SUITES.update({name: list(SUITES["table6"]) for name in ROBUSTNESS_SUITES})
 # Episodes per cell in the source papers (CaP: 50; the multi-agent paper: 15).
-SUITE_EPISODES_PER_CELL: dict[str, int] = {"table6": 50, "fig2": 15}
+SUITE_EPISODES_PER_CELL: dict[str, int] = {
+    "table6": 50, "fig2": 15, **dict.fromkeys(ROBUSTNESS_SUITES, 50)}
 
 # Every value any split may use, for parsing instructions whatever their split.
 ALL_COLORS = SEEN_VOCAB.colors + UNSEEN_VOCAB.colors
