@@ -35,6 +35,7 @@ from capbench.errors import CapbenchError
 from capbench.record import RETRYABLE_OUTCOMES, EpisodeRecord
 from capbench.report.load import Run
 from capbench.report.stats import mcnemar_one_sided
+from capbench.tasks.suites import noise_sigma
 from capbench.versions import PHYSICS_VERSION, SUITE_VERSION
 
 FLOOR_BASELINES: tuple[str, ...] = ("random", "shallow")
@@ -62,9 +63,13 @@ class FloorHeader(BaseModel):
 
 
 def scene_digest(record: EpisodeRecord) -> str:
-    """12 hex digits of SHA-256 over the episode's instruction and initial scene."""
+    """12 hex digits of SHA-256 over the episode's instruction and initial scene, and the
+    σ of its perception noise when it has any: a baseline that read noisy positions is no
+    floor of one that read exact ones, on the same scene."""
     scene = [(o.name, o.kind, o.color, round(o.x, 5), round(o.y, 5)) for o in record.scene]
-    text = json.dumps([record.instruction, scene], separators=(",", ":"))
+    sigma = noise_sigma(record.suite)
+    parts: list[Any] = [record.instruction, scene] + ([sigma] if sigma else [])
+    text = json.dumps(parts, separators=(",", ":"))
     return hashlib.sha256(text.encode()).hexdigest()[:12]
 
 

@@ -21,7 +21,15 @@ from capbench.report.paper import (
     LayoutRow,
     PaperColumn,
 )
-from capbench.report.tables import CellStat, PairStat, Report, RunColumn, RunSummary
+from capbench.report.tables import (
+    CellStat,
+    Comparison,
+    PairStat,
+    Report,
+    RunColumn,
+    RunSummary,
+    SuiteTable,
+)
 from capbench.tasks.grading import FAILURE_KIND_TEXT, FAILURE_KINDS
 from capbench.tasks.tolerances import DISTURBED_XY
 
@@ -418,6 +426,7 @@ def footnotes(report: Report, cells_note: str = CELLS_NOTE,
                      "seed, versions or cells?).")
     notes += version_notes(report)
     notes += floor_notes(report, floor_legend)
+    notes += suite_notes(report)
     for c in report.runs:
         run = c.run
         if not run.complete:
@@ -450,3 +459,69 @@ def footnotes(report: Report, cells_note: str = CELLS_NOTE,
             notes.append(f"{c.label}: {c.summary.replayed_calls} calls were replayed from a "
                          "cassette; their cost is as recorded, not spent by this run.")
     return tuple(notes)
+
+
+def suite_title(table: SuiteTable) -> str:
+    return f"Robustness suite {table.suite}: {table.description}"
+
+
+def suite_grid(report: Report, table: SuiteTable) -> Grid:
+    """A robustness suite's table: per run of the suite, the standard run it pairs with,
+    the suite run (with its floor mark), the suite run's floor, and the paired Δ with
+    its exact McNemar p; rows as in the main table."""
+    headers: list[str] = ["Template"]
+    for e in table.entries:
+        if e.standard is not None:
+            headers.append(f"({e.standard}) standard")
+        headers += [f"({e.number}) {table.suite}", f"({e.number}) floor"]
+        if e.comparison is not None:
+            headers.append(e.comparison.header)
+    templates = template_order(report)
+
+    def cells(pick: Callable[[RunColumn], CellStat], floor: Callable[[RunColumn], FloorStat | None],
+              pair: Callable[[Comparison], PairStat]) -> list[str]:
+        out = []
+        for e in table.entries:
+            if e.standard is not None:
+                out.append(cell_text(pick(report.runs[e.standard - 1])))
+            stat = floor(e.column)
+            out += [floor_marked(cell_text(pick(e.column)), stat),
+                    "—" if stat is None else floor_text(stat)]
+            if e.comparison is not None:
+                out.append(pair_text(pair(e.comparison)))
+        return out
+
+    rows: list[GridRow] = []
+    for split in report.splits:
+        rows.append(GridRow("split", (SPLIT_TITLES.get(split, split),)
+                            + ("",) * (len(headers) - 1)))
+        for row in report.rows_of(split):
+            key = row.key
+            rows.append(GridRow("row", (
+                f"{templates.index(row.template) + 1}. {row.text}",
+                *cells(lambda c, k=key: c.cells[k], lambda c, k=key: _cell_floor(c, k),
+                       lambda p, k=key: p.cells[k])), cell=f"{row.split}/{row.template}"))
+        rows.append(GridRow("total", ("Total", *cells(
+            lambda c, s=split: c.split_totals[s], lambda c, s=split: _total_floor(c, s),
+            lambda p, s=split: p.split_totals[s]))))
+    rows.append(GridRow("overall", ("All splits", *cells(
+        lambda c: c.overall, lambda c: None if c.floor is None else c.floor.overall,
+        lambda p: p.overall))))
+    return Grid(headers=tuple(headers), rows=tuple(rows))
+
+
+def suite_notes(report: Report) -> list[str]:
+    """How to read the suite tables, and which suite runs had no standard run to pair."""
+    if not report.suites:
+        return []
+    notes = ["Robustness suites (docs/suites.md): each has table6's episodes (same ids and "
+             "seeds), changed in one way. Each suite run sits beside the standard (table6 "
+             "or fig2) run of the same strategy and model; Δ is the paired difference in "
+             "success rate on the episodes both attempted, with the exact two-sided "
+             "McNemar p-value; the floor is the baselines' on the suite's own episodes."]
+    alone = [f"({e.number}) {e.column.label}" for t in report.suites for e in t.entries
+             if e.standard is None]
+    if alone:
+        notes.append(f"Not paired: {', '.join(alone)}; give its standard run (tasks.suite "
+                     "table6, the same strategy and model) to `capbench report` as well.")
+    return notes

@@ -19,7 +19,15 @@ from itertools import zip_longest
 from capbench.errors import CapbenchError
 from capbench.record import OUTCOMES, EpisodeRecord
 from capbench.report.describe import highlight_python, trace_summary
-from capbench.report.grid import Grid, footnotes, grading_grid, main_grid, summary_grid
+from capbench.report.grid import (
+    Grid,
+    footnotes,
+    grading_grid,
+    main_grid,
+    suite_grid,
+    suite_title,
+    summary_grid,
+)
 from capbench.report.images import Imager
 from capbench.report.paper import PAPER_TITLES
 from capbench.report.plot import plot_png
@@ -169,6 +177,8 @@ def render_html(report: Report, *, imager: Imager | None,
         "subtitle": subtitle,
         "main_table": _table(main_grid(report), range(1, 1 + len(report.runs)),
                              floor_of=floor_of),
+        "suite_tables": "".join(f"<h2>{_e(suite_title(t))}</h2>{_table(suite_grid(report, t))}"
+                                for t in report.suites),
         "summary_table": _table(summary_grid(report), css="runs"),
         "grading_table": _table(grading_grid(report)),
         "notes": "".join(f"<li>{_e(note)}</li>" for note in footnotes(report)),

@@ -20,10 +20,19 @@ from capbench.report.grid import (
     grading_grid,
     main_grid,
     run_versions,
+    suite_grid,
+    suite_title,
     summary_grid,
 )
 from capbench.report.paper import SPLIT_TITLES
-from capbench.report.tables import CellStat, PairStat, Report, RunColumn
+from capbench.report.tables import (
+    CellStat,
+    PairStat,
+    Report,
+    RunColumn,
+    SuiteEntry,
+    SuiteTable,
+)
 from capbench.report.terminal import render_terminal
 
 
@@ -59,7 +68,11 @@ def _md_grid(grid: Grid) -> list[str]:
 
 def to_markdown(report: Report) -> str:
     """Both tables and the footnotes, as GitHub-flavoured markdown."""
-    lines = _md_grid(main_grid(report)) + [""] + _md_grid(summary_grid(report)) + [""]
+    lines = _md_grid(main_grid(report)) + [""]
+    for table in report.suites:
+        lines += [f"**{_md_escape(suite_title(table))}**", ""]
+        lines += _md_grid(suite_grid(report, table)) + [""]
+    lines += _md_grid(summary_grid(report)) + [""]
     lines += _md_grid(grading_grid(report)) + [""]
     lines += [f"{i}. {note}" for i, note in enumerate(footnotes(report), 1)]
     return "\n".join(lines) + "\n"
@@ -218,6 +231,24 @@ def _run_json(report: Report, c: RunColumn) -> dict[str, Any]:
     }
 
 
+def _suite_json(report: Report, table: SuiteTable) -> dict[str, Any]:
+    """A robustness suite's runs: each with the run it pairs with and the paired tests."""
+    def entry(e: SuiteEntry) -> dict[str, Any]:
+        c = e.comparison
+        return {
+            "run": e.number, "label": e.column.label, "standard_run": e.standard,
+            "cells": None if c is None else [
+                {"split": row.split, "template": row.template, **_pair_json(c.cells[row.key])}
+                for row in report.rows],
+            "totals": None if c is None else [
+                {"split": s, **_pair_json(c.split_totals[s])} for s in report.splits],
+            "overall": None if c is None else _pair_json(c.overall),
+        }
+
+    return {"suite": table.suite, "description": table.description,
+            "noise_sigma_m": table.sigma_m, "runs": [entry(e) for e in table.entries]}
+
+
 def to_json(report: Report) -> dict[str, Any]:
     """The report as plain data (`runs`, `paper`, `comparisons`, `footnotes`)."""
     return {
@@ -243,5 +274,6 @@ def to_json(report: Report) -> dict[str, Any]:
             for c in report.comparisons
         ],
         "unpaired": list(report.unpaired),
+        "suites": [_suite_json(report, t) for t in report.suites],
         "footnotes": list(footnotes(report)),
     }

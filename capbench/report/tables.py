@@ -40,6 +40,8 @@ from capbench.report.paper import (
 )
 from capbench.report.stats import mcnemar_exact, wilson_interval
 from capbench.tasks.grading import FAILURE_KINDS, FailureKind
+from capbench.tasks.suites import PERTURBATIONS, STANDARD_SUITES, noise_sigma
+from capbench.tasks.vocab import ROBUSTNESS_SUITES
 
 Grading = Literal["strict", "lenient"]
 GRADINGS: tuple[Grading, ...] = ("strict", "lenient")
@@ -231,6 +233,27 @@ class Comparison:
 
 
 @dataclass(frozen=True)
+class SuiteEntry:
+    """One run of a robustness suite, beside the standard run of the same strategy and
+    model when the report has one (`comparison`: that run as base, this one as other)."""
+
+    number: int
+    column: RunColumn
+    standard: int | None
+    comparison: Comparison | None
+
+
+@dataclass(frozen=True)
+class SuiteTable:
+    """A robustness suite's runs, each paired with its standard run (docs/suites.md)."""
+
+    suite: str
+    description: str
+    sigma_m: float
+    entries: tuple[SuiteEntry, ...]
+
+
+@dataclass(frozen=True)
 class Report:
     """Everything a rendered report shows."""
 
@@ -242,6 +265,7 @@ class Report:
     unpaired: tuple[str, ...] = ()  # runs sharing no attempted episode with the first
     grading: Grading = "strict"
     floor_baselines: tuple[str, ...] = ()  # () when built without floors
+    suites: tuple[SuiteTable, ...] = ()  # one per robustness suite among the runs
 
     @property
     def paper_columns(self) -> tuple[PaperColumn, ...]:
@@ -329,8 +353,37 @@ def _run_column(run: Run, label: str, rows: tuple[LayoutRow, ...],
     )
 
 
+def run_suite(run: Run) -> str:
+    """The suite a run's episodes belong to (its most common one; "" for no records)."""
+    found = Counter(r.suite for r in run.records).most_common(1)
+    return found[0][0] if found else ""
+
+
+def _suite_tables(columns: tuple[RunColumn, ...], rows: tuple[LayoutRow, ...],
+                  grading: Grading) -> tuple[SuiteTable, ...]:
+    """Per robustness suite among the runs, its runs, each paired with the standard run
+    of the same label (strategy and model), or with the only standard run there is."""
+    suites = [run_suite(c.run) for c in columns]
+    standard = [i for i, suite in enumerate(suites) if suite in STANDARD_SUITES]
+    tables = []
+    for suite in ROBUSTNESS_SUITES:
+        entries = []
+        for i in (i for i, s in enumerate(suites) if s == suite):
+            same = [j for j in standard if columns[j].run.label == columns[i].run.label]
+            base = same[0] if same else (standard[0] if len(standard) == 1 else None)
+            comparison = None if base is None else _comparison(
+                columns[base], columns[i], i + 1, rows, grading, base + 1)
+            entries.append(SuiteEntry(i + 1, columns[i], None if base is None else base + 1,
+                                      comparison))
+        if entries:
+            tables.append(SuiteTable(suite, PERTURBATIONS[suite].description,
+                                     noise_sigma(suite), tuple(entries)))
+    return tuple(tables)
+
+
 def _comparison(base: RunColumn, other: RunColumn, other_number: int,
-                rows: tuple[LayoutRow, ...], grading: Grading) -> Comparison:
+                rows: tuple[LayoutRow, ...], grading: Grading,
+                base_number: int = 1) -> Comparison:
     keys = {row.key for row in rows}
     base_records = [r for r in base.run.records if (r.split, r.template) in keys]
     others = {r.id: r for r in other.run.records}
@@ -338,7 +391,7 @@ def _comparison(base: RunColumn, other: RunColumn, other_number: int,
     return Comparison(
         base=base.label,
         other=other.label,
-        base_number=1,
+        base_number=base_number,
         other_number=other_number,
         cells={row.key: PairStat.count(groups.get(row.key, []), others, grading)
                for row in rows},
@@ -375,4 +428,5 @@ def build_report(runs: list[Run], paper: PaperName | None = None,
     return Report(paper=layout, rows=rows, splits=layout.splits, runs=columns,
                   comparisons=tuple(c for c in compared if c.overall.pairs),
                   unpaired=tuple(c.other for c in compared if not c.overall.pairs),
-                  grading=grading, floor_baselines=tuple(floor_baselines))
+                  grading=grading, floor_baselines=tuple(floor_baselines),
+                  suites=_suite_tables(columns, rows, grading))

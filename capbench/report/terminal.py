@@ -29,7 +29,9 @@ from capbench.report.grid import (
     left_out,
     main_grid,
     pct,
+    suite_grid,
     suite_physics_text,
+    suite_title,
     template_order,
     versions_text,
 )
@@ -259,6 +261,10 @@ def render_terminal(report: Report, width: int) -> Group:
     if fit.keyed:
         lines += _legend(report, fit, width)
     lines += _left_out(report, fit, width)
+    for table in report.suites:
+        lines += [Text("")] + _wrapped(suite_title(table), width, "", "", "bold")
+        grid = suite_grid(report, table)
+        lines += _table(grid, _widths(grid))
     lines += _runs(report, width)
     shown = report if fit.style.comparisons else replace(report, comparisons=())
     star = "; * on only some of the cell's attempts" if any(

@@ -20,12 +20,11 @@ scene's draws, so the episode underneath is table6's exactly:
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, replace
 
 import numpy as np
 
-from capbench.scene import ObjectKind, ObjectSpec, SceneSpec
+from capbench.scene import BLOCK_SIZE, BOWL_DIAMETER, ObjectKind, ObjectSpec, SceneSpec
 from capbench.tasks import tolerances as tol
 from capbench.tasks.base import Episode, resting_state
 from capbench.tasks.paraphrase import paraphrase
@@ -33,8 +32,8 @@ from capbench.tasks.registry import get_template
 from capbench.tasks.scenes import Layout
 from capbench.tasks.vocab import ALL_COLORS, PLACE_POSITIONS, ROBUSTNESS_SUITES, SPLIT_VOCAB
 
-# The suite every robustness suite derives its episodes from.
-STANDARD_SUITE = "table6"
+# The suites of unchanged episodes (Fig. 2's are Table VI's), which a robustness run pairs with.
+STANDARD_SUITES: tuple[str, ...] = ("table6", "fig2")
 CLUTTER_OBJECTS = 2
 # Clutter stands in this square (the `denormalize_xy` square, less a margin so a bowl's
 # rim stays on the table) at least `CLUTTER_SEPARATION` from every other object: closer
@@ -43,6 +42,8 @@ CLUTTER_OBJECTS = 2
 CLUTTER_X = (-0.23, 0.23)
 CLUTTER_Y = (-0.73, -0.27)
 CLUTTER_SEPARATION = 0.12
+CLUTTER_GAP = 0.02
+_RADIUS: dict[ObjectKind, float] = {"block": BLOCK_SIZE * 0.75, "bowl": BOWL_DIAMETER / 2}
 # Draws of clutter (kinds, colours, positions) before an episode gives up.
 CLUTTER_ATTEMPTS = 300
 CLUTTER_STREAM = 0xC1A7
@@ -137,11 +138,11 @@ def _cluttered(rng: np.random.Generator, episode: Episode, count: int,
             return None
         color = free[int(rng.integers(len(free)))]
         tries = np.round(rng.uniform((CLUTTER_X[0], CLUTTER_Y[0]), (CLUTTER_X[1], CLUTTER_Y[1]),
-                                     size=(tol.MAX_SPAWN_TRIES, 2)), 4).tolist()
-        point = next((p for p in tries if _apart(p, objects, clear)), None)
-        if point is None:
+                                     size=(tol.MAX_SPAWN_TRIES, 2)), 4)
+        fits = np.flatnonzero(_apart(tries, kind, objects, clear))
+        if not fits.size:
             return None
-        x, y = float(point[0]), float(point[1])
+        x, y = (float(v) for v in tries[fits[0]])
         same = [i for i, o in enumerate(objects) if o.kind == kind]
         start = same[0] if same else (0 if kind == "block" else len(objects))
         slot = start + int(rng.integers(len(same) + 1))
@@ -150,11 +151,21 @@ def _cluttered(rng: np.random.Generator, episode: Episode, count: int,
     return SceneSpec(objects=tuple(objects))
 
 
-def _apart(point: list[float], objects: list[ObjectSpec],
-           clear: list[tuple[float, float]]) -> bool:
-    x, y = point
-    return (all(math.hypot(x - o.x, y - o.y) >= CLUTTER_SEPARATION for o in objects)
-            and all(math.hypot(x - a, y - b) >= tol.TARGET_CLEARANCE for a, b in clear))
+def _apart(points: np.ndarray, kind: ObjectKind, objects: list[ObjectSpec],
+           clear: list[tuple[float, float]]) -> np.ndarray:
+    """Which of `points` (k, 2) keep their distance from every object and kept-clear point."""
+    at = np.array([(o.x, o.y) for o in objects])
+    need = np.array([_separation(kind, o.kind) for o in objects])
+    ok = (np.linalg.norm(points[:, None, :] - at[None, :, :], axis=2) >= need).all(axis=1)
+    spots = np.array(clear, dtype=float).reshape(-1, 2)
+    return ok & (np.linalg.norm(points[:, None, :] - spots[None, :, :], axis=2)
+                 >= tol.TARGET_CLEARANCE).all(axis=1)
+
+
+def _separation(a: ObjectKind, b: ObjectKind) -> float:
+    """How far apart clutter keeps from an object: `CLUTTER_SEPARATION`, and never less
+    than their footprints' radii and `CLUTTER_GAP` (two bowls' rims)."""
+    return max(CLUTTER_SEPARATION, _RADIUS[a] + _RADIUS[b] + CLUTTER_GAP)
 
 
 @dataclass(frozen=True)
