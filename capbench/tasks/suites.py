@@ -24,7 +24,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from capbench.scene import BLOCK_SIZE, BOWL_DIAMETER, ObjectKind, ObjectSpec, SceneSpec
+from capbench.core.scene import BLOCK_SIZE, BOWL_DIAMETER, ObjectKind, ObjectSpec, SceneSpec
 from capbench.tasks import tolerances as tol
 from capbench.tasks.base import Episode, resting_state
 from capbench.tasks.paraphrase import paraphrase

@@ -10,26 +10,12 @@ so each test would fail without it.
 
 from __future__ import annotations
 
-import sys
 from collections.abc import Callable
 from pathlib import Path
 
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from fan_out import (  # noqa: E402
-    FGEN_FAN_OUT,
-    FGEN_FAN_OUT_CALLS,
-    PARSE_LOOP,
-    PARSE_LOOP_CALLS,
-    TOOL_LOOP_ARGUMENTS,
-    TOOL_LOOP_NAME,
-    fgen_answer,
-)
-
-from capbench.config import load_config  # noqa: E402
-from capbench.episode import EpisodeRunner, plan_episodes  # noqa: E402
-from capbench.errors import ModelUseLimit  # noqa: E402
+from capbench.core.errors import ModelUseLimit  # noqa: E402
 from capbench.llm.base import (  # noqa: E402
     CallKey,
     CallLog,
@@ -41,9 +27,20 @@ from capbench.llm.base import (  # noqa: E402
     Usage,
 )
 from capbench.policy.registry import DEFAULT_MAX_CALLS  # noqa: E402
-from capbench.record import EpisodeRecord  # noqa: E402
+from capbench.results.record import EpisodeRecord  # noqa: E402
+from capbench.run.config import load_config  # noqa: E402
+from capbench.run.episode import EpisodeRunner, plan_episodes  # noqa: E402
 from capbench.standin import ScriptedBackend  # noqa: E402
 from capbench.standin.reading import last_user, role  # noqa: E402
+from tests.policy.fan_out import (  # noqa: E402
+    FGEN_FAN_OUT,
+    FGEN_FAN_OUT_CALLS,
+    PARSE_LOOP,
+    PARSE_LOOP_CALLS,
+    TOOL_LOOP_ARGUMENTS,
+    TOOL_LOOP_NAME,
+    fgen_answer,
+)
 
 REPO = Path(__file__).resolve().parents[2]
 UNLIMITED = ("strategy.options.max_calls=10000",
