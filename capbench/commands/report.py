@@ -121,7 +121,8 @@ def _compute_floor(baseline: str, tasks: dict[str, Any], directory: Path,
 
 def _report(runs: list[Path], paper: PaperChoice | None, fmt: Format, output: Path | None,
             plot: Path | None, images: bool, gallery_max: int, image_size: int,
-            grading: GradingChoice, floor: bool = True) -> None:
+            grading: GradingChoice, floor: bool = True,
+            noise_plot: Path | None = None) -> None:
     from capbench import report as rep
     from capbench.report.floor import FLOOR_BASELINES
 
@@ -152,6 +153,9 @@ def _report(runs: list[Path], paper: PaperChoice | None, fmt: Format, output: Pa
     if plot is not None:
         rep.write_plot(report, plot)
         console.print(f"wrote {plot}", highlight=False)
+    if noise_plot is not None:
+        rep.write_noise_plot(report, noise_plot)
+        console.print(f"wrote {noise_plot}", highlight=False)
 
 
 def _show(run_dir: Path, episode_id: str | None, images_dir: Path | None,
@@ -225,6 +229,9 @@ def report(
     output: Annotated[Path | None, output_option(
         "Write to this file instead of stdout.")] = None,
     plot: Annotated[Path | None, typer.Option(help="Also write a bar chart PNG.")] = None,
+    noise_plot: Annotated[Path | None, typer.Option(
+        help="Also write a PNG of success against perception noise: needs runs of the "
+        "noise suites (and their table6 run for sigma 0).")] = None,
     images: Annotated[bool, typer.Option(
         help="HTML: render before/after images in the simulator.")] = True,
     gallery_max: Annotated[int, typer.Option(
@@ -238,7 +245,8 @@ def report(
 ) -> None:
     """Success per template, beside the paper's numbers and the chance floor, with 95 %
     intervals."""
-    _report(runs, paper, fmt, output, plot, images, gallery_max, image_size, grading, floor)
+    _report(runs, paper, fmt, output, plot, images, gallery_max, image_size, grading, floor,
+            noise_plot)
 
 
 @app.command("show")

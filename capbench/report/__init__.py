@@ -12,7 +12,7 @@ from capbench.report.html import render_html, select_gallery
 from capbench.report.images import EpisodeImages, Imager, SimImager
 from capbench.report.load import Run, RunLoadError, load_run
 from capbench.report.paper import PAPERS, Paper, load_paper
-from capbench.report.plot import plot_png, write_plot
+from capbench.report.plot import noise_plot_png, plot_png, write_noise_plot, write_plot
 from capbench.report.render import to_csv, to_json, to_markdown, to_rich, to_text
 from capbench.report.stats import Interval, mcnemar_exact, wilson_interval
 from capbench.report.tables import CellStat, PairStat, Report, build_report, choose_paper
@@ -34,6 +34,7 @@ __all__ = [
     "load_paper",
     "load_run",
     "mcnemar_exact",
+    "noise_plot_png",
     "plot_png",
     "render_html",
     "select_gallery",
@@ -43,5 +44,6 @@ __all__ = [
     "to_rich",
     "to_text",
     "wilson_interval",
+    "write_noise_plot",
     "write_plot",
 ]

@@ -1,5 +1,6 @@
 """The grouped bar chart: one group per template, one bar per run with its Wilson interval
-as an error bar and its chance floor as a dash, and the published values as markers.
+as an error bar and its chance floor as a dash, and the published values as markers; and
+the noise plot: success against the σ of the perception-noise suites (docs/suites.md).
 
 matplotlib is imported inside `plot_png` with the Agg backend, so reports that do not
 plot never pay for it and no display is ever needed.
@@ -9,9 +10,11 @@ from __future__ import annotations
 
 import io
 from pathlib import Path
+from typing import Any
 
 from capbench.core.errors import CapbenchError
-from capbench.report.tables import Report
+from capbench.report.tables import Report, RunColumn, run_suite
+from capbench.tasks.suites import STANDARD_SUITES, noise_sigma
 
 _SPLIT_SHORT = {  # SA/SI: seen attributes, seen instructions; and so on
     "seen_attributes_seen_instructions": "SA/SI",
@@ -21,8 +24,8 @@ _SPLIT_SHORT = {  # SA/SI: seen attributes, seen instructions; and so on
 _MARKERS = ("D", "^", "s", "v", "P", "X")
 
 
-def plot_png(report: Report, dpi: int = 110) -> bytes:
-    """The chart as PNG bytes."""
+def _pyplot() -> Any:
+    """matplotlib's pyplot on the Agg backend (no display needed)."""
     try:
         import matplotlib
 
@@ -30,7 +33,12 @@ def plot_png(report: Report, dpi: int = 110) -> bytes:
         import matplotlib.pyplot as plt
     except ImportError as exc:
         raise CapbenchError(f"plotting needs matplotlib ({exc}): pip install matplotlib") from None
+    return plt
 
+
+def plot_png(report: Report, dpi: int = 110) -> bytes:
+    """The chart as PNG bytes."""
+    plt = _pyplot()
     rows = [row for split in report.splits for row in report.rows_of(split)]
     positions = list(range(len(rows)))
     n_runs = max(len(report.runs), 1)
@@ -79,3 +87,56 @@ def plot_png(report: Report, dpi: int = 110) -> bytes:
 def write_plot(report: Report, path: Path) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_bytes(plot_png(report))
+
+
+def noise_points(report: Report) -> dict[str, list[tuple[float, RunColumn]]]:
+    """Per run label (strategy and model), its runs of the standard suites (σ = 0) and the
+    noise suites, by σ in mm; only labels with at least one noise run."""
+    found: dict[str, list[tuple[float, RunColumn]]] = {}
+    for column in report.runs:
+        suite = run_suite(column.run)
+        sigma = noise_sigma(suite)
+        if sigma or suite in STANDARD_SUITES:
+            found.setdefault(column.run.label, []).append((1000 * sigma, column))
+    return {label: sorted(points, key=lambda p: p[0]) for label, points in found.items()
+            if any(sigma for sigma, _ in points)}
+
+
+def noise_plot_png(report: Report, dpi: int = 110) -> bytes:
+    """Overall success against the σ of perception noise, one line per strategy and model,
+    with 95 % Wilson intervals, and each run's chance floor as a dashed line."""
+    lines = noise_points(report)
+    if not lines:
+        raise CapbenchError("the noise plot needs a run of a noise suite (tasks.suite "
+                            "noise_5mm, noise_10mm or noise_20mm), best with its table6 run")
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(6.0, 4.0))
+    for label, points in lines.items():
+        xs = [sigma for sigma, _ in points]
+        stats = [c.overall for _, c in points]
+        ys = [100 * s.rate if s.rate is not None else float("nan") for s in stats]
+        low = [y - 100 * s.ci_low if s.ci_low is not None else 0.0
+               for y, s in zip(ys, stats, strict=True)]
+        high = [100 * s.ci_high - y if s.ci_high is not None else 0.0
+                for y, s in zip(ys, stats, strict=True)]
+        drawn = ax.errorbar(xs, ys, yerr=[low, high], marker="o", capsize=3, label=label)
+        floors = [(x, 100 * f.rate) for x, (_, c) in zip(xs, points, strict=True)
+                  if c.floor is not None and (f := c.floor.overall).rate is not None]
+        if floors:
+            ax.plot([x for x, _ in floors], [y for _, y in floors], linestyle="--",
+                    color=drawn[0].get_color(), alpha=0.6, label=f"{label}: chance floor")
+    ax.set_xlabel("perception noise σ per axis (mm)")
+    ax.set_ylabel("success rate (%), 95 % Wilson interval")
+    ax.set_ylim(0, 105)
+    ax.set_title("Success against perception noise (all cells)")
+    ax.legend(fontsize=7, loc="lower left", frameon=False)
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=dpi, bbox_inches="tight")
+    plt.close(fig)
+    return buffer.getvalue()
+
+
+def write_noise_plot(report: Report, path: Path) -> None:
+    data = noise_plot_png(report)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_bytes(data)

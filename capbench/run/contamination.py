@@ -29,12 +29,18 @@ from typing import TYPE_CHECKING
 
 from capbench.results.rundir import Contamination, ContaminationHit
 from capbench.tasks import SPLIT_VOCAB, Cell, Vocabulary, suite_cells
+from capbench.tasks.base import frame_regex
+from capbench.tasks.paraphrase import frame_for
+from capbench.tasks.suites import PERTURBATIONS
 from capbench.tasks.vocab import SEEN_VOCAB
 
 if TYPE_CHECKING:
     from capbench.run.config import RunConfig
     from capbench.tasks.base import Episode
 
+# The attribute of a hit that is a paraphrase suite's wording, not a vocabulary word.
+PARAPHRASE_ATTRIBUTE = "paraphrase"
+PARAPHRASE_SUITES = frozenset(name for name, change in PERTURBATIONS.items() if change.paraphrase)
 # Other spellings a prompt may use for a vocabulary word.
 SPELLINGS: dict[str, tuple[str, ...]] = {"gray": ("grey",)}
 
@@ -122,6 +128,18 @@ def flagged_episodes(episodes: Iterable[Episode], shown: set[str]) -> dict[str, 
     return flagged
 
 
+def paraphrase_hits(texts: Sequence[tuple[str, str]],
+                    frames: Iterable[str]) -> list[ContaminationHit]:
+    """Each line of `texts` that is an instance of a paraphrase wording (any slot values):
+    a prompt that shows it makes the paraphrase suite's episodes in it seen."""
+    patterns = [(frame, re.compile(frame_regex(frame), re.IGNORECASE)) for frame in sorted(frames)]
+    return [ContaminationHit(file=source, line=number, word=frame,
+                             attribute=PARAPHRASE_ATTRIBUTE)
+            for source, text in texts
+            for number, line in enumerate(text.splitlines(), start=1)
+            for frame, pattern in patterns if pattern.search(line)]
+
+
 def scan(prompt_dir: Path | None, tools: Mapping[str, str], splits: Iterable[str],
          episodes: Sequence[Episode] | None = None) -> Contamination:
     """Scan every `*.txt` under `prompt_dir` and each tool description for the unseen words
@@ -139,11 +157,18 @@ def scan(prompt_dir: Path | None, tools: Mapping[str, str], splits: Iterable[str
     hits = [ContaminationHit(file=source, line=number, word=word.value,
                              attribute=word.attribute)
             for source, text in texts for number, word in _line_hits(text, list(words.values()))]
+    paraphrased = [e for e in episodes or () if e.suite in PARAPHRASE_SUITES]
+    if paraphrased:
+        hits += paraphrase_hits(texts, {frame_for(e.template, e.seed) for e in paraphrased})
     found = Contamination(prompt_dir=None if prompt_dir is None else str(prompt_dir),
                           scanned=len(texts), hits=hits)
     if episodes is None:
         return found
     flagged = flagged_episodes(episodes, {hit.word for hit in hits})
+    shown = {hit.word for hit in hits if hit.attribute == PARAPHRASE_ATTRIBUTE}
+    for e in paraphrased:
+        if (frame := frame_for(e.template, e.seed)) in shown:
+            flagged[e.id] = sorted({*flagged.get(e.id, []), frame})
     marked = {f"{e.split}/{e.template}" for e in episodes if e.id in flagged}
     order = dict.fromkeys(f"{e.split}/{e.template}" for e in episodes)  # the suite's order
     return found.model_copy(update={"cells": [c for c in order if c in marked], "episodes": flagged,

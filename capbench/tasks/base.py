@@ -231,14 +231,18 @@ class TemplateBase(ABC):
         return CheckResult(goal_met and not disturbed, goal_met, reason, disturbed, failure)
 
 
-def frame_pattern(frame: str) -> re.Pattern[str]:
+def frame_regex(frame: str) -> str:
     """The regex of an instruction frame ("Put the blocks in the {bowl}"): its words as
-    written (any case), each slot a lazy group, an optional final full stop."""
+    written, each slot a lazy group."""
     parts = re.split(r"\{(\w+)\}", frame)
-    regex = "".join(
+    return "".join(
         re.escape(part) if i % 2 == 0 else f"(?P<{part}>.+?)" for i, part in enumerate(parts)
     )
-    return re.compile(rf"\s*{regex}\s*\.?\s*", re.IGNORECASE)
+
+
+def frame_pattern(frame: str) -> re.Pattern[str]:
+    """A whole instruction in a frame's words (any case), with an optional full stop."""
+    return re.compile(rf"\s*{frame_regex(frame)}\s*\.?\s*", re.IGNORECASE)
 
 
 def parse_frame(pattern: re.Pattern[str], slots: Mapping[str, SlotKind],

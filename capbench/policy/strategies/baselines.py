@@ -24,6 +24,7 @@ from capbench.llm.base import EpisodeLLM
 from capbench.policy.base import PolicyResult
 from capbench.policy.strategies.oracle import run_scripted
 from capbench.tasks import get_template, match_instruction
+from capbench.tasks.paraphrase import match_paraphrase
 from capbench.tasks.snippets import BLOCK_NAMES, lines, place_pos
 from capbench.tasks.vocab import NTH_INDEX, PLACE_NORMALIZED
 
@@ -114,8 +115,12 @@ SHALLOW_PROGRAMS: dict[str, Callable[[Mapping[str, str]], str]] = {
 
 
 def shallow_program(instruction: str) -> str:
-    """The shallow reading of an instruction in the suite's words (docs/tasks.md)."""
+    """The shallow reading of an instruction in the suite's words or in a wording of the
+    paraphrase suite (docs/tasks.md; docs/suites.md: a floor reads the nouns of whatever
+    wording the suite uses, so the paraphrase floor is not zero by construction)."""
     matched = match_instruction(instruction)
+    if matched is None and (found := match_paraphrase(instruction)) is not None:
+        matched = (get_template(found[0]), found[1])
     if matched is None:
         return lines("say('shallow: not an instruction of the suite')")
     template, attributes = matched
