@@ -23,7 +23,7 @@ PARAPHRASE_STREAM = 0x9A4A
 
 PARAPHRASES: dict[str, tuple[str, ...]] = {
     "pick_place": (
-        "Move the {block} onto the {target}",
+        "Lift the {block} and rest it upon the {target}",
         "Grab the {block}, then set it down on the {target}",
         "The {block} belongs on the {target}: put it there",
     ),

@@ -20,11 +20,19 @@ scene's draws, so the episode underneath is table6's exactly:
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
 import numpy as np
 
-from capbench.core.scene import BLOCK_SIZE, BOWL_DIAMETER, ObjectKind, ObjectSpec, SceneSpec
+from capbench.core.scene import (
+    BLOCK_SIZE,
+    BOWL_DIAMETER,
+    SPAWN_MIN_SEPARATION,
+    ObjectKind,
+    ObjectSpec,
+    SceneSpec,
+)
 from capbench.tasks import tolerances as tol
 from capbench.tasks.base import Episode, resting_state
 from capbench.tasks.paraphrase import paraphrase
@@ -35,12 +43,13 @@ from capbench.tasks.vocab import ALL_COLORS, PLACE_POSITIONS, ROBUSTNESS_SUITES,
 # The suites of unchanged episodes (Fig. 2's are Table VI's), which a robustness run pairs with.
 STANDARD_SUITES: tuple[str, ...] = ("table6", "fig2")
 CLUTTER_OBJECTS = 2
-# Clutter stands in this square (the `denormalize_xy` square, less a margin so a bowl's
-# rim stays on the table) at least `CLUTTER_SEPARATION` from every other object: closer
-# than the standard scenes' spawn rule, since a cluttered table is the point, yet a block
-# width clear of the gripper's fingers around any object it picks.
-CLUTTER_X = (-0.23, 0.23)
-CLUTTER_Y = (-0.73, -0.27)
+# Clutter stands anywhere on the workspace (less a margin), as far from the objects the
+# robot picks and from where it puts them as the standard scenes' spawn rule keeps objects
+# apart (closer, the gripper's open fingers catch a bowl's rim or a block beside the one
+# it picks: measured, docs/suites.md), and from every other object at least
+# `CLUTTER_SEPARATION`, never less than their footprints' radii and `CLUTTER_GAP`.
+CLUTTER_X = (-0.28, 0.28)
+CLUTTER_Y = (-0.78, -0.22)
 CLUTTER_SEPARATION = 0.12
 CLUTTER_GAP = 0.02
 _RADIUS: dict[ObjectKind, float] = {"block": BLOCK_SIZE * 0.75, "bowl": BOWL_DIAMETER / 2}
@@ -105,12 +114,13 @@ def add_clutter(episode: Episode, most: int) -> Episode:
     layout = template.layout(np.random.default_rng(episode.seed), SPLIT_VOCAB[episode.split])
     movers = template.movers(episode.goal)
     rest = resting_state(episode.scene)
-    clear = [*layout.keep_clear, *PLACE_POSITIONS.values(),
-             *(tuple(p) for p in template.targets(episode.goal, rest).values() if p is not None)]
+    targets = [tuple(p) for p in template.targets(episode.goal, rest).values() if p is not None]
+    clear = [*layout.keep_clear, *PLACE_POSITIONS.values()]
+    busy = [*targets, *((o.x, o.y) for o in episode.scene.objects if o.name in movers)]
     rng = np.random.default_rng([episode.seed, CLUTTER_STREAM])
     for count in range(most, 0, -1):
         for _ in range(CLUTTER_ATTEMPTS):
-            scene = _cluttered(rng, episode, count, clear)
+            scene = _cluttered(rng, episode, count, clear, busy)
             if scene is None:
                 continue
             cluttered = Layout(tuple(o.color for o in scene.objects if o.kind == "block"),
@@ -125,7 +135,8 @@ def add_clutter(episode: Episode, most: int) -> Episode:
 
 
 def _cluttered(rng: np.random.Generator, episode: Episode, count: int,
-               clear: list[tuple[float, float]]) -> SceneSpec | None:
+               clear: list[tuple[float, float]],
+               busy: list[tuple[float, float]]) -> SceneSpec | None:
     """One draw: `count` new objects of unused names, placed apart from everything, each
     inserted at a random place among the objects of its kind (so the object list's order
     does not tell clutter from the rest)."""
@@ -139,7 +150,7 @@ def _cluttered(rng: np.random.Generator, episode: Episode, count: int,
         color = free[int(rng.integers(len(free)))]
         tries = np.round(rng.uniform((CLUTTER_X[0], CLUTTER_Y[0]), (CLUTTER_X[1], CLUTTER_Y[1]),
                                      size=(tol.MAX_SPAWN_TRIES, 2)), 4)
-        fits = np.flatnonzero(_apart(tries, kind, objects, clear))
+        fits = np.flatnonzero(_apart(tries, kind, objects, clear, busy))
         if not fits.size:
             return None
         x, y = (float(v) for v in tries[fits[0]])
@@ -152,14 +163,16 @@ def _cluttered(rng: np.random.Generator, episode: Episode, count: int,
 
 
 def _apart(points: np.ndarray, kind: ObjectKind, objects: list[ObjectSpec],
-           clear: list[tuple[float, float]]) -> np.ndarray:
-    """Which of `points` (k, 2) keep their distance from every object and kept-clear point."""
-    at = np.array([(o.x, o.y) for o in objects])
+           clear: list[tuple[float, float]], busy: list[tuple[float, float]]) -> np.ndarray:
+    """Which of `points` (k, 2) keep their distance from every object, kept-clear point
+    (named places) and busy point (the movers and their targets)."""
+    def far(spots: Sequence[tuple[float, float]], need: float | np.ndarray) -> np.ndarray:
+        at = np.array(spots, dtype=float).reshape(-1, 2)
+        return (np.linalg.norm(points[:, None, :] - at[None, :, :], axis=2) >= need).all(axis=1)
+
     need = np.array([_separation(kind, o.kind) for o in objects])
-    ok = (np.linalg.norm(points[:, None, :] - at[None, :, :], axis=2) >= need).all(axis=1)
-    spots = np.array(clear, dtype=float).reshape(-1, 2)
-    return ok & (np.linalg.norm(points[:, None, :] - spots[None, :, :], axis=2)
-                 >= tol.TARGET_CLEARANCE).all(axis=1)
+    return (far([(o.x, o.y) for o in objects], need) & far(clear, tol.TARGET_CLEARANCE)
+            & far(busy, SPAWN_MIN_SEPARATION))
 
 
 def _separation(a: ObjectKind, b: ObjectKind) -> float:
