@@ -33,7 +33,7 @@ PARAPHRASES: dict[str, tuple[str, ...]] = {
         "Make a single stack using every block",
     ),
     "all_on_location": (
-        "Move every block to the {place}",
+        "Move each one of the blocks over to the {place}",
         "Gather each of the blocks at the {place}",
         "Bring every single block over to the {place}",
     ),
