@@ -150,12 +150,13 @@ def _report(runs: list[Path], paper: PaperChoice | None, fmt: Format, output: Pa
             if imager is not None:
                 imager.close()
         _write(page, output)
+    # Said on stderr, so a report on stdout (`--format json`) stays one document.
     if plot is not None:
         rep.write_plot(report, plot)
-        console.print(f"wrote {plot}", highlight=False)
+        err_console.print(f"wrote {plot}", highlight=False)
     if noise_plot is not None:
         rep.write_noise_plot(report, noise_plot)
-        console.print(f"wrote {noise_plot}", highlight=False)
+        err_console.print(f"wrote {noise_plot}", highlight=False)
 
 
 def _show(run_dir: Path, episode_id: str | None, images_dir: Path | None,
