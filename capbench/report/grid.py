@@ -465,10 +465,14 @@ def suite_title(table: SuiteTable) -> str:
     return f"Robustness suite {table.suite}: {table.description}"
 
 
-def suite_grid(report: Report, table: SuiteTable) -> Grid:
+def suite_grid(report: Report, table: SuiteTable, style: GridStyle | None = None,
+               label: Callable[[int, LayoutRow], str] | None = None) -> Grid:
     """A robustness suite's table: per run of the suite, the standard run it pairs with,
     the suite run (with its floor mark), the suite run's floor, and the paired Δ with
-    its exact McNemar p; rows as in the main table."""
+    its exact McNemar p; rows as in the main table. `style` words the cells (the
+    terminal's are shorter) and `label` the rows (default: numbered row texts)."""
+    style = style or GridStyle()
+    label = label or (lambda i, row: f"{i}. {row.text}")
     headers: list[str] = ["Template"]
     for e in table.entries:
         if e.standard is not None:
@@ -483,12 +487,12 @@ def suite_grid(report: Report, table: SuiteTable) -> Grid:
         out = []
         for e in table.entries:
             if e.standard is not None:
-                out.append(cell_text(pick(report.runs[e.standard - 1])))
+                out.append(style.cell(pick(report.runs[e.standard - 1])))
             stat = floor(e.column)
-            out += [floor_marked(cell_text(pick(e.column)), stat),
-                    "—" if stat is None else floor_text(stat)]
+            out += [floor_marked(style.cell(pick(e.column)), stat),
+                    "—" if stat is None else style.floor(stat)]
             if e.comparison is not None:
-                out.append(pair_text(pair(e.comparison)))
+                out.append(style.pair(pair(e.comparison)))
         return out
 
     rows: list[GridRow] = []
@@ -498,7 +502,7 @@ def suite_grid(report: Report, table: SuiteTable) -> Grid:
         for row in report.rows_of(split):
             key = row.key
             rows.append(GridRow("row", (
-                f"{templates.index(row.template) + 1}. {row.text}",
+                label(templates.index(row.template) + 1, row),
                 *cells(lambda c, k=key: c.cells[k], lambda c, k=key: _cell_floor(c, k),
                        lambda p, k=key: p.cells[k])), cell=f"{row.split}/{row.template}"))
         rows.append(GridRow("total", ("Total", *cells(

@@ -37,7 +37,7 @@ from capbench.report.grid import (
     versions_text,
 )
 from capbench.report.paper import PAPER_TITLES
-from capbench.report.tables import CellStat, PairStat, Report, RunColumn
+from capbench.report.tables import CellStat, PairStat, Report, RunColumn, SuiteTable
 
 GAP = 2  # spaces between columns
 _ROW_STYLES = {"split": "bold cyan", "row": "", "total": "bold", "overall": "bold magenta"}
@@ -252,6 +252,18 @@ def choose_fit(report: Report, width: int) -> tuple[Fit, Grid, list[int]]:
     return fit, grid, widths
 
 
+def fit_suite(report: Report, table: SuiteTable, width: int) -> tuple[Grid, list[int]]:
+    """A suite's table in the first layout of `FITS` that fits in `width` (else the
+    sparest), its rows named as the main table names them in that layout."""
+    for number, fit in enumerate(FITS):
+        grid = suite_grid(report, table, fit.style,
+                          None if number == 0 else fit.style.row_label)
+        widths = _widths(grid)
+        if sum(widths) + GAP * (len(widths) - 1) <= width:
+            break
+    return grid, widths
+
+
 def render_terminal(report: Report, width: int) -> Group:
     """The whole report as lines of at most `width` characters (given the table fits)."""
     fit, grid, widths = choose_fit(report, width)
@@ -263,8 +275,8 @@ def render_terminal(report: Report, width: int) -> Group:
     lines += _left_out(report, fit, width)
     for table in report.suites:
         lines += [Text("")] + _wrapped(suite_title(table), width, "", "", "bold")
-        grid = suite_grid(report, table)
-        lines += _table(grid, _widths(grid))
+        grid, widths = fit_suite(report, table, width)
+        lines += _table(grid, widths)
     lines += _runs(report, width)
     shown = report if fit.style.comparisons else replace(report, comparisons=())
     star = "; * on only some of the cell's attempts" if any(

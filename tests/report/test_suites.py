@@ -105,3 +105,15 @@ def test_the_noise_plot_draws_success_against_sigma(runs, tmp_path: Path) -> Non
     assert noise_plot_png(report).startswith(b"\x89PNG")
     with pytest.raises(CapbenchError, match="needs a run of a noise suite"):
         noise_plot_png(build_report([loaded[1], loaded[3]], floor_baselines=()))
+
+
+def test_the_terminal_shows_each_suite_table_within_its_width(runs) -> None:
+    from capbench.report import to_text
+
+    loaded = [load_run(runs[k]) for k in ("standard", "paraphrase", "noise")]
+    report = build_report(loaded, floor_baselines=())
+    for width in (80, 200):
+        text = to_text(report, width)
+        assert max(len(line) for line in text.splitlines()) <= width
+        assert "Robustness suite paraphrase" in text and "Robustness suite noise_10mm" in text
+        assert "(1) standard" in text and "Δ (3) − (1)" in text
