@@ -20,7 +20,8 @@ def test_overview_json_lists_cells_and_sampled_instructions():
     result = runner.invoke(app, ["tasks", "--suite", "fig2", "--examples", "2", "--format", "json"])
     assert result.exit_code == 0, result.output
     data = json.loads(result.output)
-    assert data["suites"] == {"table6": 22, "fig2": 6}
+    assert data["suites"] == {"table6": 22, "fig2": 6, "paraphrase": 22, "clutter": 22,
+                              "noise_5mm": 22, "noise_10mm": 22, "noise_20mm": 22}
     assert len(data["cells"]) == 6
     cell = data["cells"][0]
     assert cell["template"] == "block_direction_of_bowl" and len(cell["examples"]) == 2
@@ -72,7 +73,8 @@ def test_the_overview_reads_at_80_columns_with_no_word_broken():
         cell["split"], cell["template"] + ":", cell["text"],
         *(e["instruction"] for e in cell["examples"])) for w in text.split()}
     broken = {w for w in shown.stdout.split() if w not in words and w != "-"}
-    head = set(lines[0].split())  # the suite line: "suite table6, seed 0; ..."
+    # the suite paragraph ("suite table6, seed 0; suites: ..."), up to its blank line
+    head = set(" ".join(lines[:lines.index("")]).split())
     assert broken <= head, sorted(broken - head)
     for cell in data["cells"]:  # every cell and every sampled instruction, in whole
         assert f"  {cell['template']}: " in shown.stdout
