@@ -117,3 +117,13 @@ def test_the_terminal_shows_each_suite_table_within_its_width(runs) -> None:
         assert max(len(line) for line in text.splitlines()) <= width
         assert "Robustness suite paraphrase" in text and "Robustness suite noise_10mm" in text
         assert "(1) standard" in text and "Δ (3) − (1)" in text
+
+
+def test_the_html_page_has_each_suite_table(runs) -> None:
+    from capbench.report import render_html
+
+    report = build_report([load_run(runs[k]) for k in ("standard", "paraphrase")],
+                          floor_baselines=())
+    page = render_html(report, imager=None)
+    assert "<h2>Robustness suite paraphrase: the instruction in held-out wordings</h2>" in page
+    assert "(1) standard" in page and "Δ (2) − (1)" in page
