@@ -277,3 +277,10 @@ def test_a_suite_builds_one_cell_alone_as_in_the_whole_suite(suite, suites) -> N
         "unseen_attributes_unseen_instructions"][0])
     alone = build_episode(suite, 0, cell, 1)
     assert alone in suites[suite]
+
+
+def test_the_scripted_stand_in_knows_no_paraphrase(suites) -> None:
+    """docs/suites.md says the stand-in fails every paraphrase: it reads no wording of them."""
+    from capbench.standin.programs import match_wording
+
+    assert all(match_wording(e.instruction) is None for e in suites["paraphrase"])
