@@ -25,6 +25,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from capbench.core.errors import SceneError
 from capbench.core.scene import (
     BLOCK_SIZE,
     BOWL_DIAMETER,
@@ -112,6 +113,9 @@ def add_clutter(episode: Episode, most: int) -> Episode:
     # The layout is the first thing a template draws from the episode's generator, so a
     # fresh generator of the same seed gives the episode's own layout again.
     layout = template.layout(np.random.default_rng(episode.seed), SPLIT_VOCAB[episode.split])
+    if dict(layout.attributes) != dict(episode.attributes):
+        raise SceneError(f"template {episode.template!r} draws before its layout, so the "
+                         f"clutter suite cannot rebuild episode {episode.id}'s layout")
     movers = template.movers(episode.goal)
     rest = resting_state(episode.scene)
     targets = [tuple(p) for p in template.targets(episode.goal, rest).values() if p is not None]

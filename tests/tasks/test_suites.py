@@ -284,3 +284,16 @@ def test_the_scripted_stand_in_knows_no_paraphrase(suites) -> None:
     from capbench.standin.programs import match_wording
 
     assert all(match_wording(e.instruction) is None for e in suites["paraphrase"])
+
+
+def test_clutter_rebuilds_each_episodes_own_layout(standard) -> None:
+    """The clutter suite re-resolves a template on its own layout, drawn again from the
+    episode seed: that layout must be the episode's (same words, same colours)."""
+    for e in standard.values():
+        layout = get_template(e.template).layout(np.random.default_rng(e.seed),
+                                                 SPLIT_VOCAB[e.split])
+        assert dict(layout.attributes) == dict(e.attributes)
+        assert sorted(layout.blocks) == sorted(o.color for o in e.scene.objects
+                                               if o.kind == "block")
+        assert sorted(layout.bowls) == sorted(o.color for o in e.scene.objects
+                                              if o.kind == "bowl")
