@@ -98,15 +98,15 @@ def test_the_runner_gives_a_noise_episode_its_noise() -> None:
     from capbench.run.config import parse_config
     from capbench.run.episode import EpisodeRunner
 
-    seen: dict[str, np.ndarray] = {}
+    seen: list[np.ndarray] = []
 
     class Probe:
         name = "oracle"
 
-        def run(self, episode, api, llm) -> PolicyResult:  # type: ignore[no-untyped-def]
-            name = episode.scene.names()[0]
+        def run(self, brief, api, llm) -> PolicyResult:  # type: ignore[no-untyped-def]
+            name = brief.objects[0]
             truth = np.array(api.env.state().pose(name).position[:2])
-            seen[episode.suite] = api.get_obj_pos(name) - truth
+            seen.append(api.get_obj_pos(name) - truth)
             return PolicyResult(status="completed", code=None, error=None, trace=[])
 
     cell = Cell("seen_attributes_seen_instructions", "pick_place")
@@ -120,6 +120,6 @@ def test_the_runner_gives_a_noise_episode_its_noise() -> None:
     finally:
         runner.close()
     episode = build_episode("noise_10mm", 0, cell, 0)
-    np.testing.assert_array_equal(seen["table6"], [0.0, 0.0])
-    np.testing.assert_allclose(seen["noise_10mm"], PerceptionNoise(0.01, episode.seed).offset(0, 0),
+    np.testing.assert_array_equal(seen[0], [0.0, 0.0])  # table6: exact
+    np.testing.assert_allclose(seen[1], PerceptionNoise(0.01, episode.seed).offset(0, 0),
                                atol=1e-9)
