@@ -16,6 +16,7 @@ from rich.console import Console
 from rich.table import Table
 
 from capbench.commands._options import format_option
+from capbench.core.textsafe import markup_safe
 
 console = Console()
 ORDER = 70
@@ -53,6 +54,36 @@ def sim(
     table.add_row("CPU s per pick-and-place (median)", f"{result.median_cpu_s:.3f}")
     table.add_row("share of wall time in stepSimulation", f"{result.physics_share:.1%}")
     table.add_row("pick-and-places not ok", str(result.failed))
+    console.print(table)
+
+
+@app.command("perception")
+def perception(
+    episodes_per_cell: Annotated[int, typer.Option(
+        min=1, help="Oracle episodes per table6 cell, run under each perception.")] = 2,
+    fmt: Annotated[Format, format_option()] = Format.table,
+) -> None:
+    """CPU per oracle episode under ground truth and under camera perception, alternating."""
+    from capbench.bench.perception import measure
+
+    result = measure(episodes_per_cell)
+    if fmt is Format.json:
+        typer.echo(json.dumps(asdict(result), indent=2))
+        return
+    table = Table(title=f"camera perception, {result.episodes} oracle episodes of table6 each, "
+                        "alternating")
+    table.add_column("figure")
+    table.add_column("value", justify="right")
+    table.add_row("CPU s per episode, ground truth (mean)", f"{result.ground_truth_cpu_s:.3f}")
+    table.add_row("CPU s per episode, camera (mean)", f"{result.camera_cpu_s:.3f}")
+    table.add_row("camera / ground truth (CPU)", f"{result.ratio:.2f}")
+    table.add_row("views rendered and read per episode (mean)",
+                  f"{result.frames_per_episode:.2f}")
+    table.add_row("API queries per episode (mean; a view each without the cache)",
+                  f"{result.queries_per_episode:.2f}")
+    table.add_row("CPU s per view (render and detect)", f"{result.cpu_s_per_frame:.3f}")
+    for name, n in result.successes.items():
+        table.add_row(f"successes, {name}", f"{n}/{result.episodes}")
     console.print(table)
 
 
@@ -155,29 +186,50 @@ def run(
 @app.command("startup")
 def startup(
     rounds: Annotated[int, typer.Option(min=1, help="Rounds of every run (medians).")] = 3,
+    baseline: Annotated[Path | None, typer.Option(
+        help="Another capbench checkout (e.g. a `git worktree` of an older commit): its "
+             "replayed demo runs after this one's in every round, and the two CPU figures "
+             "are compared.", exists=True, file_okay=False)] = None,
 ) -> None:
     """Whole `capbench run`s as a user starts them: one oracle episode, 24 on 1 and 2
     workers, the replayed demo; wall and whole-tree CPU, start-up and exit included."""
     import statistics
 
-    from capbench.bench.run import measure_startup
+    from capbench.bench.run import (
+        BASELINE_DEMO,
+        DEMO,
+        ONE_EPISODE,
+        ONE_WORKER,
+        TWO_WORKERS,
+        measure_startup,
+    )
 
     with tempfile.TemporaryDirectory(prefix="capbench-bench-startup-") as tmp:
-        measured = measure_startup(rounds, Path(tmp))
+        measured = measure_startup(rounds, Path(tmp), baseline)
     table = Table(title=f"whole runs, median of {rounds} interleaved rounds")
-    for column in ("run", "wall s", "CPU s", "wall s, every round"):
+    for column in ("run", "wall s", "CPU s", "wall s, every round", "CPU s, every round"):
         table.add_column(column, justify="left" if column == "run" else "right")
     wall = {label: statistics.median(r.wall_s for r in runs)
             for label, runs in measured.runs.items()}
+    cpu = {label: statistics.median(r.cpu_s for r in runs)
+           for label, runs in measured.runs.items()}
     for label, runs in measured.runs.items():
-        table.add_row(label, f"{wall[label]:.2f}",
-                      f"{statistics.median(r.cpu_s for r in runs):.2f}",
-                      " ".join(f"{r.wall_s:.2f}" for r in runs))
+        table.add_row(label, f"{wall[label]:.2f}", f"{cpu[label]:.2f}",
+                      " ".join(f"{r.wall_s:.2f}" for r in runs),
+                      " ".join(f"{r.cpu_s:.2f}" for r in runs))
     console.print(table)
-    one, two = (wall[f"oracle table6, 24 episodes, {n}"] for n in ("1 worker", "2 workers"))
-    console.print(f"24 episodes, 1 worker / 2 workers (wall): {one / two:.2f}x. CPU s: the "
-                  "whole process tree (CLI, runner, workers, zygotes, code processes). Load "
-                  f"(1-min average) {measured.load_before:.1f} before, "
+    console.print(f"one oracle episode, whole run (wall): {wall[ONE_EPISODE]:.2f} s",
+                  highlight=False)
+    console.print(f"24 episodes, 1 worker / 2 workers (wall): "
+                  f"{wall[ONE_WORKER] / wall[TWO_WORKERS]:.2f}x", highlight=False)
+    if baseline is not None:
+        ratios = [mine.cpu_s / theirs.cpu_s for mine, theirs in
+                  zip(measured.runs[DEMO], measured.runs[BASELINE_DEMO], strict=True)]
+        console.print(f"replayed demo, CPU this / {markup_safe(baseline)}: "
+                      f"{statistics.median(ratios):.2f}x (median of each round's ratio: "
+                      f"{' '.join(f'{r:.2f}' for r in ratios)})", highlight=False)
+    console.print("CPU s: the whole process tree (CLI, runner, workers, zygotes, code "
+                  f"processes). Load (1-min average) {measured.load_before:.1f} before, "
                   f"{measured.load_after:.1f} after, on {os.cpu_count()} cores.",
                   highlight=False)
 

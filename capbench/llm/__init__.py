@@ -14,32 +14,56 @@ from __future__ import annotations
 
 import importlib
 from collections.abc import Callable
+from typing import TYPE_CHECKING, Any
 
-from capbench.core.errors import ConfigError
-from capbench.llm.base import (
-    BackendSpec,
-    CallKey,
-    CallLog,
-    EpisodeLLM,
-    LLMBackend,
-    LLMRequest,
-    LLMResponse,
-    ModelSettings,
-    ToolCall,
-    Usage,
-)
-from capbench.llm.cassette import (
-    CASSETTE_VERSION,
-    CachingBackend,
-    Cassette,
-    CassetteEntry,
-    RecordingBackend,
-    ReplayBackend,
-    cassette_key,
-    check_cassette_rules,
-)
-from capbench.llm.litellm_backend import LiteLLMBackend
-from capbench.llm.retry import RetryPolicy
+if TYPE_CHECKING:
+    from capbench.llm.base import (
+        BackendSpec,
+        CallKey,
+        CallLog,
+        EpisodeLLM,
+        LLMBackend,
+        LLMRequest,
+        LLMResponse,
+        ModelSettings,
+        ToolCall,
+        Usage,
+    )
+    from capbench.llm.cassette import (
+        CASSETTE_VERSION,
+        CachingBackend,
+        Cassette,
+        CassetteEntry,
+        RecordingBackend,
+        ReplayBackend,
+        cassette_key,
+    )
+    from capbench.llm.litellm_backend import LiteLLMBackend
+    from capbench.llm.retry import RetryPolicy
+
+# Each name this package gives -> the module that defines it, imported on first use: a
+# process that needs one light module here (a run's `capbench.llm.secrets`, before its
+# first worker starts) does not import pydantic and the cassettes with it.
+_LAZY = {
+    **dict.fromkeys(("BackendSpec", "CallKey", "CallLog", "EpisodeLLM", "LLMBackend",
+                     "LLMRequest", "LLMResponse", "ModelSettings", "ToolCall", "Usage"),
+                    "capbench.llm.base"),
+    **dict.fromkeys(("CASSETTE_VERSION", "CachingBackend", "Cassette", "CassetteEntry",
+                     "RecordingBackend", "ReplayBackend", "cassette_key",
+                     "check_cassette_rules"), "capbench.llm.cassette"),
+    "LiteLLMBackend": "capbench.llm.litellm_backend",
+    "RetryPolicy": "capbench.llm.retry",
+}
+
+
+def __getattr__(name: str) -> Any:
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value
+
 
 __all__ = [
     "CASSETTE_VERSION",
@@ -66,7 +90,7 @@ __all__ = [
     "register_backend",
 ]
 
-BackendFactory = Callable[[BackendSpec], LLMBackend]
+BackendFactory = Callable[["BackendSpec"], "LLMBackend"]
 # The one registration of each backend kind that builds a model: where its factory lives,
 # imported when a backend of that kind is first built (so no import order matters and the
 # scripted stand-in, which lives above the strategies, is named here, not imported).
@@ -87,6 +111,13 @@ def register_backend(kind: str, factory: BackendFactory) -> None:
 
 def build_backend(spec: BackendSpec) -> LLMBackend:
     """The backend `spec` describes; raises `ConfigError` for a contradictory spec."""
+    from capbench.llm.cassette import (
+        CachingBackend,
+        RecordingBackend,
+        ReplayBackend,
+        check_cassette_rules,
+    )
+
     check_cassette_rules(spec.kind, spec.cassette, spec.cassette_mode)
     if spec.kind == "replay":
         assert spec.cassette is not None  # checked above
@@ -103,6 +134,8 @@ def _factory(kind: str) -> BackendFactory:
     if kind in _FACTORIES:
         return _FACTORIES[kind]
     if kind not in BACKENDS:
+        from capbench.core.errors import ConfigError
+
         known = ", ".join(sorted({"replay", *BACKENDS, *_FACTORIES}))
         raise ConfigError(f"llm.backend: unknown backend kind {kind!r}; choose one of {known}")
     module, _, name = BACKENDS[kind].partition(":")

@@ -17,20 +17,21 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Protocol
 
-from capbench.results.record import EpisodeRecord, Outcome
-from capbench.run.episode import EpisodeKey, EpisodeRunner, EpisodeSpec
-
 if TYPE_CHECKING:
     from capbench.llm.base import CallLog, LLMBackend
-    from capbench.llm.gateway import Gateway, GatewayPlan, GatewayStats
+    from capbench.llm.gateway import GatewayPlan, GatewayStats
+    from capbench.results.record import EpisodeRecord, Outcome
     from capbench.run.config import ExecutionConfig
+    from capbench.run.episode import EpisodeKey, EpisodeSpec
     from capbench.tasks.grading import FailureKind
 
 # Builds, inside a worker (once per episode slot), the callable that runs one episode, given
 # the run's episode spec (never its config) and the backend that reaches the run's gateway;
-# `EpisodeRunner` in real runs.
+# `EpisodeRunner` in real runs. Only names: this package is what a worker imports first,
+# before its zygote starts, so it imports nothing heavy (the episode and record modules
+# pull in numpy, pydantic and the tasks).
 RunnerFactory = Callable[
-    [EpisodeSpec, str, "LLMBackend | None"], Callable[[EpisodeKey], EpisodeRecord]
+    ["EpisodeSpec", str, "LLMBackend | None"], Callable[["EpisodeKey"], "EpisodeRecord"]
 ]
 
 
@@ -57,25 +58,33 @@ class ExecutionStats:
 
 
 class Executor(Protocol):
-    def run(self, keys: Sequence[EpisodeKey], sink: ResultSink) -> ExecutionStats: ...
+    def prestart(self, episodes: int) -> None:
+        """Start the hosts `episodes` episodes need, ahead of `run`, so their start-up
+        (imports, zygote, simulator) overlaps the runner's own (the gateway, the
+        preflight call, the manifest); a no-op where hosts start with the run."""
+
+    def run(self, keys: Sequence[EpisodeKey], sink: ResultSink,
+            gateway: GatewayPlan | None = None) -> ExecutionStats:
+        """Run `keys`; `gateway` is None when the run makes no model call."""
+
+    def close(self) -> None:
+        """End what `prestart` started and `run` never used (a run refused before it ran)."""
 
     def llm_stats(self) -> GatewayStats | None:
         """The gateway's figures so far (also after an interrupted `run`)."""
 
 
 def build_executor(execution: ExecutionConfig, spec: EpisodeSpec,
-                   factory: RunnerFactory = EpisodeRunner,
-                   gateway: GatewayPlan | None = None) -> Executor:
-    """The configured executor, running episodes of `spec`; `gateway` is None when the run
-    makes no model call."""
+                   factory: RunnerFactory) -> Executor:
+    """The configured executor, running episodes of `spec`."""
+    from capbench.run.executors.local import LocalExecutor, discard_ahead
+
     if execution.executor == "ray":
         from capbench.run.executors.ray_cluster import RayExecutor
 
-        return RayExecutor(execution, spec, factory, gateway)
-    from capbench.run.executors.local import LocalExecutor
-
-    local_gateway: Gateway | None = None if gateway is None else gateway.build()
-    return LocalExecutor(execution, spec, factory, local_gateway)
+        discard_ahead()  # `capbench run` started a local worker before reading the config
+        return RayExecutor(execution, spec, factory)
+    return LocalExecutor(execution, spec, factory)
 
 
 __all__ = ["ExecutionStats", "Executor", "ResultSink", "RunnerFactory", "build_executor"]
