@@ -195,6 +195,7 @@ class EpisodeRunner:
         from capbench.policy.api import ACTION_BUDGET, RobotAPI
         from capbench.sim.env import validate_scene
         from capbench.tasks import get_template
+        from capbench.tasks.suites import PerceptionNoise
 
         start = time.perf_counter()
         llm = None if self._backend is None else EpisodeLLM(self._backend, episode.id,
@@ -213,8 +214,11 @@ class EpisodeRunner:
             else:
                 validate_scene(episode.scene)  # a bad scene is the caller's error, at once
                 settling = self._resetter.submit(self._env.reset, episode.scene)
+                noise = (PerceptionNoise(episode.perception_noise_m, episode.seed)
+                         if episode.perception_noise_m > 0 else None)
                 api = RobotAPI(self._env, action_budget=ACTION_BUDGET, scene=episode.scene,
-                               settled=settling.result, perception=self._spec.perception)
+                               settled=settling.result, perception=self._spec.perception,
+                               noise=noise)
             with episode_code():
                 brief = Brief.of(episode, reads_template=self._reads_template)
                 result = with_history(self._strategy, history).run(brief, api, llm)
