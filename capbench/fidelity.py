@@ -10,7 +10,9 @@ measures, for one `Physics` against the fine `REFERENCE` (CaP's 1/480 s step):
 - drift: the oracle's programs on table6 episodes, run under both physics; how far each
   block's final position is from where the reference put it; and the oracle's strict
   successes;
-- determinism: the same episodes in a second process end bit-identical.
+- determinism: the same episodes in a second process end bit-identical;
+- cost: steps and CPU per oracle episode against version 1's on the same episodes,
+  alternated episode by episode.
 
 It runs the oracle straight through `RobotAPI` and the in-process sandbox (no code
 process, no runner), so what it times is the physics and the controller.
@@ -69,6 +71,10 @@ class Fidelity:
     steps_per_episode: float
     cpu_s_per_episode: float
     reference_cpu_s_per_episode: float
+    # Version 1 (the physics before any was cheaper) on the same episodes, alternated
+    # with this one episode by episode: the CPU ratio holds on a busy machine.
+    version1_steps_per_episode: float
+    version1_cpu_s_per_episode: float
     drift_mm_median: float
     drift_mm_p99: float
     drift_mm_max: float
@@ -77,13 +83,27 @@ class Fidelity:
 
 def oracle_ends(physics: Physics, episodes_per_cell: int, first: int = 0) -> list[EpisodeEnd]:
     """Run the oracle on `episodes_per_cell` episodes of every table6 cell (suite seed 0)."""
+    return alternating_ends([physics], episodes_per_cell, first)[0]
+
+
+def alternating_ends(physics: Sequence[Physics], episodes_per_cell: int,
+                     first: int = 0) -> list[list[EpisodeEnd]]:
+    """The same oracle episodes under each physics, one episode under each in turn (the
+    order reversed every other episode), so that a busy machine slows each alike and
+    their CPU per episode compares as a ratio."""
     from capbench.policy.api import RobotAPI
     from capbench.policy.sandbox import execute
 
-    ends = []
-    with TabletopEnv(image_size=64, physics=physics) as env:
-        for cell in SUITES["table6"]:
-            for episode in build_episodes("table6", 0, first + episodes_per_cell, [cell])[first:]:
+    ends: list[list[EpisodeEnd]] = [[] for _ in physics]
+    envs = [TabletopEnv(image_size=64, physics=p) for p in physics]
+    episodes = [episode for cell in SUITES["table6"]
+                for episode in build_episodes("table6", 0, first + episodes_per_cell,
+                                              [cell])[first:]]
+    try:
+        for n, episode in enumerate(episodes):
+            order = list(range(len(envs)))
+            for i in order[::-1] if n % 2 else order:
+                env = envs[i]
                 cpu = time.process_time()
                 env.reset(episode.scene)
                 api = RobotAPI(env)
@@ -91,10 +111,13 @@ def oracle_ends(physics: Physics, episodes_per_cell: int, first: int = 0) -> lis
                 execute(template.program(episode.attributes), api.namespace())
                 final = env.state()
                 verdict = template.check(episode, final)
-                ends.append(EpisodeEnd(
+                ends[i].append(EpisodeEnd(
                     id=episode.id, success=verdict.success, steps=env.sim_steps,
                     cpu_s=time.process_time() - cpu,
                     blocks={p.name: p.position for p in final.objects if p.kind == "block"}))
+    finally:
+        for env in envs:
+            env.close()
     return ends
 
 
@@ -174,7 +197,10 @@ def measure(version: int, *, episodes_per_cell: int, tries: int, tower_count: in
     """Every figure of the fidelity check for physics `version` (see the module docstring)."""
     physics = PHYSICS[version]
     ok, landed = grasps(physics, tries)
-    ends = oracle_ends(physics, episodes_per_cell)
+    if version == 1:
+        ends = version1 = oracle_ends(physics, episodes_per_cell)
+    else:
+        ends, version1 = alternating_ends([physics, PHYSICS[1]], episodes_per_cell)
     reference = oracle_ends(REFERENCE, episodes_per_cell)
     drift = drift_mm(ends, reference)
     per_cell: dict[str, int] = {}
@@ -192,6 +218,8 @@ def measure(version: int, *, episodes_per_cell: int, tries: int, tower_count: in
         steps_per_episode=statistics.mean(e.steps for e in ends),
         cpu_s_per_episode=statistics.mean(e.cpu_s for e in ends),
         reference_cpu_s_per_episode=statistics.mean(e.cpu_s for e in reference),
+        version1_steps_per_episode=statistics.mean(e.steps for e in version1),
+        version1_cpu_s_per_episode=statistics.mean(e.cpu_s for e in version1),
         drift_mm_median=statistics.median(drift), drift_mm_p99=float(np.percentile(drift, 99)),
         drift_mm_max=max(drift), deterministic=deterministic(version, 1),
     )

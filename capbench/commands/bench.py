@@ -81,7 +81,9 @@ def fidelity(
         typer.echo(json.dumps(asdict(result), indent=2))
         return
     physics = result.physics
-    table = Table(title=f"physics version {chosen}: 1/{round(1 / physics.timestep)} s, "
+    fast, held = (round(1 / physics.move_timestep(fast=True, holding=h)) for h in (False, True))
+    table = Table(title=f"physics version {chosen}: 1/{round(1 / physics.timestep)} s "
+                        f"(fast moves 1/{fast} s, 1/{held} s holding), "
                         f"{physics.solver_iterations} solver iterations "
                         f"({physics.held_iterations} while holding), settle "
                         f"{physics.settle_steps} steps; reference 1/480 s")
@@ -98,9 +100,13 @@ def fidelity(
     table.add_row("block drift from the reference, mm (median / p99 / max)",
                   f"{result.drift_mm_median:.2f} / {result.drift_mm_p99:.2f} / "
                   f"{result.drift_mm_max:.2f}")
-    table.add_row("sim steps per oracle episode (mean)", f"{result.steps_per_episode:.0f}")
-    table.add_row("CPU s per oracle episode (mean): this / reference",
-                  f"{result.cpu_s_per_episode:.3f} / {result.reference_cpu_s_per_episode:.3f}")
+    table.add_row("sim steps per oracle episode (mean): this / version 1",
+                  f"{result.steps_per_episode:.0f} / {result.version1_steps_per_episode:.0f}")
+    table.add_row("CPU s per oracle episode (mean): this / version 1, alternated",
+                  f"{result.cpu_s_per_episode:.3f} / {result.version1_cpu_s_per_episode:.3f} "
+                  f"({result.cpu_s_per_episode / result.version1_cpu_s_per_episode:.2f}x)")
+    table.add_row("CPU s per oracle episode (mean): reference",
+                  f"{result.reference_cpu_s_per_episode:.3f}")
     table.add_row("same final state in a second process", "yes" if result.deterministic
                   else "NO")
     console.print(table)

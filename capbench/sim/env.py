@@ -61,7 +61,7 @@ class TabletopEnv:
         self.physics = physics
         self.params = physics.motion
         self.client = pb.connect(pb.DIRECT)
-        self._stepper = Stepper(self.client)
+        self._stepper = Stepper(self.client, physics.timestep)
         self._robot: Robot | None = None
         self._bodies: dict[str, int] = {}
         self._scene = SceneSpec(objects=())
@@ -234,8 +234,7 @@ class TabletopEnv:
                     f"(IK residual {solution.position_error * 1000:.1f} mm)")
         motion: Motion = robot.move_joints(
             solution.q, tool_distance=float(np.linalg.norm(target - robot.tcp_position())),
-            tool_speed=self.params.tool_speed if speed == "fast" else self.params.slow_tool_speed,
-            tolerance=tolerance, stop_when=stop_when,
+            fast=speed == "fast", tolerance=tolerance, stop_when=stop_when,
         )
         if motion.reached or motion.stopped:
             return None
@@ -251,18 +250,16 @@ class TabletopEnv:
         return render(self.client, camera, self.image_size)
 
     def start_recording(self, every_n_steps: int = 24, camera: Camera = "front") -> None:
-        """Grab a frame from `camera` every `every_n_steps` steps (rendering never steps)."""
+        """Grab a frame from `camera` every `every_n_steps` time steps of simulated time
+        (counted in `physics.timestep`, whatever step a fast move takes; rendering never
+        steps)."""
         if every_n_steps < 1:
             raise ValueError("every_n_steps must be at least 1")
-        self._stepper.frame_every = every_n_steps
-        self._stepper.frames = []
-        self._stepper.grab = lambda: self.render(camera)
+        self._stepper.start_frames(every_n_steps, lambda: self.render(camera))
 
     def stop_recording(self) -> list[np.ndarray]:
         frames = self._stepper.frames
-        self._stepper.frame_every = 0
-        self._stepper.frames = []
-        self._stepper.grab = None
+        self._stepper.start_frames(0, None)
         return frames
 
     # --- helpers -----------------------------------------------------------------------

@@ -49,6 +49,11 @@ class Physics:
     # While the gripper is closed the solver works on the stiff finger-block contacts;
     # these are the iterations it gets then (the same as `solver_iterations` unless set).
     held_solver_iterations: int | None = None
+    # The step of fast moves, where the tool crosses the air and only the arm's motors
+    # (and a held block) are solved; None: `timestep`. Grasping, releasing, the slow
+    # contact-checked stretches and settling always step at `timestep`.
+    fast_timestep: float | None = None
+    held_fast_timestep: float | None = None  # the same while a block is held; None: timestep
     motion: MotionParams = field(default_factory=MotionParams)
 
     @property
@@ -59,6 +64,12 @@ class Physics:
     def held_iterations(self) -> int:
         return self.held_solver_iterations or self.solver_iterations
 
+    def move_timestep(self, *, fast: bool, holding: bool) -> float:
+        """The step of one move: fast or slow, with a block in the gripper or not."""
+        if not fast:
+            return self.timestep
+        return (self.held_fast_timestep if holding else self.fast_timestep) or self.timestep
+
 
 VERSION_1 = Physics(timestep=1 / 240, solver_iterations=50, settle_s=100 / 240)
 PHYSICS: dict[int, Physics] = {
@@ -67,6 +78,13 @@ PHYSICS: dict[int, Physics] = {
     # drift from the reference (docs/sim.md, "Physics versions").
     2: Physics(
         timestep=1 / 240, solver_iterations=30, held_solver_iterations=50, settle_s=10 / 240,
+        motion=MotionParams(tool_speed=1.0, grip_settled=1e-4, released_gap=0.065)),
+    # Version 2 with its fast moves through the air (with or without a block in hand) at
+    # 1/120 s; grasping, releasing and every contact-checked descent stay at 1/240 s
+    # (docs/sim.md, "Why version 3").
+    3: Physics(
+        timestep=1 / 240, solver_iterations=30, held_solver_iterations=50, settle_s=10 / 240,
+        fast_timestep=1 / 120, held_fast_timestep=1 / 120,
         motion=MotionParams(tool_speed=1.0, grip_settled=1e-4, released_gap=0.065)),
 }
 REFERENCE = Physics(timestep=1 / 480, solver_iterations=50, settle_s=100 / 240)

@@ -32,25 +32,38 @@ class Motion:
 
 
 class Stepper:
-    """Advances the world; counts steps, times only `stepSimulation`, grabs GIF frames."""
+    """Advances the world; counts steps, times only `stepSimulation`, grabs GIF frames.
 
-    def __init__(self, client: int) -> None:
+    Frames are spaced in simulated time, `frame_every` steps of the base time step apart,
+    so a GIF plays evenly when fast moves take coarser steps (docs/sim.md).
+    """
+
+    def __init__(self, client: int, timestep: float) -> None:
         self.client = client
+        self.timestep = timestep  # the base step, which frame spacing is counted in
+        self.dt = timestep  # the step being taken now
         self.steps = 0
         self.seconds = 0.0
         self.frame_every = 0
         self.frames: list[np.ndarray] = []
         self.grab: Callable[[], np.ndarray] | None = None
+        self._since_frame = 0.0  # base steps of simulated time since the last frame
+
+    def start_frames(self, every: int, grab: Callable[[], np.ndarray] | None) -> None:
+        self.frame_every, self.frames, self.grab, self._since_frame = every, [], grab, 0.0
 
     def step(self, n: int) -> None:
         client = self.client
         if self.frame_every and self.grab is not None:
+            advance = self.dt / self.timestep
             for _ in range(n):
                 start = time.perf_counter()
                 pb.stepSimulation(physicsClientId=client)
                 self.seconds += time.perf_counter() - start
                 self.steps += 1
-                if self.steps % self.frame_every == 0:
+                self._since_frame += advance
+                while self._since_frame >= self.frame_every - 1e-9:
+                    self._since_frame -= self.frame_every
                     self.frames.append(self.grab())
             return
         start = time.perf_counter()
@@ -71,7 +84,6 @@ class Robot:
         self.dt = dt = physics.timestep
         # The controller's timing is in simulated seconds, so it is the same at any time step.
         self.check_every = max(1, round(params.check_interval_s / dt))
-        self.extra_steps = round(params.extra_s / dt)
         self.gripper_steps = round(params.gripper_s / dt)
         self.body = pb.loadURDF(str(ASSETS / "ur5e_gripper.urdf"), [0, 0, 0], useFixedBase=True,
                                 physicsClientId=client)
@@ -143,27 +155,42 @@ class Robot:
                                  targetPosition=left, force=p.mirror_force,
                                  maxVelocity=2 * p.finger_speed, physicsClientId=self.client)
 
-    def _advance(self) -> None:
-        self.stepper.step(self.check_every)
+    def _advance(self, check_every: int | None = None) -> None:
+        self.stepper.step(check_every or self.check_every)
         if self.gripping:
             self._squeeze()
 
     # --- motions -----------------------------------------------------------------------
-    def move_joints(self, q: np.ndarray, *, tool_distance: float, tool_speed: float,
+    def move_joints(self, q: np.ndarray, *, tool_distance: float, fast: bool,
                     tolerance: float, stop_when: Callable[[], bool] | None = None) -> Motion:
-        """Drive the arm to `q`; return when the TCP is within `tolerance` metres of where
-        `q` puts it (a wrist joint may sit a little off without moving the tool), when
-        `stop_when` fires, or at the step cap."""
+        """Drive the arm to `q` at the fast or the slow tool speed; return when the TCP is
+        within `tolerance` metres of where `q` puts it (a wrist joint may sit a little off
+        without moving the tool), when `stop_when` fires, or at the step cap."""
+        dt = self.physics.move_timestep(fast=fast, holding=self.gripping)
+        if dt != self.dt:
+            pb.setPhysicsEngineParameter(fixedTimeStep=dt, physicsClientId=self.client)
+            self.stepper.dt = dt
+        try:
+            return self._drive(q, tool_distance, fast, dt, tolerance, stop_when)
+        finally:
+            if dt != self.dt:
+                pb.setPhysicsEngineParameter(fixedTimeStep=self.dt, physicsClientId=self.client)
+                self.stepper.dt = self.dt
+
+    def _drive(self, q: np.ndarray, tool_distance: float, fast: bool, dt: float,
+               tolerance: float, stop_when: Callable[[], bool] | None) -> Motion:
         p = self.params
+        check_every = max(1, round(p.check_interval_s / dt))
         delta = np.abs(q - self.joint_positions())
-        duration = max(float(delta.max()) / p.joint_speed, tool_distance / tool_speed, 4 * self.dt)
+        tool_speed = p.tool_speed if fast else p.slow_tool_speed
+        duration = max(float(delta.max()) / p.joint_speed, tool_distance / tool_speed, 4 * dt)
         self._command_arm(q, np.maximum(delta / duration, p.min_joint_speed))
         goal = kin.tcp_position(q)
-        cap = int(np.ceil(duration / self.dt)) + self.extra_steps
+        cap = int(np.ceil(duration / dt)) + round(p.extra_s / dt)
         steps = 0
         while steps < cap:
-            self._advance()
-            steps += self.check_every
+            self._advance(check_every)
+            steps += check_every
             if stop_when is not None and stop_when():
                 self.hold()
                 return Motion(reached=False, stopped=True, steps=steps)
