@@ -1,11 +1,11 @@
-"""The stand-in's answers to Code as Policies' LMPs (`capbench.policy.cap`).
+"""The stand-in's answers to Code as Policies' LMPs (`capbench.policy.strategies.cap`).
 
 tabletop_ui answers with the task suite's program, less the parts CaP would ask a sub-LMP
 for: those become calls (`block_name = parse_obj_name('the block closest to the blue
 bowl', ...)`), and the sub-LMP answers its query with the program lines it replaces (or a
 few-shot example whose query it sees again), so that it computes from the scene through
 the API; fgen copies the examples' functions. The per-template `DELEGATIONS` say which
-parts are delegated; `tests/policy/test_scripted.py` checks they cover every template.
+parts are delegated; `tests/standin/test_scripted.py` checks they cover every template.
 """
 
 from __future__ import annotations
@@ -17,9 +17,9 @@ from dataclasses import dataclass
 from itertools import product
 from string import Formatter
 
+from capbench.isolation.modeltext import ModelTextError, parse_python
 from capbench.llm.base import LLMRequest
-from capbench.policy.cap import NESTED_LMPS
-from capbench.policy.modeltext import ModelTextError, parse_python
+from capbench.policy.strategies.cap import NESTED_LMPS
 from capbench.standin.programs import match_wording, unknown_instruction
 from capbench.standin.reading import conversation, last_query, last_user
 from capbench.tasks import get_template
