@@ -37,14 +37,16 @@ def sim(
     from capbench.bench.sim import measure
     from capbench.core.versions import PHYSICS_VERSION
     from capbench.report.media import random_scene
+    from capbench.sim.physics import CURRENT
 
     result = measure([random_scene(seed + i, 3, 2) for i in range(tries)])
     if fmt is Format.json:
         typer.echo(json.dumps(asdict(result), indent=2))
         return
+    fast = round(1 / CURRENT.move_timestep(fast=True, holding=True))
     table = Table(title=f"simulator (physics version {PHYSICS_VERSION}), "
                         f"{result.pick_places} pick-and-places (block into bowl), "
-                        f"timestep 1/{round(1 / result.timestep)} s")
+                        f"timestep 1/{round(1 / result.timestep)} s (fast moves 1/{fast} s)")
     table.add_column("figure")
     table.add_column("value", justify="right")
     table.add_row("raw stepSimulation rate", f"{result.raw_steps_per_s:,.0f} steps/s")

@@ -10,7 +10,7 @@ from dataclasses import replace
 
 import pytest
 
-from capbench.bench.fidelity import drift_mm, grasps, oracle_ends, towers
+from capbench.bench.fidelity import alternating_ends, drift_mm, grasps, oracle_ends, towers
 from capbench.core.versions import PHYSICS_VERSION
 from capbench.sim.physics import CURRENT, PHYSICS, REFERENCE
 
@@ -45,3 +45,13 @@ def test_drift_is_zero_against_itself_and_small_against_the_reference() -> None:
     assert max(drift_mm(ends, ends)) == 0.0
     reference = oracle_ends(REFERENCE, 1)
     assert sorted(drift_mm(ends, reference))[len(ends) // 2] < 3.0
+
+
+@pytest.mark.slow
+def test_physics_alternated_episode_by_episode_end_as_each_alone() -> None:
+    """The CPU ratio against version 1 is taken on alternated episodes: each env resets,
+    so the other physics' episodes change nothing, and version 1 steps far more."""
+    alternated, version1 = alternating_ends([CURRENT, PHYSICS[1]], 1)
+    assert [replace(e, cpu_s=0.0) for e in alternated] == [
+        replace(e, cpu_s=0.0) for e in oracle_ends(CURRENT, 1)]
+    assert sum(e.steps for e in alternated) < 0.5 * sum(e.steps for e in version1)
