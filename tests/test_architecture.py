@@ -29,7 +29,7 @@ RULES: dict[str, frozenset[str]] = {
     "policy": frozenset({"core", "tasks", "isolation", "llm", "results", "sim"}),
     "standin": frozenset({"core", "tasks", "isolation", "llm", "policy"}),
     "run": frozenset({"core", "tasks", "isolation", "llm", "results", "sim", "policy", "standin"}),
-    "report": frozenset({"core", "tasks", "results", "sim", "policy", "run"}),
+    "report": frozenset({"core", "tasks", "results", "sim"}),
     "bench": frozenset({"core", "tasks", "isolation", "llm", "results", "sim", "policy",
                         "standin", "run", "report"}),
     "commands": frozenset({"core", "tasks", "isolation", "llm", "results", "sim", "policy",

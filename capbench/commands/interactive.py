@@ -16,7 +16,6 @@ from typing import TYPE_CHECKING, Annotated
 import typer
 from rich.console import Console
 from rich.panel import Panel
-from rich.syntax import Syntax
 from rich.text import Text
 
 from capbench.commands import err_console, print_error
@@ -68,8 +67,8 @@ def _start(kind: Kind, instruction: str, config_file: Path | None, strategy: str
            bowls: int, output: Path | None) -> tuple[RunConfig, StartScene]:
     from capbench.report.media import load_scene
     from capbench.run import interactive as it
-    from capbench.run.config import check_runnable
     from capbench.run.preflight import preflight
+    from capbench.run.resolve import settle
 
     if sum(x is not None for x in (episode, seed, scene)) > 1:
         raise ConfigError("choose one scene: --episode, --seed or --scene")
@@ -79,7 +78,7 @@ def _start(kind: Kind, instruction: str, config_file: Path | None, strategy: str
                           "not both: the config names the strategy and the model")
     config = it.model_config(kind, config_file=config_file, strategy=strategy or "cap",
                              model=model, api_base=api_base, cassette=cassette, output=output)
-    check_runnable(config)
+    settle(config)  # a bad option or prompt folder stops here, before the preflight
     if config.llm is not None:  # as `capbench run` does: no key, no start (exit 2)
         preflight(config.llm.backend_spec(), config.models, config.llm.api_base)
     if episode is not None:
@@ -105,6 +104,8 @@ def _show_event(event: TraceEvent) -> None:
         console.print(Panel(Text(terminal_safe(str(answer).strip())), border_style="cyan",
                             expand=False))
     elif event.kind == "code":
+        from rich.syntax import Syntax  # pygments: not on every command's start-up path
+
         console.print(f"[bold green]code[/] {markup_safe(event.name)}")
         console.print(Syntax(terminal_safe(str(detail.get("code", ""))).rstrip(), "python",
                              word_wrap=True))

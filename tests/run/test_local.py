@@ -38,6 +38,7 @@ def test_a_run_writes_records_config_and_manifest(tmp_path: Path) -> None:
     assert manifest["status"] == "complete"
     assert manifest["planned"] == manifest["done"] == FIG2_EPISODES
     assert manifest["counts"]["success"] == FIG2_EPISODES  # index 0 everywhere
+    assert manifest["isolation"]["process"] is True  # said by a worker once its zygote is up
     assert set(manifest["versions"]) == {"python", "capbench", "pybullet", "litellm"}
     assert manifest["started"] <= manifest["ended"]
     resolved = yaml.safe_load((summary.directory / rundir.CONFIG_FILE).read_text())
@@ -196,3 +197,43 @@ def test_resume_refuses_episodes_of_another_suite_or_physics_version(tmp_path: P
     assert records_of(config.output_dir)[0].suite_version == 1
     with pytest.raises(RunError, match="suite version 1 and physics version 1"):
         runner.run(config, resume=True, progress=False, factory=FakeRunner)
+
+
+def test_workers_started_ahead_serve_the_run_and_the_rest_end(tmp_path: Path) -> None:
+    """`capbench run` starts workers before it reads the config: the run's executor takes
+    those it needs (the one it took ran the episodes and stopped when told: exit 0) and
+    kills the others at once; a block that ran nothing kills its own."""
+    import signal
+
+    from capbench.run.executors import local
+
+    config = fake_config(tmp_path, workers=1)
+    with local.started_ahead(2):
+        ahead = [launched.process for launched in local._AHEAD]
+        summary = runner.run(config, progress=False, factory=FakeRunner)
+        assert not local._AHEAD
+    assert summary.manifest.status == "complete" and summary.manifest.done == FIG2_EPISODES
+    assert [process.returncode for process in ahead] == [0, -signal.SIGKILL]
+    with local.started_ahead(1):
+        unused = local._AHEAD[0].process
+    assert unused.returncode == -signal.SIGKILL and not local._AHEAD
+
+
+def test_what_starts_a_worker_imports_nothing_heavy() -> None:
+    """`capbench run` imports the CLI and the local executor to start its first worker
+    before it reads the config, and a worker imports its module before it starts its
+    zygote: none may pull in pydantic, numpy, pybullet, yaml, pygments or the tasks (that
+    was half a second of a worker's start-up before its zygote could start)."""
+    import subprocess
+    import sys
+
+    from capbench.core.interpreter import child_path
+
+    heavy = ["pydantic", "numpy", "pybullet", "yaml", "pygments", "capbench.tasks",
+             "capbench.run.episode", "capbench.llm.base"]
+    probe = (f"import sys; sys.path[:] = {child_path()!r}\n"
+             "import capbench.cli, capbench.run.executors.local, capbench.run.executors.worker\n"
+             f"print([m for m in {heavy!r} if m in sys.modules])")
+    shown = subprocess.run([sys.executable, "-S", "-c", probe], capture_output=True,
+                           text=True, check=True, timeout=120)
+    assert shown.stdout.strip() == "[]", shown.stdout + shown.stderr

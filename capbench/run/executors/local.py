@@ -7,6 +7,9 @@ run's model calls go to the gateway in this process (`capbench.llm.gateway_socke
 started as `capbench.run.executors.worker` (through `capbench.core.interpreter.module_command`, so
 they import this process's capbench whatever the current directory holds) with an
 environment without provider keys or settings (`capbench.llm.secrets.worker_environment`).
+They start before they are needed: `capbench run` starts the first ones before it reads
+the config (`started_ahead`), the runner the rest right after planning (`prestart`); a
+worker gets its setup (the episode spec, the gateway's address) once the run has one.
 
 Not a `multiprocessing.Pool`, which cannot kill one task. The parent sends episode keys,
 collects records and watches every episode's deadline. Each worker holds a few keys more
@@ -28,6 +31,7 @@ episode in flight as cut off, with the calls it had made.
 from __future__ import annotations
 
 import contextlib
+import itertools
 import json
 import math
 import os
@@ -36,7 +40,7 @@ import socket
 import subprocess
 import time
 from collections import deque
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from multiprocessing.connection import Connection, wait
 from typing import TYPE_CHECKING, Any
@@ -44,16 +48,15 @@ from typing import TYPE_CHECKING, Any
 from capbench.core.errors import RunError
 from capbench.core.interpreter import child_path, module_command
 from capbench.llm.secrets import worker_environment
-from capbench.results.record import EpisodeRecord
 from capbench.run.executors import ExecutionStats, ResultSink, RunnerFactory
 from capbench.run.executors.worker import DRAIN, WorkerSetup
 
 if TYPE_CHECKING:
     from capbench.llm.base import CallLog
-    from capbench.llm.gateway import Gateway, GatewayStats
+    from capbench.llm.gateway import Gateway, GatewayPlan, GatewayStats
     from capbench.llm.gateway_socket import GatewayServer
-    from capbench.run.config import RunConfig
-    from capbench.run.episode import EpisodeKey
+    from capbench.run.config import ExecutionConfig
+    from capbench.run.episode import EpisodeKey, EpisodeSpec
 
 # Workers that die before becoming ready this many times in a row abort the run.
 MAX_STARTUP_DEATHS = 3
@@ -111,15 +114,69 @@ def prefetch(slots: int) -> int:
     return max(1, math.ceil(slots / 8))
 
 
+@dataclass(frozen=True)
+class _Launched:
+    """A worker process started ahead of its setup: it imports, starts its zygote and
+    waits for the setup `_spawn` sends it."""
+
+    process: subprocess.Popen[bytes]
+    conn: Connection
+
+    def end(self) -> None:
+        self.process.kill()
+        self.process.wait()
+        self.conn.close()
+
+
+# Workers `started_ahead` started before the config was read, for the run's executor.
+_AHEAD: list[_Launched] = []
+
+
+@contextlib.contextmanager
+def started_ahead(count: int) -> Iterator[None]:
+    """Start `count` workers now, before the config is even read (`capbench run`): they
+    import and start their zygotes while this process parses the config and plans. The
+    run's `LocalExecutor` takes them; those it does not (a Ray run, a config refused)
+    end with the block or once an executor is built."""
+    _AHEAD.extend(_launch() for _ in range(count))
+    try:
+        yield
+    finally:
+        discard_ahead()
+
+
+def discard_ahead() -> None:
+    """End the workers started ahead that no executor took."""
+    for launched in _AHEAD:
+        launched.end()
+    _AHEAD.clear()
+
+
+def _launch() -> _Launched:
+    """Start a worker process; it gets this process's path at once, its setup later."""
+    ours, theirs = socket.socketpair()
+    env = {**_WORKER_ENV_DEFAULTS, **worker_environment()}
+    process = subprocess.Popen(
+        module_command("capbench.run.executors.worker", str(theirs.fileno()),
+                       str(os.getpid())),
+        pass_fds=(theirs.fileno(),), env=env, cwd=os.getcwd(),
+    )
+    theirs.close()
+    conn = Connection(ours.detach())
+    with contextlib.suppress(OSError):  # a worker dead at birth is seen by _read
+        conn.send(child_path())
+    return _Launched(process, conn)
+
+
 class LocalExecutor:
     """Runs episodes on `execution.workers` local processes, `in_flight` at a time."""
 
-    def __init__(self, config: RunConfig, factory: RunnerFactory,
-                 gateway: Gateway | None = None) -> None:
-        self._config = config
+    def __init__(self, execution: ExecutionConfig, spec: EpisodeSpec,
+                 factory: RunnerFactory) -> None:
+        self._spec = spec
         self._factory = factory
-        self._gateway = gateway
-        execution = config.execution
+        self._gateway: Gateway | None = None
+        self._launched: list[_Launched] = []
         self._limit_s = execution.episode_time_limit_s
         self._in_flight = execution.in_flight_episodes
         self._slot_counts = slot_counts(min(execution.workers, self._in_flight),
@@ -133,17 +190,38 @@ class LocalExecutor:
     def llm_stats(self) -> GatewayStats | None:
         return None if self._gateway is None else self._gateway.stats()
 
-    def run(self, keys: Sequence[EpisodeKey], sink: ResultSink) -> ExecutionStats:
+    def _needed(self, episodes: int) -> int:
+        """Workers `episodes` episodes keep busy: no more than one per slot-full."""
+        return min(len(self._slot_counts), math.ceil(episodes / self._slot_counts[0]))
+
+    def prestart(self, episodes: int) -> None:
+        """Take the workers `started_ahead` (ending those not needed), start the rest."""
+        needed = self._needed(episodes)
+        self._launched.extend(itertools.islice(_AHEAD, needed))
+        del _AHEAD[:needed]
+        discard_ahead()
+        self._launched.extend(_launch() for _ in range(needed - len(self._launched)))
+
+    def close(self) -> None:
+        """End the workers started ahead and never given a setup."""
+        for launched in self._launched:
+            launched.end()
+        self._launched.clear()
+
+    def run(self, keys: Sequence[EpisodeKey], sink: ResultSink,
+            gateway: GatewayPlan | None = None) -> ExecutionStats:
         from capbench.llm.gateway_socket import GatewayServer
 
         start = time.monotonic()
         pending = deque(keys)
+        self._gateway = None if gateway is None else gateway.build()
         self._server = None if self._gateway is None else GatewayServer(self._gateway)
         workers: list[_Worker] = []
         ready_s = 0.0
         try:
-            count = min(len(self._slot_counts), math.ceil(len(keys) / self._slot_counts[0]))
+            count = self._needed(len(keys))
             workers.extend(self._spawn(slots) for slots in self._slot_counts[:count])
+            self.close()  # started ahead for more episodes than are left to run
             while any(w.running or (w.queued and not sink.stopped) for w in workers) or (
                     pending and not sink.stopped):
                 if sink.stopped:  # what a worker holds but has not started stays unrun
@@ -161,30 +239,24 @@ class LocalExecutor:
             self._kill(workers)
             raise
         finally:
+            self.close()
             if self._server is not None:
                 self._server.close()
         self._stop(workers)
         return ExecutionStats(wall_s=time.monotonic() - start, ready_s=ready_s)
 
     def _spawn(self, slots: int) -> _Worker:
+        """A worker with `slots` slots: one started ahead, or a new one."""
         name = f"local-{self._spawned}"
         self._spawned += 1
-        ours, theirs = socket.socketpair()
-        env = {**_WORKER_ENV_DEFAULTS, **worker_environment()}
-        process = subprocess.Popen(
-            module_command("capbench.run.executors.worker", str(theirs.fileno()),
-                           str(os.getpid())),
-            pass_fds=(theirs.fileno(),), env=env, cwd=os.getcwd(),
-        )
-        theirs.close()
-        conn = Connection(ours.detach())
+        launched = self._launched.pop(0) if self._launched else _launch()
+        process, conn = launched.process, launched.conn
         setup = WorkerSetup(
-            config=self._config, factory=self._factory, name=name, slots=slots,
+            spec=self._spec, factory=self._factory, name=name, slots=slots,
             memory_bytes=self._memory_bytes,
             gateway=None if self._server is None else self._server.address,
         )
         with contextlib.suppress(OSError):  # a worker dead at birth is seen by _read
-            conn.send(child_path())
             conn.send(setup)
         return _Worker(name=name, slots=slots, process=process, conn=conn)
 
@@ -287,6 +359,8 @@ class LocalExecutor:
         if kind == "ready":
             worker.ready = True
             self._startup_deaths = 0
+            return
+        if kind == "isolation":  # after "ready", before its first episode's report
             layers = message.get("isolation")
             if isinstance(layers, dict):
                 sink.isolation({k: v for k, v in layers.items() if isinstance(v, (bool, str))})
@@ -311,6 +385,8 @@ class LocalExecutor:
             raise RunError(f"worker {worker.name} reported episode {episode_id} it was not given")
         key = entry.key
         if kind == "record":
+            from capbench.results.record import EpisodeRecord
+
             record = EpisodeRecord.model_validate_json(message["record"])
             if record.id != key.id:
                 raise RunError(f"worker {worker.name} sent {record.id} for episode {key.id}")

@@ -46,28 +46,58 @@ from capbench.run.executors import ExecutionStats, ResultSink, RunnerFactory
 if TYPE_CHECKING:
     from capbench.llm.base import CallKey, CallLog, LLMRequest, LLMResponse
     from capbench.llm.gateway import GatewayPlan, GatewayStats
-    from capbench.run.config import RunConfig
+    from capbench.run.config import ExecutionConfig
+    from capbench.run.episode import EpisodeSpec
 
 _POLL_S = 0.5
 
 
 def import_ray() -> Any:
+    """Ray, told to keep a loopback address when `RAY_NODE_IP_ADDRESS` is one.
+
+    Ray turns every loopback address it is given (the cluster's, the driver node's) into
+    the machine's outward one, unless it believes it runs on one machine only: then a
+    driver looks for a cluster bound to 127.0.0.1 at the outward address and waits for it
+    forever. Ray reads that belief (`RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER`) once, at its
+    import; it is set here before, and on Ray's constant when Ray was imported already
+    (a test that made the cluster in this process)."""
+    loopback = _loopback_requested()
+    if loopback:
+        os.environ.setdefault(_CLUSTER_MODE_ENV, "0")
     try:
         import ray
     except ImportError:
         raise RunError(
             "execution.executor is 'ray' but ray is not installed: pip install -e '.[ray]'"
         ) from None
+    if loopback:
+        from ray._private import ray_constants
+
+        ray_constants.ENABLE_RAY_CLUSTER = False
     return ray
+
+
+# Ray's switch between "one machine, loopback" and "a cluster, the outward address".
+_CLUSTER_MODE_ENV = "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"
+
+
+def _loopback_requested() -> bool:
+    """Whether `RAY_NODE_IP_ADDRESS` names a loopback address (127.0.0.0/8, ::1)."""
+    import ipaddress
+
+    address = os.environ.get("RAY_NODE_IP_ADDRESS", "")
+    if address == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(address).is_loopback
+    except ValueError:
+        return False
 
 
 class _GatewayActor:
     """The run's gateway as a threaded Ray actor."""
 
     def __init__(self, plan: GatewayPlan) -> None:
-        from capbench import standin
-
-        standin.register()  # this process builds the backend: `scripted` must be known here
         self.gateway = plan.build()
 
     def complete(self, message: dict[str, Any]) -> dict[str, Any]:
@@ -115,7 +145,7 @@ class _EpisodeHost:
     """Runs episodes in its threads (a threaded actor), one runner per thread; named after
     its node and process, so a record says where it ran."""
 
-    def __init__(self, config: RunConfig, factory: RunnerFactory, gateway: Any,
+    def __init__(self, spec: EpisodeSpec, factory: RunnerFactory, gateway: Any,
                  backend_name: str) -> None:
         import ray
 
@@ -123,7 +153,7 @@ class _EpisodeHost:
 
         self.node = ray.get_runtime_context().get_node_id()
         backend = None if gateway is None else _RayGatewayClient(gateway, backend_name)
-        self.slots = EpisodeSlots(config, factory, f"ray-{self.node[:8]}-{os.getpid()}",
+        self.slots = EpisodeSlots(spec, factory, f"ray-{self.node[:8]}-{os.getpid()}",
                                   backend)
 
     def layers(self) -> str:
@@ -172,12 +202,12 @@ def _without_provider_variables() -> Iterator[dict[str, str]]:
 class RayExecutor:
     """Streams episodes through Ray actors, `execution.in_flight` at a time."""
 
-    def __init__(self, config: RunConfig, factory: RunnerFactory,
-                 gateway: GatewayPlan | None = None) -> None:
-        self._config = config
+    def __init__(self, execution: ExecutionConfig, spec: EpisodeSpec,
+                 factory: RunnerFactory) -> None:
+        self._spec = spec
         self._factory = factory
-        self._plan = gateway
-        execution = config.execution
+        self._plan: GatewayPlan | None = None
+        self._address = execution.ray_address
         self._limit_s = execution.episode_time_limit_s
         self._in_flight = execution.in_flight_episodes
         self._hosts = min(execution.workers, self._in_flight)
@@ -195,13 +225,21 @@ class RayExecutor:
                 self._stats = ray.get(self._gateway.stats.remote(), timeout=10)
         return self._stats
 
-    def run(self, keys: Sequence[EpisodeKey], sink: ResultSink) -> ExecutionStats:
+    def prestart(self, episodes: int) -> None:
+        """Nothing: the hosts start once `run` has connected to the cluster."""
+
+    def close(self) -> None:
+        """Nothing: `run` ends its hosts (and the instance it started)."""
+
+    def run(self, keys: Sequence[EpisodeKey], sink: ResultSink,
+            gateway: GatewayPlan | None = None) -> ExecutionStats:
         from capbench.isolation.code_process import probe_layers
 
+        self._plan = gateway
         ray = import_ray()
         start = time.monotonic()
         layers = probe_layers()
-        address = self._config.execution.ray_address
+        address = self._address
         started_here = not ray.is_initialized()
         with _without_provider_variables() as secrets:
             if started_here:
@@ -247,7 +285,7 @@ class RayExecutor:
         name = "" if self._plan is None else self._plan.spec.kind
         actor = ray.remote(_EpisodeHost).options(
             num_cpus=1, max_concurrency=self._slots, max_restarts=0,
-        ).remote(self._config, self._factory, self._gateway, name)
+        ).remote(self._spec, self._factory, self._gateway, name)
         return _Host(actor=actor, layers=actor.layers.remote())
 
     def _dispatch(self, hosts: list[_Host], pending: list[EpisodeKey], sink: ResultSink) -> None:
