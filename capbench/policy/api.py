@@ -32,6 +32,7 @@ from capbench.results.observe import TraceLog
 from capbench.results.record import TraceEvent
 from capbench.sim import ActionResult, TabletopEnv
 from capbench.sim.env import BOWL_FLOOR, check_workspace
+from capbench.tasks.suites import PerceptionNoise
 
 ACTION_BUDGET = 20  # robot actions per episode, the one definition
 # What `say` keeps of one episode, in UTF-8 bytes, so that a record can always be written.
@@ -53,14 +54,21 @@ class RobotAPI:
     resets it while the first model call is out): every use of the simulator waits on it,
     while under ground truth the names and colours come from `scene` at once. `perception`
     picks the object source; under `camera` the names too wait for the reset and a look.
+
+    `noise` (the perception-noise suites) shifts every position the code can read, in
+    `get_obj_pos` and `get_bbox`, by the object's seeded offset; actions on an object by
+    name still find it where the object source sees it, as the robot's own grasp would
+    (docs/suites.md).
     """
 
     def __init__(self, env: TabletopEnv, *, action_budget: int = ACTION_BUDGET,
                  scene: SceneSpec | None = None,
                  settled: Callable[[], object] | None = None,
-                 perception: Perception = "ground_truth") -> None:
+                 perception: Perception = "ground_truth",
+                 noise: PerceptionNoise | None = None) -> None:
         self._env = env
         self._settled = settled
+        self._noise = noise
         self.action_budget = action_budget
         self.actions = 0
         self.said: list[str] = []
@@ -68,6 +76,8 @@ class RobotAPI:
         self.trace: list[TraceEvent] = TraceLog()
         self.objects: ObjectSource = object_source(perception, lambda: self.env,
                                                    scene or env.scene)
+        # The noise's per-object stream is the object's place in the scene as sampled.
+        self._scene_names = tuple((scene or env.scene).names())
 
     @property
     def env(self) -> TabletopEnv:
@@ -93,8 +103,9 @@ class RobotAPI:
         return list(self.objects.kinds())
 
     def get_obj_pos(self, name: str) -> np.ndarray:
-        """The object's current (x, y) in metres."""
-        return self.objects.seen(self._resolve(name)).position[:2].copy()
+        """The object's current (x, y) in metres, as perceived."""
+        key = self._resolve(name)
+        return self.objects.seen(key).position[:2] + self._offset(key)
 
     def is_obj_visible(self, name: str) -> bool:
         """True if the object is in the scene and still on the table."""
@@ -103,8 +114,9 @@ class RobotAPI:
 
     def get_bbox(self, name: str) -> np.ndarray:
         """[xmin, ymin, zmin, xmax, ymax, zmax] of the object now."""
-        seen = self.objects.seen(self._resolve(name))
-        return np.concatenate([seen.low, seen.high])
+        key = self._resolve(name)
+        seen, shift = self.objects.seen(key), np.append(self._offset(key), 0.0)
+        return np.concatenate([seen.low + shift, seen.high + shift])
 
     def get_color(self, name: str) -> tuple[int, int, int]:
         return COLORS[self.objects.seen(self._resolve(name)).color]
@@ -164,6 +176,13 @@ class RobotAPI:
         self.trace.append(TraceEvent(kind="say", name="say", detail={"message": text}))
 
     # --- helpers -----------------------------------------------------------------------
+    def _offset(self, key: str) -> np.ndarray:
+        """The perception error on object `key` now: zero without noise; with it, drawn anew
+        after each robot action (`PerceptionNoise`)."""
+        if self._noise is None:
+            return np.zeros(2)
+        return self._noise.offset(self._scene_names.index(key), self.actions)
+
     def _resolve(self, name: str) -> str:
         key = _normalize(name) if isinstance(name, str) else None
         known = self.objects.kinds()
