@@ -38,14 +38,16 @@ def sim(
     from capbench.bench.sim import measure
     from capbench.core.versions import PHYSICS_VERSION
     from capbench.report.media import random_scene
+    from capbench.sim.physics import CURRENT
 
     result = measure([random_scene(seed + i, 3, 2) for i in range(tries)])
     if fmt is Format.json:
         typer.echo(json.dumps(asdict(result), indent=2))
         return
+    fast = round(1 / CURRENT.move_timestep(fast=True, holding=True))
     table = Table(title=f"simulator (physics version {PHYSICS_VERSION}), "
                         f"{result.pick_places} pick-and-places (block into bowl), "
-                        f"timestep 1/{round(1 / result.timestep)} s")
+                        f"timestep 1/{round(1 / result.timestep)} s (fast moves 1/{fast} s)")
     table.add_column("figure")
     table.add_column("value", justify="right")
     table.add_row("raw stepSimulation rate", f"{result.raw_steps_per_s:,.0f} steps/s")
@@ -112,7 +114,9 @@ def fidelity(
         typer.echo(json.dumps(asdict(result), indent=2))
         return
     physics = result.physics
-    table = Table(title=f"physics version {chosen}: 1/{round(1 / physics.timestep)} s, "
+    fast, held = (round(1 / physics.move_timestep(fast=True, holding=h)) for h in (False, True))
+    table = Table(title=f"physics version {chosen}: 1/{round(1 / physics.timestep)} s "
+                        f"(fast moves 1/{fast} s, 1/{held} s holding), "
                         f"{physics.solver_iterations} solver iterations "
                         f"({physics.held_iterations} while holding), settle "
                         f"{physics.settle_steps} steps; reference 1/480 s")
@@ -129,9 +133,13 @@ def fidelity(
     table.add_row("block drift from the reference, mm (median / p99 / max)",
                   f"{result.drift_mm_median:.2f} / {result.drift_mm_p99:.2f} / "
                   f"{result.drift_mm_max:.2f}")
-    table.add_row("sim steps per oracle episode (mean)", f"{result.steps_per_episode:.0f}")
-    table.add_row("CPU s per oracle episode (mean): this / reference",
-                  f"{result.cpu_s_per_episode:.3f} / {result.reference_cpu_s_per_episode:.3f}")
+    table.add_row("sim steps per oracle episode (mean): this / version 1",
+                  f"{result.steps_per_episode:.0f} / {result.version1_steps_per_episode:.0f}")
+    table.add_row("CPU s per oracle episode (mean): this / version 1, alternated",
+                  f"{result.cpu_s_per_episode:.3f} / {result.version1_cpu_s_per_episode:.3f} "
+                  f"({result.cpu_s_per_episode / result.version1_cpu_s_per_episode:.2f}x)")
+    table.add_row("CPU s per oracle episode (mean): reference",
+                  f"{result.reference_cpu_s_per_episode:.3f}")
     table.add_row("same final state in a second process", "yes" if result.deterministic
                   else "NO")
     console.print(table)
