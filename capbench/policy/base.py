@@ -21,6 +21,7 @@ from types import MappingProxyType
 from typing import TYPE_CHECKING, Any, Protocol
 
 from capbench.isolation.check import PolicyStatus
+from capbench.llm.content import without_image_bytes
 from capbench.results.record import TraceEvent
 
 if TYPE_CHECKING:
@@ -127,11 +128,12 @@ def with_history(strategy: Strategy, history: Sequence[Exchange]) -> Strategy:
 
 
 def llm_call_event(call: CallLog) -> TraceEvent:
-    """The trace entry for one LLM call (messages, answer, tokens, cost)."""
+    """The trace entry for one LLM call (messages, answer, tokens, cost); an image in the
+    messages is kept as its digest (sha256 and size), never its bytes."""
     response = call.response
     detail: dict[str, Any] = {
         "model": response.model,
-        "messages": call.request.messages,
+        "messages": without_image_bytes(call.request.messages),
         "content": response.content,
         "tool_calls": [tc.model_dump() for tc in response.tool_calls],
         "prompt_tokens": response.usage.prompt_tokens,

@@ -11,6 +11,7 @@ for the robot API) stays light. A name that is not built in is a plug-in
 
 from __future__ import annotations
 
+import dataclasses
 import importlib
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
@@ -21,6 +22,7 @@ from pydantic import ValidationError
 
 from capbench.core.errors import ConfigError
 from capbench.llm.base import EpisodeLimits, ModelSettings
+from capbench.policy.observation import OBJECT_LIST, Observation
 from capbench.policy.options import (
     DEFAULT_FGEN_MAX_FUNCTIONS,
     DEFAULT_MAX_CALLS,
@@ -99,13 +101,16 @@ class StrategySpec:
                              f"(got {err.get('input')!r})")
         return found
 
-    def label(self, options: Mapping[str, Any] | StrategyOptions) -> str:
+    def label(self, options: Mapping[str, Any] | StrategyOptions,
+              observation: Observation = OBJECT_LIST) -> str:
         """The strategy as a run label shows it: its name and what it is told.
 
-        E.g. "cap (no api_doc, fewshot script)", "multi_agent (api_doc, no tools)"; the
-        settings that change what the model sees are part of what a number means.
+        E.g. "cap (no api_doc, fewshot script)", "multi_agent (api_doc, no tools)",
+        "cot (api_doc, image)"; the settings that change what the model sees are part of
+        what a number means.
         """
-        parts = self.validate(options).label_parts()
+        seen = observation.label()
+        parts = [*self.validate(options).label_parts(), *([seen] if seen else [])]
         return f"{self.name} ({', '.join(parts)})" if parts else self.name
 
     def episode_limits(self, options: Mapping[str, Any] | StrategyOptions,
@@ -114,14 +119,34 @@ class StrategySpec:
         return self.validate(options).episode_limits(max_cost_usd)
 
     def create(self, options: Mapping[str, Any] | StrategyOptions,
-               settings: ModelSettings | None) -> Strategy:
-        """The strategy with validated `options`; a model strategy needs `settings`."""
+               settings: ModelSettings | None,
+               observation: Observation = OBJECT_LIST) -> Strategy:
+        """The strategy with validated `options`, showing its model the scene as
+        `observation` says; a model strategy needs `settings`."""
         opts = self.validate(options)
         if self.model_free:
-            return self.build(opts, None)
+            return self.observing(self.build(opts, None), opts, observation)
         if settings is None:
             raise ConfigError(f"strategy {self.name!r} needs a model: set `model:` in the config")
-        return self.build(opts, settings)
+        return self.observing(self.build(opts, settings), opts, observation)
+
+    def observing(self, strategy: Strategy, opts: StrategyOptions,
+                  observation: Observation) -> Strategy:
+        """`strategy` showing `observation` (its note read from the strategy's prompt
+        folder); a strategy without an `observation` field (one that asks no model, a
+        plug-in) shows CaP's object list only."""
+        if observation.mode == "objects":
+            return strategy
+        takes = dataclasses.is_dataclass(strategy) and "observation" in {
+            f.name for f in dataclasses.fields(strategy)}
+        if not takes or not isinstance(opts, ModelOptions):
+            asks = "asks no model" if self.model_free else "takes no observation"
+            raise ConfigError(
+                f"observation.mode {observation.mode!r} is what a model is shown, and "
+                f"strategy {self.name!r} {asks}: use it with cap, cot or multi_agent, or "
+                "drop `observation`")
+        return dataclasses.replace(strategy,  # type: ignore[type-var]
+                                   observation=observation.with_note(opts.prompt_folder()))
 
 
 def _oracle(opts: StrategyOptions, settings: ModelSettings | None) -> Strategy:
@@ -263,9 +288,10 @@ def strategy_option_fields(name: str) -> dict[str, str]:
     return {field: info.description or "" for field, info in model.model_fields.items()}
 
 
-def strategy_label(name: str, options: Mapping[str, Any] | StrategyOptions) -> str:
+def strategy_label(name: str, options: Mapping[str, Any] | StrategyOptions,
+                   observation: Observation = OBJECT_LIST) -> str:
     """Strategy `name` as a run label shows it, e.g. "cap (no api_doc, fewshot script)"."""
-    return find_strategy(name).label(options)
+    return find_strategy(name).label(options, observation)
 
 
 def episode_limits(name: str, options: Mapping[str, Any] | StrategyOptions,
@@ -276,6 +302,8 @@ def episode_limits(name: str, options: Mapping[str, Any] | StrategyOptions,
 
 
 def build_strategy(name: str, options: Mapping[str, Any] | StrategyOptions,
-                   settings: ModelSettings | None) -> Strategy:
-    """The strategy `name` with validated `options`; model strategies need `settings`."""
-    return find_strategy(name).create(options, settings)
+                   settings: ModelSettings | None,
+                   observation: Observation = OBJECT_LIST) -> Strategy:
+    """The strategy `name` with validated `options`, showing its model the scene as
+    `observation` says; model strategies need `settings`."""
+    return find_strategy(name).create(options, settings, observation)

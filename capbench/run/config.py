@@ -35,6 +35,7 @@ from capbench.core.errors import ConfigError
 from capbench.core.scene import Perception
 from capbench.isolation.limits import DEFAULT_WORKER_MEMORY_BYTES
 from capbench.llm.base import BackendSpec, EpisodeLimits, ModelSettings
+from capbench.policy.observation import DEFAULT_IMAGE_PX, OBJECT_LIST, Observation
 from capbench.policy.options import StrategyOptions
 from capbench.policy.registry import BUILT_IN, StrategySpec, find_strategy
 
@@ -89,13 +90,16 @@ class StrategyConfig(_Section):
         """The strategy's registration (`capbench.policy.registry`)."""
         return find_strategy(self.name)
 
-    def build(self, settings: ModelSettings | None) -> Strategy:
-        """The strategy itself; a model strategy needs the model's `settings`."""
-        return self.spec().create(self.options, settings)
+    def build(self, settings: ModelSettings | None,
+              observation: Observation = OBJECT_LIST) -> Strategy:
+        """The strategy itself, showing its model the scene as `observation` says; a model
+        strategy needs the model's `settings`."""
+        return self.spec().create(self.options, settings, observation)
 
-    def label(self) -> str:
-        """The strategy as a run label shows it, e.g. "cap (no api_doc, fewshot script)"."""
-        return self.spec().label(self.options)
+    def label(self, observation: Observation = OBJECT_LIST) -> str:
+        """The strategy as a run label shows it, e.g. "cap (no api_doc, fewshot script)",
+        "cot (api_doc, image)"."""
+        return self.spec().label(self.options, observation)
 
 
 def _built_in_section(spec: StrategySpec) -> type[StrategyConfig]:
@@ -317,6 +321,26 @@ class ExecutionConfig(_Section):
         return self.workers if self.in_flight is None else self.in_flight
 
 
+class ObservationConfig(_Section):
+    """What a model-based strategy is shown of the scene (docs/observation.md); also
+    written as the mode alone, `observation: image`."""
+
+    mode: Literal["objects", "image", "both"] = Field(
+        default="objects", description="objects: CaP's `objects = [...]` line; image: the "
+        "top camera's picture instead; both: the picture and the line.")
+    image_px: int = Field(
+        default=DEFAULT_IMAGE_PX, ge=64, le=2048, description="Width and height of the "
+        "picture in pixels (512: one tile, 255 prompt tokens, by OpenAI's count).")
+
+    @model_validator(mode="before")
+    @classmethod
+    def _from_mode(cls, value: Any) -> Any:
+        return {"mode": value} if isinstance(value, str) else value
+
+    def spec(self) -> Observation:
+        return Observation(mode=self.mode, image_px=self.image_px)
+
+
 class OutputConfig(_Section):
     dir: Path | None = Field(default=None, description="Run directory; default results/<name>.")
 
@@ -337,6 +361,7 @@ class RunConfig(_Section):
         "docs/perception.md.")
     execution: ExecutionConfig = Field(default_factory=ExecutionConfig)
     output: OutputConfig = Field(default_factory=OutputConfig)
+    observation: ObservationConfig = Field(default_factory=ObservationConfig)
 
     @model_validator(mode="after")
     def _llm_needed(self) -> RunConfig:
@@ -364,10 +389,10 @@ class RunConfig(_Section):
 
     @property
     def label(self) -> str:
-        """The run as a report column names it: the strategy, what it is told, the model,
-        and "· camera" under camera perception."""
+        """The run as a report column names it: the strategy, what it is told (the
+        observation included), the model, and "· camera" under camera perception."""
         seen = "" if self.perception == "ground_truth" else f" · {self.perception}"
-        return f"{self.strategy.label()} · {self.model_name}{seen}"
+        return f"{self.strategy.label(self.observation.spec())} · {self.model_name}{seen}"
 
     def episode_limits(self) -> EpisodeLimits:
         """What each episode may use of the model: the strategy's caps on calls and tokens,
@@ -377,7 +402,8 @@ class RunConfig(_Section):
 
     def build_strategy(self) -> Strategy:
         """The configured strategy, with the model settings it needs."""
-        return self.strategy.build(None if self.llm is None else self.llm.model_settings())
+        return self.strategy.build(None if self.llm is None else self.llm.model_settings(),
+                                   self.observation.spec())
 
     @property
     def model_name(self) -> str:
@@ -385,9 +411,13 @@ class RunConfig(_Section):
         return self.strategy.name if self.llm is None else self.llm.model
 
     def resolved(self) -> dict[str, Any]:
-        """The config as written to `config.resolved.yaml` (paths absolute)."""
+        """The config as written to `config.resolved.yaml` (paths absolute). CaP's object
+        list, the default observation, writes no `observation` section, so a run written
+        before the section existed resumes with the config it was run with."""
         data = self.model_dump(mode="json")
         data["output"]["dir"] = str(self.output_dir.resolve())
+        if self.observation == ObservationConfig():
+            del data["observation"]
         return data
 
 

@@ -44,6 +44,7 @@ from capbench.llm.base import (
     ModelSettings,
 )
 from capbench.policy.base import Brief, Exchange, llm_call_event, with_history
+from capbench.policy.observation import OBJECT_LIST, Observation
 from capbench.results.observe import TraceObserver, observing
 from capbench.results.record import EpisodeRecord, ObjectRecord, Outcome, PoseRecord, Timings, Usage
 from capbench.tasks.grading import MODEL_LIMIT, FailureKind, classify_policy
@@ -62,9 +63,10 @@ class EpisodeSpec:
     """What a worker needs to run a run's episodes, settled once by the runner
     (`capbench.run.resolve.episode_spec`): the strategy and its validated options, the
     model settings, the backend (no secret in it: keys stay in the environment of the
-    process that calls the provider), the limits on one episode's model use, and the
-    suite an episode key is rebuilt from. Workers get this, never the whole `RunConfig`:
-    what they are sent is what they may use (docs/architecture.md).
+    process that calls the provider), the limits on one episode's model use, the suite an
+    episode key is rebuilt from, and what the strategy shows its model of the scene.
+    Workers get this, never the whole `RunConfig`: what they are sent is what they may use
+    (docs/architecture.md).
     """
 
     strategy: str
@@ -76,6 +78,7 @@ class EpisodeSpec:
     suite: str
     suite_seed: int
     perception: Perception = "ground_truth"  # where the robot API's objects come from
+    observation: Observation = OBJECT_LIST  # what the strategy shows its model of the scene
 
 
 @dataclass(frozen=True, order=True)

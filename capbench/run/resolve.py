@@ -78,14 +78,15 @@ def episode_spec(config: RunConfig) -> EpisodeSpec:
         settings=None if llm is None else llm.model_settings(),
         backend=None if llm is None else llm.backend_spec(),
         limits=config.episode_limits(), model=config.model_name,
-        suite=config.tasks.suite, suite_seed=config.tasks.seed, perception=config.perception)
+        suite=config.tasks.suite, suite_seed=config.tasks.seed, perception=config.perception,
+        observation=config.observation.spec())
 
 
 def build(spec: EpisodeSpec) -> Strategy:
     """The strategy `spec` names (each episode slot builds its own: slots run in threads)."""
     from capbench.policy.registry import build_strategy
 
-    return build_strategy(spec.strategy, spec.options, spec.settings)
+    return build_strategy(spec.strategy, spec.options, spec.settings, spec.observation)
 
 
 def refuse_changed(directory: Path, settled: ResolvedRun | None, now: ResolvedRun) -> None:

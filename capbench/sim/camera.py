@@ -13,13 +13,13 @@ picture a model may be shown.
 
 from __future__ import annotations
 
-import io
 from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
 import pybullet as pb
-from PIL import Image
+
+from capbench.sim.png import encode_png
 
 Camera = Literal["top", "front"]
 CAMERAS: tuple[Camera, ...] = ("top", "front")
@@ -61,10 +61,9 @@ def render_rgbd(client: int, camera: Camera, size: int) -> tuple[np.ndarray, np.
 
 
 def top_view_png(client: int, size: int) -> bytes:
-    """The top view as PNG bytes (what a model may be shown of the scene)."""
-    out = io.BytesIO()
-    Image.fromarray(render(client, "top", size)).save(out, format="PNG")
-    return out.getvalue()
+    """The top view as PNG bytes (what `observation: image` shows a model), encoded by
+    `capbench.sim.png`: the same pixels give the same bytes, which cassettes key on."""
+    return encode_png(render(client, "top", size))
 
 
 def _capture(client: int, camera: Camera, size: int) -> tuple[np.ndarray, np.ndarray]:

@@ -9,7 +9,9 @@ recognises the prompt from the `Role: <strategy>/<part>` line that starts every 
 system message, reads the instruction and the scene's objects from the prompt (never the
 episode's goal), and answers as a capable model would, through the answerer that
 strategy's registration names (`StrategySpec.standin`, docs/strategies.md); a plug-in
-strategy may name its own. Token counts are estimates (4 characters a token).
+strategy may name its own. Shown the top view instead of the object list, the built-in
+answerers name what they see by colour (`vision.py`). Token counts are estimates (4
+characters a token, and OpenAI's count for an image).
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ from functools import cache
 from capbench.core.errors import ConfigError
 from capbench.llm import BackendSpec
 from capbench.llm.base import CallKey, LLMRequest, LLMResponse, Usage
+from capbench.llm.content import prompt_image_tokens
 from capbench.standin.reading import Answer, role, text
 
 __all__ = ["Answerer", "ScriptedBackend", "from_spec"]
@@ -78,11 +81,12 @@ class ScriptedBackend:
                           else respond(part, request, key, tool_calls=self.tool_calls))
         prompt = "".join(text(m) for m in request.messages)
         completion = (content or "") + "".join(c.arguments for c in calls)
+        prompt_tokens = _tokens(prompt) + prompt_image_tokens(request.messages)
         return LLMResponse(
             content=content, tool_calls=calls,
             finish_reason="tool_calls" if calls else "stop",
             model=f"scripted/{strategy}",
-            usage=Usage(prompt_tokens=_tokens(prompt), completion_tokens=_tokens(completion)),
+            usage=Usage(prompt_tokens=prompt_tokens, completion_tokens=_tokens(completion)),
             cost_usd=0.0, latency_s=0.0,
         )
 

@@ -12,6 +12,7 @@ from typing import Any
 
 from capbench.isolation.modeltext import ModelTextError, literal
 from capbench.llm.base import LLMRequest, ToolCall
+from capbench.llm.content import message_text
 
 # A stand-in's answer to one request: its text, and the tool calls it makes.
 Answer = tuple[str | None, list[ToolCall]]
@@ -22,8 +23,8 @@ _QUERY = re.compile(r"^# (.+?)\.?\s*$", re.MULTILINE)
 
 
 def text(message: dict[str, Any]) -> str:
-    content = message.get("content")
-    return content if isinstance(content, str) else ""
+    """A message's text; of a message with an image, its text parts."""
+    return message_text(message)
 
 
 def role(request: LLMRequest) -> tuple[str, str] | None:
