@@ -14,12 +14,13 @@ Suite versions:
 Physics versions:
 1. 1/240 s time step, PyBullet's default solver iterations, 100 settle steps per reset.
 2. The cheaper physics of docs/sim.md, chosen with its fidelity check.
-3. Version 2 with the fast moves through the air at 1/120 s (docs/sim.md).
+3. Version 2 with the fast moves through the air at 1/120 s (docs/sim.md): selectable, not
+   the default, since it moves a block dropped on a bowl's rim (docs/sim.md, "Why version 3").
 """
 
 from __future__ import annotations
 
 SUITE_VERSION = 2
-PHYSICS_VERSION = 3
+PHYSICS_VERSION = 2
 # What a record or manifest without the fields was written under.
 LEGACY_VERSION = 1
