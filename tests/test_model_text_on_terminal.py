@@ -25,7 +25,7 @@ from typing import Any
 import pytest
 import yaml
 
-from capbench.results.rundir import CONFIG_FILE, EPISODES_FILE  # noqa: E402
+from capbench.results.rundir import CONFIG_FILE, EPISODES_FILE, MANIFEST_FILE  # noqa: E402
 from tests.llm.fakes import Reply, chat_body, fake_openai  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
@@ -118,6 +118,10 @@ def forged_copy(out: Path, tmp_path: Path) -> Path:
     config["name"] = f"ci{CONTROLS}"
     config["llm"]["model"] = f"openai/{CONTROLS}{FAKE_PASS}"
     (forged / CONFIG_FILE).write_text(yaml.safe_dump(config))
+    manifest = json.loads((forged / MANIFEST_FILE).read_text())  # the label a report shows
+    manifest["run"]["label"] = f"cap{CONTROLS} · openai/{CONTROLS}{FAKE_PASS}"
+    manifest["run"]["model"] = config["llm"]["model"]
+    (forged / MANIFEST_FILE).write_text(json.dumps(manifest))
     record = json.loads((forged / EPISODES_FILE).read_text())
     record["id"] += CONTROLS
     (forged / EPISODES_FILE).write_text(json.dumps(record) + "\n")

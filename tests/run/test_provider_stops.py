@@ -130,7 +130,9 @@ def test_a_provider_that_goes_away_after_preflight_trips_the_breaker(tmp_path: P
     fake = FakeOpenAI()
 
     def answer_then_vanish(body: dict[str, Any]) -> Reply:
-        threading.Timer(0.3, fake.stop).start()  # after this answer: connection refused
+        if body.get("max_tokens") != 1:  # an episode's call before the server is gone
+            return Reply(status=503, body=error_body("shutting down", "server_error"))
+        threading.Timer(0.3, fake.stop).start()  # after the preflight: connection refused
         return Reply()
 
     fake.responder = answer_then_vanish
