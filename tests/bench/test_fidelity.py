@@ -50,8 +50,8 @@ def test_drift_is_zero_against_itself_and_small_against_the_reference() -> None:
 @pytest.mark.slow
 def test_physics_alternated_episode_by_episode_end_as_each_alone() -> None:
     """The CPU ratio against version 1 is taken on alternated episodes: each env resets,
-    so the other physics' episodes change nothing, and version 1 steps far more."""
-    alternated, version1 = alternating_ends([CURRENT, PHYSICS[1]], 1)
+    so the other physics' episodes change nothing, and version 1 steps far more than 3."""
+    alternated, version1 = alternating_ends([PHYSICS[3], PHYSICS[1]], 1)
     assert [replace(e, cpu_s=0.0) for e in alternated] == [
-        replace(e, cpu_s=0.0) for e in oracle_ends(CURRENT, 1)]
+        replace(e, cpu_s=0.0) for e in oracle_ends(PHYSICS[3], 1)]
     assert sum(e.steps for e in alternated) < 0.5 * sum(e.steps for e in version1)
