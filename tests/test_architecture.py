@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import ast
 import re
+import sys
 from pathlib import Path
 
 import pytest
@@ -119,8 +120,7 @@ def test_the_checker_sees_a_forbidden_import(tmp_path: Path, package: str,
     planted = tmp_path / "planted.py"
     planted.write_text("def f():\n    from capbench.commands import run\n", encoding="utf-8")
     name = f"capbench.{package}.planted"
-    monkeypatch.setattr(__import__(__name__, fromlist=["modules"]), "modules",
-                        lambda: [(name, planted)])
+    monkeypatch.setattr(sys.modules[__name__], "modules", lambda: [(name, planted)])
     assert broken_arrows() == [f"{name} -> capbench.commands"]
 
 
