@@ -40,10 +40,12 @@ def _burn_loops(target_s: float) -> tuple[int, float]:
 def test_a_code_process_burning_cpu_shows_in_the_runs_whole_tree_cpu(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    """Two episodes whose code processes burn about 0.3 s each against the same run with
+    """Two episodes whose code processes burn about 1 s each against the same run with
     an empty loop. Without the zygote reaping its children, the kernel reaps them and
-    their CPU reaches no one's usage: the two runs then differ by about nothing."""
-    loops, burn_s = _burn_loops(0.3)
+    their CPU reaches no one's usage: the two runs then differ by about nothing. The burn
+    is long so that the few tenths a run's own start-up varies by on a loaded machine
+    (CI once saw an idle run cost 0.17 s more than its burning twin) cannot hide it."""
+    loops, burn_s = _burn_loops(1.0)
     spent = {}
     for label, count in (("idle", 0), ("burn", loops)):
         monkeypatch.setenv(BURN_LOOPS_VAR, str(count))
@@ -54,7 +56,6 @@ def test_a_code_process_burning_cpu_shows_in_the_runs_whole_tree_cpu(
         records = rundir.read_records(config.output_dir / rundir.EPISODES_FILE)[0]
         assert [r.reason for r in records] == ["completed", "completed"]
     extra = spent["burn"] - spent["idle"]
-    # The idle run's own start-up varies by a few tenths on a loaded machine.
     assert extra > 2 * burn_s * 0.6, (spent, burn_s)
 
 
