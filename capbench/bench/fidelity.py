@@ -10,6 +10,10 @@ measures, for one `Physics` against the fine `REFERENCE` (CaP's 1/480 s step):
 - drift: the oracle's programs on table6 episodes, run under both physics; how far each
   block's final position is from where the reference put it; and the oracle's strict
   successes;
+- rim drops: a block put near a bowl's rim, at a reading of "a little" a policy may take
+  (5 cm from the centre), from several starts and directions; where it settles decides
+  a magnitude verdict (`tasks/tolerances.py`), so a physics must not land more of them
+  outside "a little" than the reference does;
 - determinism: the same episodes in a second process end bit-identical;
 - cost: steps and CPU per oracle episode against version 1's on the same episodes,
   alternated episode by episode.
@@ -34,11 +38,20 @@ from capbench.core.scene import BLOCK_SIZE, SceneSpec
 from capbench.sim.env import TabletopEnv
 from capbench.sim.physics import PHYSICS, REFERENCE, Physics
 from capbench.tasks import SUITES, build_episodes, get_template
+from capbench.tasks.tolerances import A_LITTLE_RANGE
+from capbench.tasks.vocab import DIRECTION_VECTORS
 
 TOWER_BLOCKS = 4
 TOWER_HOLD_S = 3.0  # simulated seconds a finished tower is left alone
 TOWER_STANDS_XY = 0.01  # m: the top block's drift from above the bottom one
 LANDED_XY = 0.01  # m: a grasp "lands" when the block ends this close to its target
+# Rim drops: the threshold test's bowl (tests/tasks/test_thresholds_sim.py), a block put
+# at each distance from its centre in each direction, from each start.
+RIM_BOWL = (0.0, -0.45)
+RIM_READINGS = (0.048, 0.05, 0.052)  # m: about a policy's 5 cm reading of "a little"
+RIM_DIRECTIONS = ("top", "left", "bottom", "right")
+RIM_STARTS = ((0.15, -0.35), (-0.15, -0.35), (0.15, -0.6), (-0.12, -0.62), (0.2, -0.45))
+RIM_ALLOWANCE = 0.05  # of the drops: how many more than the reference's may land outside
 
 
 @dataclass(frozen=True)
@@ -78,7 +91,15 @@ class Fidelity:
     drift_mm_median: float
     drift_mm_p99: float
     drift_mm_max: float
+    rim_drops: int
+    rim_outside: int  # rim drops that settled outside "a little" (A_LITTLE_RANGE)
+    rim_settled_m_min: float
+    reference_rim_outside: int
     deterministic: bool
+
+    @property
+    def rim_ok(self) -> bool:
+        return rim_ok(self.rim_outside, self.reference_rim_outside, self.rim_drops)
 
 
 def oracle_ends(physics: Physics, episodes_per_cell: int, first: int = 0) -> list[EpisodeEnd]:
@@ -171,6 +192,42 @@ def towers(physics: Physics, count: int) -> int:
     return standing
 
 
+def rim_drops(physics: Physics) -> list[float]:
+    """Where a block put near the bowl's rim settles: its distance (m) from the bowl's
+    centre, for each reading, direction and start (`RIM_*`), by the robot API's own
+    placement (the one a policy's `put_first_on_second` makes)."""
+    from capbench.core.scene import ObjectSpec
+    from capbench.policy.api import RobotAPI
+
+    bowl = np.array(RIM_BOWL)
+    settled = []
+    with TabletopEnv(image_size=64, physics=physics) as env:
+        for reading in RIM_READINGS:
+            for direction in RIM_DIRECTIONS:
+                target = bowl + reading * np.array(DIRECTION_VECTORS[direction])
+                for x, y in RIM_STARTS:
+                    env.reset(SceneSpec(objects=(
+                        ObjectSpec("red block", "block", "red", x, y),
+                        ObjectSpec("blue bowl", "bowl", "blue", *RIM_BOWL))))
+                    RobotAPI(env).put_first_on_second("red block", [float(v) for v in target])
+                    end = env.state().pose("red block").position
+                    settled.append(float(np.hypot(end[0] - bowl[0], end[1] - bowl[1])))
+    return settled
+
+
+def outside_a_little(settled: Sequence[float]) -> int:
+    """How many settle distances a magnitude checker would not call "a little"."""
+    low, high = A_LITTLE_RANGE
+    return sum(not low <= d <= high for d in settled)
+
+
+def rim_ok(outside: int, reference_outside: int, drops: int) -> bool:
+    """No more rim drops outside "a little" than the reference's, plus `RIM_ALLOWANCE`
+    of the drops: drops there are chaotic under every physics, the reference included
+    (docs/sim.md has the counts)."""
+    return outside <= reference_outside + RIM_ALLOWANCE * drops
+
+
 def _free_spot(scene: SceneSpec, rng: np.random.Generator) -> tuple[float, float]:
     """A point in CaP's named square at least 8 cm from every object of `scene`."""
     for _ in range(1000):
@@ -204,6 +261,7 @@ def measure(version: int, *, episodes_per_cell: int, tries: int, tower_count: in
         ends, version1 = alternating_ends([physics, PHYSICS[1]], episodes_per_cell)
     reference = oracle_ends(REFERENCE, episodes_per_cell)
     drift = drift_mm(ends, reference)
+    rim = rim_drops(physics)
     per_cell: dict[str, int] = {}
     for end in ends:
         cell = end.id.rsplit("/", 1)[0]
@@ -222,5 +280,7 @@ def measure(version: int, *, episodes_per_cell: int, tries: int, tower_count: in
         version1_steps_per_episode=statistics.mean(e.steps for e in version1),
         version1_cpu_s_per_episode=statistics.mean(e.cpu_s for e in version1),
         drift_mm_median=statistics.median(drift), drift_mm_p99=float(np.percentile(drift, 99)),
-        drift_mm_max=max(drift), deterministic=deterministic(version, 1),
+        drift_mm_max=max(drift), rim_drops=len(rim), rim_outside=outside_a_little(rim),
+        rim_settled_m_min=min(rim), reference_rim_outside=outside_a_little(rim_drops(REFERENCE)),
+        deterministic=deterministic(version, 1),
     )

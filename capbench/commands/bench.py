@@ -99,10 +99,12 @@ def fidelity(
     tower_count: Annotated[int, typer.Option("--towers", min=1, help="Four-block towers.")] = 5,
     fmt: Annotated[Format, format_option()] = Format.table,
 ) -> None:
-    """Physics fidelity against CaP's 1/480 s step: grasps, towers, drift, determinism."""
+    """Physics fidelity against CaP's 1/480 s step: grasps, towers, drift, rim drops,
+    determinism."""
     from capbench.bench.fidelity import TOWER_HOLD_S, measure
     from capbench.core.versions import PHYSICS_VERSION
     from capbench.sim.physics import PHYSICS
+    from capbench.tasks.tolerances import A_LITTLE_RANGE
 
     chosen = PHYSICS_VERSION if version is None else version
     if chosen not in PHYSICS:
@@ -114,9 +116,12 @@ def fidelity(
         typer.echo(json.dumps(asdict(result), indent=2))
         return
     physics = result.physics
+    low, high = A_LITTLE_RANGE
     fast, held = (round(1 / physics.move_timestep(fast=True, holding=h)) for h in (False, True))
+    lowering = round(1 / physics.move_timestep(fast=True, holding=True, watching=True))
     table = Table(title=f"physics version {chosen}: 1/{round(1 / physics.timestep)} s "
-                        f"(fast moves 1/{fast} s, 1/{held} s holding), "
+                        f"(fast moves 1/{fast} s, 1/{held} s holding, 1/{lowering} s "
+                        f"lowering a block), "
                         f"{physics.solver_iterations} solver iterations "
                         f"({physics.held_iterations} while holding), settle "
                         f"{physics.settle_steps} steps; reference 1/480 s")
@@ -133,6 +138,10 @@ def fidelity(
     table.add_row("block drift from the reference, mm (median / p99 / max)",
                   f"{result.drift_mm_median:.2f} / {result.drift_mm_p99:.2f} / "
                   f"{result.drift_mm_max:.2f}")
+    table.add_row(f"rim drops outside \"a little\" ({low:g}-{high:g} m): this / reference",
+                  f"{result.rim_outside}/{result.rim_drops} / "
+                  f"{result.reference_rim_outside}/{result.rim_drops}")
+    table.add_row("rim drops: nearest to the bowl's centre, m", f"{result.rim_settled_m_min:.3f}")
     table.add_row("sim steps per oracle episode (mean): this / version 1",
                   f"{result.steps_per_episode:.0f} / {result.version1_steps_per_episode:.0f}")
     table.add_row("CPU s per oracle episode (mean): this / version 1, alternated",

@@ -21,6 +21,6 @@ Physics versions:
 from __future__ import annotations
 
 SUITE_VERSION = 2
-PHYSICS_VERSION = 2
+PHYSICS_VERSION = 3
 # What a record or manifest without the fields was written under.
 LEGACY_VERSION = 1

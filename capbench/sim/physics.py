@@ -50,10 +50,13 @@ class Physics:
     # these are the iterations it gets then (the same as `solver_iterations` unless set).
     held_solver_iterations: int | None = None
     # The step of fast moves, where the tool crosses the air and only the arm's motors
-    # (and a held block) are solved; None: `timestep`. Grasping, releasing, the slow
-    # contact-checked stretches and settling always step at `timestep`.
+    # (and a held block) are solved; None: `timestep`. Grasping, releasing, every move
+    # that watches for contact and settling always step at `timestep`.
     fast_timestep: float | None = None
     held_fast_timestep: float | None = None  # the same while a block is held; None: timestep
+    # The step of a fast move that watches for the held block's first contact (the fast
+    # part of lowering a block onto something); None: `timestep`.
+    watched_fast_timestep: float | None = None
     motion: MotionParams = field(default_factory=MotionParams)
 
     @property
@@ -64,10 +67,16 @@ class Physics:
     def held_iterations(self) -> int:
         return self.held_solver_iterations or self.solver_iterations
 
-    def move_timestep(self, *, fast: bool, holding: bool) -> float:
-        """The step of one move: fast or slow, with a block in the gripper or not."""
+    def move_timestep(self, *, fast: bool, holding: bool, watching: bool = False) -> float:
+        """The step of one move: fast or slow, with a block in the gripper or not, watching
+        for the held block's first contact or not. A watched move ends on a contact that
+        may come early (a bowl's rim under a placement): at a coarse step the stiff grip
+        pushes the block down past the rim instead of letting it ride up in the fingers
+        (docs/sim.md, "Why version 3")."""
         if not fast:
             return self.timestep
+        if watching:
+            return self.watched_fast_timestep or self.timestep
         return (self.held_fast_timestep if holding else self.fast_timestep) or self.timestep
 
 
@@ -80,8 +89,8 @@ PHYSICS: dict[int, Physics] = {
         timestep=1 / 240, solver_iterations=30, held_solver_iterations=50, settle_s=10 / 240,
         motion=MotionParams(tool_speed=1.0, grip_settled=1e-4, released_gap=0.065)),
     # Version 2 with its fast moves through the air (with or without a block in hand) at
-    # 1/120 s; grasping, releasing and every contact-checked descent stay at 1/240 s
-    # (docs/sim.md, "Why version 3").
+    # 1/120 s; grasping, releasing and every move that watches for contact (all of
+    # lowering a block) stay at 1/240 s (docs/sim.md, "Why version 3").
     3: Physics(
         timestep=1 / 240, solver_iterations=30, held_solver_iterations=50, settle_s=10 / 240,
         fast_timestep=1 / 120, held_fast_timestep=1 / 120,

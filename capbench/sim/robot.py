@@ -166,7 +166,8 @@ class Robot:
         """Drive the arm to `q` at the fast or the slow tool speed; return when the TCP is
         within `tolerance` metres of where `q` puts it (a wrist joint may sit a little off
         without moving the tool), when `stop_when` fires, or at the step cap."""
-        dt = self.physics.move_timestep(fast=fast, holding=self.gripping)
+        dt = self.physics.move_timestep(fast=fast, holding=self.gripping,
+                                        watching=stop_when is not None)
         if dt != self.dt:
             pb.setPhysicsEngineParameter(fixedTimeStep=dt, physicsClientId=self.client)
             self.stepper.dt = dt

@@ -10,7 +10,16 @@ from dataclasses import replace
 
 import pytest
 
-from capbench.bench.fidelity import alternating_ends, drift_mm, grasps, oracle_ends, towers
+from capbench.bench.fidelity import (
+    alternating_ends,
+    drift_mm,
+    grasps,
+    oracle_ends,
+    outside_a_little,
+    rim_drops,
+    rim_ok,
+    towers,
+)
 from capbench.core.versions import PHYSICS_VERSION
 from capbench.sim.physics import CURRENT, PHYSICS, REFERENCE
 
@@ -55,3 +64,18 @@ def test_physics_alternated_episode_by_episode_end_as_each_alone() -> None:
     assert [replace(e, cpu_s=0.0) for e in alternated] == [
         replace(e, cpu_s=0.0) for e in oracle_ends(PHYSICS[3], 1)]
     assert sum(e.steps for e in alternated) < 0.5 * sum(e.steps for e in version1)
+
+
+@pytest.mark.slow
+def test_rim_drops_settle_as_under_the_reference_but_not_with_a_coarse_lowering() -> None:
+    """A block put 5 cm from a bowl's centre lands on the rim; under version 3 as first
+    written (lowering a block at 1/120 s) the stiff grip pushed it past the rim and it slid
+    in below "a little" in a quarter of the drops (docs/sim.md, "Why version 3")."""
+    reference = rim_drops(REFERENCE)
+    drops, ref_outside = len(reference), outside_a_little(reference)
+    assert 0 < ref_outside < drops / 3  # chaotic there under the reference too
+    for physics in (CURRENT, PHYSICS[2]):
+        assert rim_ok(outside_a_little(rim_drops(physics)), ref_outside, drops)
+    coarse_lowering = replace(PHYSICS[3], watched_fast_timestep=PHYSICS[3].held_fast_timestep)
+    assert coarse_lowering.move_timestep(fast=True, holding=True, watching=True) == 1 / 120
+    assert not rim_ok(outside_a_little(rim_drops(coarse_lowering)), ref_outside, drops)
