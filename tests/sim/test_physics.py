@@ -16,6 +16,9 @@ def test_only_fast_moves_leave_the_base_step() -> None:
     for physics in PHYSICS.values():
         for holding in (False, True):
             assert physics.move_timestep(fast=False, holding=holding) == physics.timestep
+            # Lowering a block watches for its first contact: never coarser than the base.
+            assert physics.move_timestep(fast=True, holding=holding, watching=True) == (
+                physics.timestep)
     for version in (1, 2):
         assert PHYSICS[version].move_timestep(fast=True, holding=True) == 1 / 240
     assert PHYSICS[3].move_timestep(fast=True, holding=False) == 1 / 120
