@@ -14,8 +14,9 @@ Suite versions:
 Physics versions:
 1. 1/240 s time step, PyBullet's default solver iterations, 100 settle steps per reset.
 2. The cheaper physics of docs/sim.md, chosen with its fidelity check.
-3. Version 2 with the fast moves through the air at 1/120 s (docs/sim.md): selectable, not
-   the default, since it moves a block dropped on a bowl's rim (docs/sim.md, "Why version 3").
+3. Version 2 with the fast moves through the air at 1/120 s, lowering a block at 1/240 s
+   (docs/sim.md, "Why version 3"). Redefined in place before it was ever the default: as
+   first written it lowered at 1/120 s too, and blocks dropped on a bowl's rim slid in.
 """
 
 from __future__ import annotations

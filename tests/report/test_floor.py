@@ -179,9 +179,11 @@ def test_an_old_run_gets_no_floor_and_the_report_says_why(tmp_path: Path) -> Non
 
 def test_runs_of_other_versions_are_not_paired_and_the_report_says_so(
         floored: Path, tmp_path: Path) -> None:
+    """Version 3 (this run's) against version 2 (the physics before it): never paired."""
     run = load_run(floored)
-    newer = [_with(r, physics_version=r.physics_version + 1) for r in run.records]
-    other = write_run(tmp_path / "newer", newer, name="newer", strategy="cap", model="m")
+    assert {r.physics_version for r in run.records} == {3}
+    older = [_with(r, physics_version=2) for r in run.records]
+    other = write_run(tmp_path / "older", older, name="older", strategy="cap", model="m")
     data = json.loads(cli(str(floored), str(other), "--format", "json"))
     assert data["comparisons"] == [] and data["unpaired"] == ["cap (no api_doc, fewshot "
                                                               "script) · m"]
@@ -189,7 +191,7 @@ def test_runs_of_other_versions_are_not_paired_and_the_report_says_so(
     assert "Runs of different suite or physics versions are side by side" in notes
     assert "physics v3" in notes and "physics v2" in notes
     # Half of the episodes of the other version: those are refused, the rest paired.
-    half = [_with(r, physics_version=r.physics_version + 1) if r.index % 2 else r
+    half = [_with(r, physics_version=2) if r.index % 2 else r
             for r in run.records]
     mixed = write_run(tmp_path / "mixed", half, name="mixed", strategy="cap", model="m")
     data = json.loads(cli(str(floored), str(mixed), "--format", "json"))
