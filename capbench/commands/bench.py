@@ -140,7 +140,8 @@ def fidelity(
                   f"{result.drift_mm_max:.2f}")
     table.add_row(f"rim drops outside \"a little\" ({low:g}-{high:g} m): this / reference",
                   f"{result.rim_outside}/{result.rim_drops} / "
-                  f"{result.reference_rim_outside}/{result.rim_drops}")
+                  f"{result.reference_rim_outside}/{result.rim_drops} "
+                  f"({'ok' if result.rim_ok else 'TOO MANY'})")
     table.add_row("rim drops: nearest to the bowl's centre, m", f"{result.rim_settled_m_min:.3f}")
     table.add_row("sim steps per oracle episode (mean): this / version 1",
                   f"{result.steps_per_episode:.0f} / {result.version1_steps_per_episode:.0f}")

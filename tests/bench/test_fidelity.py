@@ -6,9 +6,11 @@ prove that each measure tells a good physics from a bad one.
 
 from __future__ import annotations
 
+import re
 from dataclasses import replace
 
 import pytest
+from typer.testing import CliRunner
 
 from capbench.bench.fidelity import (
     alternating_ends,
@@ -20,6 +22,7 @@ from capbench.bench.fidelity import (
     rim_ok,
     towers,
 )
+from capbench.cli import app
 from capbench.core.versions import PHYSICS_VERSION
 from capbench.sim.physics import CURRENT, PHYSICS, REFERENCE
 
@@ -79,3 +82,18 @@ def test_rim_drops_settle_as_under_the_reference_but_not_with_a_coarse_lowering(
     coarse_lowering = replace(PHYSICS[3], watched_fast_timestep=PHYSICS[3].held_fast_timestep)
     assert coarse_lowering.move_timestep(fast=True, holding=True, watching=True) == 1 / 120
     assert not rim_ok(outside_a_little(rim_drops(coarse_lowering)), ref_outside, drops)
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(900)
+def test_bench_fidelity_prints_the_rim_drops_beside_the_reference() -> None:
+    result = CliRunner().invoke(app, ["bench", "fidelity", "--episodes-per-cell", "1",
+                                      "--tries", "2", "--towers", "1"],
+                                env={"COLUMNS": "200"})
+    assert result.exit_code == 0, result.output
+    assert f"physics version {PHYSICS_VERSION}: " in result.output
+    rim = re.search(r"rim drops outside \"a little\" \(0.025-0.125 m\): this / reference\s+│"
+                    r"\s+(\d+)/60 / (\d+)/60 \((ok|TOO MANY)\)", result.output)
+    assert rim, result.output
+    assert rim_ok(int(rim[1]), int(rim[2]), 60) and rim[3] == "ok"
+    assert "same final state in a second process" in result.output
