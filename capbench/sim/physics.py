@@ -50,8 +50,8 @@ class Physics:
     # these are the iterations it gets then (the same as `solver_iterations` unless set).
     held_solver_iterations: int | None = None
     # The step of fast moves, where the tool crosses the air and only the arm's motors
-    # (and a held block) are solved; None: `timestep`. Grasping, releasing, every move
-    # that watches for contact and settling always step at `timestep`.
+    # (and a held block) are solved; None: `timestep`. Grasping, releasing, the slow
+    # contact-checked stretches and settling always step at `timestep`.
     fast_timestep: float | None = None
     held_fast_timestep: float | None = None  # the same while a block is held; None: timestep
     # The step of a fast move that watches for the held block's first contact (the fast
@@ -72,7 +72,7 @@ class Physics:
         for the held block's first contact or not. A watched move ends on a contact that
         may come early (a bowl's rim under a placement): at a coarse step the stiff grip
         pushes the block down past the rim instead of letting it ride up in the fingers
-        (docs/sim.md, "Why version 3")."""
+        (docs/sim.md, "Rim drops, and version 3 as it is")."""
         if not fast:
             return self.timestep
         if watching:

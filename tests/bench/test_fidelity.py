@@ -73,7 +73,8 @@ def test_physics_alternated_episode_by_episode_end_as_each_alone() -> None:
 def test_rim_drops_settle_as_under_the_reference_but_not_with_a_coarse_lowering() -> None:
     """A block put 5 cm from a bowl's centre lands on the rim; under version 3 as first
     written (lowering a block at 1/120 s) the stiff grip pushed it past the rim and it slid
-    in below "a little" in a quarter of the drops (docs/sim.md, "Why version 3")."""
+    in below "a little" in about a quarter of the drops (docs/sim.md, "Rim drops, and
+    version 3 as it is")."""
     reference = rim_drops(REFERENCE)
     drops, ref_outside = len(reference), outside_a_little(reference)
     assert 0 < ref_outside < drops / 3  # chaotic there under the reference too

@@ -46,7 +46,8 @@ def test_version_3_crosses_the_air_in_fewer_steps_and_lands_where_version_2_does
     steps2, end2, _ = _pick_place(2, make_scene)
     steps3, end3, _ = _pick_place(3, make_scene)
     assert steps3 < 0.8 * steps2
-    # 2.0 mm here; docs/sim.md has the drift over many episodes.
+    # 0.9 mm here (2.0 mm when version 3 lowered at 1/120 s); docs/sim.md has the drift
+    # over many episodes.
     assert np.linalg.norm(end3[:2] - end2[:2]) < 3e-3
     assert np.linalg.norm(end3[:2] - PLACE[:2]) < 5e-3
 
