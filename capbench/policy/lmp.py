@@ -358,10 +358,40 @@ class _CallSites(ast.NodeVisitor):
         if isinstance(node.ctx, ast.Store):
             self.bound.add(node.id)
 
-    def visit_FunctionDef(self, node: ast.FunctionDef) -> None:
-        self.bound.add(node.name)
-        self.bound.update(a.arg for a in ast.walk(node.args) if isinstance(a, ast.arg))
+    def visit_arg(self, node: ast.arg) -> None:
+        self.bound.add(node.arg)
+
+    def _bind(self, node: ast.AST, name: str | None) -> None:
+        """A name bound by anything but an assignment: a def, a class, an import, an
+        `except ... as`, a `match` capture. Code that binds `f` one of these ways and calls
+        it needs no function written for it (CaP's parser saw only `def` and `=`)."""
+        if name:
+            self.bound.add(name)
         self.generic_visit(node)
+
+    def visit_FunctionDef(self, node: ast.FunctionDef) -> None:
+        self._bind(node, node.name)
+
+    def visit_AsyncFunctionDef(self, node: ast.AsyncFunctionDef) -> None:
+        self._bind(node, node.name)
+
+    def visit_ClassDef(self, node: ast.ClassDef) -> None:
+        self._bind(node, node.name)
+
+    def visit_alias(self, node: ast.alias) -> None:
+        self._bind(node, node.asname or node.name.partition(".")[0])
+
+    def visit_ExceptHandler(self, node: ast.ExceptHandler) -> None:
+        self._bind(node, node.name)
+
+    def visit_MatchAs(self, node: ast.MatchAs) -> None:
+        self._bind(node, node.name)
+
+    def visit_MatchStar(self, node: ast.MatchStar) -> None:
+        self._bind(node, node.name)
+
+    def visit_MatchMapping(self, node: ast.MatchMapping) -> None:
+        self._bind(node, node.rest)
 
     def signatures(self) -> Iterator[tuple[str, str]]:
         for name, call in self.calls.items():

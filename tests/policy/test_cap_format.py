@@ -20,6 +20,7 @@ import pytest
 import yaml
 
 from capbench.llm.base import ModelSettings  # noqa: E402
+from capbench.policy import lmp  # noqa: E402
 from capbench.policy.registry import build_strategy  # noqa: E402
 from capbench.results.record import EpisodeRecord  # noqa: E402
 from tests.llm.fakes import fake_openai  # noqa: E402
@@ -131,3 +132,24 @@ def test_a_shapely_name_capbench_does_not_offer_is_refused_by_name(tmp_path: Pat
     assert "`mapping` (shapely.geometry.mapping) is not offered" in (record.reason or "")
     assert not any(e.name == "fgen:mapping" for e in record.trace)  # not written by fgen
 
+
+
+@pytest.mark.parametrize("binding", [
+    "def helper(x):\n    return x\n",
+    "async def helper(x):\n    return x\n",
+    "class helper:\n    pass\n",
+    "from math import hypot as helper\n",
+    "import helper\n",
+    "try:\n    pass\nexcept Exception as helper:\n    pass\n",
+    "match []:\n    case helper:\n        pass\n",
+    "match []:\n    case [*helper]:\n        pass\n",
+    "match {}:\n    case {**helper}:\n        pass\n",
+    "apply = lambda helper: helper(1)\n",
+    "helper = print\n",
+])
+def test_fgen_writes_no_function_for_a_name_the_code_binds(binding: str) -> None:
+    """Every way Python binds a name counts: a `match` capture or an import that binds
+    `helper` must not send fgen to write one (a model call per name, for nothing)."""
+    code = binding + "helper(2)\n"
+    assert lmp.undefined_calls(code, lambda name: False) == []
+    assert lmp.undefined_calls("helper(2)\n", lambda name: False) == [("helper", "helper(2)")]
