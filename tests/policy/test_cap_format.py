@@ -79,6 +79,24 @@ def test_api_doc_without_a_system_file_names_the_file_and_the_fix() -> None:
                        ModelSettings(model="m"))
 
 
+def test_turns_with_only_the_script_system_file_names_the_missing_file(tmp_path: Path) -> None:
+    """A folder made for `fewshot: script` (a cap/system.txt) run with `fewshot: turns`
+    would otherwise send no system message at all, silently: it is refused instead."""
+    import shutil
+
+    from capbench.core.errors import ConfigError
+
+    folder = tmp_path / "prompts"
+    shutil.copytree(CAP_FORMAT_DIR, folder)
+    (folder / "cap" / "system.txt").write_text("You write robot code for {name}.\n")
+    script = build_strategy("cap", {"prompt_dir": str(folder)}, ModelSettings(model="m"))
+    assert script.prompts.systems["tabletop_ui"].endswith("You write robot code for tabletop_ui.\n")
+    with pytest.raises(ConfigError, match=r"fewshot is 'turns'.*cap/system_turns\.txt.*"
+                                          r"fewshot: script"):
+        build_strategy("cap", {"prompt_dir": str(folder), "fewshot": "turns"},
+                       ModelSettings(model="m"))
+
+
 def test_validate_accepts_the_cap_format_folder(tmp_path: Path) -> None:
     config = write_config(tmp_path, "http://127.0.0.1:9/v1", [LINE_CELL], 1)
     done = capbench("validate", str(config), cwd=tmp_path)

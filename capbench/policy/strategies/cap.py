@@ -80,6 +80,13 @@ class CapPrompts:
                               query_prefix="# define function: ",
                               stops=("# define function:", "objects = ["), fewshot=fewshot)
         if not (prompt_dir / system_file).is_file():
+            if (prompt_dir / "cap/system.txt").is_file():
+                raise ConfigError(
+                    f"strategy.options.fewshot is {fewshot!r}, which reads its system "
+                    f"message from {prompt_dir / system_file}, but the folder has only "
+                    "cap/system.txt (the message for `fewshot: script`): add "
+                    f"{system_file} (it says the examples come as turns) or set "
+                    "strategy.options.fewshot: script")
             if api_doc:
                 raise ConfigError(
                     f"strategy.options.api_doc is on, but {prompt_dir / system_file} is "
