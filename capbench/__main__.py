@@ -1,5 +1,5 @@
 """`python -m capbench` is the `capbench` command."""
 
-from capbench.cli import app
+from capbench.cli import main
 
-app(prog_name="capbench")
+main()

@@ -10,6 +10,8 @@ from __future__ import annotations
 import json
 import math
 import shlex
+from collections.abc import Sequence
+from contextlib import AbstractContextManager
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
 
@@ -104,8 +106,9 @@ def run_command(
     """Run an experiment: every episode of the config, streamed to DIR/episodes.jsonl."""
     from capbench.run.executors.local import started_ahead
 
-    # Every local run needs a worker: the first (each of --workers N) starts now and
-    # imports while this process reads the config and plans (a Ray run ends it unused).
+    # Every local run needs a worker: the first started before the command line was
+    # parsed (`workers_ahead`), the others of --workers N start now, and they import while
+    # this process reads the config and plans (a Ray run ends them unused).
     ahead = 0 if dry_run else min(workers or 1, limit or workers or 1)
     with started_ahead(ahead):
         from capbench.run.config import load_config
@@ -129,6 +132,16 @@ def run_command(
             return
         _execute(cfg, limit=limit, resume=resume, retry_errors=retry_errors, progress=progress,
                  preflight_call=preflight_call)
+
+
+def workers_ahead(argv: Sequence[str]) -> AbstractContextManager[None]:
+    """Start the first worker of a `capbench run` now, before typer parses `argv` (about
+    0.1 s of CPU), ending it with the block if the run does not take it. Only a plain
+    look at `argv`: a `--help` or a `--dry-run` anywhere starts none."""
+    from capbench.run.executors.local import started_ahead
+
+    runs = bool(argv) and argv[0] == "run" and not {"--help", "--dry-run"} & set(argv)
+    return started_ahead(1 if runs else 0)
 
 
 @app.command("resume")

@@ -134,11 +134,12 @@ _AHEAD: list[_Launched] = []
 
 @contextlib.contextmanager
 def started_ahead(count: int) -> Iterator[None]:
-    """Start `count` workers now, before the config is even read (`capbench run`): they
-    import and start their zygotes while this process parses the config and plans. The
-    run's `LocalExecutor` takes them; those it does not (a Ray run, a config refused)
-    end with the block or once an executor is built."""
-    _AHEAD.extend(_launch() for _ in range(count))
+    """Have `count` workers started now (those started ahead already count), before the
+    config is even read (`capbench run`): they import and start their zygotes while this
+    process parses the config and plans. The run's `LocalExecutor` takes them; those it
+    does not (a Ray run, a config refused) end with the block or once an executor is
+    built."""
+    _AHEAD.extend(_launch() for _ in range(count - len(_AHEAD)))
     try:
         yield
     finally:
