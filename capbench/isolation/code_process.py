@@ -84,7 +84,7 @@ class CodeProcess:
     def __init__(self, functions: Mapping[str, Callable[..., Any]], *, budget_s: float,
                  checks: bool = True, seccomp: bool = True, namespaces: bool = True) -> None:
         """`checks`, `seccomp`, `namespaces` off are for tests that show each layer's worth."""
-        from capbench.isolation.zygote import zygote
+        from capbench.isolation.zygote import fork
 
         self.functions = worker_functions(functions)
         self.budget_s = budget_s
@@ -92,7 +92,7 @@ class CodeProcess:
         self.failure: CodeProcessFailure | None = None
         self._allowed: list[frozenset[str]] = []
         self._runs = 0
-        self._process = zygote().fork({
+        self._process = fork({
             "checks": checks, "seccomp": seccomp, "namespaces": namespaces,
             "cpu_s": math.ceil(budget_s + KILL_GRACE_S) + 1,
         })

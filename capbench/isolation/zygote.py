@@ -13,10 +13,20 @@ answers with the worker's end of the socket, the pid and, on Linux, a pidfd the 
 kills it by. Never `os.fork()` from a worker itself: it has threads and a
 PyBullet client; forking this small single-threaded process costs about a millisecond.
 
+A run on local workers shares one zygote (docs/sandbox.md): the runner starts it
+(`start_shared`) and gives each worker a link of its own (`Zygote.attach`: a socket the
+zygote serves beside its control socket), so a second worker pays no zygote start-up and
+warm-up (about 0.2 s of CPU). The zygote hands each code process over on the link that
+asked for it and kills the ones it handed over on a link that closes (its worker stopped
+or died), as they died with their worker's own zygote before. A worker whose shared
+zygote has gone starts one of its own (`fork`). Ray hosts, `try` and `chat` start their
+own (`zygote()`).
+
 The zygote reaps every code process it forked (`waitpid` on SIGCHLD, and all of them
-when it ends), so their CPU time is added to its usage and, once the worker reaps the
-zygote (`Zygote.close`), to the worker's and the runner's (`RUSAGE_CHILDREN`): a
-process the kernel reaps on its own (SIGCHLD ignored) is counted by nobody.
+when it ends), so their CPU time is added to its usage and, once its starter reaps the
+zygote (`Zygote.close`: the worker, or the runner for a shared one), to the runner's
+(`RUSAGE_CHILDREN`): a process the kernel reaps on its own (SIGCHLD ignored) is counted
+by nobody.
 """
 
 from __future__ import annotations
@@ -25,6 +35,7 @@ import contextlib
 import gc
 import json
 import os
+import select
 import signal
 import socket
 import subprocess
@@ -40,6 +51,8 @@ _PR_SET_DUMPABLE = 4
 _READY_TIMEOUT_S = 60.0
 # The worker's last request: a datagram socket shows no end-of-file when its peer closes.
 _STOP = {"op": "stop"}
+# The runner's request to serve a worker's link too (the link's descriptor comes with it).
+_ATTACH = {"op": "attach"}
 
 
 def _warm() -> None:
@@ -78,32 +91,71 @@ def main() -> None:
 
 def _serve(control: socket.socket, devnull: int, seccomp: Any, host_network: int | None,
            children: set[int]) -> None:
-    """Hand over a code process per request until the worker closes the control socket."""
+    """Hand over a code process per request, on the socket that asked, until the control
+    socket closes or says stop. Requests come on the control socket (a worker's own
+    zygote) or on the links its starter attached there (a run's shared zygote)."""
+    links: dict[socket.socket, set[int]] = {control: set()}  # -> the pids handed over on it
     spare: _Spare | None = None
-    while True:
-        try:
-            data = control.recv(_MAX_REQUEST)
-        except OSError:
-            return
-        if not data:
-            return
-        request = json.loads(data)
-        if request == _STOP:
-            if spare is not None:
-                spare.discard()
-            return
-        if spare is not None and (spare.request != request or not _alive(spare.pid)):
+    try:
+        while True:
+            for link in select.select(list(links), [], [])[0]:
+                if link not in links:  # ended earlier in this round
+                    continue
+                try:
+                    data, fds, _flags, _addr = socket.recv_fds(link, _MAX_REQUEST, 1)
+                except OSError:
+                    data, fds = b"", []
+                request = json.loads(data) if data else _STOP
+                if request == _ATTACH:  # the starter's alone; else its descriptor is refused
+                    if link is control and fds:
+                        links[socket.socket(fileno=fds.pop())] = set()
+                    for fd in fds:
+                        os.close(fd)
+                    continue
+                for fd in fds:  # descriptors come with an attach only
+                    os.close(fd)
+                if request == _STOP:
+                    if link is control:
+                        return
+                    _end_link(link, links.pop(link), children)
+                    continue
+                if spare is not None and (spare.request != request or not _alive(spare.pid)):
+                    spare.discard()
+                    spare = None
+                handed = spare or _Spare.fork(request, devnull, seccomp, host_network, children)
+                links[link].add(handed.pid)
+                if not _hand_over(link, handed):
+                    _end_link(link, links.pop(link), children)
+                # The next episode's process starts now, while this one runs: ready when
+                # asked.
+                spare = _Spare.fork(request, devnull, seccomp, host_network, children)
+    finally:
+        if spare is not None:
             spare.discard()
-            spare = None
-        handed = spare or _Spare.fork(request, devnull, seccomp, host_network, children)
-        pidfds = _pidfd(handed.pid)
-        socket.send_fds(control, [json.dumps({"pid": handed.pid}).encode()],
+
+
+def _hand_over(link: socket.socket, handed: _Spare) -> bool:
+    """Send the code process's socket and pidfd to its worker; False if the link is gone."""
+    pidfds = _pidfd(handed.pid)
+    try:
+        socket.send_fds(link, [json.dumps({"pid": handed.pid}).encode()],
                         [handed.channel.fileno(), *pidfds])
+        return True
+    except OSError:
+        return False
+    finally:
         handed.channel.close()
         for fd in pidfds:
             os.close(fd)
-        # The next episode's process starts now, while this one runs: ready when asked.
-        spare = _Spare.fork(request, devnull, seccomp, host_network, children)
+
+
+def _end_link(link: socket.socket, handed: set[int], children: set[int]) -> None:
+    """A worker's link closed (it stopped, or died): kill the code processes handed over
+    on it that still run, as they died with the worker's own zygote."""
+    link.close()
+    for pid in handed & children:  # a reaped pid may be reused: only our live children
+        with contextlib.suppress(OSError):
+            os.kill(pid, signal.SIGKILL)
 
 
 def _reap(children: set[int]) -> None:
@@ -235,8 +287,12 @@ class Forked:
                 os.close(self.pidfd)
 
 
+class ZygoteGone(RuntimeError):
+    """The zygote did not answer a request: it has exited."""
+
+
 class Zygote:
-    """The worker's handle on its zygote; `fork` is safe to call from many threads."""
+    """The starter's handle on its zygote; `fork` is safe to call from many threads."""
 
     def __init__(self) -> None:
         ours, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_DGRAM)
@@ -277,14 +333,22 @@ class Zygote:
         with self._lock:
             if not self._ready:
                 self._await_ready()
-            self._control.send(json.dumps(request).encode())
-            data, fds, _flags, _addr = socket.recv_fds(self._control, _MAX_REQUEST, 2)
-        if not data or not fds:
-            for fd in fds:
-                os.close(fd)
-            raise RuntimeError("the code-process zygote has gone")
-        return Forked(pid=int(json.loads(data)["pid"]), pidfd=fds[1] if len(fds) > 1 else None,
-                      sock=socket.socket(fileno=fds[0]))
+            return _request(self._control, request)
+
+    def attach(self) -> socket.socket:
+        """A new link to this zygote, for one worker: it forks on the link as on a
+        zygote of its own (`ZygoteLink`). The caller hands the socket on and closes it."""
+        ours, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+        try:
+            with self._lock:
+                socket.send_fds(self._control, [json.dumps(_ATTACH).encode()],
+                                [theirs.fileno()])
+        except OSError as exc:
+            ours.close()
+            raise ZygoteGone("the code-process zygote has gone") from exc
+        finally:
+            theirs.close()
+        return ours
 
     def alive(self) -> bool:
         return self._process.poll() is None
@@ -302,18 +366,86 @@ class Zygote:
             self._process.wait()
 
 
-_ZYGOTE: Zygote | None = None
+class ZygoteLink:
+    """A worker's link to its run's shared zygote: forks like a zygote of its own."""
+
+    def __init__(self, link: socket.socket) -> None:
+        self._link = link
+        self._lock = threading.Lock()
+        self._gone = False
+
+    def fork(self, request: dict[str, Any]) -> Forked:
+        with self._lock:
+            try:
+                return _request(self._link, request)
+            except ZygoteGone:
+                self._gone = True
+                raise
+
+    def alive(self) -> bool:
+        return not self._gone
+
+    def close(self, timeout_s: float = 5.0) -> None:
+        """Say stop (the zygote kills what it handed over here); the runner reaps it."""
+        with self._lock, contextlib.suppress(OSError):
+            self._link.send(json.dumps(_STOP).encode())
+        self._link.close()
+
+
+def _request(control: socket.socket, request: dict[str, Any]) -> Forked:
+    """Ask for a code process on `control` (the lock held) and take it over."""
+    try:
+        control.send(json.dumps(request).encode())
+        data, fds, _flags, _addr = socket.recv_fds(control, _MAX_REQUEST, 2)
+    except OSError as exc:
+        raise ZygoteGone("the code-process zygote has gone") from exc
+    if not data or not fds:
+        for fd in fds:
+            os.close(fd)
+        raise ZygoteGone("the code-process zygote has gone")
+    return Forked(pid=int(json.loads(data)["pid"]), pidfd=fds[1] if len(fds) > 1 else None,
+                  sock=socket.socket(fileno=fds[0]))
+
+
+_ZYGOTE: Zygote | ZygoteLink | None = None
 _ZYGOTE_LOCK = threading.Lock()
 
 
-def zygote() -> Zygote:
-    """This process's zygote, started on first use (and again if it died)."""
+def zygote() -> Zygote | ZygoteLink:
+    """This process's zygote (or its link to the run's), started on first use, and again
+    (a zygote of its own) if it has gone."""
     global _ZYGOTE
     with _ZYGOTE_LOCK:
         if _ZYGOTE is None or not _ZYGOTE.alive():
             _make_undumpable()
             _ZYGOTE = Zygote()
         return _ZYGOTE
+
+
+def fork(request: dict[str, Any]) -> Forked:
+    """A code process from this process's zygote; if that zygote has gone (a shared one
+    its runner lost, or one of its own that died), from a new one of this process's own,
+    so the episode that asked does not fail for it."""
+    try:
+        return zygote().fork(request)
+    except ZygoteGone:
+        return zygote().fork(request)
+
+
+def use_link(fd: int) -> None:
+    """Make this process (a worker) fork from its run's shared zygote, over the link `fd`."""
+    global _ZYGOTE
+    with _ZYGOTE_LOCK:
+        _make_undumpable()
+        _ZYGOTE = ZygoteLink(socket.socket(fileno=fd))
+
+
+def start_shared() -> Zygote:
+    """A zygote for a run's local workers, started by the runner; each worker gets a link
+    (`Zygote.attach`). The runner hosts no simulator, but it holds the key: it is made
+    non-dumpable like a worker."""
+    _make_undumpable()
+    return Zygote()
 
 
 def close_zygote() -> None:
@@ -326,7 +458,7 @@ def close_zygote() -> None:
 
 
 def zygote_running() -> bool:
-    """Whether this process has a live zygote already."""
+    """Whether this process has a live zygote (or link) already."""
     return _ZYGOTE is not None and _ZYGOTE.alive()
 
 

@@ -10,6 +10,9 @@ environment without provider keys or settings (`capbench.llm.secrets.worker_envi
 They start before they are needed: `capbench run` starts the first ones before it reads
 the config (`started_ahead`), the runner the rest right after planning (`prestart`); a
 worker gets its setup (the episode spec, the gateway's address) once the run has one.
+The workers of a run share one code-process zygote, which this process starts with the
+first worker and reaps after the last (`capbench.isolation.zygote.start_shared`): each
+worker gets a link of its own; one started when it has gone starts its own.
 
 Not a `multiprocessing.Pool`, which cannot kill one task. The parent sends episode keys,
 collects records and watches every episode's deadline. Each worker holds a few keys more
@@ -47,6 +50,7 @@ from typing import TYPE_CHECKING, Any
 
 from capbench.core.errors import RunError
 from capbench.core.interpreter import child_path, module_command
+from capbench.isolation.zygote import Zygote, ZygoteGone, start_shared
 from capbench.llm.secrets import worker_environment
 from capbench.run.executors import ExecutionStats, ResultSink, RunnerFactory
 from capbench.run.executors.worker import DRAIN, WorkerSetup
@@ -128,8 +132,10 @@ class _Launched:
         self.conn.close()
 
 
-# Workers `started_ahead` started before the config was read, for the run's executor.
+# Workers `started_ahead` started before the config was read, for the run's executor,
+# and the zygote they link to (the executor takes it with them).
 _AHEAD: list[_Launched] = []
+_AHEAD_ZYGOTE: list[Zygote] = []
 
 
 @contextlib.contextmanager
@@ -139,7 +145,9 @@ def started_ahead(count: int) -> Iterator[None]:
     process parses the config and plans. The run's `LocalExecutor` takes them; those it
     does not (a Ray run, a config refused) end with the block or once an executor is
     built."""
-    _AHEAD.extend(_launch() for _ in range(count - len(_AHEAD)))
+    if count > len(_AHEAD) and not _AHEAD_ZYGOTE:
+        _AHEAD_ZYGOTE.append(start_shared())
+    _AHEAD.extend(_launch(_AHEAD_ZYGOTE[0]) for _ in range(count - len(_AHEAD)))
     try:
         yield
     finally:
@@ -147,22 +155,33 @@ def started_ahead(count: int) -> Iterator[None]:
 
 
 def discard_ahead() -> None:
-    """End the workers started ahead that no executor took."""
+    """End the workers started ahead that no executor took, and their zygote."""
     for launched in _AHEAD:
         launched.end()
     _AHEAD.clear()
+    for zygote in _AHEAD_ZYGOTE:
+        zygote.close()
+    _AHEAD_ZYGOTE.clear()
 
 
-def _launch() -> _Launched:
-    """Start a worker process; it gets this process's path at once, its setup later."""
+def _launch(zygote: Zygote) -> _Launched:
+    """Start a worker process linked to `zygote` (if it still runs; else the worker starts
+    its own); it gets this process's path at once, its setup later."""
     ours, theirs = socket.socketpair()
+    link = None
+    if zygote.alive():
+        with contextlib.suppress(ZygoteGone):
+            link = zygote.attach()
+    fds = [theirs.fileno(), *([] if link is None else [link.fileno()])]
     env = {**_WORKER_ENV_DEFAULTS, **worker_environment()}
     process = subprocess.Popen(
-        module_command("capbench.run.executors.worker", str(theirs.fileno()),
-                       str(os.getpid())),
-        pass_fds=(theirs.fileno(),), env=env, cwd=os.getcwd(),
+        module_command("capbench.run.executors.worker", str(fds[0]), str(os.getpid()),
+                       *(str(fd) for fd in fds[1:])),
+        pass_fds=fds, env=env, cwd=os.getcwd(),
     )
     theirs.close()
+    if link is not None:
+        link.close()
     conn = Connection(ours.detach())
     with contextlib.suppress(OSError):  # a worker dead at birth is seen by _read
         conn.send(child_path())
@@ -187,6 +206,7 @@ class LocalExecutor:
         self._spawned = 0
         self._startup_deaths = 0
         self._server: GatewayServer | None = None
+        self._zygote: Zygote | None = None
 
     def llm_stats(self) -> GatewayStats | None:
         return None if self._gateway is None else self._gateway.stats()
@@ -196,18 +216,40 @@ class LocalExecutor:
         return min(len(self._slot_counts), math.ceil(episodes / self._slot_counts[0]))
 
     def prestart(self, episodes: int) -> None:
-        """Take the workers `started_ahead` (ending those not needed), start the rest."""
+        """Take the workers `started_ahead` (ending those not needed) and their zygote,
+        start the rest."""
         needed = self._needed(episodes)
         self._launched.extend(itertools.islice(_AHEAD, needed))
         del _AHEAD[:needed]
+        if self._launched and _AHEAD_ZYGOTE:
+            self._zygote = _AHEAD_ZYGOTE.pop()
         discard_ahead()
-        self._launched.extend(_launch() for _ in range(needed - len(self._launched)))
+        self._launched.extend(_launch(self._shared())
+                              for _ in range(needed - len(self._launched)))
 
     def close(self) -> None:
-        """End the workers started ahead and never given a setup."""
+        """End the workers started ahead and never given a setup, and the run's zygote
+        (`run` ends it itself, after its workers)."""
+        self._end_launched()
+        self._end_zygote()
+
+    def _shared(self) -> Zygote:
+        """The run's zygote, started with its first worker."""
+        if self._zygote is None:
+            self._zygote = start_shared()
+        return self._zygote
+
+    def _end_launched(self) -> None:
         for launched in self._launched:
             launched.end()
         self._launched.clear()
+
+    def _end_zygote(self) -> None:
+        """Stop the run's zygote and reap it (its code processes' CPU reaches this
+        process's usage); its workers have ended."""
+        if self._zygote is not None:
+            self._zygote.close()
+            self._zygote = None
 
     def run(self, keys: Sequence[EpisodeKey], sink: ResultSink,
             gateway: GatewayPlan | None = None) -> ExecutionStats:
@@ -222,7 +264,7 @@ class LocalExecutor:
         try:
             count = self._needed(len(keys))
             workers.extend(self._spawn(slots) for slots in self._slot_counts[:count])
-            self.close()  # started ahead for more episodes than are left to run
+            self._end_launched()  # started ahead for more episodes than are left to run
             while any(w.running or (w.queued and not sink.stopped) for w in workers) or (
                     pending and not sink.stopped):
                 if sink.stopped:  # what a worker holds but has not started stays unrun
@@ -234,23 +276,26 @@ class LocalExecutor:
                 self._collect(workers, pending, sink)
         except KeyboardInterrupt:
             self._kill(workers)
+            self._end_zygote()
             self._report_interrupted(workers, sink)
             raise
         except BaseException:
             self._kill(workers)
+            self._end_zygote()
             raise
         finally:
-            self.close()
+            self._end_launched()
             if self._server is not None:
                 self._server.close()
         self._stop(workers)
+        self._end_zygote()
         return ExecutionStats(wall_s=time.monotonic() - start, ready_s=ready_s)
 
     def _spawn(self, slots: int) -> _Worker:
         """A worker with `slots` slots: one started ahead, or a new one."""
         name = f"local-{self._spawned}"
         self._spawned += 1
-        launched = self._launched.pop(0) if self._launched else _launch()
+        launched = self._launched.pop(0) if self._launched else _launch(self._shared())
         process, conn = launched.process, launched.conn
         setup = WorkerSetup(
             spec=self._spec, factory=self._factory, name=name, slots=slots,

@@ -1,10 +1,12 @@
 """A local worker process: several episode slots, one PyBullet client each, in threads.
 
-Started by `capbench.run.executors.local` as `capbench.run.executors.worker FD PPID`
-(`capbench.core.interpreter.module_command`: the current directory is not on its path)
-with an environment stripped of provider keys and settings (`worker_environment`), so
-nothing in it can reach a provider: its episodes reach a model only through the run's
-gateway (`GatewayClient`). FD is its end of a socket pair to the runner. The runner sends
+Started by `capbench.run.executors.local` as `capbench.run.executors.worker FD PPID
+[LINK]` (`capbench.core.interpreter.module_command`: the current directory is not on its
+path) with an environment stripped of provider keys and settings (`worker_environment`),
+so nothing in it can reach a provider: its episodes reach a model only through the run's
+gateway (`GatewayClient`). FD is its end of a socket pair to the runner; LINK, when
+given, its link to the run's shared zygote (`capbench.isolation.zygote`), else it starts
+a zygote of its own. The runner sends
 pickles (the setup, with the run's `EpisodeSpec` and never its config, then episode keys,
 `DRAIN`, and None to stop); the worker answers in
 JSON only, so the runner never unpickles anything from a process that runs model-written
@@ -158,19 +160,22 @@ def _die_with_parent(parent_pid: int) -> None:
         os._exit(1)
 
 
-def main(fd: int, parent_pid: int) -> None:
+def main(fd: int, parent_pid: int, link: int | None = None) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the runner's to handle
     sys.setswitchinterval(_SWITCH_INTERVAL_S)
     _die_with_parent(parent_pid)
-    from capbench.isolation.zygote import close_zygote, zygote
+    from capbench.isolation.zygote import close_zygote, use_link, zygote
 
-    # Every episode needs the zygote: it starts (a Python importing numpy) first, while
-    # this process reads its setup and builds its first runner, and the first episode
-    # resets its scene (the worker is ready before the zygote). It runs no model code, so
-    # the worker's address-space limit (applied below) need not cover it. Started from
-    # this, the main, thread: the kernel kills it when the thread that started it ends
-    # (PR_SET_PDEATHSIG).
-    zygote()
+    # Every episode needs a zygote: the run's (the runner started it with this worker),
+    # or else one of its own, started (a Python importing numpy) first, while this process
+    # reads its setup and builds its first runner, and the first episode resets its scene
+    # (the worker is ready before the zygote). It runs no model code, so the worker's
+    # address-space limit (applied below) need not cover it. Started from this, the main,
+    # thread: the kernel kills it when the thread that started it ends (PR_SET_PDEATHSIG).
+    if link is None:
+        zygote()
+    else:
+        use_link(link)
     conn = Connection(fd)
     sys.path[:] = conn.recv()  # the runner's path, so its factory unpickles here
     # What every run's setup needs (the config, the episode runner, the simulator): imported
@@ -214,10 +219,11 @@ def main(fd: int, parent_pid: int) -> None:
         worker.keys.put(None)
     for thread in [*threads, probe]:
         thread.join()
-    close_zygote()  # reaped here, its code processes' CPU reaches the runner's usage
+    close_zygote()  # its own is reaped here (a shared one by the runner): their code
+    # processes' CPU reaches the runner's usage
     sys.stderr.flush()
     os._exit(0)  # nothing left to finalize: skip tearing down the simulators
 
 
 if __name__ == "__main__":
-    main(int(sys.argv[1]), int(sys.argv[2]))
+    main(int(sys.argv[1]), int(sys.argv[2]), *(int(a) for a in sys.argv[3:4]))
