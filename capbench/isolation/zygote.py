@@ -355,7 +355,8 @@ class Zygote:
 
     def close(self, timeout_s: float = 5.0) -> None:
         """End the zygote and reap it: told to stop, it kills and reaps its code
-        processes and exit, so their CPU reaches this process's `RUSAGE_CHILDREN`."""
+        processes and exits, so their CPU reaches this process's `RUSAGE_CHILDREN`; one
+        still running after `timeout_s` (0: at once) is killed."""
         with self._lock, contextlib.suppress(OSError):
             self._control.send(json.dumps(_STOP).encode())
         self._control.close()
@@ -385,7 +386,7 @@ class ZygoteLink:
     def alive(self) -> bool:
         return not self._gone
 
-    def close(self, timeout_s: float = 5.0) -> None:
+    def close(self) -> None:
         """Say stop (the zygote kills what it handed over here); the runner reaps it."""
         with self._lock, contextlib.suppress(OSError):
             self._link.send(json.dumps(_STOP).encode())

@@ -13,7 +13,9 @@ way.
 
 This is the one module that asks the config and the strategy registry for derived
 settings (`RunConfig.label`, `RunConfig.episode_limits`, `scan_config`, `build_strategy`),
-docs/architecture.md.
+docs/architecture.md. A worker imports it to `build` its strategies, so what only
+settling needs (the config's schema, yaml, the contamination scan, the manifest's
+models) is imported by the functions that need it: about 80 ms of a worker's start-up.
 """
 
 from __future__ import annotations
@@ -24,14 +26,13 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from capbench.core.errors import RunError
-from capbench.results.resolved import RESUMABLE_FIELDS, ResolvedLimits, ResolvedModel, ResolvedRun
-from capbench.run.config import RunConfig, check_runnable, config_diff
-from capbench.run.contamination import scan_config
 from capbench.run.episode import EpisodeSpec
 
 if TYPE_CHECKING:
     from capbench.policy.base import Strategy
+    from capbench.results.resolved import ResolvedModel, ResolvedRun
     from capbench.results.rundir import Contamination
+    from capbench.run.config import RunConfig
     from capbench.tasks import Episode
 
 
@@ -52,6 +53,10 @@ def settle(config: RunConfig, episodes: Sequence[Episode] | None = None) -> Sett
     A bad option, a missing prompt folder or cassette is a `ConfigError` here, before
     anything runs.
     """
+    from capbench.results.resolved import ResolvedLimits, ResolvedRun
+    from capbench.run.config import check_runnable
+    from capbench.run.contamination import scan_config
+
     check_runnable(config)
     spec = episode_spec(config)
     build(spec)  # the strategy builds (its prompts load) once here, before any worker starts
@@ -94,6 +99,9 @@ def refuse_changed(directory: Path, settled: ResolvedRun | None, now: ResolvedRu
     now (e.g. a capbench whose defaults or labels changed), naming each field; the ones a
     resume may change (`RESUMABLE_FIELDS`) are left out. A manifest written before runs
     were settled has none: its config alone decides."""
+    from capbench.results.resolved import RESUMABLE_FIELDS
+    from capbench.run.config import config_diff
+
     if settled is None:
         return
     diff = config_diff(settled.model_dump(mode="json"), now.model_dump(mode="json"),
@@ -106,6 +114,8 @@ def refuse_changed(directory: Path, settled: ResolvedRun | None, now: ResolvedRu
 
 
 def _models(config: RunConfig) -> list[ResolvedModel]:
+    from capbench.results.resolved import ResolvedModel
+
     llm = config.llm
     if llm is None:
         return []

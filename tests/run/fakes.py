@@ -161,3 +161,35 @@ class BurnRunner(FakeRunner):
             code.close()
         record = super().__call__(key)
         return record.model_copy(update={"reason": result.status})
+
+
+ZYGOTE_SLEEP_S = 0.5  # long enough that both workers of a run take episodes
+
+
+def parent_of(pid: int) -> int:
+    """The parent pid of process `pid` (Linux /proc)."""
+    stat = Path(f"/proc/{pid}/stat").read_text()
+    return int(stat.rsplit(")", 1)[1].split()[1])
+
+
+class ZygoteRunner(FakeRunner):
+    """Runs a line in the episode's code process and reports, as the record's reason
+    (JSON), the zygote it came from, that zygote's parent and this worker's pid. The
+    behaviour `kill_zygote` then kills that zygote, as an OOM kill would."""
+
+    def __call__(self, key: EpisodeKey) -> EpisodeRecord:
+        from capbench.isolation.code_process import CodeProcess
+
+        code = CodeProcess({}, budget_s=10.0)
+        try:
+            result = code.run("x = 6 * 7", names=(), returns=["x"])
+            zygote = parent_of(code.pid)
+            seen = {"x": result.values.get("x"), "zygote": zygote,
+                    "zygote_parent": parent_of(zygote), "worker": os.getpid()}
+        finally:
+            code.close()
+        if self._behaviour.get(key.id) == "kill_zygote":
+            os.kill(zygote, signal.SIGKILL)
+        time.sleep(ZYGOTE_SLEEP_S)
+        record = super().__call__(key)
+        return record.model_copy(update={"reason": json.dumps(seen)})

@@ -19,7 +19,9 @@ from capbench.run.config import load_config
 from tests.run.fakes import base_config, resume_hint, write_config
 
 REPO = Path(__file__).resolve().parents[2]
-CLI = [sys.executable, "-c", "from capbench.cli import app; app()"]
+# As the console script starts it: `main` starts a run's first worker before it parses
+# the command line and ends the process without tearing the interpreter down.
+CLI = [sys.executable, "-c", "from capbench.cli import main; main()"]
 
 
 def capbench(*args: str, **kwargs) -> subprocess.Popen:
@@ -140,3 +142,37 @@ def test_episodes_failing_outside_the_policy_exit_3_and_say_how_to_retry(tmp_pat
     (record,) = rundir.read_records(out_dir / rundir.EPISODES_FILE)[0]
     assert record.outcome == "llm_error" and "replay miss" in record.reason
     assert record.failure_kind == "provider"
+
+
+def test_a_run_starts_its_first_worker_before_the_command_line_is_parsed() -> None:
+    """`capbench run CONFIG` has a worker started ahead (the run takes it); `--help`,
+    `--dry-run` and other commands start none; the block ends what no run took."""
+    import signal as signals
+
+    from capbench.commands.run import workers_ahead
+    from capbench.run.executors import local
+
+    for argv in (["run", "--help"], ["run", "x.yaml", "--dry-run"], ["report", "x"], []):
+        with workers_ahead(argv):
+            assert not local._AHEAD
+    with workers_ahead(["run", "configs/demo.yaml", "-n", "1"]):
+        assert len(local._AHEAD) == 1 and len(local._AHEAD_ZYGOTE) == 1
+        worker = local._AHEAD[0].process
+        zygote = local._AHEAD_ZYGOTE[0]
+    assert worker.returncode == -signals.SIGKILL and zygote._process.returncode is not None
+    assert not local._AHEAD and not local._AHEAD_ZYGOTE
+
+
+@pytest.mark.slow
+def test_a_run_that_exits_at_once_loses_nothing(tmp_path: Path) -> None:
+    """`main` ends the process without the interpreter's teardown: every record, the
+    manifest's end and the summary on stdout are there."""
+    config_path = write_config(tmp_path / "oracle.yaml", base_config(tmp_path))
+    process = capbench("run", str(config_path), "-n", "3", "--no-progress")
+    out, err = process.communicate(timeout=300)
+    assert process.returncode == 0, err
+    assert "3/3 episodes" in out and "tables: capbench report" in out
+    assert len(outcomes(tmp_path / "run")) == 3
+    manifest = json.loads((tmp_path / "run" / rundir.MANIFEST_FILE).read_text())
+    assert manifest["status"] == "complete" and manifest["ended"] is not None
+    assert manifest["invocations"][-1]["status"] == "complete"

@@ -237,3 +237,42 @@ def test_what_starts_a_worker_imports_nothing_heavy() -> None:
     shown = subprocess.run([sys.executable, "-S", "-c", probe], capture_output=True,
                            text=True, check=True, timeout=120)
     assert shown.stdout.strip() == "[]", shown.stdout + shown.stderr
+
+
+def test_the_workers_of_a_run_share_one_zygote_which_the_runner_reaps(tmp_path: Path) -> None:
+    """Two workers fork their code processes from one zygote, a child of the runner (this
+    process), which is gone once the run has returned: reaped, so its CPU is counted."""
+    import os
+
+    from tests.run.fakes import ZygoteRunner
+
+    config = fake_config(tmp_path, workers=2)
+    runner.run(config, progress=False, factory=ZygoteRunner)
+    seen = [json.loads(r.reason) for r in records_of(config.output_dir)]
+    assert len(seen) == FIG2_EPISODES and all(s["x"] == 42 for s in seen)
+    assert len({s["worker"] for s in seen}) == 2  # both workers ran episodes
+    assert len({s["zygote"] for s in seen}) == 1
+    assert seen[0]["zygote_parent"] == os.getpid()
+    assert not Path(f"/proc/{seen[0]['zygote']}").exists()
+
+
+def test_a_worker_whose_shared_zygote_died_forks_from_one_of_its_own(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The run's zygote is killed after the first episode: the next episodes of the
+    worker still run their code (no infra_error), from a zygote the worker started."""
+    import os
+
+    from tests.run.fakes import ZygoteRunner
+
+    config = fake_config(tmp_path, workers=1)
+    first = plan_episodes(config)[0].id
+    monkeypatch.setenv(BEHAVIOUR_VAR, behaviour_env({first: "kill_zygote"}))
+    runner.run(config, limit=3, progress=False, factory=ZygoteRunner)
+    records = records_of(config.output_dir)
+    assert [r.outcome for r in records] == ["success"] * 3  # index 0 of three cells
+    seen = [json.loads(r.reason) for r in records]
+    assert all(s["x"] == 42 for s in seen)
+    assert seen[0]["zygote_parent"] == os.getpid()
+    assert seen[1]["zygote"] == seen[2]["zygote"] != seen[0]["zygote"]
+    assert seen[1]["zygote_parent"] == seen[1]["worker"]

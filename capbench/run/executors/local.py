@@ -160,7 +160,7 @@ def discard_ahead() -> None:
         launched.end()
     _AHEAD.clear()
     for zygote in _AHEAD_ZYGOTE:
-        zygote.close()
+        zygote.close(timeout_s=0)  # unused: killed, not waited for through its warm-up
     _AHEAD_ZYGOTE.clear()
 
 

@@ -178,10 +178,12 @@ def main(fd: int, parent_pid: int, link: int | None = None) -> None:
         use_link(link)
     conn = Connection(fd)
     sys.path[:] = conn.recv()  # the runner's path, so its factory unpickles here
-    # What every run's setup needs (the config, the episode runner, the simulator): imported
-    # now, while the runner (which may have started this worker before reading its config)
-    # plans the run and sends the setup.
+    # What every run's setup needs (the episode runner, the strategy registry, the
+    # simulator): imported now, while the runner (which may have started this worker before
+    # reading its config) plans the run and sends the setup.
+    import capbench.policy.registry
     import capbench.run.episode
+    import capbench.run.resolve
     import capbench.sim  # noqa: F401
     setup: WorkerSetup = conn.recv()
     try:
