@@ -135,13 +135,28 @@ def run_command(
 
 
 def workers_ahead(argv: Sequence[str]) -> AbstractContextManager[None]:
-    """Start the first worker of a `capbench run` now, before typer parses `argv` (about
-    0.1 s of CPU), ending it with the block if the run does not take it. Only a plain
-    look at `argv`: a `--help` or a `--dry-run` anywhere starts none."""
+    """Start the workers of a `capbench run` now, before typer parses `argv` (about 0.1 s
+    of CPU), ending them with the block if the run does not take them: as many as
+    `run_command` would (`--workers N`, at most `-n K`; one by default). Only a plain look
+    at `argv`: a `--help` or a `--dry-run` anywhere starts none, a value typer would refuse
+    starts one (typer then says what is wrong)."""
     from capbench.run.executors.local import started_ahead
 
-    runs = bool(argv) and argv[0] == "run" and not {"--help", "--dry-run"} & set(argv)
-    return started_ahead(1 if runs else 0)
+    if not argv or argv[0] != "run" or {"--help", "--dry-run"} & set(argv):
+        return started_ahead(0)
+    workers = _count(argv, ("--workers",)) or 1
+    return started_ahead(min(workers, _count(argv, ("--limit", "-n")) or workers))
+
+
+def _count(argv: Sequence[str], names: tuple[str, ...]) -> int | None:
+    """The last positive whole number given to one of the options `names` in `argv`."""
+    found = None
+    for i, arg in enumerate(argv):
+        name, equals, value = arg.partition("=")
+        if name in names:
+            value = value if equals else (argv[i + 1] if i + 1 < len(argv) else "")
+            found = int(value) if value.isdigit() and int(value) > 0 else 1
+    return found
 
 
 @app.command("resume")

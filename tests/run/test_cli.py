@@ -161,6 +161,11 @@ def test_a_run_starts_its_first_worker_before_the_command_line_is_parsed() -> No
         zygote = local._AHEAD_ZYGOTE[0]
     assert worker.returncode == -signals.SIGKILL and zygote._process.returncode is not None
     assert not local._AHEAD and not local._AHEAD_ZYGOTE
+    for argv, count in ((["run", "c.yaml", "--workers", "3", "-n", "2"], 2),
+                        (["run", "c.yaml", "--workers=2"], 2), (["run", "--workers", "x"], 1)):
+        with workers_ahead(argv):
+            assert len(local._AHEAD) == count, argv
+    assert not local._AHEAD
 
 
 @pytest.mark.slow
