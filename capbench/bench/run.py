@@ -127,7 +127,14 @@ ONE_EPISODE = "oracle table6, 1 episode, 1 worker"
 ONE_WORKER = "oracle table6, 24 episodes, 1 worker"
 TWO_WORKERS = "oracle table6, 24 episodes, 2 workers"
 DEMO = "replayed demo (30 multi-agent episodes, 2 workers)"
-BASELINE_DEMO = "replayed demo, the baseline checkout"
+
+
+def baseline_label(label: str) -> str:
+    """The label of the baseline checkout's run of `label`."""
+    return f"{label}, the baseline checkout"
+
+
+BASELINE_DEMO = baseline_label(DEMO)
 
 # The whole runs `bench startup` times: label -> (shipped config, extra arguments).
 STARTUP_RUNS: dict[str, tuple[str, tuple[str, ...]]] = {
@@ -140,24 +147,23 @@ STARTUP_RUNS: dict[str, tuple[str, tuple[str, ...]]] = {
 
 def measure_startup(rounds: int, directory: Path, baseline: Path | None = None
                     ) -> StartupBench:
-    """`rounds` rounds of every run of `STARTUP_RUNS` (and, with `baseline`, of that
-    checkout's demo right after this one's), interleaved (one of each per round), so a
-    change in the machine's load spreads over all of them alike."""
+    """`rounds` rounds of every run of `STARTUP_RUNS`, interleaved (one of each per round),
+    so a change in the machine's load spreads over all of them alike. With `baseline`,
+    each run of that checkout (its own configs) right beside this one's, the two in turn
+    first, so each round gives a before/after ratio of every run."""
     from capbench.core.data import data_dir
 
     configs = data_dir("configs")
     load_before = os.getloadavg()[0]
-    labels = [*STARTUP_RUNS, *([BASELINE_DEMO] if baseline is not None else [])]
-    runs: dict[str, list[WholeRun]] = {label: [] for label in labels}
+    runs: dict[str, list[WholeRun]] = {}
     for round_ in range(rounds):
-        for i, label in enumerate(labels):
-            out = directory / f"r{round_}-{i}"
-            if label == BASELINE_DEMO:
-                assert baseline is not None
-                run = time_whole_run(label, baseline / "configs" / "demo.yaml", out,
-                                     baseline=baseline)
-            else:
-                name, args = STARTUP_RUNS[label]
-                run = time_whole_run(label, configs / name, out, *args)
-            runs[label].append(run)
+        for i, (label, (name, args)) in enumerate(STARTUP_RUNS.items()):
+            pair: list[tuple[str, Path | None]] = [(label, None)]
+            if baseline is not None:
+                pair.append((baseline_label(label), baseline))
+            for j, (shown, checkout) in enumerate(pair if round_ % 2 == 0 else pair[::-1]):
+                out = directory / f"r{round_}-{i}-{j}"
+                config = (configs if checkout is None else checkout / "configs") / name
+                runs.setdefault(shown, []).append(
+                    time_whole_run(shown, config, out, *args, baseline=checkout))
     return StartupBench(runs=runs, load_before=load_before, load_after=os.getloadavg()[0])

@@ -195,12 +195,13 @@ def run(
 def startup(
     rounds: Annotated[int, typer.Option(min=1, help="Rounds of every run (medians).")] = 3,
     baseline: Annotated[Path | None, typer.Option(
-        help="Another capbench checkout (e.g. a `git worktree` of an older commit): its "
-             "replayed demo runs after this one's in every round, and the two CPU figures "
-             "are compared.", exists=True, file_okay=False)] = None,
+        help="Another capbench checkout (e.g. a `git worktree` of an older commit): each "
+             "of its runs beside this one's in every round, and each compared.",
+        exists=True, file_okay=False)] = None,
 ) -> None:
     """Whole `capbench run`s as a user starts them: one oracle episode, 24 on 1 and 2
-    workers, the replayed demo; wall and whole-tree CPU, start-up and exit included."""
+    workers, the replayed demo; wall and whole-tree CPU, start-up and exit included; with
+    `--baseline`, each beside another checkout's, as ratios."""
     import statistics
 
     from capbench.bench.run import (
@@ -208,7 +209,9 @@ def startup(
         DEMO,
         ONE_EPISODE,
         ONE_WORKER,
+        STARTUP_RUNS,
         TWO_WORKERS,
+        baseline_label,
         measure_startup,
     )
 
@@ -231,9 +234,22 @@ def startup(
     console.print(f"24 episodes, 1 worker / 2 workers (wall): "
                   f"{wall[ONE_WORKER] / wall[TWO_WORKERS]:.2f}x", highlight=False)
     if baseline is not None:
+        shown = markup_safe(baseline)
+        theirs_two = wall[baseline_label(ONE_WORKER)] / wall[baseline_label(TWO_WORKERS)]
+        console.print(f"24 episodes, 1 worker / 2 workers (wall), {shown}: "
+                      f"{theirs_two:.2f}x", highlight=False)
+        for label in STARTUP_RUNS:
+            pairs = list(zip(measured.runs[label], measured.runs[baseline_label(label)],
+                             strict=True))
+            walls = [mine.wall_s / theirs.wall_s for mine, theirs in pairs]
+            cpus = [mine.cpu_s / theirs.cpu_s for mine, theirs in pairs]
+            console.print(f"{label}, this / {shown}: wall {statistics.median(walls):.2f}x, "
+                          f"CPU {statistics.median(cpus):.2f}x (medians of each round's "
+                          f"ratio; CPU {' '.join(f'{r:.2f}' for r in cpus)})",
+                          highlight=False)
         ratios = [mine.cpu_s / theirs.cpu_s for mine, theirs in
                   zip(measured.runs[DEMO], measured.runs[BASELINE_DEMO], strict=True)]
-        console.print(f"replayed demo, CPU this / {markup_safe(baseline)}: "
+        console.print(f"replayed demo, CPU this / {shown}: "
                       f"{statistics.median(ratios):.2f}x (median of each round's ratio: "
                       f"{' '.join(f'{r:.2f}' for r in ratios)})", highlight=False)
     console.print("CPU s: the whole process tree (CLI, runner, workers, zygotes, code "

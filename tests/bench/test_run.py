@@ -54,8 +54,8 @@ def test_bench_llm_prints_throughput_against_the_ideal() -> None:
 @pytest.mark.slow
 @pytest.mark.timeout(900)  # four whole runs on a loaded machine
 def test_bench_startup_prints_whole_runs_and_the_two_worker_ratio() -> None:
-    """Each figure on its own line; `--baseline` (here this very checkout) runs that
-    checkout's demo after this one's and prints the CPU ratio of each round."""
+    """Each figure on its own line; `--baseline` (here this very checkout) runs each run
+    of that checkout beside this one's and prints the ratios of each."""
     baseline = Path(__file__).resolve().parents[2]
     result = CliRunner().invoke(app, ["bench", "startup", "--rounds", "1",
                                       "--baseline", str(baseline)],
@@ -69,4 +69,9 @@ def test_bench_startup_prints_whole_runs_and_the_two_worker_ratio() -> None:
     assert re.search(r"one oracle episode, whole run \(wall\): \d+\.\d\d s", result.output)
     assert re.search(r"1 worker / 2 workers \(wall\): \d+\.\d\dx", result.output)
     assert re.search(r"replayed demo, CPU this / .*: \d+\.\d\dx \(median", result.output)
+    for label in ("1 episode, 1 worker", "24 episodes, 1 worker", "24 episodes, 2 workers",
+                  "replayed demo (30"):
+        assert re.search(re.escape(label) + r".*, this / .*: wall \d+\.\d\dx, CPU "
+                         r"\d+\.\d\dx", result.output), (label, result.output)
+    assert re.search(r"1 worker / 2 workers \(wall\), .*: \d+\.\d\dx", result.output)
     assert re.search(r"Load \(1-min average\) [\d.]+ before", result.output)
