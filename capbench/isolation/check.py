@@ -34,7 +34,6 @@ from capbench.core.errors import SandboxRejection
 from capbench.isolation.limits import TimeLimit, TimeLimitExceeded
 from capbench.isolation.modeltext import ModelTextError, parse_python
 from capbench.isolation.safe_numpy import IO_AND_MEMORY_NAMES, REFUSED_ARRAY_ATTRIBUTES, SAFE_NP
-from capbench.isolation.safe_shapely import SHAPELY_NAMES
 
 # "completed": the code ran to its end (the checker decides success);
 # "code_error": it raised; "rejected": the sandbox refused it; "timeout": it ran too long.
@@ -45,8 +44,18 @@ SANDBOX_FILENAME = "<generated code>"
 MAX_OUTPUT_CHARS = 20_000
 MAX_ERROR_CHARS = 500
 MAX_REPORTED_PROBLEMS = 5
+# CaP's shapely names (its `from shapely.geometry import *` and `from shapely.affinity
+# import *`), each offered or refused by `capbench.isolation.safe_shapely`, which checks
+# this list against itself and the installed shapely as it loads. Named here so that a
+# process that only reads model code (the runner, a worker) need not import shapely:
+# 20-30 ms of its start-up; code processes bind them (`_prepare`).
+SHAPELY_GLOBALS: frozenset[str] = frozenset({
+    "Point", "LineString", "LinearRing", "Polygon", "MultiPoint", "MultiLineString",
+    "MultiPolygon", "GeometryCollection", "box", "affine_transform", "rotate", "scale",
+    "skew", "translate", "CAP_STYLE", "JOIN_STYLE", "mapping", "shape",
+})
 # Globals every run gets besides the builtins: the numpy facade and CaP's shapely names.
-PROVIDED_NAMES: frozenset[str] = frozenset({"np", *SHAPELY_NAMES})
+PROVIDED_NAMES: frozenset[str] = frozenset({"np", *SHAPELY_GLOBALS})
 
 SAFE_BUILTIN_FUNCTIONS: tuple[str, ...] = (
     "abs", "all", "any", "bool", "dict", "divmod", "enumerate", "filter", "float",
@@ -451,6 +460,8 @@ def _prepare(namespace: dict[str, Any]) -> None:
         elif isinstance(value, ModuleType):
             raise ValueError(f"namespace[{key!r}] is the module {value.__name__}; generated "
                              "code may only see the robot API and `np`")
+    from capbench.isolation.safe_shapely import SHAPELY_NAMES  # loaded: the zygote warmed it
+
     namespace["__builtins__"] = safe_builtins()
     for name, value in SHAPELY_NAMES.items():
         namespace.setdefault(name, value)

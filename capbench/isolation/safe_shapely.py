@@ -32,6 +32,7 @@ from shapely.coords import CoordinateSequence
 from shapely.geometry.base import BaseGeometry, GeometrySequence
 from shapely.geometry.polygon import InteriorRingSequence
 
+from capbench.isolation.check import SHAPELY_GLOBALS
 from capbench.isolation.safe_numpy import NumpyFacade
 
 CONSTRUCTORS: tuple[str, ...] = (
@@ -257,9 +258,11 @@ def build_names() -> dict[str, object]:
 
 
 SHAPELY_NAMES: Mapping[str, object] = MappingProxyType(build_names())
-if set(SHAPELY_NAMES) != set(geometry.__all__) | set(affinity.__all__):
+if set(SHAPELY_NAMES) != set(geometry.__all__) | set(affinity.__all__) or (
+        set(SHAPELY_NAMES) != SHAPELY_GLOBALS):
     raise RuntimeError(f"shapely {shapely.__version__}'s geometry and affinity names differ from "
-                       "the facade's: offer or refuse each in capbench/isolation/safe_shapely.py")
+                       "the facade's: offer or refuse each in capbench/isolation/safe_shapely.py "
+                       "and list it in check.SHAPELY_GLOBALS")
 SHAPELY_VERSION: str = shapely.__version__
 
 # Run once in the zygote (after numpy's warm-up), so that whatever shapely loads lazily is

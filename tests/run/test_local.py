@@ -276,3 +276,22 @@ def test_a_worker_whose_shared_zygote_died_forks_from_one_of_its_own(
     assert seen[0]["zygote_parent"] == os.getpid()
     assert seen[1]["zygote"] == seen[2]["zygote"] != seen[0]["zygote"]
     assert seen[1]["zygote_parent"] == seen[1]["worker"]
+
+
+def test_the_runner_and_a_worker_before_its_first_episode_import_no_shapely() -> None:
+    """Only the zygote and its code processes run shapely; the runner and a worker read
+    model code knowing only shapely's names (`check.SHAPELY_GLOBALS`): importing it was
+    20-30 ms of each one's start-up."""
+    import subprocess
+    import sys
+
+    from capbench.core.interpreter import child_path
+
+    probe = (f"import sys; sys.path[:] = {child_path()!r}\n"
+             "import capbench.cli, capbench.run.runner, capbench.policy.registry, "
+             "capbench.run.episode, capbench.run.resolve, capbench.sim\n"
+             "from capbench.isolation.check import PROVIDED_NAMES\n"
+             "print('shapely' in sys.modules, 'LineString' in PROVIDED_NAMES)")
+    shown = subprocess.run([sys.executable, "-S", "-c", probe], capture_output=True,
+                           text=True, check=True, timeout=120)
+    assert shown.stdout.split() == ["False", "True"], shown.stdout + shown.stderr
