@@ -16,9 +16,9 @@ PyBullet client; forking this small single-threaded process costs about a millis
 A run on local workers shares one zygote (docs/sandbox.md): the runner starts it
 (`start_shared`) and gives each worker a link of its own (`Zygote.attach`: a socket the
 zygote serves beside its control socket), so a second worker pays no zygote start-up and
-warm-up (about 0.2 s of CPU). The zygote hands each code process over on the link that
-asked for it and kills the ones it handed over on a link that closes (its worker stopped
-or died), as they died with their worker's own zygote before. A worker whose shared
+warm-up (about 0.16 s of CPU, docs/scale.md). The zygote hands each code process over on
+the link that asked for it and kills the ones it handed over on a link that closes (its
+worker stopped or died), as they died with their worker's own zygote before. A worker whose shared
 zygote has gone starts one of its own (`fork`). Ray hosts, `try` and `chat` start their
 own (`zygote()`).
 

@@ -141,7 +141,7 @@ _AHEAD_ZYGOTE: list[Zygote] = []
 @contextlib.contextmanager
 def started_ahead(count: int) -> Iterator[None]:
     """Have `count` workers started now (those started ahead already count), before the
-    config is even read (`capbench run`): they import and start their zygotes while this
+    config is even read (`capbench run`), with the run's zygote: they import while this
     process parses the config and plans. The run's `LocalExecutor` takes them; those it
     does not (a Ray run, a config refused) end with the block or once an executor is
     built."""
