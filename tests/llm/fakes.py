@@ -29,13 +29,15 @@ from capbench.standin import ScriptedBackend
 @dataclass(frozen=True)
 class Reply:
     """One scripted reply: an HTTP status with a JSON body (or `raw` bytes instead),
-    optionally after a delay."""
+    optionally after a delay; `dropped`: the connection closes with no answer at all, as
+    when a server goes away in the middle of a request."""
 
     status: int = 200
     body: dict[str, Any] = field(default_factory=lambda: chat_body())
     headers: dict[str, str] = field(default_factory=dict)
     delay_s: float = 0.0
     raw: bytes | None = None
+    dropped: bool = False
 
 
 @dataclass(frozen=True)
@@ -122,6 +124,9 @@ class FakeOpenAI:
                 reply = fake._next_reply(body)
                 if reply.delay_s:
                     time.sleep(reply.delay_s)
+                if reply.dropped:
+                    self.close_connection = True
+                    return
                 payload = json.dumps(reply.body).encode() if reply.raw is None else reply.raw
                 try:
                     self.send_response(reply.status)

@@ -130,9 +130,13 @@ def test_a_provider_that_goes_away_after_preflight_trips_the_breaker(tmp_path: P
     fake = FakeOpenAI()
 
     def answer_then_vanish(body: dict[str, Any]) -> Reply:
-        if body.get("max_tokens") != 1:  # an episode's call before the server is gone
-            return Reply(status=503, body=error_body("shutting down", "server_error"))
-        threading.Timer(0.3, fake.stop).start()  # after the preflight: connection refused
+        # An episode's call that beats the server's going away finds its connection
+        # dropped unanswered; after the stop, connections are refused. Either is a server
+        # that could not be reached (a 503 here tripped the breaker on its own message
+        # when workers began calling within the 0.3 s).
+        if body.get("max_tokens") != 1:
+            return Reply(dropped=True)
+        threading.Timer(0.3, fake.stop).start()
         return Reply()
 
     fake.responder = answer_then_vanish
