@@ -11,7 +11,7 @@ import json
 import math
 import shlex
 from collections.abc import Sequence
-from contextlib import AbstractContextManager
+from contextlib import AbstractContextManager, nullcontext
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
 
@@ -139,11 +139,12 @@ def workers_ahead(argv: Sequence[str]) -> AbstractContextManager[None]:
     of CPU), ending them with the block if the run does not take them: as many as
     `run_command` would (`--workers N`, at most `-n K`; one by default). Only a plain look
     at `argv`: a `--help` or a `--dry-run` anywhere starts none, a value typer would refuse
-    starts one (typer then says what is wrong)."""
+    starts one (typer then says what is wrong). Any other command imports nothing of
+    `capbench.run` here (the report renders where it cannot be imported)."""
+    if not argv or argv[0] != "run" or {"--help", "--dry-run"} & set(argv):
+        return nullcontext()
     from capbench.run.executors.local import started_ahead
 
-    if not argv or argv[0] != "run" or {"--help", "--dry-run"} & set(argv):
-        return started_ahead(0)
     workers = _count(argv, ("--workers",)) or 1
     return started_ahead(min(workers, _count(argv, ("--limit", "-n")) or workers))
 
