@@ -336,6 +336,14 @@ def split_examples(prompt: str, *, include_context: bool,
         Example("\n".join(q), "\n".join(code).rstrip() + "\n") for q, code in examples]
 
 
+# The field that holds the name each kind of node binds (`ast.alias` aside).
+_BINDING_FIELDS: dict[type[ast.AST], str] = {
+    ast.FunctionDef: "name", ast.AsyncFunctionDef: "name", ast.ClassDef: "name",
+    ast.arg: "arg", ast.ExceptHandler: "name", ast.MatchAs: "name", ast.MatchStar: "name",
+    ast.MatchMapping: "rest",
+}
+
+
 class _CallSites(ast.NodeVisitor):
     """CaP's FunctionParser: calls of plain names, preferring their assignment form."""
 
@@ -358,40 +366,16 @@ class _CallSites(ast.NodeVisitor):
         if isinstance(node.ctx, ast.Store):
             self.bound.add(node.id)
 
-    def visit_arg(self, node: ast.arg) -> None:
-        self.bound.add(node.arg)
-
-    def _bind(self, node: ast.AST, name: str | None) -> None:
-        """A name bound by anything but an assignment: a def, a class, an import, an
-        `except ... as`, a `match` capture. Code that binds `f` one of these ways and calls
-        it needs no function written for it (CaP's parser saw only `def` and `=`)."""
-        if name:
-            self.bound.add(name)
-        self.generic_visit(node)
-
-    def visit_FunctionDef(self, node: ast.FunctionDef) -> None:
-        self._bind(node, node.name)
-
-    def visit_AsyncFunctionDef(self, node: ast.AsyncFunctionDef) -> None:
-        self._bind(node, node.name)
-
-    def visit_ClassDef(self, node: ast.ClassDef) -> None:
-        self._bind(node, node.name)
-
-    def visit_alias(self, node: ast.alias) -> None:
-        self._bind(node, node.asname or node.name.partition(".")[0])
-
-    def visit_ExceptHandler(self, node: ast.ExceptHandler) -> None:
-        self._bind(node, node.name)
-
-    def visit_MatchAs(self, node: ast.MatchAs) -> None:
-        self._bind(node, node.name)
-
-    def visit_MatchStar(self, node: ast.MatchStar) -> None:
-        self._bind(node, node.name)
-
-    def visit_MatchMapping(self, node: ast.MatchMapping) -> None:
-        self._bind(node, node.rest)
+    def visit(self, node: ast.AST) -> None:
+        """Note a name bound by anything but an assignment (a def, a class, an argument,
+        an import, an `except ... as`, a `match` capture): code that binds `f` one of these
+        ways and calls it needs no function written for it (CaP's parser saw only `def`
+        and `=`)."""
+        if isinstance(node, ast.alias):
+            self.bound.add(node.asname or node.name.partition(".")[0])
+        elif (field := _BINDING_FIELDS.get(type(node))) and getattr(node, field):
+            self.bound.add(getattr(node, field))
+        super().visit(node)
 
     def signatures(self) -> Iterator[tuple[str, str]]:
         for name, call in self.calls.items():
