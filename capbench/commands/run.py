@@ -112,7 +112,6 @@ def run_command(
     ahead = 0 if dry_run else min(workers or 1, limit or workers or 1)
     with started_ahead(ahead):
         from capbench.run.config import load_config
-        from capbench.run.resolve import settle
 
         overrides = [*(set_ or []), *_shorthands(
             workers=workers, in_flight=in_flight, max_cost=max_cost, model=model,
@@ -124,10 +123,11 @@ def run_command(
             cfg = _run_directory_config(output, overrides)
         else:
             cfg = load_config(config, overrides)
-        _warn_contamination(settle(cfg).contamination)
         if dry_run:
             from capbench.run.dryrun import estimate, print_estimate
+            from capbench.run.resolve import settle
 
+            _warn_contamination(settle(cfg).contamination)
             print_estimate(console, estimate(cfg, limit=limit))
             return
         _execute(cfg, limit=limit, resume=resume, retry_errors=retry_errors, progress=progress,
@@ -228,7 +228,8 @@ def _execute(cfg: RunConfig, *, limit: int | None, resume: bool, retry_errors: b
 
     try:
         summary = runner.run(cfg, limit=limit, resume=resume, retry_errors=retry_errors,
-                             progress=progress, preflight_call=preflight_call)
+                             progress=progress, preflight_call=preflight_call,
+                             on_settled=lambda settled: _warn_contamination(settled.contamination))
     except runner.Interrupted as stop:
         err_console.print(
             "[yellow]interrupted:[/] finished episodes are kept, the ones cut off are "

@@ -144,12 +144,15 @@ def run(
     progress: bool = True,
     factory: RunnerFactory = EpisodeRunner,
     preflight_call: bool = False,
+    on_settled: Callable[[Settled], None] | None = None,
 ) -> RunSummary:
     """Run `config`; see the module docstring for the guarantees.
 
     `resume` needs `output.dir`: the one directory to continue. It keeps the run's
     `--limit` unless given another. `preflight_call` makes one 1-token call per model
-    before anything starts (`capbench run` does, unless told not to).
+    before anything starts (`capbench run` does, unless told not to). `on_settled` sees
+    the settled run (with the plan's contamination) before anything starts: the CLI
+    warns there, so that it need not settle the run a second time.
     """
     if retry_errors and not resume:
         raise RunError("--retry-errors only makes sense with --resume")
@@ -162,6 +165,8 @@ def run(
         limit = previous.limit
     plan = plan_episodes(config, limit)
     settled = settle(config, plan)
+    if on_settled is not None:
+        on_settled(settled)
     records, torn = (_check_directory(directory, config, settled, resume=resume) if explicit
                      else ([], False))
     rerun = [r for r in records if _rerun(r, retry_errors)]

@@ -164,6 +164,10 @@ def test_validate_run_and_report_name_the_contamination(tmp_path: Path) -> None:
     assert "1 of 4 episode(s) flagged, in 1 cell(s)" in validated.output
     ran = cli.invoke(app, ["run", str(path), "--no-progress"], env={"COLUMNS": "300"})
     assert ran.exit_code == 0, ran.output  # contamination never fails a run
+    # Warned once, as the run starts, with the flags of the run's own plan.
+    assert ran.output.count("the prompts in use show 1 unseen-split word(s)") == 1
+    assert ("1 of 4 episode(s) flagged, in 1 cell(s) (those whose own instruction holds a "
+            "word shown)") in ran.output
     manifest = json.loads((tmp_path / "run" / "manifest.json").read_text())
     assert manifest["contamination"]["cells"] == [f"{UNSEEN_SEEN}/pick_place"]
     assert manifest["contamination"]["episodes"] == {unseen[0].id: [colour]}
