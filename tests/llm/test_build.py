@@ -70,6 +70,12 @@ def test_contradictory_specs_are_config_errors(spec: BackendSpec, message: str) 
         LLMConfig.model_validate(raw)
 
 
+def _in_a_fresh_process(script: str) -> str:
+    """What `script` prints in a new interpreter, where no test has imported anything."""
+    return subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                          timeout=120, check=True).stdout
+
+
 def test_cli_help_and_backend_building_do_not_import_litellm() -> None:
     script = (
         "import sys\n"
@@ -80,9 +86,7 @@ def test_cli_help_and_backend_building_do_not_import_litellm() -> None:
         "build_backend(BackendSpec(kind='litellm'))\n"
         "print(sorted(m for m in sys.modules if m.split('.')[0] == 'litellm'))\n"
     )
-    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
-                          timeout=120, check=True)
-    assert done.stdout.strip() == "[]"
+    assert _in_a_fresh_process(script).strip() == "[]"
 
 
 def test_an_unknown_kind_names_the_field_and_the_known_kinds() -> None:
@@ -104,9 +108,8 @@ def test_the_scripted_kind_is_built_in_a_fresh_process_without_registering_it() 
         "                                    cassette_mode='record'))\n"
         "print(type(plain).__name__, type(wrapped).__name__, wrapped.name)\n"
     )
-    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
-                          timeout=120, check=True)
-    assert done.stdout.split() == ["ScriptedBackend", "RecordingBackend", "scripted"]
+    assert _in_a_fresh_process(script).split() == [
+        "ScriptedBackend", "RecordingBackend", "scripted"]
 
 
 def test_a_registered_kind_is_built_and_replaces_a_declared_one(
